@@ -1,0 +1,57 @@
+"""Coverage-routing missions, geometry, decision heads and environments (no dependency on ``rf_sb3``)."""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+import gymnasium
+
+from envs.costs import COST_MODELS, mode_cost_tensor, mode_geometry
+from envs.generators import REGIMES, make_corners, make_missions
+from envs.geometry import N_PATTERNS, PATTERN_NAMES, coverage_waypoints, mode_points
+from envs.mission import Mission, load_missions, save_missions
+from envs.plan import Plan, make_plan, plan_cost
+
+ENV_ID = "RouteFormer/CoverageRouting-v0"
+
+_LAZY = {
+    "CoverageRoutingEnv": "envs.coverage_env",
+    "CoverageRoutingVecEnv": "envs.vec_env",
+    "CoverageRoutingAEC": "envs.aec_env",
+    "HEADS": "envs.heads",
+    "register_head": "envs.heads",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'envs' has no attribute {name!r}")
+
+
+if ENV_ID not in gymnasium.registry:
+    gymnasium.register(id=ENV_ID, entry_point="envs.coverage_env:CoverageRoutingEnv")
+
+__all__ = [
+    "COST_MODELS",
+    "ENV_ID",
+    "N_PATTERNS",
+    "PATTERN_NAMES",
+    "REGIMES",
+    "CoverageRoutingAEC",
+    "CoverageRoutingEnv",
+    "CoverageRoutingVecEnv",
+    "Mission",
+    "Plan",
+    "coverage_waypoints",
+    "load_missions",
+    "make_corners",
+    "make_missions",
+    "make_plan",
+    "mode_cost_tensor",
+    "mode_geometry",
+    "mode_points",
+    "plan_cost",
+    "save_missions",
+]

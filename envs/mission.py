@@ -1,0 +1,251 @@
+"""``Mission``: a validated set of convex search areas in the unit square, and its file formats."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from envs.geometry import polygon_centers, signed_areas, turn_cross
+
+_AREA_EPS = 1e-10
+_OVERLAP_TOL = 1e-9
+FILE_FORMAT_VERSION = 1
+
+
+def canonical_corner_order(polygon: np.ndarray) -> np.ndarray:
+    """Reorder a convex polygon counter-clockwise with corner 0 the bottom-left-most.
+
+    :param polygon: ``(K, 2)`` corners in either orientation
+    :return: ``(K, 2)`` the same corners, counter-clockwise, starting at the smallest y (then x)
+    """
+    polygon = np.asarray(polygon, dtype=np.float64)
+    if signed_areas(polygon) < 0:
+        polygon = polygon[::-1]
+    first = np.lexsort((polygon[:, 0], polygon[:, 1]))[0]
+    return np.roll(polygon, -first, axis=0)
+
+
+def _projections(poly: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    proj = np.einsum("pkd,pad->pak", poly, axes)  # (pairs, axes, K)
+    return proj.min(axis=-1), proj.max(axis=-1)
+
+
+def overlapping_pairs(corners: np.ndarray) -> list[tuple[int, int]]:
+    """Pairs of convex polygons whose interiors intersect (separating-axis test).
+
+    Touching polygons (shared edge or corner) do not overlap.
+
+    :param corners: ``(n, K, 2)``
+    :return: sorted list of ``(i, j)`` with ``i < j``
+    """
+    n = corners.shape[0]
+    lo = corners.min(axis=1)
+    hi = corners.max(axis=1)
+    ii, jj = np.triu_indices(n, k=1)
+    box = np.all((lo[ii] < hi[jj] - _OVERLAP_TOL) & (lo[jj] < hi[ii] - _OVERLAP_TOL), axis=1)
+    ii, jj = ii[box], jj[box]
+    if ii.size == 0:
+        return []
+    edges_i = np.roll(corners[ii], -1, axis=1) - corners[ii]
+    edges_j = np.roll(corners[jj], -1, axis=1) - corners[jj]
+    normals = np.concatenate([edges_i, edges_j], axis=1)[..., ::-1] * np.array([1.0, -1.0])
+    normals /= np.maximum(np.linalg.norm(normals, axis=-1, keepdims=True), 1e-300)
+    min_i, max_i = _projections(corners[ii], normals)
+    min_j, max_j = _projections(corners[jj], normals)
+    separated = np.any((max_i <= min_j + _OVERLAP_TOL) | (max_j <= min_i + _OVERLAP_TOL), axis=1)
+    return [(int(a), int(b)) for a, b in zip(ii[~separated], jj[~separated])]
+
+
+class Mission:
+    """A coverage mission: ``n`` convex search areas inside the unit square.
+
+    Areas are validated on construction: finite coordinates in ``[0, 1]``, strictly convex
+    counter-clockwise polygons with non-zero area, corner 0 the bottom-left-most (smallest y, then
+    smallest x; :meth:`from_polygons` puts any convex polygons into that order), and no two areas
+    overlapping (touching is allowed). Any violation raises ``ValueError`` naming the area.
+
+    :param corners: ``(n, K, 2)`` corner coordinates
+    :param sweep_width: sensor footprint ``w`` of the coverage patterns (unit-square units)
+    :param validate: skip the checks for arrays a generator has already made valid
+    """
+
+    def __init__(self, corners: np.ndarray, sweep_width: float = 0.01, validate: bool = True) -> None:
+        corners = np.array(corners, dtype=np.float64, copy=True)
+        if validate:
+            self._check(corners, sweep_width)
+        corners.setflags(write=False)
+        self._corners = corners
+        self.sweep_width = float(sweep_width)
+        centers = polygon_centers(corners)
+        centers.setflags(write=False)
+        self._centers = centers
+
+    # ------------------------------------------------------------------ validation
+    @staticmethod
+    def _check(corners: np.ndarray, sweep_width: float) -> None:
+        if not (isinstance(sweep_width, (int, float, np.floating)) and np.isfinite(sweep_width)):
+            raise ValueError(f"sweep_width must be a finite number, got {sweep_width!r}")
+        if sweep_width <= 0:
+            raise ValueError(f"sweep_width must be positive, got {sweep_width}")
+        if corners.ndim != 3 or corners.shape[-1] != 2:
+            raise ValueError(f"corners must have shape (n, K, 2), got {corners.shape}")
+        n, k, _ = corners.shape
+        if n < 1:
+            raise ValueError("a mission needs at least one area, got 0")
+        if k < 3:
+            raise ValueError(f"areas need at least 3 corners, got K={k}")
+        for i in range(n):
+            poly = corners[i]
+            if not np.all(np.isfinite(poly)):
+                raise ValueError(f"area {i}: corner coordinates must be finite, got {poly.tolist()}")
+            if np.any(poly < 0.0) or np.any(poly > 1.0):
+                raise ValueError(f"area {i}: corners must lie inside the unit square [0, 1]^2")
+            area = signed_areas(poly)
+            if abs(area) <= _AREA_EPS:
+                raise ValueError(f"area {i}: polygon has zero area (degenerate)")
+            if area < 0:
+                raise ValueError(f"area {i}: corners must be counter-clockwise (they are clockwise)")
+            if np.any(turn_cross(poly) <= _AREA_EPS):
+                raise ValueError(f"area {i}: polygon is not strictly convex")
+            first = np.lexsort((poly[:, 0], poly[:, 1]))[0]
+            if first != 0:
+                raise ValueError(
+                    f"area {i}: corner 0 must be the bottom-left-most corner (it is corner {first}); "
+                    "use Mission.from_polygons to reorder"
+                )
+        pairs = overlapping_pairs(corners)
+        if pairs:
+            a, b = pairs[0]
+            raise ValueError(f"area {a} overlaps area {b} ({len(pairs)} overlapping pair(s) in total)")
+
+    @classmethod
+    def from_polygons(cls, polygons: Sequence[np.ndarray], sweep_width: float = 0.01) -> Mission:
+        """Build a mission from convex polygons in any orientation and starting corner.
+
+        :param polygons: ``n`` arrays of shape ``(K, 2)`` (all with the same ``K``)
+        :param sweep_width: sensor footprint ``w``
+        """
+        polys = [np.asarray(p, dtype=np.float64) for p in polygons]
+        shapes = {p.shape for p in polys}
+        if len(shapes) != 1:
+            raise ValueError(f"all polygons need the same number of corners, got shapes {sorted(shapes)}")
+        return cls(np.stack([canonical_corner_order(p) for p in polys]), sweep_width=sweep_width)
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def corners(self) -> np.ndarray:
+        """``(n, K, 2)`` corner coordinates (read-only)."""
+        return self._corners
+
+    @property
+    def centers(self) -> np.ndarray:
+        """``(n, 2)`` area centers, the mean of each area's corners (read-only)."""
+        return self._centers
+
+    @property
+    def n_areas(self) -> int:
+        return self._corners.shape[0]
+
+    @property
+    def n_corners(self) -> int:
+        return self._corners.shape[1]
+
+    def __len__(self) -> int:
+        return self.n_areas
+
+    def __repr__(self) -> str:
+        return f"Mission(n_areas={self.n_areas}, n_corners={self.n_corners}, sweep_width={self.sweep_width})"
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Mission):
+            return NotImplemented
+        return self.sweep_width == other.sweep_width and np.array_equal(self._corners, other._corners)
+
+    __hash__ = None  # type: ignore[assignment]
+
+    # ------------------------------------------------------------------ files
+    def save(self, path: str | os.PathLike) -> None:
+        """Write the mission to one ``.npz`` file (atomically)."""
+        save_missions(path, [self])
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Mission:
+        """Read a mission written by :meth:`save` (or the first mission of a dataset file)."""
+        missions = load_missions(path)
+        if len(missions) != 1:
+            raise ValueError(f"{path}: holds {len(missions)} missions; use envs.load_missions for datasets")
+        return missions[0]
+
+
+def save_missions(path: str | os.PathLike, missions: Sequence[Mission]) -> None:
+    """Write missions of any sizes to one ``.npz`` file, atomically (no partial file on error).
+
+    Layout: ``corners`` ``(count, max_n, K, 2)`` zero-padded, ``n_areas`` ``(count,)``,
+    ``sweep_width`` ``(count,)``, ``format_version``.
+
+    :param path: destination file
+    :param missions: the missions (all with the same ``K``)
+    """
+    missions = list(missions)
+    if not missions or not all(isinstance(m, Mission) for m in missions):
+        raise ValueError("save_missions needs a non-empty sequence of Mission objects")
+    ks = {m.n_corners for m in missions}
+    if len(ks) != 1:
+        raise ValueError(f"all missions of a file need the same number of corners, got {sorted(ks)}")
+    max_n = max(m.n_areas for m in missions)
+    corners = np.zeros((len(missions), max_n, ks.pop(), 2))
+    for b, m in enumerate(missions):
+        corners[b, : m.n_areas] = m.corners
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp.npz")
+    os.close(fd)
+    try:
+        np.savez_compressed(
+            tmp,
+            corners=corners,
+            n_areas=np.array([m.n_areas for m in missions], dtype=np.int64),
+            sweep_width=np.array([m.sweep_width for m in missions]),
+            format_version=np.array(FILE_FORMAT_VERSION),
+        )
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def load_missions(path: str | os.PathLike) -> list[Mission]:
+    """Read missions written by :func:`save_missions`; each is validated again.
+
+    :raises ValueError: naming the missing or wrongly shaped field, or the invalid mission
+    """
+    try:
+        data = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: not a mission file ({exc})") from exc
+    with data:
+        for key in ("corners", "n_areas", "sweep_width"):
+            if key not in data:
+                raise ValueError(f"{path}: missing field {key!r}")
+        corners, n_areas, widths = data["corners"], data["n_areas"], data["sweep_width"]
+    if corners.ndim != 4 or corners.shape[-1] != 2:
+        raise ValueError(f"{path}: field 'corners' must have shape (count, n, K, 2), got {corners.shape}")
+    count = corners.shape[0]
+    if n_areas.shape != (count,) or widths.shape != (count,):
+        raise ValueError(
+            f"{path}: fields 'n_areas' {n_areas.shape} and 'sweep_width' {widths.shape} must have shape ({count},)"
+        )
+    if np.any(n_areas < 1) or np.any(n_areas > corners.shape[1]):
+        raise ValueError(f"{path}: field 'n_areas' out of range [1, {corners.shape[1]}]")
+    out = []
+    for b in range(count):
+        try:
+            out.append(Mission(corners[b, : n_areas[b]], sweep_width=float(widths[b])))
+        except ValueError as exc:
+            raise ValueError(f"{path}: mission {b}: {exc}") from exc
+    return out

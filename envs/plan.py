@@ -1,0 +1,137 @@
+"""``Plan``: the decisions of a mission (order, corners, patterns) and their cost recomputed from geometry."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from envs.costs import check_cost_model, mode_geometry
+from envs.geometry import N_PATTERNS, coverage_waypoints
+from envs.mission import Mission
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A closed coverage mission: visit ``order[t]`` entering at corner ``corners[t]`` with pattern
+    ``patterns[t]``, then return to the first area's entry.
+
+    :param order: ``(n,)`` area indices in visiting order
+    :param corners: ``(n,)`` entry corner of each visited area, in visiting order
+    :param patterns: ``(n,)`` pattern of each visited area, in visiting order
+    :param cost: ``transit`` (cost model ``"transit"``/``"tsp"``) or ``transit + coverage`` (``"mission"``)
+    :param transit: length of the legs between areas, closing leg included
+    :param coverage: summed coverage-path length of the chosen modes
+    :param cost_model: the cost model ``cost`` refers to
+    """
+
+    order: np.ndarray
+    corners: np.ndarray
+    patterns: np.ndarray
+    cost: float
+    transit: float
+    coverage: float
+    cost_model: str = "transit"
+    info: dict = field(default_factory=dict, compare=False)
+
+    @property
+    def modes(self) -> np.ndarray:
+        """``(n,)`` mode indices ``corner * P + pattern`` in visiting order."""
+        return self.corners * N_PATTERNS + self.patterns
+
+    def waypoints(self, mission: Mission) -> np.ndarray:
+        """The whole flight path: every area's coverage path in order, closed back to the first entry.
+
+        :return: ``(W, 2)`` points in mission (unit-square) coordinates
+        """
+        parts = [
+            coverage_waypoints(mission.corners[i], int(k), int(z), mission.sweep_width)
+            for i, k, z in zip(self.order, self.corners, self.patterns)
+        ]
+        parts.append(parts[0][:1])
+        return np.concatenate(parts, axis=0)
+
+    def to_dict(self) -> dict:
+        """JSON-ready description."""
+        return {
+            "order": self.order.tolist(),
+            "corners": self.corners.tolist(),
+            "patterns": self.patterns.tolist(),
+            "cost": self.cost,
+            "transit": self.transit,
+            "coverage": self.coverage,
+            "cost_model": self.cost_model,
+        }
+
+
+def _check_decisions(
+    mission: Mission, order: np.ndarray, corners: np.ndarray, patterns: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    n, k = mission.n_areas, mission.n_corners
+    arrays = []
+    for name, values in (("order", order), ("corners", corners), ("patterns", patterns)):
+        a = np.asarray(values)
+        if a.shape != (n,):
+            raise ValueError(f"plan field {name!r} must have shape ({n},), got {a.shape}")
+        if a.size and not np.issubdtype(a.dtype, np.integer):
+            if not np.all(np.equal(np.mod(a, 1), 0)):
+                raise ValueError(f"plan field {name!r} must hold integers")
+        arrays.append(a.astype(np.int64))
+    order, corners, patterns = arrays
+    if np.any((order < 0) | (order >= n)):
+        t = int(np.flatnonzero((order < 0) | (order >= n))[0])
+        raise ValueError(f"plan field 'order'[{t}] = {order[t]} is not an area index in [0, {n})")
+    counts = np.bincount(order, minlength=n)
+    if np.any(counts != 1):
+        a = int(np.flatnonzero(counts != 1)[0])
+        raise ValueError(f"plan field 'order' visits area {a} {counts[a]} times (each area exactly once)")
+    for name, a, hi in (("corners", corners, k), ("patterns", patterns, N_PATTERNS)):
+        bad = np.flatnonzero((a < 0) | (a >= hi))
+        if bad.size:
+            raise ValueError(f"plan field {name!r}[{bad[0]}] = {a[bad[0]]} out of range [0, {hi})")
+    return order, corners, patterns
+
+
+def _cost_parts(
+    mission: Mission, order: np.ndarray, corners: np.ndarray, patterns: np.ndarray, cost_model: str
+) -> tuple[float, float, float]:
+    entries, exits, lengths = mode_geometry(mission, cost_model)
+    ent = entries[order, corners, patterns]
+    ext = exits[order, corners, patterns]
+    # leg t: exit of area t -> entry of area t+1; the last leg closes the tour.
+    transit = float(np.linalg.norm(np.roll(ent, -1, axis=0) - ext, axis=-1).sum())
+    coverage = float(lengths[order, corners, patterns].sum())
+    cost = transit + coverage if cost_model == "mission" else transit
+    return cost, transit, coverage
+
+
+def make_plan(
+    mission: Mission,
+    order: np.ndarray,
+    corners: np.ndarray,
+    patterns: np.ndarray,
+    cost_model: str = "transit",
+    info: dict | None = None,
+) -> Plan:
+    """Validate decisions and build a :class:`Plan` whose cost parts come from the geometry.
+
+    :raises ValueError: naming the field and index of an invalid decision
+    """
+    check_cost_model(cost_model)
+    order, corners, patterns = _check_decisions(mission, order, corners, patterns)
+    cost, transit, coverage = _cost_parts(mission, order, corners, patterns, cost_model)
+    for a in (order, corners, patterns):
+        a.setflags(write=False)
+    return Plan(order, corners, patterns, cost, transit, coverage, cost_model, dict(info or {}))
+
+
+def plan_cost(mission: Mission, plan: Plan, cost_model: str = "transit") -> float:
+    """Recompute a plan's cost from the mission's geometry alone (ignores ``plan.cost``).
+
+    :param mission: the mission the plan was made for
+    :param plan: any object with ``order``, ``corners`` and ``patterns``
+    :param cost_model: ``"transit"`` (the paper's), ``"mission"`` (transit + coverage) or ``"tsp"``
+    """
+    check_cost_model(cost_model)
+    order, corners, patterns = _check_decisions(mission, plan.order, plan.corners, plan.patterns)
+    return _cost_parts(mission, order, corners, patterns, cost_model)[0]

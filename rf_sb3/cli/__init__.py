@@ -1,0 +1,62 @@
+"""The ``rf-sb3`` command line: one module per subcommand, imported only when it runs.
+
+Each subcommand module ``rf_sb3.cli.<name>`` exposes ``add_arguments(parser)`` and
+``run(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+SUBCOMMANDS: dict[str, str] = {
+    "demo": "generate a mission, plan it with a solver and print the plan",
+    "data": "make seeded mission datasets",
+    "train": "train a RouteFormer policy",
+    "benchmark": "compare planners on a dataset",
+    "plan": "plan a GeoJSON mission and export it for QGroundControl",
+    "tune": "Optuna hyper-parameter search",
+}
+
+
+def _module(name: str):
+    return importlib.import_module(f"rf_sb3.cli.{name}")
+
+
+def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="rf-sb3", description="RouteFormer coverage-mission planner")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    wanted = next((a for a in argv if not a.startswith("-")), None)
+    for name, help_text in SUBCOMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        if name == wanted:  # only the chosen subcommand's module is imported
+            try:
+                _module(name).add_arguments(p)
+            except ModuleNotFoundError as exc:
+                if exc.name != f"rf_sb3.cli.{name}":
+                    raise
+                p.set_defaults(_missing=name)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(argv)
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    if getattr(args, "_missing", None):
+        print(f"rf-sb3 {args.command}: not available in this version", file=sys.stderr)
+        return 2
+    try:
+        return int(_module(args.command).run(args) or 0)
+    except ValueError as exc:
+        print(f"rf-sb3 {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
