@@ -1,0 +1,203 @@
+"""``rf-sb3 plan``: plan a mission file and export it (QGroundControl, GeoJSON, project JSON, picture).
+
+Input: a GeoJSON ``FeatureCollection`` of ``Polygon`` areas (lon/lat), a project plan JSON
+(``rf-sb3-plan``, its mission is re-planned), or a project mission ``.npz`` (unit square; give
+``--origin`` and ``--metres-per-unit`` to place it on the globe for geographic outputs).
+Outputs are chosen by suffix: ``--out`` ``.plan`` (QGroundControl), ``.geojson`` (GeoJSON plan)
+or ``.json`` (project JSON); ``--png`` a ``.png``/``.svg`` picture. Everything is computed
+before anything is written, and every file is written atomically.
+
+Planner: ``--model PATH`` (or ``--method policy`` for the shipped model), else ``--method``
+(a solver, or ``auto``: the model when one is shipped, else the best solver for the size).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+OUT_SUFFIXES = (".plan", ".geojson", ".json")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Register the ``plan`` subcommand's options."""
+    parser.add_argument("mission", help="mission file: .geojson/.json (GeoJSON or project plan JSON) or .npz")
+    parser.add_argument("--out", help="plan output: .plan (QGroundControl), .geojson or .json (project)")
+    parser.add_argument("--png", help="picture of the plan (.png or .svg)")
+    parser.add_argument("--geojson", help="also write the plan as GeoJSON here")
+    parser.add_argument("--json", dest="json_out", help="also write the project plan JSON here")
+    parser.add_argument(
+        "--method",
+        default="auto",
+        help="'auto' (default: model if shipped, else best solver), 'policy', or a solver: "
+        "exact, local_search, lkh, ortools, two_stage, nearest, mode_dp, fixed_entry",
+    )
+    parser.add_argument(
+        "--model", help="trained model .zip (MaskablePPO or REINFORCE); implies --method policy"
+    )
+    parser.add_argument(
+        "--algo", choices=["maskable_ppo", "reinforce"], help="algorithm of --model (default: detect)"
+    )
+    parser.add_argument("--decode", default="greedy", choices=["greedy", "sample", "symmetry"])
+    parser.add_argument(
+        "--samples",
+        type=int,
+        help="sampled rollouts for --decode sample (default 16), extra ones per symmetry",
+    )
+    parser.add_argument("--refine", default="none", choices=["none", "mode_dp", "local_search"])
+    parser.add_argument(
+        "--cost-model",
+        default="mission",
+        choices=["mission", "transit"],
+        help="what to minimise: 'mission' = flown path length (default), 'transit' = legs between areas",
+    )
+    parser.add_argument("--sweep-width", type=float, help="sensor footprint in metres (GeoJSON input)")
+    parser.add_argument(
+        "--shape",
+        default="exact",
+        choices=["exact", "hull", "box"],
+        help="non-convex areas: error (exact), convex hull, or bounding box",
+    )
+    parser.add_argument("--altitude", type=float, default=50.0, help="flight altitude above home, metres")
+    parser.add_argument("--speed", type=float, help="cruise speed, m/s (adds a DO_CHANGE_SPEED item)")
+    parser.add_argument("--vehicle", default="multirotor", choices=["multirotor", "fixed_wing"])
+    parser.add_argument("--firmware", default="px4", choices=["px4", "ardupilot", "generic"])
+    parser.add_argument("--rtl", action="store_true", help="end the QGC mission with return-to-launch")
+    parser.add_argument("--origin", help="LON,LAT of the unit square's center, for a .npz mission")
+    parser.add_argument(
+        "--metres-per-unit", type=float, help="side of the unit square in metres, for a .npz mission"
+    )
+    parser.add_argument("--seed", type=int, default=0)
+
+
+def _read_input(args: argparse.Namespace):
+    """``(GeoMission | None, Mission, GeoFrame | None)`` from the input file."""
+    from envs import Mission
+    from rf_sb3.io import GeoFrame, GeoMission, parse_geojson, read_project_json
+    from rf_sb3.io.geojson import load_json
+
+    path = Path(args.mission)
+    if not path.is_file():
+        raise ValueError(f"{path}: no such file")
+    if path.suffix.lower() == ".npz":
+        mission = Mission.load(path)
+        frame = None
+        if (args.origin is None) != (args.metres_per_unit is None):
+            raise ValueError("--origin and --metres-per-unit go together")
+        if args.origin is not None:
+            try:
+                lon, lat = (float(v) for v in args.origin.split(","))
+            except ValueError:
+                raise ValueError(f"--origin must be LON,LAT, got {args.origin!r}") from None
+            mpu = args.metres_per_unit
+            frame = GeoFrame(lon, lat, -mpu / 2, -mpu / 2, mpu)
+        geo = None if frame is None else GeoMission(mission, frame, frame.to_metres(mission.sweep_width))
+        return geo, mission, frame
+    data = load_json(path)
+    if isinstance(data, dict) and data.get("format") == "rf-sb3-plan":
+        mission, _, frame = read_project_json(path)
+        geo = None if frame is None else GeoMission(mission, frame, frame.to_metres(mission.sweep_width))
+        return geo, mission, frame
+    geo = parse_geojson(data, sweep_width_m=args.sweep_width, shape=args.shape, source=str(path))
+    has_width = isinstance(data.get("properties"), dict) and "sweep_width_m" in data["properties"]
+    if args.sweep_width is None and not has_width:
+        print(
+            f"note: no sweep width given; using 0.01 of the mission extent = {geo.sweep_width_m:.1f} m "
+            "(pass --sweep-width METRES)",
+            file=sys.stderr,
+        )
+    return geo, geo.mission, geo.frame
+
+
+def _make_planner(args: argparse.Namespace):
+    from rf_sb3.planner import Planner
+    from rf_sb3.policy_backend import SHIPPED_MODEL
+
+    common = {"cost_model": args.cost_model, "seed": args.seed}
+    if args.model is not None and args.method not in ("auto", "policy"):
+        raise ValueError(f"--model plans with the model; it cannot be combined with --method {args.method}")
+    if args.model is not None or args.method == "policy":
+        return Planner.load(args.model, algo=args.algo, **common)
+    if args.method == "auto" and SHIPPED_MODEL.exists():
+        return Planner.load(None, **common)
+    return Planner(method=args.method, **common)
+
+
+def _check_outputs(args: argparse.Namespace, has_frame: bool) -> None:
+    from rf_sb3.viz import picture_format
+
+    if args.out is None and args.png is None and args.geojson is None and args.json_out is None:
+        raise ValueError("nothing to write: give --out and/or --png (or --geojson / --json)")
+    if args.out is not None and Path(args.out).suffix.lower() not in OUT_SUFFIXES:
+        raise ValueError(f"--out {args.out}: unknown suffix; use one of {list(OUT_SUFFIXES)}")
+    if args.png is not None:
+        picture_format(args.png)
+    geo_out = [p for p in (args.out,) if p and Path(p).suffix.lower() in (".plan", ".geojson")]
+    geo_out += [args.geojson] if args.geojson else []
+    if geo_out and not has_frame:
+        raise ValueError(
+            f"{geo_out[0]}: needs geographic coordinates, but the mission is in the unit square; "
+            "give --origin LON,LAT and --metres-per-unit, or use a GeoJSON mission"
+        )
+    for p in (args.out, args.png, args.geojson, args.json_out):
+        if p is not None and not Path(p).resolve().parent.is_dir():
+            raise ValueError(f"{p}: folder {Path(p).parent} does not exist")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Plan and write the requested files; returns the exit status."""
+    from rf_sb3.io import plan_to_geojson, plan_to_project, plan_to_qgc, write_bytes_atomic, write_text_atomic
+    from rf_sb3.viz import picture_format, render_plan_figure
+
+    geo, mission, frame = _read_input(args)
+    _check_outputs(args, frame is not None)
+    refine = None if args.refine == "none" else args.refine
+    planner = _make_planner(args)
+    plan = planner.plan(mission, decode=args.decode, samples=args.samples, refine=refine)
+
+    qgc_options = {
+        "altitude": args.altitude,
+        "speed": args.speed,
+        "vehicle": args.vehicle,
+        "firmware": args.firmware,
+        "return_to_launch": args.rtl,
+    }
+    kinds = {".plan": "qgc", ".geojson": "geojson", ".json": "project"}
+    targets = [(args.out, kinds.get(Path(args.out).suffix.lower()))] if args.out else []
+    targets += [(args.geojson, "geojson")] if args.geojson else []
+    targets += [(args.json_out, "project")] if args.json_out else []
+    texts: dict[str, str] = {}
+    for path, kind in targets:
+        if kind == "qgc":
+            doc = plan_to_qgc(geo, plan, **qgc_options)
+        elif kind == "geojson":
+            doc = plan_to_geojson(geo, plan)
+        else:
+            doc = plan_to_project(
+                mission, plan, frame, sweep_width_m=None if geo is None else geo.sweep_width_m
+            )
+        texts[path] = json.dumps(doc, indent=1, allow_nan=False)
+    picture = None
+    if args.png is not None:
+        outlines = geo.outlines if geo is not None and args.shape != "exact" else ()
+        picture = render_plan_figure(mission, plan, frame, fmt=picture_format(args.png), outlines=outlines)
+    for path, text in texts.items():
+        write_text_atomic(path, text)
+    if picture is not None:
+        write_bytes_atomic(args.png, picture)
+
+    waypoints = plan.info["waypoints"]
+    length = float(np.linalg.norm(np.diff(waypoints, axis=0), axis=1).sum())
+    scale, unit = (frame.metres_per_unit, " m") if frame is not None else (1.0, "")
+    print(
+        f"planned {mission.n_areas} areas with {plan.info.get('method')}: cost ({plan.cost_model}) "
+        f"{plan.cost * scale:.1f}{unit} (transit {plan.transit * scale:.1f}{unit}, coverage "
+        f"{plan.coverage * scale:.1f}{unit}); path {length * scale:.1f}{unit}, {len(waypoints)} waypoints"
+    )
+    for path in [*texts, *([args.png] if args.png else [])]:
+        print(f"wrote {path}")
+    return 0

@@ -1,0 +1,338 @@
+"""GeoJSON missions in, GeoJSON plans out.
+
+**Input**: a ``FeatureCollection`` of ``Polygon`` features in longitude/latitude (WGS84, RFC 7946).
+Each feature is one search area, in file order (area ``i`` = feature ``i``). Only the exterior ring
+is used; holes are refused. Rings are cleaned and checked by :mod:`rf_sb3.io.polygons`
+(non-convex areas: an error, or their convex hull / bounding box with ``shape="hull"|"box"``).
+The polygons are projected into a local metric frame and normalized into the unit square by a
+:class:`~rf_sb3.io.frame.GeoFrame`; the sweep width is given in metres. Every problem raises
+``ValueError`` naming the file, the feature (index, and ``id`` or ``properties.name`` when present)
+and what is wrong.
+
+**Output**: a ``FeatureCollection`` whose first feature is the whole flight path as a
+``LineString`` (with the plan's cost parts in metres), followed by one ``Polygon`` feature per area
+(visit number, entry corner and pattern, entry and exit points, coverage length).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from envs import PATTERN_NAMES, Mission, Plan, mode_geometry
+from envs.mission import overlapping_pairs
+from rf_sb3.io.atomic import write_text_atomic
+from rf_sb3.io.frame import GeoFrame
+from rf_sb3.io.polygons import SHAPES, clean_polygon
+
+#: sweep width used when none is given: the design's default ``w = 0.01`` of the unit square
+DEFAULT_SWEEP_UNITS = 0.01
+_SCALE_WARN = 1e-3
+#: refuse sweep widths that need more lanes than this across one area (a unit mistake, or a path
+#: too long for an autopilot's mission memory)
+MAX_LANES = 5000
+
+
+@dataclass(frozen=True)
+class GeoMission:
+    """A mission read from geographic data.
+
+    :param mission: the unit-square mission the planners work on
+    :param frame: the projection and scale back to longitude/latitude and metres
+    :param sweep_width_m: sensor footprint in metres (``mission.sweep_width`` is it in units)
+    :param labels: a readable name of each area's source feature (``"feature 3 (id 'north')"``)
+    :param properties: each source feature's ``id`` and ``properties``, kept for the outputs
+    :param outlines: each source ring in unit-square coordinates (differs from the planned area
+        only with ``shape="hull"`` or ``"box"``), for pictures
+    """
+
+    mission: Mission
+    frame: GeoFrame
+    sweep_width_m: float
+    labels: tuple[str, ...] = ()
+    properties: tuple[dict, ...] = field(default=(), compare=False)
+    outlines: tuple[np.ndarray, ...] = field(default=(), compare=False)
+
+
+def _label(index: int, feature: object) -> str:
+    if isinstance(feature, dict):
+        if feature.get("id") is not None:
+            return f"feature {index} (id {feature['id']!r})"
+        props = feature.get("properties")
+        if isinstance(props, dict) and props.get("name") is not None:
+            return f"feature {index} (name {props['name']!r})"
+    return f"feature {index}"
+
+
+def _is_number(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _exterior_ring(feature: object, label: str) -> np.ndarray:
+    """Validate one feature's structure and return its exterior ring as ``(V, 2)`` lon/lat."""
+    if not isinstance(feature, dict) or feature.get("type") != "Feature":
+        got = feature.get("type") if isinstance(feature, dict) else type(feature).__name__
+        raise ValueError(f"{label}: expected a GeoJSON object of type 'Feature', got {got!r}")
+    geom = feature.get("geometry")
+    if geom is None:
+        raise ValueError(f"{label}: has no geometry (null); expected a Polygon")
+    if not isinstance(geom, dict):
+        raise ValueError(f"{label}: geometry must be an object, got {type(geom).__name__}")
+    if geom.get("type") != "Polygon":
+        raise ValueError(f"{label}: geometry type {geom.get('type')!r} is not supported; expected 'Polygon'")
+    if "coordinates" not in geom:
+        raise ValueError(f"{label}: Polygon has no 'coordinates'")
+    rings = geom["coordinates"]
+    if not isinstance(rings, list):
+        raise ValueError(f"{label}: Polygon 'coordinates' must be a list of rings")
+    if len(rings) == 0:
+        raise ValueError(f"{label}: empty polygon (no rings in 'coordinates')")
+    if len(rings) > 1:
+        raise ValueError(
+            f"{label}: polygon has {len(rings) - 1} hole(s); polygons with holes are not supported"
+        )
+    ring = rings[0]
+    if not isinstance(ring, list) or len(ring) == 0:
+        raise ValueError(f"{label}: empty polygon (the exterior ring has no positions)")
+    out = np.empty((len(ring), 2))
+    for j, pos in enumerate(ring):
+        if not isinstance(pos, list) or len(pos) < 2:
+            raise ValueError(f"{label}: position {j} must be [longitude, latitude], got {pos!r}")
+        lon, lat = pos[0], pos[1]
+        if not (_is_number(lon) and _is_number(lat)):
+            raise ValueError(f"{label}: position {j} has a missing or non-numeric coordinate: {pos!r}")
+        if not (-180.0 <= lon <= 180.0 and -90.0 <= lat <= 90.0):
+            raise ValueError(
+                f"{label}: position {j} = {pos!r} is not longitude/latitude "
+                "(longitude in [-180, 180], latitude in [-90, 90]; GeoJSON is lon/lat WGS84)"
+            )
+        out[j] = lon, lat
+    return out
+
+
+def load_json(path: str | os.PathLike) -> object:
+    """Decode a JSON file; ``ValueError`` naming the file for a missing, unreadable or non-JSON one."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: cannot be read as UTF-8 text ({exc})") from exc
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not JSON ({exc.msg} at line {exc.lineno}, column {exc.colno})") from exc
+
+
+def parse_geojson(
+    data: object,
+    sweep_width_m: float | None = None,
+    shape: str = "exact",
+    margin: float = 0.02,
+    source: str = "GeoJSON",
+) -> GeoMission:
+    """Build a :class:`GeoMission` from a decoded GeoJSON object.
+
+    :param data: the decoded JSON (a ``FeatureCollection``)
+    :param sweep_width_m: sensor footprint in metres; ``None``: the collection's
+        ``properties.sweep_width_m`` if present, else ``0.01`` of the normalized square
+    :param shape: non-convex handling, ``"exact"`` (error), ``"hull"`` or ``"box"``
+    :param margin: free border of the unit square (fraction of its side)
+    :param source: name used in error messages (the file path)
+    :raises ValueError: naming the feature and the problem
+    """
+    if shape not in SHAPES:
+        raise ValueError(f"unknown shape {shape!r}; choose one of {list(SHAPES)}")
+    if not isinstance(data, dict) or "type" not in data:
+        raise ValueError(f"{source}: not GeoJSON (expected an object with a 'type' member)")
+    if data["type"] != "FeatureCollection":
+        raise ValueError(f"{source}: expected a GeoJSON 'FeatureCollection', got type {data['type']!r}")
+    features = data.get("features")
+    if not isinstance(features, list):
+        raise ValueError(f"{source}: FeatureCollection has no 'features' list")
+    if not features:
+        raise ValueError(f"{source}: FeatureCollection has no features (a mission needs at least one area)")
+    labels = tuple(_label(i, f) for i, f in enumerate(features))
+    rings = [_exterior_ring(f, f"{source}: {lab}") for f, lab in zip(features, labels)]
+    try:
+        frame = GeoFrame.fit(np.concatenate(rings), margin=margin)
+    except ValueError as exc:
+        raise ValueError(f"{source}: {exc}") from None
+    if frame.scale_error() > _SCALE_WARN:
+        warnings.warn(
+            f"{source}: the mission spans {frame.metres_per_unit / 1000:.1f} km; the local projection's "
+            f"distance error reaches {100 * frame.scale_error():.2f} % (see rf_sb3.io.frame)",
+            stacklevel=2,
+        )
+    polys = []
+    for ring, lab in zip(rings, labels):
+        try:
+            polys.append(clean_polygon(frame.lonlat_to_unit(ring), shape))
+        except ValueError as exc:
+            raise ValueError(f"{source}: {lab}: {exc}") from None
+    ks = [p.shape[0] for p in polys]
+    for i, k in enumerate(ks):
+        if k != ks[0]:
+            raise ValueError(
+                f"{source}: {labels[i]} has {k} corners but {labels[0]} has {ks[0]}: all areas need the "
+                "same number of corners (shape='box' plans every area as its 4-corner bounding box)"
+            )
+    sweep_width_m = _sweep_width(data, sweep_width_m, frame, source)
+    w = frame.to_units(sweep_width_m)
+    for poly, lab in zip(polys, labels):
+        lanes = float(np.ptp(poly, axis=0).max()) / w
+        if lanes > MAX_LANES:
+            raise ValueError(
+                f"{source}: {lab}: a sweep width of {sweep_width_m:g} m needs {lanes:.0f} lanes across this "
+                f"area (more than {MAX_LANES}); is the sweep width in metres?"
+            )
+    corners = np.stack(polys)
+    pairs = overlapping_pairs(np.stack([_ccw(p) for p in corners]))
+    if pairs:
+        a, b = pairs[0]
+        raise ValueError(f"{source}: {labels[a]} overlaps {labels[b]} (areas must not overlap)")
+    try:
+        mission = Mission.from_polygons(list(corners), sweep_width=frame.to_units(sweep_width_m))
+    except ValueError as exc:
+        raise ValueError(f"{source}: {exc} (area i = feature i)") from exc
+    props = tuple(
+        {
+            "id": f.get("id"),
+            "properties": f.get("properties") if isinstance(f.get("properties"), dict) else {},
+        }
+        for f in features
+    )
+    outlines = tuple(frame.lonlat_to_unit(r) for r in rings)
+    return GeoMission(mission, frame, sweep_width_m, labels, props, outlines)
+
+
+def _ccw(p: np.ndarray) -> np.ndarray:
+    x, y = p[:, 0], p[:, 1]
+    return p if (x * np.roll(y, -1) - np.roll(x, -1) * y).sum() > 0 else p[::-1]
+
+
+def _sweep_width(data: dict, sweep_width_m: float | None, frame: GeoFrame, source: str) -> float:
+    if sweep_width_m is None:
+        props = data.get("properties")
+        if isinstance(props, dict) and "sweep_width_m" in props:
+            sweep_width_m = props["sweep_width_m"]
+            where = "the collection's properties.sweep_width_m"
+        else:
+            return frame.to_metres(DEFAULT_SWEEP_UNITS)
+    else:
+        where = "sweep_width_m"
+    if not _is_number(sweep_width_m) or sweep_width_m <= 0:
+        raise ValueError(f"{source}: {where} must be a positive number of metres, got {sweep_width_m!r}")
+    return float(sweep_width_m)
+
+
+def read_geojson(
+    path: str | os.PathLike, sweep_width_m: float | None = None, shape: str = "exact", margin: float = 0.02
+) -> GeoMission:
+    """Read a GeoJSON mission file; see :func:`parse_geojson` for the parameters.
+
+    :param path: a ``.geojson``/``.json`` file holding a ``FeatureCollection`` of ``Polygon`` s
+    """
+    path = Path(path)
+    return parse_geojson(load_json(path), sweep_width_m, shape, margin, source=str(path))
+
+
+# ---------------------------------------------------------------------------------- output
+def _ring_lonlat(frame: GeoFrame, poly: np.ndarray) -> list[list[float]]:
+    ll = frame.unit_to_lonlat(np.concatenate([poly, poly[:1]]))
+    return ll.tolist()
+
+
+def plan_to_geojson(geo: GeoMission, plan: Plan, waypoints: np.ndarray | None = None) -> dict:
+    """The plan as a GeoJSON ``FeatureCollection`` (lon/lat; lengths in metres).
+
+    :param geo: the mission and its frame
+    :param plan: a plan of ``geo.mission``
+    :param waypoints: ``(W, 2)`` unit-square path; default ``plan.info["waypoints"]`` or
+        ``plan.waypoints(mission)``
+    """
+    mission, frame = geo.mission, geo.frame
+    if waypoints is None:
+        waypoints = plan.info.get("waypoints")
+        if waypoints is None:
+            waypoints = plan.waypoints(mission)
+    waypoints = np.asarray(waypoints, dtype=np.float64)
+    length = float(np.linalg.norm(np.diff(waypoints, axis=0), axis=1).sum())
+    entries, exits, lengths = mode_geometry(mission, "mission")
+    path = {
+        "type": "Feature",
+        "geometry": {"type": "LineString", "coordinates": frame.unit_to_lonlat(waypoints).tolist()},
+        "properties": {
+            "kind": "path",
+            "length_m": frame.to_metres(length),
+            "cost_model": plan.cost_model,
+            "cost_m": frame.to_metres(plan.cost),
+            "transit_m": frame.to_metres(plan.transit),
+            "coverage_m": frame.to_metres(plan.coverage),
+            "sweep_width_m": geo.sweep_width_m,
+            "method": plan.info.get("method"),
+            "order": [int(i) for i in plan.order],
+        },
+    }
+    out = [path]
+    for t, (i, k, z) in enumerate(zip(plan.order.tolist(), plan.corners.tolist(), plan.patterns.tolist())):
+        src = geo.properties[i] if i < len(geo.properties) else {}
+        props = {
+            "kind": "area",
+            "area": i,
+            "visit": t + 1,
+            "entry_corner": k,
+            "pattern": PATTERN_NAMES[z],
+            "entry": frame.unit_to_lonlat(entries[i, k, z]).tolist(),
+            "exit": frame.unit_to_lonlat(exits[i, k, z]).tolist(),
+            "coverage_m": frame.to_metres(float(lengths[i, k, z])),
+            "source_id": src.get("id"),
+            "source_properties": src.get("properties", {}),
+        }
+        out.append(
+            {
+                "type": "Feature",
+                "geometry": {"type": "Polygon", "coordinates": [_ring_lonlat(frame, mission.corners[i])]},
+                "properties": props,
+            }
+        )
+    return {"type": "FeatureCollection", "features": out}
+
+
+def write_plan_geojson(
+    path: str | os.PathLike, geo: GeoMission, plan: Plan, waypoints: np.ndarray | None = None
+) -> None:
+    """Write :func:`plan_to_geojson` to ``path`` atomically (no file on error)."""
+    write_text_atomic(path, json.dumps(plan_to_geojson(geo, plan, waypoints), indent=1, allow_nan=False))
+
+
+def mission_to_geojson(geo: GeoMission) -> dict:
+    """The mission's areas (as planned, after cleaning) as a GeoJSON ``FeatureCollection``."""
+    feats = []
+    for i, poly in enumerate(geo.mission.corners):
+        src = geo.properties[i] if i < len(geo.properties) else {}
+        feat = {
+            "type": "Feature",
+            "geometry": {"type": "Polygon", "coordinates": [_ring_lonlat(geo.frame, poly)]},
+            "properties": dict(src.get("properties", {})),
+        }
+        if src.get("id") is not None:
+            feat["id"] = src["id"]
+        feats.append(feat)
+    return {
+        "type": "FeatureCollection",
+        "properties": {"sweep_width_m": geo.sweep_width_m},
+        "features": feats,
+    }
+
+
+def write_mission_geojson(path: str | os.PathLike, geo: GeoMission) -> None:
+    """Write :func:`mission_to_geojson` to ``path`` atomically."""
+    write_text_atomic(path, json.dumps(mission_to_geojson(geo), indent=1, allow_nan=False))

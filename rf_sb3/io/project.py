@@ -1,0 +1,133 @@
+"""The project's own plan file: ``plan.to_dict()``, the mission, the path and the geo frame, in JSON.
+
+Layout (``format: "rf-sb3-plan"``, ``version: 1``)::
+
+    {"format", "version",
+     "plan": Plan.to_dict() + {"info": JSON-safe scalar entries of plan.info},
+     "mission": {"corners": (n, K, 2) unit square, "sweep_width": units},
+     "waypoints": (W, 2) unit square, "length": path length in units,
+     "frame": GeoFrame.to_dict() or null,
+     "sweep_width_m", "length_m", "waypoints_lonlat": only with a frame}
+
+:func:`read_project_json` rebuilds and re-validates the mission and the plan (the cost comes
+from the geometry again and must match the stored one).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from envs import Mission, Plan, make_plan
+from rf_sb3.io.atomic import write_text_atomic
+from rf_sb3.io.frame import GeoFrame
+
+FORMAT = "rf-sb3-plan"
+VERSION = 1
+
+
+def _json_info(info: dict) -> dict:
+    out = {}
+    for key, value in info.items():
+        if isinstance(value, (str, bool, int)) or value is None:
+            out[str(key)] = value
+        elif isinstance(value, float) and math.isfinite(value):
+            out[str(key)] = value
+        elif isinstance(value, np.generic) and np.isscalar(value):
+            out[str(key)] = value.item()
+    return out
+
+
+def plan_to_project(
+    mission: Mission,
+    plan: Plan,
+    frame: GeoFrame | None = None,
+    waypoints: np.ndarray | None = None,
+    sweep_width_m: float | None = None,
+) -> dict:
+    """The project JSON document of a plan.
+
+    :param mission: the unit-square mission
+    :param plan: a plan of ``mission``
+    :param frame: geographic frame, if the mission came from geographic data
+    :param waypoints: ``(W, 2)`` path (default ``plan.info["waypoints"]`` or ``plan.waypoints``)
+    :param sweep_width_m: sweep width in metres (with a frame)
+    """
+    if waypoints is None:
+        waypoints = plan.info.get("waypoints")
+        if waypoints is None:
+            waypoints = plan.waypoints(mission)
+    waypoints = np.asarray(waypoints, dtype=np.float64)
+    length = float(np.linalg.norm(np.diff(waypoints, axis=0), axis=1).sum())
+    doc = {
+        "format": FORMAT,
+        "version": VERSION,
+        "plan": {**plan.to_dict(), "info": _json_info(plan.info)},
+        "mission": {"corners": mission.corners.tolist(), "sweep_width": mission.sweep_width},
+        "waypoints": waypoints.tolist(),
+        "length": length,
+        "frame": None if frame is None else frame.to_dict(),
+    }
+    if frame is not None:
+        doc["sweep_width_m"] = (
+            frame.to_metres(mission.sweep_width) if sweep_width_m is None else sweep_width_m
+        )
+        doc["length_m"] = frame.to_metres(length)
+        doc["waypoints_lonlat"] = frame.unit_to_lonlat(waypoints).tolist()
+    return doc
+
+
+def write_project_json(
+    path: str | os.PathLike,
+    mission: Mission,
+    plan: Plan,
+    frame: GeoFrame | None = None,
+    waypoints: np.ndarray | None = None,
+    sweep_width_m: float | None = None,
+) -> None:
+    """Write :func:`plan_to_project` to ``path`` atomically (no file on error)."""
+    doc = plan_to_project(mission, plan, frame, waypoints, sweep_width_m)
+    write_text_atomic(path, json.dumps(doc, indent=1, allow_nan=False))
+
+
+def read_project_json(path: str | os.PathLike) -> tuple[Mission, Plan, GeoFrame | None]:
+    """Read a file written by :func:`write_project_json`; mission and plan are validated again.
+
+    :raises ValueError: naming the file and the missing or inconsistent field
+    """
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such file") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not a JSON file ({exc})") from exc
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise ValueError(f"{path}: not an rf-sb3 plan file (format != {FORMAT!r})")
+    for key in ("plan", "mission"):
+        if not isinstance(doc.get(key), dict):
+            raise ValueError(f"{path}: missing object {key!r}")
+    m, p = doc["mission"], doc["plan"]
+    try:
+        mission = Mission(np.asarray(m["corners"], dtype=np.float64), sweep_width=float(m["sweep_width"]))
+        plan = make_plan(
+            mission,
+            p["order"],
+            p["corners"],
+            p["patterns"],
+            p.get("cost_model", "transit"),
+            info=p.get("info"),
+        )
+        frame = None if doc.get("frame") is None else GeoFrame.from_dict(doc["frame"])
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: missing or malformed field {exc}") from exc
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc
+    stored = p.get("cost")
+    if isinstance(stored, (int, float)) and abs(stored - plan.cost) > 1e-9 * max(1.0, abs(plan.cost)):
+        raise ValueError(f"{path}: stored cost {stored} disagrees with the geometry's {plan.cost}")
+    return mission, plan, frame

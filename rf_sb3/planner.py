@@ -1,0 +1,278 @@
+"""``Planner``: one front door for planning missions with a trained model or with a solver.
+
+>>> planner = Planner(method="local_search")          # no model needed
+>>> planner = Planner.load("runs/model.zip")           # a trained MaskablePPO / REINFORCE zip
+>>> plan = planner.plan(mission, decode="symmetry", refine="mode_dp")
+
+Every returned :class:`envs.Plan` is built by ``envs.make_plan`` (cost parts from the geometry)
+and carries in ``plan.info``: ``"waypoints"`` (the whole ``(W, 2)`` flight path in mission
+coordinates, coverage patterns included, closed back to the first entry), ``"method"``
+(``"policy"`` or the solver), ``"decode"``, ``"refine"``, ``"candidates"`` (plans compared) and,
+for ``decode="symmetry"``, ``"transform"`` (the winning symmetry of the square).
+
+Decoding (model planners):
+
+* ``"greedy"``: one deterministic rollout;
+* ``"sample"``: ``samples`` stochastic rollouts (default 16), the cheapest kept (by ``plan_cost``);
+* ``"symmetry"``: one greedy rollout on each of the 8 symmetries of the unit square
+  (:mod:`rf_sb3.symmetry`: the mission is transformed, decisions are mapped back by geometry),
+  the cheapest kept; ``samples=k`` adds ``k`` sampled rollouts per symmetry.
+
+Refinement (any planner): ``"mode_dp"`` re-solves the modes of the chosen order exactly;
+``"local_search"`` runs the solvers' local search from the chosen order. A refined plan is kept
+only if it is not worse.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+import numpy as np
+
+from envs import COST_MODELS, Mission, Plan, make_plan, plan_cost
+from rf_sb3 import symmetry
+from rf_sb3.policy_backend import PolicyBackend, SB3PolicyBackend, load_model
+
+DECODES: tuple[str, ...] = ("greedy", "sample", "symmetry")
+REFINES: tuple[str | None, ...] = (None, "mode_dp", "local_search")
+#: ``method="auto"``: the exact solver up to this many areas, local search beyond
+AUTO_EXACT_MAX_N = 12
+#: sampled rollouts of ``decode="sample"`` when ``samples`` is not given
+DEFAULT_SAMPLES = 16
+
+
+def best_solver(n_areas: int) -> str:
+    """The solver ``method="auto"`` uses for a mission of ``n_areas`` areas."""
+    return "exact" if n_areas <= AUTO_EXACT_MAX_N else "local_search"
+
+
+def _with_path(mission: Mission, plan: Plan, **info: object) -> Plan:
+    """A copy of ``plan`` (re-validated by ``make_plan``) whose info holds the waypoints."""
+    merged = {**plan.info, **info}
+    path = plan.waypoints(mission)
+    path.setflags(write=False)
+    merged["waypoints"] = path
+    return make_plan(mission, plan.order, plan.corners, plan.patterns, plan.cost_model, info=merged)
+
+
+class Planner:
+    """Plan missions with a learned policy or with a solver.
+
+    :param method: a solver of :mod:`rf_sb3.solvers` (``"exact"``, ``"local_search"``, ``"lkh"``,
+        ...), or ``"auto"`` (:func:`best_solver` by mission size); leave ``None`` with ``backend``
+    :param backend: a learned planner (see :meth:`load`)
+    :param cost_model: ``"transit"`` (the paper's) or ``"mission"`` (transit + coverage: the flown
+        path length); what solvers optimize, and what picks the best of several candidates
+    :param solver_options: extra options of the solver (see ``rf_sb3.solvers.solver_options``)
+    :param seed: seed of solvers and of sampled decoding
+    """
+
+    def __init__(
+        self,
+        method: str | None = None,
+        *,
+        backend: PolicyBackend | None = None,
+        cost_model: str = "transit",
+        solver_options: dict | None = None,
+        seed: int = 0,
+    ) -> None:
+        if (method is None) == (backend is None):
+            raise ValueError("give exactly one of method= (a solver) or backend= (a model; see Planner.load)")
+        if cost_model not in COST_MODELS:
+            raise ValueError(f"unknown cost_model {cost_model!r}; choose one of {list(COST_MODELS)}")
+        if method is not None and method != "auto":
+            from rf_sb3.solvers import SOLVERS
+
+            if method not in SOLVERS:
+                raise ValueError(f"unknown method {method!r}; choose 'auto' or one of {sorted(SOLVERS)}")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        self.method = method
+        self.backend = backend
+        self.cost_model = cost_model
+        self.solver_options = dict(solver_options or {})
+        self.seed = int(seed)
+
+    @classmethod
+    def load(
+        cls,
+        path: str | os.PathLike | None = None,
+        *,
+        algo: str | None = None,
+        device: str = "cpu",
+        env_kwargs: dict | None = None,
+        cost_model: str = "transit",
+        seed: int = 0,
+    ) -> Planner:
+        """A planner around a trained model zip.
+
+        :param path: a ``MaskablePPO`` or ``REINFORCE`` ``.zip``; ``None``: the shipped model
+        :param algo: ``"maskable_ppo"`` or ``"reinforce"`` (default: detected)
+        :param device: torch device (``"cpu"``, ``"cuda"``, ``"auto"``)
+        :param env_kwargs: env keyword arguments the model was trained with (e.g. ``fixed_heads``)
+        :param cost_model: see the class
+        :param seed: see the class
+        :raises ModelNotFoundError: no such file, or no shipped model yet
+        """
+        backend = SB3PolicyBackend(load_model(path, algo=algo, device=device), env_kwargs=env_kwargs)
+        return cls(backend=backend, cost_model=cost_model, seed=seed)
+
+    @property
+    def max_areas(self) -> int | None:
+        """The largest mission the model accepts (``None`` for solvers: any size)."""
+        return None if self.backend is None else self.backend.max_areas
+
+    def __repr__(self) -> str:
+        what = f"method={self.method!r}" if self.backend is None else f"model(max_areas={self.max_areas})"
+        return f"Planner({what}, cost_model={self.cost_model!r})"
+
+    # ------------------------------------------------------------------ planning
+    def plan(
+        self,
+        mission: Mission | Sequence[Mission],
+        decode: str = "greedy",
+        samples: int | None = None,
+        refine: str | None = None,
+    ) -> Plan | list[Plan]:
+        """Plan one mission (returns a :class:`Plan`) or a sequence of them (returns a list).
+
+        :param mission: a mission or a sequence of missions
+        :param decode: ``"greedy"``, ``"sample"`` or ``"symmetry"`` (model planners; solvers: ``"greedy"``)
+        :param samples: sampled rollouts per mission for ``"sample"`` (default
+            :data:`DEFAULT_SAMPLES`); for ``"symmetry"``, sampled rollouts per symmetry in addition
+            to its greedy one (default none); unused by ``"greedy"``
+        :param refine: ``None``, ``"mode_dp"`` or ``"local_search"``
+        :raises ValueError: naming the bad argument or the mission the model cannot take
+        """
+        single = isinstance(mission, Mission)
+        missions = [mission] if single else list(mission)
+        for b, m in enumerate(missions):
+            if not isinstance(m, Mission):
+                raise ValueError(f"mission {b}: expected an envs.Mission, got {type(m).__name__}")
+        if decode not in DECODES:
+            raise ValueError(f"unknown decode {decode!r}; choose one of {list(DECODES)}")
+        if refine not in REFINES:
+            raise ValueError(f"unknown refine {refine!r}; choose one of {list(REFINES)}")
+        if samples is not None and (
+            isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1
+        ):
+            raise ValueError(f"samples must be a positive integer, got {samples!r}")
+        if decode == "greedy" or (samples is None and decode == "symmetry"):
+            samples = 0
+        elif samples is None:
+            samples = DEFAULT_SAMPLES
+        if self.backend is None:
+            if decode != "greedy":
+                raise ValueError(
+                    f"decode={decode!r} needs a model (Planner.load); solver planners only decode 'greedy'"
+                )
+            plans = [self._solve(m) for m in missions]
+        else:
+            self._check_fits(missions)
+            plans = self._decode(missions, decode, int(samples))
+        out = []
+        for m, p in zip(missions, plans):
+            if refine is not None:
+                p = self._refine(m, p, refine)
+            out.append(_with_path(m, p, refine=refine))
+        return out[0] if single else out
+
+    def _solve(self, mission: Mission) -> Plan:
+        from rf_sb3.solvers import solve
+
+        method = best_solver(mission.n_areas) if self.method == "auto" else self.method
+        options = {"cost_model": self.cost_model, "seed": self.seed, **self.solver_options}
+        plan = solve(mission, method, **options)
+        info = {"solver": dict(plan.info), "method": method, "decode": "greedy", "candidates": 1}
+        return make_plan(mission, plan.order, plan.corners, plan.patterns, self.cost_model, info=info)
+
+    def _check_fits(self, missions: Sequence[Mission]) -> None:
+        assert self.backend is not None
+        for b, m in enumerate(missions):
+            if m.n_areas > self.backend.max_areas:
+                raise ValueError(
+                    f"mission {b} has {m.n_areas} areas; this model supports at most "
+                    f"{self.backend.max_areas} (its max_areas). Use a model trained with a larger "
+                    "max_areas, or a solver (method=...)"
+                )
+            if m.n_corners != self.backend.n_corners:
+                raise ValueError(
+                    f"mission {b} has {m.n_corners}-corner areas; this model was trained on "
+                    f"{self.backend.n_corners}-corner areas"
+                )
+
+    def _decode(self, missions: list[Mission], decode: str, samples: int) -> list[Plan]:
+        """All rollouts of all missions in one batched backend call per decoding kind."""
+        assert self.backend is not None
+        names = list(symmetry.TRANSFORMS) if decode == "symmetry" else ["identity"]
+        jobs: list[tuple[int, str, Mission, bool]] = []  # (mission index, transform, mission seen, greedy)
+        for b, m in enumerate(missions):
+            for name in names:
+                seen = symmetry.transform_mission(m, name)
+                if decode in ("greedy", "symmetry"):
+                    jobs.append((b, name, seen, True))
+                if decode != "greedy":
+                    jobs.extend((b, name, seen, False) for _ in range(samples))
+        results: list = [None] * len(jobs)
+        for greedy in (True, False):
+            idx = [t for t, j in enumerate(jobs) if j[3] == greedy]
+            if not idx:
+                continue
+            seen = [jobs[t][2] for t in idx]
+            if greedy:
+                decisions = self.backend.rollout(seen, deterministic=True)
+            else:
+                import torch
+
+                with torch.random.fork_rng():  # seeded sampling without touching the global RNG
+                    torch.manual_seed(self.seed)
+                    decisions = self.backend.rollout(seen, deterministic=False)
+            for t, d in zip(idx, decisions):
+                results[t] = d
+        best: list[tuple[float, Plan] | None] = [None] * len(missions)
+        counts = [0] * len(missions)
+        for (b, name, seen, greedy), d in zip(jobs, results):
+            order, corners, patterns = symmetry.map_decisions_back(
+                missions[b], seen, name, d.order, d.corners, d.patterns
+            )
+            info = {"method": "policy", "decode": decode, "transform": name, "greedy": greedy}
+            plan = make_plan(missions[b], order, corners, patterns, self.cost_model, info=info)
+            counts[b] += 1
+            if best[b] is None or plan.cost < best[b][0]:
+                best[b] = (plan.cost, plan)
+        out = []
+        for b, m in enumerate(missions):
+            plan = best[b][1]
+            info = {**plan.info, "candidates": counts[b]}
+            if decode != "symmetry":
+                info.pop("transform")
+            out.append(make_plan(m, plan.order, plan.corners, plan.patterns, self.cost_model, info=info))
+        return out
+
+    def _refine(self, mission: Mission, plan: Plan, refine: str) -> Plan:
+        from rf_sb3.solvers import solve, solver_options
+
+        if refine == "mode_dp":
+            better = solve(mission, "mode_dp", order=plan.order, cost_model=self.cost_model)
+        elif "start" in solver_options("local_search"):
+            better = solve(
+                mission, "local_search", start=plan.order, cost_model=self.cost_model, seed=self.seed
+            )
+        else:
+            better = _local_search_from(mission, plan.order, self.cost_model, self.seed)
+        before = plan_cost(mission, plan, self.cost_model)
+        if better.cost > before:
+            return plan
+        info = {**plan.info, "unrefined_cost": before}
+        return make_plan(mission, better.order, better.corners, better.patterns, self.cost_model, info=info)
+
+
+def _local_search_from(mission: Mission, order: np.ndarray, cost_model: str, seed: int) -> Plan:
+    """The solvers' local search started from a given order (``solve`` has no ``start`` option yet)."""
+    from rf_sb3.solvers._common import make_problem, to_plan
+    from rf_sb3.solvers.local_search import local_search
+
+    problem = make_problem(mission, cost_model)
+    _, best_order, modes, _ = local_search(problem, seed=seed, start=np.asarray(order, dtype=np.int64))
+    return to_plan(mission, problem, best_order, modes)

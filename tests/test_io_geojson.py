@@ -1,0 +1,217 @@
+"""GeoJSON missions: projection, normalization, and a clear error (and no file) for every bad input."""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rf_sb3.io import GeoFrame, mission_to_geojson, parse_geojson, read_geojson
+from rf_sb3.io.frame import radii_of_curvature
+
+DATA = Path(__file__).parent / "data"
+FIELDS = DATA / "fields_zurich.geojson"
+
+
+def test_fixture_reads_into_the_unit_square_with_the_scale_kept() -> None:
+    geo = read_geojson(FIELDS)
+    m = geo.mission
+    assert m.n_areas == 8 and m.n_corners == 4
+    assert np.all(m.corners >= 0.0) and np.all(m.corners <= 1.0)
+    # the longer side of the bounding box spans 1 - 2 * margin of the square
+    span = m.corners.reshape(-1, 2).max(axis=0) - m.corners.reshape(-1, 2).min(axis=0)
+    assert span.max() == pytest.approx(0.96, rel=1e-12)
+    assert geo.sweep_width_m == 25.0  # from the collection's properties
+    assert m.sweep_width == pytest.approx(25.0 / geo.frame.metres_per_unit)
+    assert geo.labels[0] == "feature 0 (id 'north-meadow')"
+
+
+def test_areas_keep_their_metric_size() -> None:
+    """The 'orchard' is a 180 m x 180 m square; the frame must give it back in metres."""
+    geo = read_geojson(FIELDS)
+    i = next(k for k, p in enumerate(geo.properties) if p["id"] == "orchard")
+    side = np.linalg.norm(np.diff(geo.frame.unit_to_local(geo.mission.corners[i]), axis=0), axis=1)
+    # the fixture was made on a sphere of radius 6371 km; the frame uses WGS84 radii (about 0.3 % apart)
+    assert np.allclose(side, 180.0, rtol=5e-3)
+
+
+def test_frame_round_trip_and_distances() -> None:
+    frame = GeoFrame.fit(np.array([[8.50, 47.35], [8.60, 47.45]]))
+    pts = np.array([[8.52, 47.36], [8.58, 47.44], [8.55, 47.40]])
+    back = frame.unit_to_lonlat(frame.lonlat_to_unit(pts))
+    assert np.abs(back - pts).max() < 1e-11
+    # one degree of latitude at the center is M(lat0) * pi / 180 metres
+    m0, _ = radii_of_curvature(frame.lat0)
+    d = frame.lonlat_to_local(np.array([[frame.lon0, frame.lat0 + 0.01]]))[0]
+    assert d[1] == pytest.approx(m0 * np.radians(0.01), rel=1e-12)
+    assert 0.0 < frame.scale_error() < 2e-3
+    assert GeoFrame.from_dict(frame.to_dict()) == frame
+
+
+def test_frame_across_the_antimeridian() -> None:
+    pts = np.array([[179.99, -16.0], [-179.99, -16.01]])
+    frame = GeoFrame.fit(pts)
+    uv = frame.lonlat_to_unit(pts)
+    assert np.all((uv >= 0) & (uv <= 1))
+    assert frame.metres_per_unit < 5_000  # 0.02 degrees of longitude, not 360
+    assert np.abs(frame.unit_to_lonlat(uv) - pts).max() < 1e-9
+
+
+def test_large_extent_warns_about_projection_error() -> None:
+    doc = json.loads(FIELDS.read_text())
+    ring = [[8.0, 47.0], [8.01, 47.0], [8.01, 47.01], [8.0, 47.01], [8.0, 47.0]]
+    far = [[9.0, 48.0], [9.01, 48.0], [9.01, 48.01], [9.0, 48.01], [9.0, 48.0]]
+    doc["features"] = [
+        {"type": "Feature", "properties": {}, "geometry": {"type": "Polygon", "coordinates": [r]}}
+        for r in (ring, far)
+    ]
+    with pytest.warns(UserWarning, match="distance error"):
+        parse_geojson(doc)
+
+
+def test_default_and_explicit_sweep_width() -> None:
+    doc = json.loads(FIELDS.read_text())
+    del doc["properties"]
+    geo = parse_geojson(doc)
+    assert geo.mission.sweep_width == pytest.approx(0.01)
+    geo = parse_geojson(doc, sweep_width_m=10.0)
+    assert geo.mission.sweep_width == pytest.approx(10.0 / geo.frame.metres_per_unit)
+    with pytest.raises(ValueError, match="sweep_width_m must be a positive number"):
+        parse_geojson(doc, sweep_width_m=-1.0)
+    with pytest.raises(ValueError, match=r"feature 0 \(id 'north-meadow'\): a sweep width of 0.01 m needs"):
+        parse_geojson(doc, sweep_width_m=0.01)
+
+
+def test_polar_mission_is_refused() -> None:
+    ring = [[10.0, 85.0], [10.1, 85.0], [10.1, 85.1], [10.0, 85.1], [10.0, 85.0]]
+    doc = {
+        "type": "FeatureCollection",
+        "features": [{"type": "Feature", "geometry": {"type": "Polygon", "coordinates": [ring]}}],
+    }
+    with pytest.raises(ValueError, match="too near a pole"):
+        parse_geojson(doc, source="polar.geojson")
+
+
+def test_nonconvex_is_an_error_unless_hull_or_box() -> None:
+    path = DATA / "nonconvex_fields.geojson"
+    with pytest.raises(ValueError, match=r"feature 0 \(id 'L-west'\): not convex"):
+        read_geojson(path)
+    hull = read_geojson(path, shape="hull")
+    assert hull.mission.n_corners == 5  # an L's hull drops its inner corner
+    box = read_geojson(path, shape="box")
+    assert box.mission.n_corners == 4
+    # hull and box cover the original L (a superset): areas grow in that order
+    area = lambda c: 0.5 * abs(np.sum(c[:, 0] * np.roll(c[:, 1], -1) - np.roll(c[:, 0], -1) * c[:, 1]))  # noqa: E731
+    assert area(hull.mission.corners[0]) < area(box.mission.corners[0])
+
+
+def test_collinear_vertices_are_dropped() -> None:
+    doc = json.loads(FIELDS.read_text())
+    ring = doc["features"][2]["geometry"]["coordinates"][0]
+    a, b = np.array(ring[0]), np.array(ring[1])
+    ring.insert(1, ((a + b) / 2).tolist())  # a midpoint on the first edge
+    geo = parse_geojson(doc)
+    assert geo.mission.n_corners == 4
+
+
+BAD = [
+    ("bad_not_json.geojson", r"not JSON \(.* line 3"),
+    ("bad_not_geojson.json", r"not GeoJSON"),
+    ("bad_point.geojson", r"feature 1 \(id 'tower'\): geometry type 'Point' is not supported"),
+    ("bad_self_intersecting.geojson", r"feature 1 \(id 'bowtie'\): self-intersecting"),
+    ("bad_empty_polygon.geojson", r"feature 1 \(id 'nothing'\): empty polygon"),
+    ("bad_zero_area.geojson", r"feature 1 \(id 'line'\): empty polygon: zero area"),
+    ("bad_missing_coordinates.geojson", r"feature 1 \(id 'nocoords'\): Polygon has no 'coordinates'"),
+    (
+        "bad_missing_coordinate_value.geojson",
+        r"feature 1 \(id 'half'\): position 2 must be \[longitude, latitude\]",
+    ),
+    ("bad_hole.geojson", r"feature 1 \(id 'donut'\): polygon has 1 hole"),
+    ("bad_overlap.geojson", r"feature 0 \(id 'good'\) overlaps feature 1 \(id 'over'\)"),
+]
+
+
+@pytest.mark.parametrize(("name", "message"), BAD)
+def test_bad_file_gives_a_clear_error(name: str, message: str) -> None:
+    with pytest.raises(ValueError, match=message) as info:
+        read_geojson(DATA / name)
+    assert name in str(info.value)  # the file is named too
+
+
+def _collection(*geometries: object) -> dict:
+    return {
+        "type": "FeatureCollection",
+        "features": [{"type": "Feature", "properties": {}, "geometry": g} for g in geometries],
+    }
+
+
+GOOD_RING = [[8.5, 47.4], [8.501, 47.4], [8.501, 47.401], [8.5, 47.401], [8.5, 47.4]]
+
+
+@pytest.mark.parametrize(
+    ("doc", "message"),
+    [
+        (
+            {"type": "Feature", "geometry": None},
+            r"expected a GeoJSON 'FeatureCollection', got type 'Feature'",
+        ),
+        ({"type": "FeatureCollection", "features": []}, r"has no features"),
+        ({"type": "FeatureCollection"}, r"no 'features' list"),
+        (_collection(None), r"feature 0: has no geometry"),
+        (
+            _collection({"type": "MultiPolygon", "coordinates": [[GOOD_RING]]}),
+            r"feature 0: geometry type 'MultiPolygon'",
+        ),
+        (_collection({"type": "Polygon", "coordinates": [[]]}), r"feature 0: empty polygon"),
+        (
+            _collection({"type": "Polygon", "coordinates": [GOOD_RING[:2] + GOOD_RING[:1]]}),
+            r"feature 0: empty polygon",
+        ),
+        (
+            _collection(
+                {"type": "Polygon", "coordinates": [[[47.4, 8.5], [47.4, 98.0], [47.5, 8.6], [47.4, 8.5]]]}
+            ),
+            r"feature 0: position 1 .* is not longitude/latitude",
+        ),
+        (
+            _collection(
+                {"type": "Polygon", "coordinates": [[[8.5, 47.4], [8.6, None], [8.6, 47.5], [8.5, 47.4]]]}
+            ),
+            r"feature 0: position 1 has a missing or non-numeric coordinate",
+        ),
+        (
+            _collection(
+                {"type": "Polygon", "coordinates": [GOOD_RING]},
+                {
+                    "type": "Polygon",
+                    "coordinates": [[[8.51, 47.4], [8.512, 47.4], [8.511, 47.401], [8.51, 47.4]]],
+                },
+            ),
+            r"feature 1 has 3 corners but feature 0 has 4",
+        ),
+        ([1, 2, 3], r"not GeoJSON"),
+    ],
+)
+def test_bad_documents(doc: object, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        parse_geojson(doc)
+
+
+def test_missing_file() -> None:
+    with pytest.raises(ValueError, match="no such file"):
+        read_geojson(DATA / "does_not_exist.geojson")
+
+
+def test_mission_geojson_round_trip() -> None:
+    geo = read_geojson(FIELDS)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        again = parse_geojson(mission_to_geojson(geo))
+    assert again.sweep_width_m == geo.sweep_width_m
+    # the same polygons in lon/lat (frames are both fitted to the same points)
+    a = geo.frame.unit_to_lonlat(geo.mission.corners)
+    b = again.frame.unit_to_lonlat(again.mission.corners)
+    assert np.abs(a - b).max() < 1e-10

@@ -1,0 +1,150 @@
+"""``Planner.load`` on a real (tiny, untrained) MaskablePPO + RouteFormerPolicy zip, through the env."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+
+from envs import CoverageRoutingEnv, make_missions, plan_cost
+from rf_sb3.planner import Planner
+
+MAX_AREAS = 10
+
+
+@pytest.fixture(scope="module")
+def model_zip(tmp_path_factory) -> Path:
+    from sb3_contrib import MaskablePPO
+
+    from rf_sb3.policy import RouteFormerPolicy
+
+    env = CoverageRoutingEnv(n_areas=8, max_areas=MAX_AREAS)
+    model = MaskablePPO(
+        RouteFormerPolicy,
+        env,
+        n_steps=16,
+        batch_size=16,
+        policy_kwargs={"embed_dim": 16, "n_layers": 1, "n_heads": 2, "mode_dim": 8},
+        seed=0,
+        device="cpu",
+    )
+    path = tmp_path_factory.mktemp("model") / "tiny.zip"
+    model.save(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def missions():
+    # different sizes in one batch, all within the model's max_areas
+    return make_missions("paper", 6, 2, seed=0) + make_missions("large", MAX_AREAS, 1, seed=1)
+
+
+def test_load_detects_maskable_ppo(model_zip: Path) -> None:
+    from sb3_contrib import MaskablePPO
+
+    from rf_sb3.policy_backend import detect_algo
+
+    assert detect_algo(model_zip) == "maskable_ppo"
+    planner = Planner.load(model_zip)
+    assert planner.max_areas == MAX_AREAS
+    assert isinstance(planner.backend.model, MaskablePPO)
+
+
+def test_greedy_matches_the_policy_own_decoder(model_zip: Path, missions) -> None:
+    """The env-stepped greedy rollout equals the policy's internal whole-episode greedy decoding."""
+    from rf_sb3.policy import DecodeState, decode_episode, reset_observation, to_tensors
+
+    planner = Planner.load(model_zip, cost_model="mission")
+    plans = planner.plan(missions)
+    policy = planner.backend.model.policy
+    policy.set_training_mode(False)
+    obs = to_tensors(reset_observation(missions, max_areas=MAX_AREAS))
+    with th.no_grad():
+        roll = decode_episode(policy, policy.encode(obs), DecodeState.from_obs(obs), deterministic=True)
+    actions = roll.actions.numpy()
+    for b, (m, p) in enumerate(zip(missions, plans)):
+        n = m.n_areas
+        assert np.array_equal(p.order, actions[b, :n, 0])
+        assert np.array_equal(p.corners, actions[b, :n, 1])
+        assert np.array_equal(p.patterns, actions[b, :n, 2])
+        assert p.cost == pytest.approx(plan_cost(m, p, "mission"), rel=1e-12)
+        assert p.info["method"] == "policy" and p.info["waypoints"].shape[1] == 2
+    assert [p.cost for p in planner.plan(missions)] == [p.cost for p in plans]  # deterministic
+
+
+def test_sample_and_symmetry_decoding(model_zip: Path, missions) -> None:
+    planner = Planner.load(model_zip, seed=3)
+    greedy = planner.plan(missions)
+    sampled = planner.plan(missions, decode="sample", samples=4)
+    again = Planner.load(model_zip, seed=3).plan(missions, decode="sample", samples=4)
+    assert [p.cost for p in sampled] == [p.cost for p in again]  # seeded
+    sym = planner.plan(missions, decode="symmetry")
+    for m, g, s in zip(missions, greedy, sym):
+        assert s.info["candidates"] == 8
+        assert s.cost <= g.cost + 1e-9  # the identity transform is one of the eight
+        assert s.cost == pytest.approx(plan_cost(m, s, "transit"), rel=1e-12)
+    refined = planner.plan(missions, refine="local_search")
+    assert all(r.cost <= g.cost + 1e-12 for r, g in zip(refined, greedy))
+
+
+def test_too_many_areas_for_the_model(model_zip: Path) -> None:
+    planner = Planner.load(model_zip)
+    with pytest.raises(ValueError, match=f"has 12 areas; this model supports at most {MAX_AREAS}"):
+        planner.plan(make_missions("paper", 12, 1, seed=0)[0])
+
+
+def test_cli_plans_with_a_model(model_zip: Path, tmp_path: Path, capsys) -> None:
+    import json
+
+    from rf_sb3.cli import main
+    from rf_sb3.io import qgc_waypoints
+
+    fields = Path(__file__).parent / "data" / "fields_zurich.geojson"
+    out = tmp_path / "m.plan"
+    rc = main(["plan", str(fields), "--model", str(model_zip), "--decode", "symmetry", "--out", str(out)])
+    assert rc == 0
+    assert "with policy" in capsys.readouterr().out
+    assert len(qgc_waypoints(json.loads(out.read_text()))) > 16
+    bad = [
+        "plan",
+        str(fields),
+        "--model",
+        str(model_zip),
+        "--method",
+        "exact",
+        "--out",
+        str(tmp_path / "x.plan"),
+    ]
+    assert main(bad) == 2
+    assert "cannot be combined with --method exact" in capsys.readouterr().err
+    assert not (tmp_path / "x.plan").exists()
+
+
+def test_reinforce_zip_plans_like_its_own_greedy_decoder(tmp_path: Path) -> None:
+    from envs.vec_env import CoverageRoutingVecEnv
+    from rf_sb3 import REINFORCE
+    from rf_sb3.policy_backend import detect_algo
+
+    env = CoverageRoutingVecEnv(4, n_areas=8, max_areas=MAX_AREAS, seed=0)
+    model = REINFORCE(
+        "RouteFormerPolicy",
+        env,
+        batch_size=4,
+        epoch_size=8,
+        baseline="exponential",
+        policy_kwargs={"embed_dim": 16, "n_layers": 1, "n_heads": 2, "mode_dim": 8},
+        seed=0,
+        device="cpu",
+    )
+    model.learn(16)
+    path = tmp_path / "reinforce.zip"
+    model.save(path)
+    assert detect_algo(path) == "reinforce"
+    planner = Planner.load(path)
+    assert isinstance(planner.backend.model, REINFORCE)
+    missions = make_missions("paper", 7, 4, seed=5)  # REINFORCE plays equal-size missions in lock step
+    plans = planner.plan(missions)
+    own = model.greedy_costs(model.policy, missions)  # REINFORCE's own whole-episode greedy decoding
+    assert np.allclose([p.cost for p in plans], own, rtol=1e-5)
