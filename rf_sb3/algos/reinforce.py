@@ -1,0 +1,387 @@
+"""REINFORCE with greedy-rollout, critic, shared (POMO), exponential or no baseline, as an SB3 algorithm."""
+
+from __future__ import annotations
+
+import time
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import obs_as_tensor
+from torch import nn
+
+from envs import ENV_ID, Mission, make_corners
+from rf_sb3.algos.baselines import Baseline, RolloutBaseline, make_baseline
+from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
+from rf_sb3.policy.state import DecodeState
+
+SelfREINFORCE = TypeVar("SelfREINFORCE", bound="REINFORCE")
+
+
+class REINFORCE(BaseAlgorithm):
+    """
+    REINFORCE (Williams, 1992) for coverage routing, with the baselines of the RouteFormer paper.
+
+    Every update plays ``batch_size`` missions to the end in lock step through the VecEnv (the
+    batched ``CoverageRoutingVecEnv`` by default): the policy encodes each mission **once per
+    episode** and every decoder step reuses that encoding. The loss is
+    ``mean((cost − b(s)) · log p(plan)) − ent_coef · mean(entropy)``. The missions of each update
+    are drawn by the algorithm (from the env's regime and size) so that the rollout baseline and the
+    shared baseline can replay them; the env plays them through ``reset`` options.
+
+    Papers: Kool et al., "Attention, learn to solve routing problems!" (rollout baseline);
+    Kwon et al., "POMO" (shared baseline).
+
+    :param policy: the policy model (``"RouteFormerPolicy"`` or a subclass)
+    :param env: the VecEnv (``CoverageRoutingVecEnv``, or any VecEnv of ``CoverageRoutingEnv``
+        in joint mode), or the gym id ``"RouteFormer/CoverageRouting-v0"`` to build a batched
+        VecEnv of ``batch_size * n_rollouts`` missions with ``env_kwargs``
+    :param learning_rate: Adam learning rate (constant or schedule)
+    :param batch_size: missions per update; with an env given, ``env.num_envs // n_rollouts``
+        (kept for the id form of ``env`` and checked against the env)
+    :param epoch_size: missions per epoch (baseline test and log dump at each epoch end)
+    :param baseline: ``"rollout"``, ``"critic"``, ``"shared"``, ``"exponential"`` or ``"none"``
+    :param baseline_kwargs: the baseline's options (``n_eval``, ``alpha``, ``warmup_epochs``,
+        ``warmup_beta`` for rollout; ``learning_rate`` for critic; ``n_rollouts`` for shared;
+        ``beta`` for exponential)
+    :param max_grad_norm: gradient-norm clipping
+    :param ent_coef: entropy bonus coefficient
+    :param val_missions: missions (or a count, drawn once from the env's regime) decoded greedily
+        at each epoch end to log the validation cost
+    :param reference_costs: ``(len(val_missions),)`` costs of a reference solver on them, to log
+        the validation gap ``cost / reference − 1``
+    :param env_kwargs: keyword arguments of the batched env when ``env`` is the gym id
+    :param stats_window_size: window of the episode statistics
+    :param tensorboard_log: tensorboard log directory
+    :param policy_kwargs: policy keyword arguments
+    :param verbose: 0 none, 1 training information
+    :param seed: seed of the mission draws and of torch/numpy
+    :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
+    :param _init_setup_model: build the network at creation
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"RouteFormerPolicy": RouteFormerPolicy}
+    policy: RouteFormerPolicy
+
+    def __init__(
+        self,
+        policy: str | type[RouteFormerPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 1e-4,
+        batch_size: int = 128,
+        epoch_size: int = 128_000,
+        baseline: str = "rollout",
+        baseline_kwargs: dict[str, Any] | None = None,
+        max_grad_norm: float = 1.0,
+        ent_coef: float = 0.0,
+        val_missions: list[Mission] | int | None = None,
+        reference_costs: np.ndarray | None = None,
+        env_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        self.baseline_name = baseline
+        self.baseline_kwargs = dict(baseline_kwargs or {})
+        self.baseline: Baseline = make_baseline(baseline, **self.baseline_kwargs)
+        n_rollouts = self.baseline.n_rollouts
+        if isinstance(env, str):
+            if env != ENV_ID:
+                raise ValueError(f"REINFORCE builds its batched env only for {ENV_ID!r}, got {env!r}")
+            from envs.vec_env import CoverageRoutingVecEnv
+
+            env = CoverageRoutingVecEnv(batch_size * n_rollouts, seed=seed, **(env_kwargs or {}))
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            support_multi_env=True,
+            monitor_wrapper=False,
+            seed=seed,
+            supported_action_spaces=(spaces.MultiDiscrete,),
+        )
+        if self.env is not None:
+            if self.env.num_envs % n_rollouts:
+                raise ValueError(
+                    f"env.num_envs={self.env.num_envs} is not a multiple of n_rollouts={n_rollouts}"
+                )
+            batch_size = self.env.num_envs // n_rollouts
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        if epoch_size < batch_size:
+            raise ValueError(f"epoch_size ({epoch_size}) must be at least batch_size ({batch_size})")
+        self.batch_size = batch_size
+        self.epoch_size = epoch_size
+        self.max_grad_norm = max_grad_norm
+        self.ent_coef = ent_coef
+        self.val_missions = val_missions
+        self.reference_costs = (
+            None if reference_costs is None else np.asarray(reference_costs, dtype=np.float64)
+        )
+        self._n_updates = 0
+        self._epoch = 0
+        self._missions_done = 0
+        self._mission_rng = np.random.default_rng(seed)
+        if _init_setup_model:
+            self._setup_model()
+
+    # ------------------------------------------------------------------ setup
+    def _setup_model(self) -> None:
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        self.policy = self.policy_class(  # type: ignore[assignment]
+            self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
+        )
+        self.policy = self.policy.to(self.device)
+        if not isinstance(self.policy, RouteFormerPolicy):
+            raise TypeError(f"REINFORCE needs a RouteFormerPolicy, got {type(self.policy).__name__}")
+        # Rebuild the baseline (loading replaces the pickled attributes, then restores its state).
+        self.baseline = make_baseline(self.baseline_name, **self.baseline_kwargs)
+        saved = self.__dict__.pop("_baseline_state", None)
+        if saved is not None:
+            self.baseline.set_state(saved)
+        rng_state = self.__dict__.pop("_torch_rng_state", None)
+        if rng_state is not None:
+            th.set_rng_state(rng_state)
+        if isinstance(self.val_missions, int) and self.env is not None:
+            self.val_missions = self.draw_missions(self.val_missions)
+        if self.env is not None and hasattr(self.baseline, "setup"):
+            self.baseline.setup(self)
+
+    def _env_attr(self, name: str) -> Any:
+        return self.env.get_attr(name, indices=[0])[0]
+
+    def draw_missions(self, count: int) -> list[Mission]:
+        """Draw ``count`` missions of the env's regime and size (seeded by the algorithm's seed).
+
+        :param count: number of missions
+        """
+        regime, n, width = self._env_attr("regime"), self._env_attr("n_areas"), self._env_attr("sweep_width")
+        corners = make_corners(regime, n, count, self._mission_rng)
+        return [Mission(c, sweep_width=width, validate=False) for c in corners]
+
+    # ------------------------------------------------------------- episodes
+    def play(
+        self,
+        policy: RouteFormerPolicy,
+        missions: list[Mission],
+        deterministic: bool,
+        first_areas: np.ndarray | None = None,
+        callback: BaseCallback | None = None,
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, dict[str, th.Tensor]] | None:
+        """Play one mission per env row to the end, encoding once.
+
+        Gradients flow when called with grad enabled. ``callback.on_step`` is called after every
+        env step of training episodes (``callback`` given), and the time-step counter advances.
+
+        :param policy: the policy that decides
+        :param missions: exactly ``env.num_envs`` missions
+        :param deterministic: greedy decoding
+        :param first_areas: ``(num_envs,)`` forced first area of each row, or ``None``
+        :param callback: SB3 callback of a training episode
+        :return: costs ``(E,)``, log-probabilities ``(E,)``, summed entropies ``(E,)``, reset
+            observation tensors; ``None`` when the callback stopped training
+        """
+        env = self.env
+        if len(missions) != env.num_envs:
+            raise ValueError(f"play: got {len(missions)} missions for {env.num_envs} env rows")
+        env.set_options([{"mission": m} for m in missions])
+        obs = env.reset()
+        obs0 = obs_t = obs_as_tensor(obs, self.device)
+        enc = policy.encode(obs_t)
+        n_max = obs["visited"].shape[1]
+        costs = np.zeros(env.num_envs)
+        log_prob = th.zeros(env.num_envs, device=self.device)
+        entropy = th.zeros(env.num_envs, device=self.device)
+        for t in range(n_max):
+            masks = None
+            if t == 0 and first_areas is not None:
+                masks = obs["action_mask"].astype(bool)
+                masks[:, :n_max] = False
+                masks[np.arange(env.num_envs), first_areas] = True
+            dist = policy.decode_step(enc, DecodeState.from_obs(obs_t), action_masks=masks)
+            actions = dist.get_actions(deterministic=deterministic)
+            log_prob = log_prob + dist.log_prob(actions)
+            if callback is not None:  # training episode: entropy is logged (and used if ent_coef)
+                with th.set_grad_enabled(th.is_grad_enabled() and self.ent_coef != 0):
+                    entropy = entropy + dist.entropy()
+            obs, rewards, dones, infos = env.step(actions.cpu().numpy())
+            costs -= rewards
+            if callback is not None:
+                self.num_timesteps += env.num_envs
+                self._update_info_buffer(infos, dones)
+                callback.update_locals(locals())
+                if not callback.on_step():
+                    return None
+            if dones.all():
+                break
+            if dones.any():
+                raise ValueError(
+                    "REINFORCE plays missions in lock step: all missions of a batch need the same "
+                    "number of areas (and no invalid actions)"
+                )
+            obs_t = obs_as_tensor(obs, self.device)
+        else:
+            raise RuntimeError(f"episodes did not end after {n_max} steps")
+        return th.as_tensor(costs, dtype=th.float32, device=self.device), log_prob, entropy, obs0
+
+    @th.no_grad()
+    def greedy_costs(self, policy: RouteFormerPolicy, missions: list[Mission]) -> np.ndarray:
+        """Greedy costs of ``policy`` on any number of missions, ``env.num_envs`` at a time.
+
+        :return: ``(len(missions),)``
+        """
+        was_training = policy.training
+        policy.set_training_mode(False)
+        e = self.env.num_envs
+        out = []
+        for start in range(0, len(missions), e):
+            chunk = list(missions[start : start + e])
+            pad = e - len(chunk)
+            costs = self.play(policy, chunk + chunk[:1] * pad, deterministic=True)[0]
+            out.append(costs[: len(chunk)].cpu().numpy())
+        policy.set_training_mode(was_training)
+        return np.concatenate(out).astype(np.float64)
+
+    # --------------------------------------------------------------- update
+    def train(self, costs: th.Tensor, log_prob: th.Tensor, entropy: th.Tensor, values: th.Tensor) -> None:
+        """One gradient step on a played batch.
+
+        :param costs: ``(E,)`` sampled episode costs
+        :param log_prob: ``(E,)`` log-probabilities of the sampled plans (with grad)
+        :param entropy: ``(E,)`` summed per-step entropies (with grad; zeros without entropy bonus)
+        :param values: ``(E,)`` baseline costs
+        """
+        self._update_learning_rate(self.policy.optimizer)
+        advantage = (costs - values).detach()
+        pg_loss = (advantage * log_prob).mean()
+        loss = pg_loss - self.ent_coef * entropy.mean()
+        self.policy.optimizer.zero_grad()
+        loss.backward()
+        grad_norm = nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+        self.policy.optimizer.step()
+        self._n_updates += 1
+        self._train_logs = {
+            "train/loss": float(loss.item()),
+            "train/mean_cost": float(costs.mean().item()),
+            "train/baseline_cost": float(values.mean().item()),
+            "train/grad_norm": float(grad_norm.item()),
+            "train/log_prob": float(log_prob.mean().item()),
+        }
+
+    def _one_update(self, callback: BaseCallback) -> bool:
+        missions = self.draw_missions(self.batch_size)
+        rollouts = self.baseline.n_rollouts
+        rows = [m for m in missions for _ in range(rollouts)]
+        first = None
+        if rollouts > 1:
+            first = self.baseline.first_areas(len(missions), missions[0].n_areas)  # type: ignore[attr-defined]
+        self.policy.set_training_mode(True)
+        callback.on_rollout_start()
+        played = self.play(self.policy, rows, deterministic=False, first_areas=first, callback=callback)
+        if played is None:
+            return False
+        costs, log_prob, entropy, obs0 = played
+        callback.on_rollout_end()
+        values = self.baseline.values(self, rows, obs0, costs)
+        self.train(costs, log_prob, entropy, values)
+        self._train_logs.update(self.baseline.update(self, costs))
+        self._train_logs["train/entropy"] = float(entropy.mean().item())
+        self._missions_done += len(missions)
+        return True
+
+    def _epoch_end(self) -> dict[str, float]:
+        self._epoch += 1
+        logs = dict(self.baseline.epoch_end(self))
+        if self.val_missions:
+            val = self.greedy_costs(self.policy, self.val_missions)
+            logs["eval/val_cost"] = float(val.mean())
+            if self.reference_costs is not None:
+                logs["eval/val_gap"] = float((val / self.reference_costs - 1.0).mean())
+        return logs
+
+    def learn(
+        self: SelfREINFORCE,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 1,
+        tb_log_name: str = "REINFORCE",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfREINFORCE:
+        """Train for ``total_timesteps`` env steps (one step = one area decision of one mission).
+
+        :param log_interval: dump the logs every ``log_interval`` epochs
+        """
+        if self.val_missions is not None and self.reference_costs is not None:
+            if len(self.reference_costs) != len(self.val_missions):
+                raise ValueError(
+                    f"reference_costs has {len(self.reference_costs)} entries for "
+                    f"{len(self.val_missions)} val_missions"
+                )
+        total_timesteps, callback = self._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        callback.on_training_start(locals(), globals())
+        updates_per_epoch = max(1, self.epoch_size // self.batch_size)
+        t_start, m_start = time.perf_counter(), self._missions_done
+        while self.num_timesteps < total_timesteps:
+            self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+            if not self._one_update(callback):
+                break
+            for key, value in self._train_logs.items():
+                self.logger.record_mean(key, value)
+            if self._n_updates % updates_per_epoch == 0:
+                for key, value in self._epoch_end().items():
+                    self.logger.record(key, value)
+                elapsed = max(time.perf_counter() - t_start, 1e-9)
+                self.logger.record("time/missions_per_s", (self._missions_done - m_start) / elapsed)
+                self.logger.record("time/epoch", self._epoch)
+                self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+                self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+                if log_interval and self._epoch % log_interval == 0:
+                    self.logger.dump(step=self.num_timesteps)
+        callback.on_training_end()
+        return self
+
+    # ------------------------------------------------------------ save/load
+    def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
+        """Save policy, optimizer, baseline state (frozen policy / critic), mission RNG and torch RNG."""
+        self._baseline_state = self.baseline.get_state()
+        self._torch_rng_state = th.get_rng_state()
+        try:
+            super().save(path, exclude=exclude, include=include)
+        finally:
+            del self._baseline_state, self._torch_rng_state
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "baseline", "_train_logs"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        names = ["policy", "policy.optimizer"]
+        names += [f"baseline.{attr}" for attr in self.baseline.torch_modules()]
+        return names, []
+
+    def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: Any = "auto") -> None:
+        """Load parameters; the frozen rollout policy follows the loaded one unless stored too."""
+        super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
+        if (
+            isinstance(self.baseline, RolloutBaseline)
+            and self.baseline.policy is None
+            and self.env is not None
+        ):
+            self.baseline.setup(self)

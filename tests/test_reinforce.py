@@ -1,0 +1,206 @@
+"""REINFORCE: learning, baselines, the rollout replacement test, save/load/continue, callbacks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
+
+import envs
+from envs.vec_env import CoverageRoutingVecEnv
+from rf_sb3 import REINFORCE
+from rf_sb3.algos.baseline_stats import ExponentialMean, rollout_should_replace
+from rf_sb3.algos.baselines import RolloutBaseline
+
+TINY = dict(embed_dim=32, n_heads=4, n_layers=2)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    n = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(n)
+
+
+def make_algo(baseline: str = "rollout", num_envs: int = 16, n_areas: int = 6, **kwargs) -> REINFORCE:
+    env = CoverageRoutingVecEnv(num_envs, n_areas=n_areas, seed=0, tsp_mode=kwargs.pop("tsp_mode", False))
+    kwargs.setdefault("epoch_size", 4 * (num_envs // kwargs.get("_rollouts", 1)))
+    kwargs.pop("_rollouts", None)
+    return REINFORCE("RouteFormerPolicy", env, baseline=baseline, policy_kwargs=TINY, seed=0, **kwargs)
+
+
+# --------------------------------------------------------------------------- statistics
+def test_t_test_replaces_only_when_significantly_better():
+    rng = np.random.default_rng(0)
+    base = rng.uniform(3.0, 4.0, size=200)
+    assert rollout_should_replace(base - 0.05 + rng.normal(0, 0.01, 200), base)  # clearly better
+    assert not rollout_should_replace(base + 0.05, base)  # worse
+    assert not rollout_should_replace(base + rng.normal(0, 0.5, 200), base)  # noise only
+    tiny = base - 0.001 + rng.normal(0, 0.5, 200)  # lower mean but not significant
+    assert tiny.mean() < base.mean() and not rollout_should_replace(tiny, base)
+    assert rollout_should_replace(base - 0.1, base)  # constant improvement, zero variance
+    with pytest.raises(ValueError, match="equal 1-D shapes"):
+        rollout_should_replace(base[:10], base)
+
+
+def test_exponential_mean():
+    m = ExponentialMean(0.8)
+    assert m.update(np.array([10.0])) == 10.0
+    assert m.update(np.array([0.0])) == pytest.approx(8.0)
+    with pytest.raises(ValueError, match="beta"):
+        ExponentialMean(1.0)
+
+
+def test_rollout_replacement_draws_a_new_eval_set(monkeypatch):
+    algo = make_algo("rollout", baseline_kwargs={"n_eval": 16, "warmup_epochs": 0})
+    bl = algo.baseline
+    assert isinstance(bl, RolloutBaseline)
+    first_set = bl.eval_missions
+    # Candidate no better: nothing changes.
+    monkeypatch.setattr(algo, "greedy_costs", lambda policy, missions: np.full(len(missions), 5.0))
+    bl.eval_costs = np.full(16, 5.0)
+    logs = bl.epoch_end(algo)
+    assert logs["baseline/replaced"] == 0.0 and bl.eval_missions is first_set
+    # Candidate significantly better: the baseline copies the policy and draws a new set.
+    with th.no_grad():
+        for p in algo.policy.parameters():
+            p.add_(0.01)
+    rng = np.random.default_rng(1)
+    bl.eval_costs = 5.0 + rng.uniform(0.5, 1.0, 16)
+    logs = bl.epoch_end(algo)
+    assert logs["baseline/replaced"] == 1.0 and bl.replacements == 1
+    assert bl.eval_missions is not first_set
+    assert not all(a == b for a, b in zip(bl.eval_missions, first_set))
+    for p, q in zip(bl.policy.parameters(), algo.policy.parameters()):
+        assert th.equal(p, q)
+
+
+# ------------------------------------------------------------------------------ learning
+@pytest.mark.parametrize("baseline", ["rollout", "critic", "shared", "exponential", "none"])
+def test_each_baseline_runs(baseline):
+    kwargs = {"baseline_kwargs": {"n_rollouts": 4}, "_rollouts": 4} if baseline == "shared" else {}
+    if baseline == "rollout":
+        kwargs = {"baseline_kwargs": {"n_eval": 16}}
+    algo = make_algo(baseline, **kwargs)
+    before = [p.detach().clone() for p in algo.policy.parameters()]
+    algo.learn(total_timesteps=6 * 16 * 5)
+    assert algo.num_timesteps == 6 * 16 * 5
+    assert algo._n_updates == 5
+    changed = any(not th.equal(a, b) for a, b in zip(before, algo.policy.parameters()))
+    assert changed
+    assert np.isfinite(algo._train_logs["train/loss"])
+
+
+def test_tiny_run_lowers_greedy_cost():
+    """TSP mode (areas as points) on n = 6: 3,200 missions with the rollout baseline must beat the
+    initial policy by 5 % on a fixed evaluation set (measured: 2.48 -> about 2.25; optimum 2.14)."""
+    algo = make_algo(
+        "rollout", num_envs=64, tsp_mode=True, learning_rate=1e-3, epoch_size=640, baseline_kwargs={"n_eval": 64}
+    )
+    evalset = envs.make_missions("paper", 6, 64, seed=123)
+    before = algo.greedy_costs(algo.policy, evalset).mean()
+    algo.learn(total_timesteps=6 * 64 * 50)
+    after = algo.greedy_costs(algo.policy, evalset).mean()
+    assert after < 0.95 * before, (before, after)
+
+
+# ----------------------------------------------------------------------------- save/load
+def test_save_load_continue_gives_the_same_update(tmp_path):
+    algo = make_algo("rollout", baseline_kwargs={"n_eval": 16})
+    algo.learn(total_timesteps=6 * 16 * 2)
+    path = tmp_path / "model.zip"
+    algo.save(path)
+    algo.learn(total_timesteps=6 * 16 * 1, reset_num_timesteps=False)
+    expected = [p.detach().clone() for p in algo.policy.parameters()]
+
+    env = CoverageRoutingVecEnv(16, n_areas=6, seed=0)
+    loaded = REINFORCE.load(path, env=env)
+    assert loaded.baseline.eval_missions is not None
+    np.testing.assert_array_equal(loaded.baseline.eval_costs, algo.baseline.eval_costs)
+    loaded.learn(total_timesteps=6 * 16 * 1, reset_num_timesteps=False)
+    for a, b in zip(expected, loaded.policy.parameters()):
+        th.testing.assert_close(a, b)
+
+
+def test_load_restores_baseline_state(tmp_path):
+    algo = make_algo("critic")
+    algo.learn(total_timesteps=6 * 16 * 2)
+    algo.save(tmp_path / "m.zip")
+    loaded = REINFORCE.load(tmp_path / "m.zip", env=CoverageRoutingVecEnv(16, n_areas=6, seed=0))
+    for a, b in zip(algo.baseline.critic.parameters(), loaded.baseline.critic.parameters()):
+        th.testing.assert_close(a, b)
+    assert loaded.baseline.optimizer.state_dict()["state"]
+
+
+# ----------------------------------------------------------------------------- callbacks
+class Recorder(BaseCallback):
+    def __init__(self):
+        super().__init__()
+        self.calls: list[str] = []
+
+    def _on_training_start(self):
+        self.calls.append("training_start")
+
+    def _on_rollout_start(self):
+        self.calls.append("rollout_start")
+
+    def _on_step(self):
+        self.calls.append("step")
+        return True
+
+    def _on_rollout_end(self):
+        self.calls.append("rollout_end")
+
+    def _on_training_end(self):
+        self.calls.append("training_end")
+
+
+class StopAfter(BaseCallback):
+    def __init__(self, n: int):
+        super().__init__()
+        self.n = n
+
+    def _on_step(self):
+        return self.n_calls < self.n
+
+
+def test_callbacks_are_called_in_order():
+    algo = make_algo("exponential")
+    rec = Recorder()
+    algo.learn(total_timesteps=6 * 16 * 2, callback=rec)
+    episode = ["rollout_start"] + ["step"] * 6 + ["rollout_end"]
+    assert rec.calls == ["training_start", *episode, *episode, "training_end"]
+
+
+def test_callback_can_stop_training():
+    algo = make_algo("none")
+    algo.learn(total_timesteps=6 * 16 * 10, callback=CallbackList([StopAfter(9)]))
+    assert algo.num_timesteps == 9 * 16
+    assert algo._n_updates == 1
+
+
+def test_eval_callback_gives_valid_plans():
+    algo = make_algo("none")
+    eval_env = CoverageRoutingVecEnv(4, n_areas=6, seed=5)
+    plans: list = []
+
+    def grab(locals_, globals_):
+        for info, done in zip(locals_["infos"], locals_["dones"]):
+            if done and "plan" in info:
+                plans.append((info["mission"], info["plan"]))
+
+    class EvalWithPlans(EvalCallback):
+        def _on_step(self):
+            if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+                from stable_baselines3.common.evaluation import evaluate_policy
+
+                evaluate_policy(self.model, self.eval_env, n_eval_episodes=4, callback=grab)
+            return True
+
+    algo.learn(total_timesteps=6 * 16 * 2, callback=EvalWithPlans(eval_env, eval_freq=6, verbose=0))
+    assert len(plans) >= 4
+    for mission, plan in plans:
+        assert sorted(plan.order.tolist()) == list(range(mission.n_areas))
+        assert envs.plan_cost(mission, plan) == pytest.approx(plan.cost)
