@@ -57,6 +57,7 @@ def test_rollout_replacement_draws_a_new_eval_set(monkeypatch):
     algo = make_algo("rollout", baseline_kwargs={"n_eval": 16, "warmup_epochs": 0})
     bl = algo.baseline
     assert isinstance(bl, RolloutBaseline)
+    bl._ensure_eval_set(algo)
     first_set = bl.eval_missions
     # Candidate no better: nothing changes.
     monkeypatch.setattr(algo, "greedy_costs", lambda policy, missions: np.full(len(missions), 5.0))
@@ -108,8 +109,9 @@ def test_tiny_run_lowers_greedy_cost():
 
 # ----------------------------------------------------------------------------- save/load
 def test_save_load_continue_gives_the_same_update(tmp_path):
-    algo = make_algo("rollout", baseline_kwargs={"n_eval": 16})
-    algo.learn(total_timesteps=6 * 16 * 2)
+    algo = make_algo("rollout", baseline_kwargs={"n_eval": 16, "warmup_epochs": 0}, epoch_size=32)
+    algo.learn(total_timesteps=6 * 16 * 2)  # one epoch: the evaluation set exists
+    assert algo.baseline.eval_missions is not None
     path = tmp_path / "model.zip"
     algo.save(path)
     algo.learn(total_timesteps=6 * 16 * 1, reset_num_timesteps=False)

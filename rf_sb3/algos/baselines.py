@@ -127,11 +127,13 @@ class RolloutBaseline(Baseline):
         self.replacements = 0
 
     def setup(self, algo: REINFORCE) -> None:
-        """Freeze a copy of the algorithm's policy and draw the first evaluation set."""
+        """Freeze a copy of the algorithm's policy (the evaluation set is drawn when first needed)."""
         self.policy = copy.deepcopy(algo.policy)
         self.policy.set_training_mode(False)
         for p in self.policy.parameters():
             p.requires_grad_(False)
+
+    def _ensure_eval_set(self, algo: REINFORCE) -> None:
         if self.eval_missions is None:
             self._new_eval_set(algo)
 
@@ -158,6 +160,7 @@ class RolloutBaseline(Baseline):
 
     def epoch_end(self, algo: REINFORCE) -> dict[str, float]:
         self.epochs_done += 1
+        self._ensure_eval_set(algo)
         candidate = algo.greedy_costs(algo.policy, self.eval_missions)
         replace = rollout_should_replace(candidate, self.eval_costs, self.alpha)
         logs = {

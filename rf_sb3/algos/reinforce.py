@@ -16,7 +16,7 @@ from stable_baselines3.common.utils import obs_as_tensor
 from torch import nn
 
 from envs import ENV_ID, Mission, make_corners
-from rf_sb3.algos.baselines import Baseline, RolloutBaseline, make_baseline
+from rf_sb3.algos.baselines import Baseline, make_baseline
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 from rf_sb3.policy.state import DecodeState
 
@@ -159,20 +159,21 @@ class REINFORCE(BaseAlgorithm):
             th.set_rng_state(rng_state)
         if isinstance(self.val_missions, int) and self.env is not None:
             self.val_missions = self.draw_missions(self.val_missions)
-        if self.env is not None and hasattr(self.baseline, "setup"):
+        if hasattr(self.baseline, "setup"):
             self.baseline.setup(self)
 
-    def _env_attr(self, name: str) -> Any:
-        return self.env.get_attr(name, indices=[0])[0]
+    def _env_config(self) -> Any:
+        """The ``envs.config.EnvConfig`` of the env (batched or a VecEnv of single envs)."""
+        return self.env.get_attr("config", indices=[0])[0]
 
     def draw_missions(self, count: int) -> list[Mission]:
         """Draw ``count`` missions of the env's regime and size (seeded by the algorithm's seed).
 
         :param count: number of missions
         """
-        regime, n, width = self._env_attr("regime"), self._env_attr("n_areas"), self._env_attr("sweep_width")
-        corners = make_corners(regime, n, count, self._mission_rng)
-        return [Mission(c, sweep_width=width, validate=False) for c in corners]
+        cfg = self._env_config()
+        corners = make_corners(cfg.regime, cfg.n_areas, count, self._mission_rng)
+        return [Mission(c, sweep_width=cfg.sweep_width, validate=False) for c in corners]
 
     # ------------------------------------------------------------- episodes
     def play(
@@ -375,13 +376,3 @@ class REINFORCE(BaseAlgorithm):
         names = ["policy", "policy.optimizer"]
         names += [f"baseline.{attr}" for attr in self.baseline.torch_modules()]
         return names, []
-
-    def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True, device: Any = "auto") -> None:
-        """Load parameters; the frozen rollout policy follows the loaded one unless stored too."""
-        super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
-        if (
-            isinstance(self.baseline, RolloutBaseline)
-            and self.baseline.policy is None
-            and self.env is not None
-        ):
-            self.baseline.setup(self)
