@@ -1,0 +1,62 @@
+"""``two_stage``: a TSP tour over the area centers (LKH-3), then the exact modes for that order."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from envs import Mission, Plan
+from rf_sb3.solvers import _kernels
+from rf_sb3.solvers._common import check_seed, make_problem, to_plan
+from rf_sb3.solvers._lkh_backend import run_lkh
+
+
+def center_tour(centers: np.ndarray, *, seed: int = 0, runs: int = 1, max_candidates: int = 5) -> np.ndarray:
+    """A (near-)optimal Euclidean TSP tour over points by LKH-3 (exact order for ``n ≤ 3``).
+
+    :param centers: ``(n, 2)`` points
+    :param seed: LKH seed
+    :param runs: LKH runs
+    :param max_candidates: LKH candidates per node
+    :return: ``(n,)`` order
+    """
+    n = centers.shape[0]
+    if n <= 3:
+        return np.arange(n, dtype=np.int64)
+    W = np.linalg.norm(centers[:, None, :] - centers[None, :, :], axis=-1)
+    return run_lkh(W, runs=runs, max_candidates=max_candidates, symmetric_candidates=False, seed=seed)
+
+
+def solve_two_stage(
+    mission: Mission,
+    *,
+    cost_model: str = "transit",
+    seed: int = 0,
+    time_limit: float | None = None,
+    runs: int = 1,
+    both_directions: bool = True,
+    fixed_modes: object = None,
+) -> tuple[Plan, dict]:
+    """TSP over the centers, then the exact mode DP on that order.
+
+    :param mission: the mission
+    :param cost_model: ``"transit"``, ``"mission"`` or ``"tsp"``
+    :param seed: LKH seed
+    :param time_limit: unused (the center TSP takes milliseconds); accepted for a uniform interface
+    :param runs: LKH runs on the center TSP
+    :param both_directions: also try the reversed center tour (the mode problem is asymmetric)
+    :param fixed_modes: fix every area's mode in advance (see ``make_problem``)
+    :return: ``(plan, info)``
+    """
+    t0 = time.perf_counter()
+    problem = make_problem(mission, cost_model, fixed_modes)
+    order = center_tour(mission.centers, seed=check_seed(seed), runs=runs)
+    cost, modes = _kernels.mode_dp(problem.D, order)
+    if both_directions and problem.n > 2:
+        rev = order[::-1].copy()
+        cost_r, modes_r = _kernels.mode_dp(problem.D, rev)
+        if cost_r < cost:
+            order, modes = rev, modes_r
+    info = {"optimal": False, "lower_bound": None, "time_s": time.perf_counter() - t0}
+    return to_plan(mission, problem, order, modes, info), info
