@@ -36,6 +36,7 @@ if ENV_ID not in gymnasium.registry:
 __all__ = [
     "COST_MODELS",
     "ENV_ID",
+    "HEADS",
     "N_PATTERNS",
     "PATTERN_NAMES",
     "REGIMES",
@@ -53,5 +54,6 @@ __all__ = [
     "mode_geometry",
     "mode_points",
     "plan_cost",
+    "register_head",
     "save_missions",
 ]

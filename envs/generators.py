@@ -75,10 +75,12 @@ def _rejection_sample(regime: str, n: int, count: int, rng: np.random.Generator)
                     ok &= np.all((pts >= 0.0) & (pts <= 1.0), axis=(1, 2))
                     d = np.linalg.norm(centers[pending, :t] - c[:, None, :], axis=-1)
                     ok &= np.all(d >= radii[pending, :t] + r[:, None], axis=1)
-                else:
-                    ok = np.all((c - r[:, None] >= 0.0) & (c + r[:, None] <= 1.0), axis=1)
-                    d = np.abs(centers[pending, :t] - c[:, None, :]).max(axis=-1)
-                    ok &= np.all(d >= radii[pending, :t] + r[:, None], axis=1)
+                else:  # elementwise over the two axes (faster than reductions over a length-2 axis)
+                    lo, hi = c - r[:, None], c + r[:, None]
+                    ok = (lo[:, 0] >= 0.0) & (lo[:, 1] >= 0.0) & (hi[:, 0] <= 1.0) & (hi[:, 1] <= 1.0)
+                    prev = centers[pending, :t]
+                    d = np.maximum(np.abs(prev[..., 0] - c[:, None, 0]), np.abs(prev[..., 1] - c[:, None, 1]))
+                    ok &= (d >= radii[pending, :t] + r[:, None]).all(axis=1)
                 acc = pending[ok]
                 centers[acc, t] = c[ok]
                 radii[acc, t] = r[ok]

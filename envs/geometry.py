@@ -1,7 +1,10 @@
 """Coverage-pattern geometry: entry points, exit points, coverage lengths and waypoints.
 
 Every function here is vectorised over any leading batch shape, so a batched env can compute the
-modes of thousands of missions in a few numpy calls. Conventions (``DESIGN.md`` §1):
+modes of thousands of missions at once: :func:`mode_points` / :func:`exits_and_lengths` run one
+compiled (numba) pass per polygon, whose result depends on that polygon alone (a batch gives its
+members' values bit for bit); :func:`coverage_waypoints` is the independent numpy reference the
+tests compare them with. Conventions (``DESIGN.md`` §1):
 
 * an area is a convex polygon ``C`` of shape ``(K, 2)``, counter-clockwise, corner 0 the
   bottom-left-most (smallest y, then smallest x); its center ``p`` is the mean of its corners;
@@ -28,11 +31,12 @@ the center to an edge line. Ring ``r`` is the polygon scaled about the center by
 counter-clockwise up to corner ``k - 1``, steps to ring ``r + 1``'s corner ``k`` and ends at the
 center ``p``, which is the **exit**.
 
-Coverage length ``ℓ`` is the length of that path (entry to exit).
+Coverage length ``l`` is the length of that path (entry to exit).
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 PATTERN_NAMES: tuple[str, ...] = ("lawnmower_v", "lawnmower_h", "spiral")
@@ -99,71 +103,6 @@ def _lane_counts(corners: np.ndarray, axis: int, sweep_width: float) -> np.ndarr
     return np.maximum(1, np.ceil(extent / sweep_width - 1e-9)).astype(np.int64)
 
 
-def _lawnmower(
-    corners: np.ndarray, axis: int, sweep_width: float, with_length: bool
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """Exit points and lengths of one lawnmower family for every start corner.
-
-    :param corners: ``(..., K, 2)``
-    :param axis: sweep axis (0: lanes parallel to y, ``lawnmower_v``; 1: ``lawnmower_h``)
-    :return: exits ``(..., K, 2)`` and lengths ``(..., K)`` (``None`` unless ``with_length``)
-    """
-    other = 1 - axis
-    center = corners.mean(axis=-2)  # (..., 2)
-    lo_ext = corners[..., axis].min(axis=-1)
-    hi_ext = corners[..., axis].max(axis=-1)
-    m = _lane_counts(corners, axis, sweep_width)  # (...)
-    spacing = (hi_ext - lo_ext) / m
-    start = corners  # (..., K, 2) each corner as a start
-    forward = start[..., axis] <= center[..., None, axis] + _EPS  # (..., K) sweep increasing
-    up_first = start[..., other] <= center[..., None, other] + _EPS  # (..., K)
-    m_k = m[..., None]
-    # The last lane in flight order is the outermost lane on the far side: (m - 1) or 0.
-    ends = lo_ext[..., None] + (np.stack([np.zeros_like(m), m - 1], axis=-1) + 0.5) * spacing[..., None]
-    end_lo, end_hi = _clip_line(corners, axis, ends)  # (..., 2)
-    side = forward.astype(np.int64)
-    last_lo = np.take_along_axis(end_lo, side, axis=-1)
-    last_hi = np.take_along_axis(end_hi, side, axis=-1)
-    last_pos = np.take_along_axis(ends, side, axis=-1)
-    last_up = up_first ^ (m_k % 2 == 0)  # lane directions alternate
-    exits = np.empty(start.shape, dtype=np.float64)
-    exits[..., axis] = last_pos
-    exits[..., other] = np.where(last_up, last_hi, last_lo)
-    if not with_length:
-        return exits, None
-
-    m_max = int(m.max()) if m.size else 1
-    idx = np.arange(m_max)
-    # Lane positions in increasing sweep coordinate, padded beyond m with the last lane.
-    lane_i = np.minimum(idx, m[..., None] - 1)
-    pos = lo_ext[..., None] + (lane_i + 0.5) * spacing[..., None]  # (..., L)
-    lane_lo, lane_hi = _clip_line(corners, axis, pos)  # (..., L)
-
-    # Lane j in flight order is lane index j (forward) or m-1-j (backward); its direction is
-    # up when up_first == (j even). Length: hop to the first lane, lanes, connections.
-    j = idx  # (L,)
-    valid = j < m_k[..., None]  # (..., K, L)
-    flight_lane = np.where(forward[..., None], j, m_k[..., None] - 1 - j)
-    flight_lane = np.clip(flight_lane, 0, m_max - 1)
-    lo_f = np.take_along_axis(np.broadcast_to(lane_lo[..., None, :], valid.shape), flight_lane, axis=-1)
-    hi_f = np.take_along_axis(np.broadcast_to(lane_hi[..., None, :], valid.shape), flight_lane, axis=-1)
-    pos_f = np.take_along_axis(np.broadcast_to(pos[..., None, :], valid.shape), flight_lane, axis=-1)
-    up = up_first[..., None] == (j % 2 == 0)
-    begin = np.where(up, lo_f, hi_f)
-    end = np.where(up, hi_f, lo_f)
-    lane_len = np.where(valid, hi_f - lo_f, 0.0).sum(axis=-1)
-    # connection from end of lane j to begin of lane j+1
-    d_pos = np.diff(pos_f, axis=-1)
-    d_oth = begin[..., 1:] - end[..., :-1]
-    conn_valid = valid[..., 1:]
-    conn = np.where(conn_valid, np.hypot(d_pos, d_oth), 0.0).sum(axis=-1)
-    first_begin = np.empty(start.shape, dtype=np.float64)
-    first_begin[..., axis] = pos_f[..., 0]
-    first_begin[..., other] = begin[..., 0]
-    hop = np.linalg.norm(first_begin - start, axis=-1)
-    return exits, hop + lane_len + conn
-
-
 def _spiral_rings(corners: np.ndarray, sweep_width: float) -> np.ndarray:
     center = corners.mean(axis=-2)
     a = corners
@@ -174,54 +113,234 @@ def _spiral_rings(corners: np.ndarray, sweep_width: float) -> np.ndarray:
     return np.maximum(1, np.ceil(dist.max(axis=-1) / sweep_width - 1e-9)).astype(np.int64)
 
 
-def _spiral_lengths(corners: np.ndarray, sweep_width: float) -> np.ndarray:
-    """Spiral coverage length for every start corner: ``(..., K)``."""
-    center = corners.mean(axis=-2)
-    rings = _spiral_rings(corners, sweep_width)  # (...)
-    r_max = int(rings.max()) if rings.size else 1
-    edge = np.linalg.norm(np.roll(corners, -1, axis=-2) - corners, axis=-1)  # edge k: k -> k+1
-    perimeter = edge.sum(axis=-1)
-    closing = np.roll(edge, 1, axis=-1)  # edge k-1 -> k, not flown on each ring
-    r = np.arange(r_max)
-    R = rings[..., None]
-    scale = np.where(r < R, 1.0 - r / R, 0.0)  # (..., r_max)
-    ring_sum = scale.sum(axis=-1)  # (...)
-    ring_len = ring_sum[..., None] * (perimeter[..., None] - closing)  # (..., K)
-    u = corners - center[..., None, :]  # corner k relative to center
-    v = np.roll(u, 1, axis=-2)  # corner k-1
-    s_now = scale[..., None, :]  # (..., 1, r_max)
-    s_next = np.where(r + 1 < R, 1.0 - (r + 1) / R, 0.0)[..., None, :]  # 0 -> step to center
-    step = (s_next[..., None] * u[..., :, None, :]) - (s_now[..., None] * v[..., :, None, :])
-    step_len = np.where((r < R)[..., None, :], np.linalg.norm(step, axis=-1), 0.0).sum(axis=-1)
-    return ring_len + step_len
+@numba.njit(cache=True, nogil=True)
+def _clip_one(poly: np.ndarray, axis: int, c: float) -> tuple[float, float]:  # pragma: no cover - jitted
+    """Scalar twin of :func:`_clip_line` (same arithmetic): the line ``q[axis] = c`` clipped to ``poly``."""
+    other = 1 - axis
+    k_corners = poly.shape[0]
+    lo = np.inf
+    hi = -np.inf
+    for e in range(k_corners):
+        f = e + 1 if e + 1 < k_corners else 0
+        a_ax = poly[e, axis]
+        b_ax = poly[f, axis]
+        lo_ax = min(a_ax, b_ax)
+        hi_ax = max(a_ax, b_ax)
+        if c >= lo_ax and c <= hi_ax and hi_ax - lo_ax > _EPS:
+            t = (c - a_ax) / (b_ax - a_ax)
+            v = poly[e, other] + t * (poly[f, other] - poly[e, other])
+            lo = min(lo, v)
+            hi = max(hi, v)
+    return lo, hi
+
+
+@numba.njit(cache=True, nogil=True)
+def _modes_kernel(
+    corners: np.ndarray, widths: np.ndarray, with_length: bool, exits: np.ndarray, lengths: np.ndarray
+) -> None:  # pragma: no cover - jitted
+    """Exit points and coverage lengths of every mode of every polygon (the rules in the module doc).
+
+    :param corners: ``(A, K, 2)`` float64 polygons
+    :param widths: ``(A,)`` sweep width of each polygon
+    :param with_length: also fill ``lengths``
+    :param exits: ``(A, K, P, 2)`` output
+    :param lengths: ``(A, K, P)`` output (untouched unless ``with_length``)
+    """
+    n_poly, k_corners = corners.shape[0], corners.shape[1]
+    cap = 1  # scratch size: the most lanes of any polygon
+    for i in range(n_poly):
+        for axis in range(2):
+            lo_ext = np.inf
+            hi_ext = -np.inf
+            for k in range(k_corners):
+                lo_ext = min(lo_ext, corners[i, k, axis])
+                hi_ext = max(hi_ext, corners[i, k, axis])
+            cap = max(cap, int(np.ceil((hi_ext - lo_ext) / widths[i] - 1e-9)))
+    pos = np.empty(cap)
+    lane_lo = np.empty(cap)
+    lane_hi = np.empty(cap)
+    lane_len = np.empty(cap)
+    conn_hi = np.empty(cap)
+    conn_lo = np.empty(cap)
+    edge = np.empty(k_corners)
+    for i in range(n_poly):
+        poly = corners[i]
+        w = widths[i]
+        cx = 0.0
+        cy = 0.0
+        for k in range(k_corners):
+            cx += poly[k, 0]
+            cy += poly[k, 1]
+        cx /= k_corners
+        cy /= k_corners
+        center = (cx, cy)
+        # axis-aligned rectangle in canonical order (every regime but "polygons")
+        rect = (
+            k_corners == 4
+            and poly[0, 1] == poly[1, 1]
+            and poly[1, 0] == poly[2, 0]
+            and poly[2, 1] == poly[3, 1]
+            and poly[3, 0] == poly[0, 0]
+        )
+        # ---------------------------------------------------------------- lawnmowers
+        for axis in range(2):
+            other = 1 - axis
+            lo_ext = np.inf
+            hi_ext = -np.inf
+            for k in range(k_corners):
+                lo_ext = min(lo_ext, poly[k, axis])
+                hi_ext = max(hi_ext, poly[k, axis])
+            m = max(1, int(np.ceil((hi_ext - lo_ext) / w - 1e-9)))
+            lo_oth = poly[0, other]  # rectangle: the extent along the lane axis
+            hi_oth = poly[2, other]
+            spacing = (hi_ext - lo_ext) / m
+            for j in range(m):
+                pos[j] = lo_ext + (j + 0.5) * spacing
+                if rect:  # what _clip_one returns for an axis-aligned rectangle, without the search
+                    lane_lo[j] = lo_oth
+                    lane_hi[j] = hi_oth
+                elif with_length or j == 0 or j == m - 1:  # exits need only the outer lanes
+                    lane_lo[j], lane_hi[j] = _clip_one(poly, axis, pos[j])
+            if with_length:
+                # per lane and per gap between lanes j, j+1 (along the tops or the bottoms); hypot is
+                # symmetric, so the same values serve both flight directions
+                for j in range(m):
+                    lane_len[j] = lane_hi[j] - lane_lo[j]
+                    if j + 1 < m and rect:  # hypot(d, 0) == |d| exactly: the same values, cheaper
+                        conn_hi[j] = abs(pos[j + 1] - pos[j])
+                        conn_lo[j] = conn_hi[j]
+                    elif j + 1 < m:
+                        conn_hi[j] = np.hypot(pos[j + 1] - pos[j], lane_hi[j + 1] - lane_hi[j])
+                        conn_lo[j] = np.hypot(pos[j + 1] - pos[j], lane_lo[j + 1] - lane_lo[j])
+            for k in range(k_corners):
+                s_ax = poly[k, axis]
+                s_ot = poly[k, other]
+                forward = s_ax <= center[axis] + _EPS
+                up_first = s_ot <= center[other] + _EPS
+                last = m - 1 if forward else 0
+                last_up = up_first ^ (m % 2 == 0)
+                exits[i, k, axis, axis] = pos[last]
+                exits[i, k, axis, other] = lane_hi[last] if last_up else lane_lo[last]
+                if not with_length:
+                    continue
+                # flight order: lane j is lane index j (forward) or m-1-j, flown up iff up_first == (j even)
+                first = 0 if forward else m - 1
+                begin = lane_lo[first] if up_first else lane_hi[first]
+                if axis == 0:
+                    dx, dy = pos[first] - poly[k, 0], begin - poly[k, 1]
+                else:
+                    dx, dy = begin - poly[k, 0], pos[first] - poly[k, 1]
+                hop = np.sqrt(dx * dx + dy * dy)
+                lanes = 0.0
+                conn = 0.0
+                up = up_first
+                li = first
+                for j in range(m):
+                    lanes += lane_len[li]
+                    if j + 1 < m:
+                        # lane li flown up ends at its top; the next lane is flown down from its top
+                        gap = li if forward else li - 1
+                        conn += conn_hi[gap] if up else conn_lo[gap]
+                        li = li + 1 if forward else li - 1
+                        up = not up
+                lengths[i, k, axis] = hop + lanes + conn
+        # ---------------------------------------------------------------- spiral
+        for k in range(k_corners):
+            exits[i, k, SPIRAL, 0] = cx
+            exits[i, k, SPIRAL, 1] = cy
+        if not with_length:
+            continue
+        d_max = 0.0
+        perimeter = 0.0
+        for e in range(k_corners):
+            f = e + 1 if e + 1 < k_corners else 0
+            ex = poly[f, 0] - poly[e, 0]
+            ey = poly[f, 1] - poly[e, 1]
+            edge[e] = np.sqrt(ex * ex + ey * ey)
+            perimeter += edge[e]
+            cross = ex * (cy - poly[e, 1]) - ey * (cx - poly[e, 0])
+            d_max = max(d_max, abs(cross) / max(edge[e], _EPS))
+        rings = max(1, int(np.ceil(d_max / w - 1e-9)))
+        ring_sum = 0.0
+        for r in range(rings):
+            ring_sum += 1.0 - r / rings
+        for k in range(k_corners):
+            p = k - 1 if k > 0 else k_corners - 1
+            ux, uy = poly[k, 0] - cx, poly[k, 1] - cy
+            vx, vy = poly[p, 0] - cx, poly[p, 1] - cy
+            steps = 0.0
+            for r in range(rings):
+                s_now = 1.0 - r / rings
+                s_next = 1.0 - (r + 1) / rings if r + 1 < rings else 0.0
+                sx = s_next * ux - s_now * vx
+                sy = s_next * uy - s_now * vy
+                steps += np.sqrt(sx * sx + sy * sy)
+            lengths[i, k, SPIRAL] = ring_sum * (perimeter - edge[p]) + steps
+
+
+def exits_and_lengths(
+    corners: np.ndarray,
+    sweep_width: float | np.ndarray = 0.01,
+    with_length: bool = True,
+    out: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Exit points and coverage lengths of every mode (the entry of mode ``(k, z)`` is corner ``k``).
+
+    One compiled pass per polygon; each polygon's result depends on that polygon alone, so a batch
+    gives bit for bit the values of its members computed one by one.
+
+    :param corners: ``(..., K, 2)`` convex counter-clockwise polygons
+    :param sweep_width: sensor footprint ``w``: a number, or an array broadcastable to ``corners.shape[:-2]``
+    :param with_length: also compute the coverage lengths
+    :param out: C-contiguous float64 arrays ``(..., K, P, 2)`` and ``(..., K, P)`` to write into
+    :return: ``exits (..., K, P, 2)`` and ``lengths (..., K, P)`` (``None`` unless ``with_length``)
+    """
+    corners = np.asarray(corners, dtype=np.float64)
+    if corners.ndim < 2 or corners.shape[-1] != 2:
+        raise ValueError(f"corners must have shape (..., K, 2), got {corners.shape}")
+    batch, k_corners = corners.shape[:-2], corners.shape[-2]
+    widths = np.asarray(sweep_width, dtype=np.float64)
+    if not np.all(np.isfinite(widths)) or np.any(widths <= 0):
+        raise ValueError(f"sweep_width must be a positive finite number, got {sweep_width!r}")
+    widths = np.ascontiguousarray(np.broadcast_to(widths, batch)).reshape(-1)
+    flat = np.ascontiguousarray(corners.reshape(-1, k_corners, 2))
+    if out is not None:
+        shapes = ((*batch, k_corners, N_PATTERNS, 2), (*batch, k_corners, N_PATTERNS))
+        for arr, shape in zip(out, shapes):
+            if arr.shape != shape or arr.dtype != np.float64 or not arr.flags.c_contiguous:
+                raise ValueError(f"out arrays must be C-contiguous float64 of shapes {shapes}")
+        exits = out[0].reshape(-1, k_corners, N_PATTERNS, 2)
+        lengths = out[1].reshape(-1, k_corners, N_PATTERNS)
+    else:
+        exits = np.empty((flat.shape[0], k_corners, N_PATTERNS, 2))
+        lengths = np.empty((flat.shape[0], k_corners, N_PATTERNS)) if with_length else np.empty((0, 0, 0))
+    _modes_kernel(flat, widths, with_length, exits, lengths)
+    exits = exits.reshape((*batch, k_corners, N_PATTERNS, 2))
+    if not with_length:
+        return exits, None
+    return exits, lengths.reshape((*batch, k_corners, N_PATTERNS))
 
 
 def mode_points(
-    corners: np.ndarray, sweep_width: float = 0.01, with_length: bool = True
+    corners: np.ndarray, sweep_width: float | np.ndarray = 0.01, with_length: bool = True
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Entry points, exit points and coverage lengths of every mode.
 
     :param corners: ``(..., K, 2)`` convex counter-clockwise polygons
-    :param sweep_width: sensor footprint ``w``
+    :param sweep_width: sensor footprint ``w`` (a number, or one per polygon: broadcastable to
+        ``corners.shape[:-2]``)
     :param with_length: also compute the coverage lengths (not needed by the transit cost model)
     :return: ``entries (..., K, P, 2)``, ``exits (..., K, P, 2)``, ``lengths (..., K, P)`` or ``None``
     """
-    if sweep_width <= 0 or not np.isfinite(sweep_width):
-        raise ValueError(f"sweep_width must be a positive finite number, got {sweep_width!r}")
     corners = np.asarray(corners, dtype=np.float64)
-    ex_v, len_v = _lawnmower(corners, 0, sweep_width, with_length)
-    ex_h, len_h = _lawnmower(corners, 1, sweep_width, with_length)
-    center = corners.mean(axis=-2)
-    ex_s = np.broadcast_to(center[..., None, :], corners.shape)
-    exits = np.stack([ex_v, ex_h, ex_s], axis=-2)
+    exits, lengths = exits_and_lengths(corners, sweep_width, with_length)
     entries = np.broadcast_to(corners[..., :, None, :], exits.shape).copy()
-    lengths = None
-    if with_length:
-        lengths = np.stack([len_v, len_h, _spiral_lengths(corners, sweep_width)], axis=-1)
     return entries, exits, lengths
 
 
-def coverage_waypoints(polygon: np.ndarray, corner: int, pattern: int, sweep_width: float = 0.01) -> np.ndarray:
+def coverage_waypoints(
+    polygon: np.ndarray, corner: int, pattern: int, sweep_width: float = 0.01
+) -> np.ndarray:
     """The coverage path of one area flown in one mode, entry to exit.
 
     :param polygon: ``(K, 2)`` convex counter-clockwise polygon

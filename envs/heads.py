@@ -1,0 +1,241 @@
+"""Decision heads: the short cycle of decisions that visits one area (``DESIGN.md`` §2).
+
+One step of a mission is a cycle of heads, like the agents of a PettingZoo AEC cycle:
+``area`` → ``start`` → ``pattern``. A head has a name, a number of actions, a mask that depends on
+the env state and on the choices of the heads before it in the cycle, and an effect on the state.
+Every method works on a batch of missions at once (``rows`` selects them), so the single env (a
+batch of one) and the batched VecEnv run the same code.
+
+The effect of a head is on the *pending visit* of its rows (``BatchState.visit_*``): the area
+head picks the area, the start head sets the entry point, the pattern head the exit point and the
+coverage length. When the last head of the cycle has acted, the env commits the visit: the transit
+leg from the current position to the entry is paid, the area is marked visited and the current
+position becomes the exit (:meth:`envs.batch.CoverageBatch.commit`).
+
+Masks are precomputed as *tables*: the table of head ``h`` has shape ``(R, n_0, ..., n_h)``, the
+mask of head ``h`` for every possible choice of the heads before it. Only the first head's table
+(the area head's) may depend on the dynamic state; the other tables are computed once per mission,
+at reset (they appear in the observation, e.g. ``corner_mask`` ``(N, K)`` and ``pattern_mask``
+``(N, K, P)``).
+
+A new head is one class registered with :func:`register_head` and named in the env's ``heads``
+argument; the env's action space, masks and observation follow.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from envs.batch import BatchState
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Sizes that fix the action and observation spaces.
+
+    :param max_areas: ``N``, areas per mission after padding
+    :param n_corners: ``K``, corners per area
+    :param n_patterns: ``P``, coverage patterns
+    """
+
+    max_areas: int
+    n_corners: int
+    n_patterns: int
+
+
+class Head:
+    """One decision of the cycle. Subclass it and :func:`register_head` the subclass.
+
+    Class attributes:
+
+    * ``name``: the registry key (also the PettingZoo agent name);
+    * ``mask_key``: observation key of the head's conditional mask table (``None``: not observed);
+    * ``pending_key``: sequential-mode observation key of the head's pending choice (``-1`` until chosen);
+    * ``dynamic``: whether the table depends on the dynamic state (only allowed for the first head).
+    """
+
+    name: ClassVar[str] = ""
+    mask_key: ClassVar[str | None] = None
+    pending_key: ClassVar[str] = ""
+    dynamic: ClassVar[bool] = False
+
+    def __init__(self, layout: Layout) -> None:
+        self.layout = layout
+
+    def n_actions(self) -> int:
+        """Number of actions of this head."""
+        raise NotImplementedError
+
+    def table(self, state: BatchState, rows: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+        """Base mask of the head for every choice of the heads before it.
+
+        The env intersects it with the real-area mask and, for a fixed head, with the fixed value.
+
+        :param state: batch state (static fields of ``rows`` already loaded)
+        :param rows: ``(R,)`` batch rows
+        :param shape: ``(R, n_0, ..., n_h)``, the table's shape (the cycle's heads up to this one)
+        :return: bool array broadcastable to ``shape``
+        """
+        return np.ones((1,) * len(shape), dtype=bool)
+
+    def mask(self, state: BatchState, rows: np.ndarray, choices: Mapping[str, np.ndarray]) -> np.ndarray:
+        """Valid actions given the choices of the heads before this one in the cycle.
+
+        :param state: batch state
+        :param rows: ``(R,)`` batch rows
+        :param choices: head name -> ``(R,)`` choices of the earlier heads
+        :return: ``(R, n_actions)`` bool
+        """
+        table = state.tables[self.name]
+        prefix = tuple(choices[h] for h in state.cycle[: state.cycle.index(self.name)])
+        return table[(rows, *prefix)]
+
+    def allowed(
+        self, state: BatchState, rows: np.ndarray, choices: Mapping[str, np.ndarray], values: np.ndarray
+    ) -> np.ndarray:
+        """Whether ``values`` are valid: ``mask(...)[i, values[i]]`` without building the whole mask.
+
+        :param values: ``(R,)`` actions in ``[0, n_actions)``
+        :return: ``(R,)`` bool
+        """
+        table = state.tables[self.name]
+        prefix = tuple(choices[h] for h in state.cycle[: state.cycle.index(self.name)])
+        return table[(rows, *prefix, values)]
+
+    def apply(self, state: BatchState, rows: np.ndarray, choices: Mapping[str, np.ndarray]) -> None:
+        """Effect of the (valid) choice ``choices[self.name]`` on the pending visit of ``rows``.
+
+        :param state: batch state, modified in place
+        :param rows: ``(R,)`` batch rows
+        :param choices: head name -> ``(R,)`` choices of this head and the earlier ones
+        """
+
+    def reason(self, state: BatchState, row: int, choices: Mapping[str, int], value: int) -> str:
+        """Why ``value`` is masked for ``row`` (completes "head 'x': index v ...")."""
+        given = ", ".join(f"{h}={choices[h]}" for h in state.cycle[: state.cycle.index(self.name)])
+        return f"is masked (given {given})" if given else "is masked"
+
+
+class AreaHead(Head):
+    """Which area to visit next: a real area not visited yet. ``N`` actions."""
+
+    name = "area"
+    mask_key = None  # the area part of ``action_mask`` is its mask
+    pending_key = "pending_area"
+    dynamic = True
+
+    def n_actions(self) -> int:
+        return self.layout.max_areas
+
+    def table(self, state: BatchState, rows: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+        return state.area_mask[rows] & ~state.visited[rows]
+
+    def mask(self, state: BatchState, rows: np.ndarray, choices: Mapping[str, np.ndarray]) -> np.ndarray:
+        return state.area_mask[rows] & ~state.visited[rows]
+
+    def allowed(
+        self, state: BatchState, rows: np.ndarray, choices: Mapping[str, np.ndarray], values: np.ndarray
+    ) -> np.ndarray:
+        return state.area_mask[rows, values] & ~state.visited[rows, values]
+
+    def apply(self, state: BatchState, rows: np.ndarray, choices: Mapping[str, np.ndarray]) -> None:
+        # the entry, exit and coverage come from the start and pattern heads, which every cycle has
+        state.visit_area[rows] = choices[self.name]
+
+    def reason(self, state: BatchState, row: int, choices: Mapping[str, int], value: int) -> str:
+        if not state.area_mask[row, value]:
+            return f"is a padded area (the mission has {int(state.n[row])} areas)"
+        if state.visited[row, value]:
+            return "is already visited"
+        return super().reason(state, row, choices, value)
+
+
+class StartHead(Head):
+    """Which corner to enter the chosen area by. ``K`` actions; the entry point is that corner
+    (the area's center in cost model ``"tsp"``)."""
+
+    name = "start"
+    mask_key = "corner_mask"
+    pending_key = "pending_corner"
+
+    def n_actions(self) -> int:
+        return self.layout.n_corners
+
+    def apply(self, state: BatchState, rows: np.ndarray, choices: Mapping[str, np.ndarray]) -> None:
+        _, n, k, _ = state.entry_points.shape
+        flat = (rows * n + choices["area"]) * k + choices[self.name]  # one flat gather: cheaper
+        state.visit_entry[rows] = state.entry_points.reshape(-1, 2)[flat]
+
+
+class PatternHead(Head):
+    """Which coverage pattern to fly (``0 = lawnmower_v``, ``1 = lawnmower_h``, ``2 = spiral``).
+    ``P`` actions; sets the exit point and the coverage length of the mode ``(start, pattern)``."""
+
+    name = "pattern"
+    mask_key = "pattern_mask"
+    pending_key = "pending_pattern"
+
+    def n_actions(self) -> int:
+        return self.layout.n_patterns
+
+    def apply(self, state: BatchState, rows: np.ndarray, choices: Mapping[str, np.ndarray]) -> None:
+        _, n, k, p, _ = state.exit_points.shape
+        flat = ((rows * n + choices["area"]) * k + choices["start"]) * p + choices[self.name]
+        state.visit_exit[rows] = state.exit_points.reshape(-1, 2)[flat]
+        state.visit_cover[rows] = state.lengths.reshape(-1)[flat] if state.coverage_counts else 0.0
+
+
+HEADS: dict[str, type[Head]] = {}
+DEFAULT_CYCLE: tuple[str, ...] = ("area", "start", "pattern")
+REQUIRED_HEADS: tuple[str, ...] = DEFAULT_CYCLE  # a Plan needs an order, corners and patterns
+
+
+def register_head(cls: type[Head], replace: bool = False) -> type[Head]:
+    """Add a head class to :data:`HEADS` (usable as a class decorator).
+
+    :param cls: a :class:`Head` subclass with a non-empty, unique ``name``
+    :param replace: allow replacing a registered head of the same name
+    :return: ``cls``
+    """
+    if not (isinstance(cls, type) and issubclass(cls, Head)):
+        raise TypeError(f"register_head needs a Head subclass, got {cls!r}")
+    if not cls.name or not cls.name.isidentifier():
+        raise ValueError(f"head class {cls.__name__} needs a `name` that is an identifier, got {cls.name!r}")
+    if cls.name in HEADS and HEADS[cls.name] is not cls and not replace:
+        raise ValueError(f"a head named {cls.name!r} is already registered ({HEADS[cls.name].__name__})")
+    HEADS[cls.name] = cls
+    return cls
+
+
+for _cls in (AreaHead, StartHead, PatternHead):
+    register_head(_cls)
+
+
+def resolve_cycle(names: tuple[str, ...] | list[str], layout: Layout) -> list[Head]:
+    """Instantiate the heads of a cycle, checking the names.
+
+    :raises ValueError: naming an unknown or repeated head, or a cycle without the required heads
+    """
+    names = tuple(names)
+    for name in names:
+        if name not in HEADS:
+            raise ValueError(f"unknown head {name!r}; registered heads: {sorted(HEADS)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"heads must not repeat, got {list(names)}")
+    if not names or names[0] != "area":
+        raise ValueError(f"the cycle must start with head 'area', got {list(names)}")
+    missing = [h for h in REQUIRED_HEADS if h not in names]
+    if missing:
+        raise ValueError(f"the cycle needs the heads {list(REQUIRED_HEADS)}; missing {missing}")
+    if [h for h in names if h in REQUIRED_HEADS] != list(REQUIRED_HEADS):
+        raise ValueError(f"heads {list(REQUIRED_HEADS)} must come in that order, got {list(names)}")
+    heads = [HEADS[name](layout) for name in names]
+    for h in heads[1:]:
+        if h.dynamic:
+            raise ValueError(f"head {h.name!r} is dynamic; only the first head of the cycle may be")
+    return heads

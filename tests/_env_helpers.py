@@ -1,0 +1,53 @@
+"""Shared helpers of the env tests: masked random actions and episode rollouts."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+def masked_action(obs: dict[str, np.ndarray], mode: str, rng: np.random.Generator) -> np.ndarray | int:
+    """A uniformly random valid action read off one observation (the default heads).
+
+    Joint mode uses the conditional masks (``corner_mask[area]``, ``pattern_mask[area, corner]``),
+    as a policy would.
+    """
+    if mode == "sequential":
+        return int(rng.choice(np.flatnonzero(obs["action_mask"])))
+    n = obs["area_mask"].shape[0]
+    area = int(rng.choice(np.flatnonzero(obs["action_mask"][:n])))
+    corner = int(rng.choice(np.flatnonzero(obs["corner_mask"][area])))
+    pattern = int(rng.choice(np.flatnonzero(obs["pattern_mask"][area, corner])))
+    return np.array([area, corner, pattern])
+
+
+def batch_masked_actions(obs: dict[str, np.ndarray], mode: str, rng: np.random.Generator) -> np.ndarray:
+    """Vectorised :func:`masked_action` for a batched observation ``(B, ...)``."""
+
+    def pick(mask: np.ndarray) -> np.ndarray:
+        return (rng.random(mask.shape) * (mask > 0) + (mask > 0)).argmax(axis=-1)
+
+    if mode == "sequential":
+        return pick(obs["action_mask"])
+    rows = np.arange(obs["area_mask"].shape[0])
+    n = obs["area_mask"].shape[1]
+    area = pick(obs["action_mask"][:, :n])
+    corner = pick(obs["corner_mask"][rows, area])
+    pattern = pick(obs["pattern_mask"][rows, area, corner])
+    return np.stack([area, corner, pattern], axis=1)
+
+
+def rollout(env: Any, rng: np.random.Generator, **reset_kwargs: Any) -> tuple[list, float, dict]:
+    """Play one episode with masked random actions.
+
+    :return: the observations (the first after reset), the return and the last info
+    """
+    obs, _ = env.reset(**reset_kwargs)
+    observations, ret, done, info = [obs], 0.0, False, {}
+    while not done:
+        obs, reward, term, trunc, info = env.step(masked_action(obs, env.config.mode, rng))
+        observations.append(obs)
+        ret += reward
+        done = term or trunc
+    return observations, ret, info
