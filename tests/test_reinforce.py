@@ -98,7 +98,12 @@ def test_tiny_run_lowers_greedy_cost():
     """TSP mode (areas as points) on n = 6: 3,200 missions with the rollout baseline must beat the
     initial policy by 5 % on a fixed evaluation set (measured: 2.48 -> about 2.25; optimum 2.14)."""
     algo = make_algo(
-        "rollout", num_envs=64, tsp_mode=True, learning_rate=1e-3, epoch_size=640, baseline_kwargs={"n_eval": 64}
+        "rollout",
+        num_envs=64,
+        tsp_mode=True,
+        learning_rate=1e-3,
+        epoch_size=640,
+        baseline_kwargs={"n_eval": 64},
     )
     evalset = envs.make_missions("paper", 6, 64, seed=123)
     before = algo.greedy_costs(algo.policy, evalset).mean()
