@@ -1,0 +1,383 @@
+"""Decoder modules, one per env decision head, found by the head's name in :data:`DECODERS`.
+
+Every decoder maps (encoding, decoding state, the actions of the heads before it) to clipped
+logits ``M · tanh(·)`` over its choices, plus the mask of valid choices read from the observation:
+
+* ``"area"`` — Network I: context ``ĥ^C = W_F[h_G, h_first, h_last]`` (learned placeholders
+  before the first step), ``h^C = MHA_1(W_C1 ĥ^C, W_A1 h, W_A2 h)`` with ``n_heads`` heads over the
+  areas still valid, logits ``M · tanh((W_Q1 h^C)ᵀ (W_K1 h_j) / √d)``;
+* ``"start"`` — Network II: the current location as query, 1-head attention over the chosen
+  area's corner embeddings, logits over the ``K`` corners;
+* ``"pattern"`` — Network III: the chosen corner as query, 1-head attention over the embeddings of
+  the modes' exit points, logits over the ``P`` patterns.
+
+Deviations from the paper's Networks II/III, both about what the linear embeddings see:
+
+* geometric inputs are expressed in the chosen area's frame (offsets from its center divided by
+  its mean corner radius; the current location as a unit direction and a distance from the
+  center), so the same network serves every position and size (raw unit-square coordinates
+  differ by ~0.01 between the corners of one area and are hard to separate);
+* the query also adds a projection of the chosen area's encoder embedding ``h_j^L``
+  (``head_context=True``), so the corner and pattern choices can depend on where the rest of the
+  mission lies — the exit point fixes the next leg. ``head_context=False`` gives the paper's form.
+
+A new head is one class registered with :func:`register_decoder` under the env head's name.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import ClassVar
+
+import torch as th
+from torch import nn
+
+from rf_sb3.policy.state import DecodeState, Encoding
+
+Prefix = tuple[th.Tensor, ...]
+
+
+@dataclass(frozen=True)
+class DecoderConfig:
+    """Sizes and options shared by the decoder modules.
+
+    :param embed_dim: encoder embedding ``d`` (``d1``)
+    :param n_heads: attention heads of Network I
+    :param mode_dim: embedding ``d2 = d3`` of Networks II and III
+    :param tanh_clip: ``M`` in ``M · tanh(·)``
+    :param head_context: add ``h_j^L`` to the queries of Networks II/III
+    :param n_areas: ``N`` (``max_areas``)
+    :param n_corners: ``K``
+    :param n_patterns: ``P``
+    """
+
+    embed_dim: int
+    n_heads: int
+    mode_dim: int
+    tanh_clip: float
+    head_context: bool
+    n_areas: int
+    n_corners: int
+    n_patterns: int
+
+
+DECODERS: dict[str, type[HeadDecoder]] = {}
+
+
+def register_decoder(name: str) -> Callable[[type[HeadDecoder]], type[HeadDecoder]]:
+    """Class decorator: register a decoder module for the env decision head ``name``."""
+
+    def wrap(cls: type[HeadDecoder]) -> type[HeadDecoder]:
+        cls.name = name
+        DECODERS[name] = cls
+        return cls
+
+    return wrap
+
+
+def make_decoder(name: str, cfg: DecoderConfig) -> HeadDecoder:
+    """Instantiate the decoder registered for head ``name``."""
+    if name not in DECODERS:
+        raise ValueError(f"no decoder module registered for head {name!r}; registered: {sorted(DECODERS)}")
+    return DECODERS[name](cfg)
+
+
+def _row_index(x: th.Tensor, idx: th.Tensor) -> th.Tensor:
+    return th.arange(x.shape[0], device=x.device).view(-1, *([1] * (idx.dim() - 1)))
+
+
+def gather_rows(x: th.Tensor, idx: th.Tensor, rows: th.Tensor | None = None) -> th.Tensor:
+    """``out[b, *s] = x[b, idx[b, *s]]``.
+
+    :param x: ``(B, N, ...)``
+    :param idx: ``(B, *S)`` long
+    :param rows: optional cached ``arange(B)`` (used when ``idx`` is ``(B,)``)
+    :return: ``(B, *S, ...)``
+    """
+    b = rows if rows is not None and idx.dim() == 1 else _row_index(x, idx)
+    return x[b, idx]
+
+
+def gather_rows2(x: th.Tensor, i: th.Tensor, j: th.Tensor, rows: th.Tensor | None = None) -> th.Tensor:
+    """``out[b, *s] = x[b, i[b, *s], j[b, *s]]`` for ``x`` ``(B, N, K, ...)``."""
+    b = rows if rows is not None and i.dim() == 1 else _row_index(x, i)
+    return x[b, i, j]
+
+
+def _dot(k: th.Tensor, q: th.Tensor) -> th.Tensor:
+    """``out[..., c] = k[..., c, :] · q[..., :]`` as one batched matrix product.
+
+    :param k: ``(..., C, d)``
+    :param q: ``(..., d)``
+    :return: ``(..., C)``
+    """
+    c, d = k.shape[-2], k.shape[-1]
+    return th.bmm(k.reshape(-1, c, d), q.reshape(-1, d, 1)).view(k.shape[:-1])
+
+
+def clipped_compatibility(q: th.Tensor, k: th.Tensor, clip: float) -> th.Tensor:
+    """``M · tanh(qᵀk)`` (keys already carry the ``1 / √d`` scale and any output projections).
+
+    :param q: ``(..., d)``
+    :param k: ``(..., C, d)``
+    :return: ``(..., C)``
+    """
+    return clip * th.tanh(_dot(k, q))
+
+
+def attention(q: th.Tensor, k: th.Tensor, v: th.Tensor, mask: th.Tensor) -> th.Tensor:
+    """Scaled dot-product attention of one query over ``C`` keys (keys already scaled by ``1 / √d``).
+
+    :param q: ``(..., d)``
+    :param k: ``(..., C, d)``
+    :param v: ``(..., C, d)``
+    :param mask: bool, broadcastable to ``(..., C)`` (rows without any valid key attend uniformly;
+        they are unused)
+    :return: ``(..., d)``
+    """
+    c, d = v.shape[-2], v.shape[-1]
+    attn = th.softmax(_dot(k, q).masked_fill(~mask, -1e9), dim=-1)
+    return th.bmm(attn.view(-1, 1, c), v.reshape(-1, c, d)).view(q.shape)
+
+
+def folded_logit_keys(keys: th.Tensor, w_q: nn.Linear, w_o: nn.Linear) -> th.Tensor:
+    """Keys ``k'`` with ``(W_Q W_O g)ᵀ k / √d = gᵀ k'``: the per-step output projections move to the keys.
+
+    :param keys: ``(..., C, d)`` logit keys ``W_K h``
+    :return: ``(..., C, d)``
+    """
+    return keys @ (w_q.weight @ w_o.weight) / math.sqrt(keys.shape[-1])
+
+
+def area_frame(corners: th.Tensor, centers: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+    """Corner offsets in each area's frame and its mean corner radius.
+
+    :param corners: ``(B, N, K, 2)``
+    :param centers: ``(B, N, 2)``
+    :return: ``u = (C - p) / r`` ``(B, N, K, 2)`` and ``r`` ``(B, N, 1)`` (clamped away from 0)
+    """
+    off = corners - centers[:, :, None]
+    r = off.norm(dim=-1).mean(dim=-1, keepdim=True).clamp_min(1e-6)
+    return off / r[..., None], r
+
+
+class HeadDecoder(nn.Module):
+    """Base class of a decoder module for one decision head.
+
+    :param cfg: shared sizes and options
+    """
+
+    name: ClassVar[str] = ""
+
+    def __init__(self, cfg: DecoderConfig):
+        super().__init__()
+        self.cfg = cfg
+
+    @property
+    def n_choices(self) -> int:
+        """Size of the head's action dimension."""
+        raise NotImplementedError
+
+    def precompute(self, enc: Encoding) -> dict[str, th.Tensor]:
+        """Tensors that depend only on the encoding (computed once per episode), batch first."""
+        return {}
+
+    def is_fixed(self, enc: Encoding) -> bool:
+        """Whether the observation's mask allows at most one choice everywhere (a fixed head)."""
+        return False
+
+    def mask(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
+        """Valid choices given the earlier heads' actions.
+
+        :param prefix: the earlier heads' actions, each ``(B, *S)`` long
+        :return: ``(B, *S, n_choices)`` bool
+        """
+        raise NotImplementedError
+
+    def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
+        """Clipped logits (unmasked).
+
+        :param prefix: the earlier heads' actions, each ``(B, *S)`` long
+        :return: ``(B, *S, n_choices)``
+        """
+        raise NotImplementedError
+
+
+@register_decoder("area")
+class AreaDecoder(HeadDecoder):
+    """Network I: which area next (paper eqs. h_c_init, MHA_1, P_j)."""
+
+    def __init__(self, cfg: DecoderConfig):
+        super().__init__(cfg)
+        d = cfg.embed_dim
+        if d % cfg.n_heads:
+            raise ValueError(f"embed_dim {d} must be divisible by n_heads {cfg.n_heads}")
+        self.W_F = nn.Linear(3 * d, d, bias=False)
+        self.first_placeholder = nn.Parameter(th.empty(d).uniform_(-1, 1))
+        self.last_placeholder = nn.Parameter(th.empty(d).uniform_(-1, 1))
+        self.W_C1 = nn.Linear(d, d, bias=False)
+        self.W_A1 = nn.Linear(d, d, bias=False)
+        self.W_A2 = nn.Linear(d, d, bias=False)
+        self.W_O1 = nn.Linear(d, d, bias=False)
+        self.W_Q1 = nn.Linear(d, d, bias=False)
+        self.W_K1 = nn.Linear(d, d, bias=False)
+
+    @property
+    def n_choices(self) -> int:
+        return self.cfg.n_areas
+
+    def precompute(self, enc: Encoding) -> dict[str, th.Tensor]:
+        """Static parts: ``Q_1 = W_C1 W_F [h_G, h_first, h_last]`` is linear, so ``W_C1 W_F`` is applied
+        to each third ahead (to ``h_G``, to every ``h_j`` and to the placeholders)."""
+        bsz, n, d = enc.nodes.shape
+        h = self.cfg.n_heads
+        wc = self.W_C1.weight
+        wg, wf, wl = (wc @ self.W_F.weight[:, i * d : (i + 1) * d] for i in range(3))
+        return {
+            "q_graph": enc.graph @ wg.T,
+            "q_first": enc.nodes @ wf.T,
+            "q_last": enc.nodes @ wl.T,
+            "q_start": (self.first_placeholder @ wf.T + self.last_placeholder @ wl.T).expand(bsz, d),
+            "glimpse_k": (self.W_A1(enc.nodes) / math.sqrt(d // h))
+            .view(bsz, n, h, d // h)
+            .transpose(1, 2)
+            .contiguous(),
+            "glimpse_v": self.W_A2(enc.nodes).view(bsz, n, h, d // h).transpose(1, 2).contiguous(),
+            "logit_k": folded_logit_keys(self.W_K1(enc.nodes), self.W_Q1, self.W_O1),
+        }
+
+    def mask(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
+        return state.area_valid
+
+    def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
+        c, rows = enc.cache[self.name], enc.rows
+        bsz, d, h = enc.batch_size, self.cfg.embed_dim, self.cfg.n_heads
+        started = (state.first >= 0)[:, None]
+        first, last = state.first.clamp_min(0), state.last.clamp_min(0)
+        tour = c["q_first"][rows, first] + c["q_last"][rows, last]
+        q = c["q_graph"] + th.where(started, tour, c["q_start"])
+        glimpse = attention(
+            q.view(bsz, h, d // h), c["glimpse_k"], c["glimpse_v"], state.area_valid[:, None, :]
+        )
+        return clipped_compatibility(glimpse.reshape(bsz, d), c["logit_k"], self.cfg.tanh_clip)
+
+
+@register_decoder("start")
+class StartDecoder(HeadDecoder):
+    """Network II: the entry corner of the chosen area (paper eqs. h_s_C, P_k).
+
+    Query features of area ``j``: unit direction from its center to the current location, that
+    distance, and a flag "no current location yet" (first step; the features are then zero).
+    Key features of corner ``k``: ``(C_jk - p_j) / r_j``.
+    """
+
+    n_query_features: ClassVar[int] = 4
+
+    def __init__(self, cfg: DecoderConfig):
+        super().__init__(cfg)
+        m = cfg.mode_dim
+        self.W_Lambda = nn.Linear(2, m, bias=False)
+        self.W_Lambda1 = nn.Linear(m, m, bias=False)
+        self.W_Lambda2 = nn.Linear(m, m, bias=False)
+        self.W_K2 = nn.Linear(m, m, bias=False)
+        self.W_C2 = nn.Linear(self.n_query_features, m)
+        self.W_H2 = nn.Linear(cfg.embed_dim, m, bias=False) if cfg.head_context else None
+        self.W_O2 = nn.Linear(m, m, bias=False)
+        self.W_Q2 = nn.Linear(m, m, bias=False)
+
+    @property
+    def n_choices(self) -> int:
+        return self.cfg.n_corners
+
+    def precompute(self, enc: Encoding) -> dict[str, th.Tensor]:
+        u, _ = area_frame(enc.mission.corners, enc.mission.centers)
+        emb = self.W_Lambda(u)
+        area = [enc.mission.centers] + ([self.W_H2(enc.nodes)] if self.W_H2 is not None else [])
+        return {
+            "k": self.W_Lambda1(emb) / math.sqrt(self.cfg.mode_dim),
+            "v": self.W_Lambda2(emb),
+            "logit_k": folded_logit_keys(self.W_K2(emb), self.W_Q2, self.W_O2),
+            "area": th.cat(area, dim=-1),
+        }
+
+    def is_fixed(self, enc: Encoding) -> bool:
+        return bool((enc.mission.corner_mask.sum(-1) <= 1).all())
+
+    def mask(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
+        return gather_rows(enc.mission.corner_mask, prefix[0], enc.rows)
+
+    def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
+        c, area = enc.cache[self.name], prefix[0]
+        info = gather_rows(c["area"], area, enc.rows)
+        shape = (-1, *([1] * (area.dim() - 1)), 2)
+        rel = state.current.view(shape) - info[..., :2]
+        dist = rel.norm(dim=-1, keepdim=True)
+        started = (state.first >= 0).view((*shape[:-1], 1)).to(rel.dtype)
+        feats = th.cat(
+            [rel / dist.clamp_min(1e-6) * started, dist * started, 1.0 - started.expand_as(dist)], -1
+        )
+        q = self.W_C2(feats)
+        if self.W_H2 is not None:
+            q = q + info[..., 2:]
+        rows = enc.rows
+        mask = gather_rows(enc.mission.corner_mask, area, rows)
+        glimpse = attention(q, gather_rows(c["k"], area, rows), gather_rows(c["v"], area, rows), mask)
+        return clipped_compatibility(glimpse, gather_rows(c["logit_k"], area, rows), self.cfg.tanh_clip)
+
+
+@register_decoder("pattern")
+class PatternDecoder(HeadDecoder):
+    """Network III: the coverage pattern given area and corner (paper eqs. hK, P_p).
+
+    Query features: the chosen corner ``(C_jk - p_j) / r_j``. Key features of pattern ``z``: the
+    exit ``e_jkz`` relative to the corner and to the center, and the coverage length relative to
+    the area's mean, all divided by ``r_j``.
+    """
+
+    n_key_features: ClassVar[int] = 5
+
+    def __init__(self, cfg: DecoderConfig):
+        super().__init__(cfg)
+        m = cfg.mode_dim
+        self.W_Psi = nn.Linear(self.n_key_features, m, bias=False)
+        self.W_Psi1 = nn.Linear(m, m, bias=False)
+        self.W_Psi2 = nn.Linear(m, m, bias=False)
+        self.W_K3 = nn.Linear(m, m, bias=False)
+        self.W_C3 = nn.Linear(2, m)
+        self.W_H3 = nn.Linear(cfg.embed_dim, m, bias=False) if cfg.head_context else None
+        self.W_O3 = nn.Linear(m, m, bias=False)
+        self.W_Q3 = nn.Linear(m, m, bias=False)
+
+    @property
+    def n_choices(self) -> int:
+        return self.cfg.n_patterns
+
+    def precompute(self, enc: Encoding) -> dict[str, th.Tensor]:
+        """All of Network III depends only on the (area, corner) pair: its logits for every pair
+        ``(B, N, K, P)`` are computed here, once per episode."""
+        ms = enc.mission
+        u, r = area_frame(ms.corners, ms.centers)
+        r5 = r[..., None, None]  # (B, N, 1, 1, 1)
+        from_corner = (ms.exits - ms.corners[:, :, :, None]) / r5
+        from_center = (ms.exits - ms.centers[:, :, None, None]) / r5
+        rel_len = (ms.lengths - ms.lengths.mean(dim=(2, 3), keepdim=True)) / r[..., None]
+        emb = self.W_Psi(th.cat([from_corner, from_center, rel_len[..., None]], dim=-1))
+        q = self.W_C3(u)  # (B, N, K, m)
+        if self.W_H3 is not None:
+            q = q + self.W_H3(enc.nodes)[:, :, None]
+        keys = self.W_Psi1(emb) / math.sqrt(self.cfg.mode_dim)
+        glimpse = attention(q, keys, self.W_Psi2(emb), ms.pattern_mask)
+        logit_k = folded_logit_keys(self.W_K3(emb), self.W_Q3, self.W_O3)
+        logits = clipped_compatibility(glimpse, logit_k, self.cfg.tanh_clip)
+        return {"logits": logits}
+
+    def is_fixed(self, enc: Encoding) -> bool:
+        return bool((enc.mission.pattern_mask.sum(-1) <= 1).all())
+
+    def mask(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
+        return gather_rows2(enc.mission.pattern_mask, prefix[0], prefix[1], enc.rows)
+
+    def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
+        return gather_rows2(enc.cache[self.name]["logits"], prefix[0], prefix[1], enc.rows)

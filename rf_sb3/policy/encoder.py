@@ -1,0 +1,211 @@
+"""The RouteFormer encoder: a residual Gated Graph ConvNet over the areas of a mission.
+
+Paper eqs. (h_l), (e_l), with ``AG`` the neighbourhood aggregation and ``sigma`` the sigmoid::
+
+    h_i^{l+1} = h_i^l + ReLU(Norm(U^l h_i^l + AG_{j ∈ N(i)}(sigma(e_ij^l) ⊙ V^l h_j^l)))
+    e_ij^{l+1} = e_ij^l + ReLU(Norm(A^l e_ij^l + B^l h_i^l + C^l h_j^l))
+
+``h^0 = W_h x_i`` (``x_i`` the ``2K`` corner coordinates of area ``i``), ``e^0 = W_e ‖p_i - p_j‖``.
+
+Choices the paper leaves open (documented here, tested in ``tests/test_policy_encoder.py``):
+
+* ``N(i)`` = every real area, ``i`` itself included (a self-loop with distance 0), or with
+  ``knn=k`` the area itself and its ``k`` nearest real areas by center distance;
+* padded areas (``area_mask`` false) are never neighbours and are excluded from normalization
+  statistics, so they cannot influence real areas; their outputs are set to zero;
+* the last layer's edge update is not computed and has no parameters: the decoder reads only
+  ``h^L``, so ``e^L`` would be dead weight (the paper configuration then has 359,264 actor
+  parameters with the paper's form of Networks II/III, close to the paper's "about 360 k");
+* layer 0's ``A^0 e^0`` is computed from the rank-1 form ``e^0 = dist · w + b`` (same result,
+  no ``d x d`` product over the edges).
+"""
+
+from __future__ import annotations
+
+import torch as th
+from torch import nn
+
+from rf_sb3.policy.norm import MaskedNorm, check_norm
+
+AGGREGATIONS: tuple[str, ...] = ("mean", "max", "sum")
+
+
+class GatedGCNLayer(nn.Module):
+    """One residual gated graph-convolution layer.
+
+    :param dim: embedding dimension ``d``
+    :param norm: see :data:`rf_sb3.policy.norm.NORMS`
+    :param aggregation: ``"mean"``, ``"max"`` or ``"sum"``
+    :param update_edges: compute ``e^{l+1}`` (false for the last layer)
+    """
+
+    def __init__(self, dim: int, norm: str, aggregation: str, update_edges: bool = True):
+        super().__init__()
+        if aggregation not in AGGREGATIONS:
+            raise ValueError(f"unknown aggregation {aggregation!r}; choose one of {list(AGGREGATIONS)}")
+        self.aggregation = aggregation
+        self.update_edges = update_edges
+        self.U = nn.Linear(dim, dim)
+        self.V = nn.Linear(dim, dim)
+        self.norm_h = MaskedNorm(norm, dim)
+        if update_edges:
+            self.A = nn.Linear(dim, dim)
+            self.B = nn.Linear(dim, dim)
+            self.C = nn.Linear(dim, dim)
+            self.norm_e = MaskedNorm(norm, dim)
+
+    def _neighbours(self, x: th.Tensor, nbr: th.Tensor | None) -> th.Tensor:
+        """``x_j`` for every edge: ``(B, 1, N, d)`` (dense, broadcast) or ``(B, N, E, d)`` (k-NN)."""
+        if nbr is None:
+            return x[:, None]
+        b = th.arange(x.shape[0], device=x.device)[:, None, None]
+        return x[b, nbr]
+
+    def forward(
+        self,
+        h: th.Tensor,
+        e: th.Tensor,
+        graph: dict[str, th.Tensor | None],
+        rank1: tuple[th.Tensor, th.Tensor, th.Tensor] | None = None,
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        """Apply the layer.
+
+        :param h: ``(B, N, d)`` node embeddings
+        :param e: ``(B, N, E, d)`` edge embeddings (``E = N`` dense, ``k + 1`` with k-NN)
+        :param graph: ``nbr`` ``(B, N, E)`` neighbour indices or ``None`` (dense); ``node_mask``
+            ``(B, N)``, ``edge_mask`` ``(B, N, E)`` (``None`` when nothing is padded); ``count``
+            ``(B, N, 1)`` neighbours per node
+        :param rank1: ``(dist (B, N, E), w (d,), b (d,))`` when ``e = dist · w + b`` (layer 0)
+        :return: ``h^{l+1}`` ``(B, N, d)`` and ``e^{l+1}`` (``None`` if edges are not updated)
+        """
+        nbr, node_mask, edge_mask = graph["nbr"], graph["node_mask"], graph["edge_mask"]
+        vh = self.V(h)
+        if node_mask is not None and nbr is None:
+            vh = vh * node_mask[..., None].to(vh.dtype)  # padded j contribute nothing
+        vj = self._neighbours(vh, nbr)
+        if edge_mask is not None and nbr is not None:
+            vj = vj * edge_mask[..., None].to(vj.dtype)
+        gate = th.sigmoid(e)
+        msg = gate.mul_(vj) if not th.is_grad_enabled() else gate * vj
+        if self.aggregation == "max":
+            if edge_mask is not None:
+                msg = msg.masked_fill_(~edge_mask[..., None], float("-inf"))
+            agg = msg.amax(dim=2)
+            agg = th.where(graph["count"] > 0, agg, th.zeros_like(agg))
+        else:
+            agg = msg.sum(dim=2)
+            if self.aggregation == "mean":
+                agg = agg / graph["count"].clamp_min(1.0)
+        h_new = h + th.relu(self.norm_h(self.U(h) + agg, node_mask))
+        if not self.update_edges:
+            return h_new, None
+        if rank1 is not None:
+            dist, w, b = rank1
+            pre = th.addcmul(self.A(b), dist[..., None], self.A.weight @ w)
+        else:
+            pre = self.A(e)
+        pre = pre.add_(self.B(h)[:, :, None]).add_(self._neighbours(self.C(h), nbr))
+        e_new = e + th.relu_(self.norm_e(pre, edge_mask))
+        return h_new, e_new
+
+
+class GatedGCNEncoder(nn.Module):
+    """``L`` gated graph-convolution layers over the areas of a mission.
+
+    :param n_corners: corners per area ``K`` (node features are the ``2K`` corner coordinates)
+    :param embed_dim: ``d``
+    :param n_layers: ``L``
+    :param norm: ``"batch"``, ``"batch_stats"``, ``"layer"`` or ``"none"``
+    :param aggregation: ``"mean"``, ``"max"`` or ``"sum"``
+    :param knn: ``None`` (every real area is a neighbour) or ``k``: self plus the ``k`` nearest areas
+    :param chunk_elems: in no-grad, batch-independent mode the batch is processed in chunks whose
+        edge tensor holds about this many floats (cache-friendly; the result is the same)
+    """
+
+    def __init__(
+        self,
+        n_corners: int,
+        embed_dim: int = 128,
+        n_layers: int = 3,
+        norm: str = "batch",
+        aggregation: str = "mean",
+        knn: int | None = None,
+        chunk_elems: int = 1 << 21,
+    ):
+        super().__init__()
+        check_norm(norm)
+        if n_layers < 1:
+            raise ValueError(f"n_layers must be >= 1, got {n_layers}")
+        if knn is not None and knn < 1:
+            raise ValueError(f"knn must be None or >= 1, got {knn}")
+        self.embed_dim = embed_dim
+        self.knn = knn
+        self.chunk_elems = chunk_elems
+        self.node_embed = nn.Linear(2 * n_corners, embed_dim)
+        self.edge_embed = nn.Linear(1, embed_dim)
+        self.layers = nn.ModuleList(
+            GatedGCNLayer(embed_dim, norm, aggregation, update_edges=i < n_layers - 1)
+            for i in range(n_layers)
+        )
+
+    @property
+    def batch_dependent(self) -> bool:
+        """Whether a row's output depends on the other rows in the current mode (batch statistics)."""
+        return any(m.batch_dependent for m in self.modules() if isinstance(m, MaskedNorm))
+
+    def _graph(self, centers: th.Tensor, area_mask: th.Tensor) -> tuple[dict, th.Tensor]:
+        """Neighbourhoods and center distances: ``graph`` dict and ``dist`` ``(B, N, E)``."""
+        n = centers.shape[1]
+        dist = th.cdist(centers, centers)
+        padded = not bool(area_mask.all())
+        pair = area_mask[:, :, None] & area_mask[:, None, :]
+        if self.knn is None:
+            nbr = None
+            edge_mask = pair if padded else None
+            count = pair.sum(-1, keepdim=True).to(centers.dtype)
+        else:
+            e = min(self.knn + 1, n)
+            big = dist.masked_fill(~pair, float("inf"))
+            vals, nbr = th.topk(big, e, dim=-1, largest=False)
+            edge_mask = th.isfinite(vals)
+            count = edge_mask.sum(-1, keepdim=True).to(centers.dtype)
+            dist = th.gather(dist, 2, nbr)
+            if not padded and bool(edge_mask.all()):
+                edge_mask = None
+        graph = {
+            "nbr": nbr,
+            "node_mask": area_mask if padded else None,
+            "edge_mask": edge_mask,
+            "count": count,
+        }
+        return graph, dist
+
+    def _encode(self, corners: th.Tensor, centers: th.Tensor, area_mask: th.Tensor) -> th.Tensor:
+        graph, dist = self._graph(centers, area_mask)
+        h = self.node_embed(corners.flatten(2))
+        w, b = self.edge_embed.weight[:, 0], self.edge_embed.bias
+        e = th.addcmul(b, dist[..., None], w)
+        rank1: tuple | None = (dist, w, b)
+        for layer in self.layers:
+            h, e = layer(h, e, graph, rank1)
+            rank1 = None
+        return h * area_mask[..., None].to(h.dtype)
+
+    def forward(self, corners: th.Tensor, centers: th.Tensor, area_mask: th.Tensor) -> th.Tensor:
+        """Encode a batch of missions.
+
+        :param corners: ``(B, N, K, 2)``
+        :param centers: ``(B, N, 2)``
+        :param area_mask: ``(B, N)`` bool, real areas
+        :return: ``h^L`` ``(B, N, d)``, zero for padded areas
+        """
+        bsz, n = centers.shape[:2]
+        edges = n if self.knn is None else min(self.knn + 1, n)
+        chunk = max(1, self.chunk_elems // max(1, n * edges * self.embed_dim))
+        if th.is_grad_enabled() or self.batch_dependent or bsz <= chunk:
+            return self._encode(corners, centers, area_mask)
+        parts = [
+            self._encode(corners[s : s + chunk], centers[s : s + chunk], area_mask[s : s + chunk])
+            for s in range(0, bsz, chunk)
+        ]
+        return th.cat(parts, dim=0)

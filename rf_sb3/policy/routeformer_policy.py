@@ -1,0 +1,310 @@
+"""``RouteFormerPolicy``: the RouteFormer network as an sb3-contrib ``MaskableActorCriticPolicy``.
+
+Under ``MaskablePPO`` every call (``forward``, ``evaluate_actions``, ``get_distribution``,
+``predict_values``) encodes the observation it is given. Algorithms that decode whole episodes
+(REINFORCE, greedy planning) call :meth:`RouteFormerPolicy.encode` once and then
+:meth:`RouteFormerPolicy.decode_step` / :meth:`RouteFormerPolicy.rollout` on that encoding.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from sb3_contrib.common.maskable.policies import MaskableActorCriticPolicy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from torch import nn
+
+from rf_sb3.policy.decoders import DecoderConfig, make_decoder
+from rf_sb3.policy.distribution import RouteFormerDistribution
+from rf_sb3.policy.encoder import GatedGCNEncoder
+from rf_sb3.policy.rollout import Rollout, decode_episode
+from rf_sb3.policy.state import DecodeState, Encoding, MissionTensors, check_observation_space
+
+DEFAULT_HEADS: tuple[str, ...] = ("area", "start", "pattern")
+DEFAULT_NORM = "batch"
+
+
+class _ObservationPassthrough(BaseFeaturesExtractor):
+    """Placeholder features extractor: the policy reads the observation dict itself."""
+
+    def __init__(self, observation_space: spaces.Space, features_dim: int = 1):
+        super().__init__(observation_space, features_dim)
+
+    def forward(self, observations: PyTorchObs) -> PyTorchObs:  # type: ignore[override]
+        return observations
+
+
+class RouteFormerCritic(nn.Module):
+    """State value from the encoding and the decoding state (two linear layers).
+
+    Input: ``[h_G, mean of the unvisited areas' h, h_first, h_last, fraction visited]`` (zeros for
+    ``h_first``/``h_last`` before the first step).
+
+    :param embed_dim: ``d``
+    """
+
+    def __init__(self, embed_dim: int):
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(4 * embed_dim + 1, embed_dim), nn.ReLU(), nn.Linear(embed_dim, 1))
+
+    def forward(self, enc: Encoding, state: DecodeState) -> th.Tensor:
+        """:return: ``(B, 1)``"""
+        b = th.arange(enc.batch_size, device=enc.nodes.device)
+        left = state.area_valid.to(enc.nodes.dtype)
+        unvisited = (enc.nodes * left[..., None]).sum(1) / left.sum(1, keepdim=True).clamp_min(1.0)
+        started = (state.first >= 0)[:, None].to(enc.nodes.dtype)
+        first = enc.nodes[b, state.first.clamp_min(0)] * started
+        last = enc.nodes[b, state.last.clamp_min(0)] * started
+        n_real = enc.mission.area_mask.sum(1, keepdim=True).clamp_min(1).to(enc.nodes.dtype)
+        frac = state.step[:, None].to(enc.nodes.dtype) / n_real
+        return self.net(th.cat([enc.graph, unvisited, first, last, frac], dim=-1))
+
+
+class RouteFormerPolicy(MaskableActorCriticPolicy):
+    """Gated-GCN encoder, one attention decoder per decision head, and a critic.
+
+    :param observation_space: the env's Dict observation (``docs/observation.md``, joint mode)
+    :param action_space: ``MultiDiscrete([N, K, P])`` (one dimension per head)
+    :param lr_schedule: learning-rate schedule
+    :param n_layers: encoder layers ``L``
+    :param embed_dim: encoder embedding ``d1`` (and Network I's)
+    :param n_heads: attention heads of Network I (Networks II and III use 1)
+    :param norm: encoder normalization: ``"batch"`` (default: masked BatchNorm, running statistics in
+        eval mode, so batch-independent at inference; chosen by the measurement in ``docs/benchmarks.md``
+        ``### Normalization``), ``"batch_stats"`` (batch statistics always), ``"layer"``, ``"none"``
+    :param aggregation: ``"mean"``, ``"max"`` or ``"sum"``
+    :param knn: ``None`` (all areas are neighbours) or ``k`` nearest areas
+    :param tanh_clip: ``M`` of the ``M · tanh`` logit clipping
+    :param mode_dim: embedding ``d2 = d3`` of Networks II and III
+    :param head_context: add the chosen area's encoder embedding to the queries of Networks II/III
+    :param heads: decision-head names in action order; each must have a registered decoder
+    :param optimizer_class: optimizer
+    :param optimizer_kwargs: optimizer keyword arguments (Adam default: ``eps=1e-5``, as SB3)
+    :param normalize_images: unused (no images); kept for SB3's constructor contract
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        n_layers: int = 3,
+        embed_dim: int = 128,
+        n_heads: int = 8,
+        norm: str = DEFAULT_NORM,
+        aggregation: str = "mean",
+        knn: int | None = None,
+        tanh_clip: float = 10.0,
+        mode_dim: int = 32,
+        head_context: bool = True,
+        heads: Sequence[str] = DEFAULT_HEADS,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = False,
+    ):
+        n, k, p = check_observation_space(observation_space)
+        if not isinstance(action_space, spaces.MultiDiscrete):
+            raise ValueError(
+                f"RouteFormerPolicy needs a MultiDiscrete joint action space, got {action_space}"
+            )
+        heads = tuple(heads)
+        nvec = [int(x) for x in np.asarray(action_space.nvec).reshape(-1)]
+        if len(nvec) != len(heads):
+            raise ValueError(
+                f"action space has {len(nvec)} dimensions but {len(heads)} heads {heads} were given"
+            )
+        self.n_layers, self.embed_dim, self.n_heads = n_layers, embed_dim, n_heads
+        self.norm, self.aggregation, self.knn, self.tanh_clip = norm, aggregation, knn, tanh_clip
+        self.mode_dim, self.head_context, self.heads = mode_dim, head_context, heads
+        self._sizes = (n, k, p)
+        self._nvec = nvec
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            net_arch=[],
+            activation_fn=nn.ReLU,
+            ortho_init=False,
+            features_extractor_class=_ObservationPassthrough,
+            features_extractor_kwargs=None,
+            share_features_extractor=True,
+            normalize_images=normalize_images,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+        )
+
+    # ------------------------------------------------------------- building
+    def _build(self, lr_schedule: Schedule) -> None:
+        n, k, p = self._sizes
+        self.encoder = GatedGCNEncoder(
+            n_corners=k,
+            embed_dim=self.embed_dim,
+            n_layers=self.n_layers,
+            norm=self.norm,
+            aggregation=self.aggregation,
+            knn=self.knn,
+        )
+        cfg = DecoderConfig(
+            embed_dim=self.embed_dim,
+            n_heads=self.n_heads,
+            mode_dim=self.mode_dim,
+            tanh_clip=self.tanh_clip,
+            head_context=self.head_context,
+            n_areas=n,
+            n_corners=k,
+            n_patterns=p,
+        )
+        self.decoders = nn.ModuleDict({name: make_decoder(name, cfg) for name in self.heads})
+        sizes = [d.n_choices for d in self.decoders.values()]
+        if sizes != self._nvec:
+            raise ValueError(f"heads {self.heads} have sizes {sizes} but the action space is {self._nvec}")
+        self.critic = RouteFormerCritic(self.embed_dim)
+        self.optimizer = self.optimizer_class(self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super(MaskableActorCriticPolicy, self)._get_constructor_parameters()
+        data.update(
+            dict(
+                lr_schedule=self._dummy_schedule,
+                n_layers=self.n_layers,
+                embed_dim=self.embed_dim,
+                n_heads=self.n_heads,
+                norm=self.norm,
+                aggregation=self.aggregation,
+                knn=self.knn,
+                tanh_clip=self.tanh_clip,
+                mode_dim=self.mode_dim,
+                head_context=self.head_context,
+                heads=self.heads,
+                optimizer_class=self.optimizer_class,
+                optimizer_kwargs=self.optimizer_kwargs,
+            )
+        )
+        return data
+
+    def with_max_areas(self, max_areas: int) -> RouteFormerPolicy:
+        """A copy of this policy (same weights, device and mode) for missions of up to ``max_areas`` areas.
+
+        No parameter depends on ``N``, so a policy trained at one size evaluates at any other.
+        """
+        from envs.config import EnvConfig, build_spaces
+
+        obs_space, act_space = build_spaces(
+            EnvConfig.make(n_areas=max_areas, max_areas=max_areas, heads=self.heads)
+        )
+        data = self._get_constructor_parameters()
+        data.update(observation_space=obs_space, action_space=act_space)
+        new = type(self)(**data)
+        new.load_state_dict(self.state_dict())
+        new.to(self.device)
+        new.set_training_mode(self.training)
+        return new
+
+    # -------------------------------------------------- encode / decode API
+    def encode(self, obs: PyTorchObs, precompute: bool = True) -> Encoding:
+        """Encode a batch of observations (any step of the episode: only static keys are read).
+
+        :param obs: dict of ``(B, ...)`` tensors as in ``docs/observation.md``
+        :param precompute: also compute the decoders' static tensors (not needed for values only)
+        """
+        if not isinstance(obs, dict):
+            raise TypeError(f"RouteFormerPolicy expects a dict observation, got {type(obs).__name__}")
+        mission = MissionTensors.from_obs(obs)
+        nodes = self.encoder(mission.corners, mission.centers, mission.area_mask)
+        real = mission.area_mask.to(nodes.dtype)
+        graph = nodes.sum(1) / real.sum(1, keepdim=True).clamp_min(1.0)
+        enc = Encoding(nodes=nodes, graph=graph, mission=mission, cache={})
+        for name, dec in self.decoders.items():
+            enc.fixed[name] = dec.is_fixed(enc)
+            if precompute and not enc.fixed[name]:
+                enc.cache[name] = dec.precompute(enc)
+        return enc
+
+    def decode_step(
+        self,
+        encoding: Encoding,
+        state: DecodeState,
+        action_masks: np.ndarray | th.Tensor | None = None,
+        allow_empty: bool = False,
+    ) -> RouteFormerDistribution:
+        """The joint distribution of one step, reusing ``encoding``.
+
+        :param encoding: from :meth:`encode`
+        :param state: this step's :class:`DecodeState`
+        :param action_masks: optional flat ``(B, N + K + P)`` mask (AND with the observation's)
+        :param allow_empty: finished rows decode to a point mass instead of raising
+        """
+        return RouteFormerDistribution(
+            list(self.decoders.values()), encoding, state, action_masks=action_masks, allow_empty=allow_empty
+        )
+
+    def value_from_encoding(self, encoding: Encoding, state: DecodeState) -> th.Tensor:
+        """Critic value ``(B, 1)`` of a state."""
+        return self.critic(encoding, state)
+
+    def rollout(
+        self,
+        obs: PyTorchObs,
+        deterministic: bool = False,
+        actions: th.Tensor | None = None,
+        encoding: Encoding | None = None,
+        with_entropy: bool = False,
+    ) -> Rollout:
+        """Decode whole episodes from ``obs`` (usually the reset observation), encoding once.
+
+        :param obs: dict of ``(B, ...)`` tensors
+        :param deterministic: greedy instead of sampling
+        :param actions: ``(B, T, H)`` teacher-forced actions whose log-probabilities are wanted
+        :param encoding: reuse an encoding of the same missions instead of encoding ``obs``
+        :param with_entropy: also return per-step exact joint entropies
+        """
+        enc = self.encode(obs) if encoding is None else encoding
+        return decode_episode(self, enc, DecodeState.from_obs(obs), deterministic, actions, with_entropy)
+
+    # ------------------------------------------------------- SB3 interface
+    def _distribution_and_state(
+        self, obs: PyTorchObs, action_masks: np.ndarray | th.Tensor | None
+    ) -> tuple[RouteFormerDistribution, Encoding, DecodeState]:
+        enc = self.encode(obs)
+        state = DecodeState.from_obs(obs)
+        return self.decode_step(enc, state, action_masks), enc, state
+
+    def forward(  # type: ignore[override]
+        self, obs: PyTorchObs, deterministic: bool = False, action_masks: np.ndarray | None = None
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """Sample (or pick greedily) actions.
+
+        :return: actions ``(B, H)``, values ``(B, 1)``, joint log-probabilities ``(B,)``
+        """
+        dist, enc, state = self._distribution_and_state(obs, action_masks)
+        actions = dist.get_actions(deterministic=deterministic)
+        log_prob = dist.log_prob(actions)
+        return actions, self.critic(enc, state), log_prob
+
+    def evaluate_actions(  # type: ignore[override]
+        self, obs: PyTorchObs, actions: th.Tensor, action_masks: th.Tensor | None = None
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """Values ``(B, 1)``, teacher-forced joint log-probabilities ``(B,)`` and exact per-step
+        joint entropies ``(B,)`` of the given ``(B, H)`` actions."""
+        dist, enc, state = self._distribution_and_state(obs, action_masks)
+        return self.critic(enc, state), dist.log_prob(actions), dist.entropy()
+
+    def get_distribution(  # type: ignore[override]
+        self, obs: PyTorchObs, action_masks: np.ndarray | None = None
+    ) -> RouteFormerDistribution:
+        """The joint action distribution of the observations."""
+        return self._distribution_and_state(obs, action_masks)[0]
+
+    def _predict(  # type: ignore[override]
+        self, observation: PyTorchObs, deterministic: bool = False, action_masks: np.ndarray | None = None
+    ) -> th.Tensor:
+        return self.get_distribution(observation, action_masks).get_actions(deterministic=deterministic)
+
+    def predict_values(self, obs: PyTorchObs) -> th.Tensor:  # type: ignore[override]
+        """Critic values ``(B, 1)``."""
+        return self.critic(self.encode(obs, precompute=False), DecodeState.from_obs(obs))
