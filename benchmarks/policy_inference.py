@@ -66,7 +66,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--knn", type=int, default=10, help="k of the k-NN variant")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--missions", type=int, default=2048, help="missions per batch size (batch 1: / 16)")
+    ap.add_argument("--missions", type=int, default=2048, help="missions at batch 1024 (64: / 2, 1: / 16)")
     ap.add_argument("--no-write", action="store_true", help="print only, do not edit docs/benchmarks.md")
     args = ap.parse_args()
     args.load_before = os.getloadavg()[0]
@@ -82,7 +82,7 @@ def main() -> None:
         policy.set_training_mode(False)
         for batch, threads in ((1, 1), (1, 2), (64, 1), (64, 2), (1024, 1), (1024, 2)):
             th.set_num_threads(threads)
-            count = max(batch, args.missions // 16) if batch == 1 else max(batch, args.missions)
+            count = {1: args.missions // (16 * threads), 64: args.missions // 2}.get(batch, args.missions)
             t = time_policy(policy, missions[:count], batch, args.repeats)
             rate = batch / t["total"] * 1e3  # missions/s from wall time
             row = {

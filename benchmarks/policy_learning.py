@@ -109,7 +109,8 @@ def train(
         )
         record(model, eval_missions, out, 0.0)
     left = steps - model.num_timesteps
-    if left > 0:
+    out_of_time = max_minutes is not None and time.time() - wall0 >= 60.0 * max_minutes
+    if left > 0 and not out_of_time:
         cb = GreedyEval(eval_missions, eval_every, out, wall0, max_minutes)
         cb.next = (model.num_timesteps // eval_every + 1) * eval_every
         model.learn(left, callback=cb, reset_num_timesteps=False)
@@ -179,7 +180,8 @@ def write_table(args, model, results: dict, times: dict, wall: float, data: list
         f"({model.num_timesteps // args.n:,} missions) in {wall / 60:.0f} min on {args.threads} torch thread(s) "
         f"of the shared 2-core CPU ({machine()}); PPO settings {PPO_DEFAULTS}. Evaluated on the fixed set "
         f"`paper_n{args.n}` ({len(data)} missions), greedy decoding. Gap = cost / best of the listed methods "
-        "per mission - 1.",
+        "per mission - 1 (two_stage is within 0.07 % of the proven optimum on this set, see Solvers). Time: "
+        "the policy decodes batches of 256 missions, the solvers run one mission at a time.",
         "",
         "| method | mean cost | std | mean gap | time / mission |",
         "|---|---:|---:|---:|---:|",

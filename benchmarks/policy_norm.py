@@ -114,7 +114,7 @@ def main() -> None:
         for method in ("nearest", "two_stage")
     }
     lines = [
-        f"One MaskablePPO model per normalization, same seed and settings ({PPO_DEFAULTS}), trained on "
+        f"One MaskablePPO model per normalization and seed (seeds {args.seeds}), same settings ({PPO_DEFAULTS}), trained on "
         f"paper-regime n = {args.n} for {args.steps:,} env steps each ({machine()}). Greedy mean cost on the "
         f"first {args.count} missions of each fixed set, decoded in batches of 256; batch-1 consistency "
         f"on the first {args.consistency} missions of `paper_n20` decoded alone vs inside the batch. "

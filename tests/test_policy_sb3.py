@@ -94,13 +94,8 @@ def test_bad_spaces_raise_clear_errors() -> None:
         RouteFormerPolicy(seq.observation_space, seq.action_space, lambda _: 1e-3)
     with pytest.raises(ValueError, match="MultiDiscrete"):
         RouteFormerPolicy(observation_space(5), spaces.Discrete(5), lambda _: 1e-3)
-    with pytest.raises(ValueError, match="no decoder module registered for head 'spin'"):
-        RouteFormerPolicy(
-            observation_space(5),
-            spaces.MultiDiscrete([5, 4, 3, 2]),
-            lambda _: 1e-3,
-            heads=("area", "start", "pattern", "spin"),
-        )
+    with pytest.raises(ValueError, match="needs 14"):
+        RouteFormerPolicy(observation_space(5), spaces.MultiDiscrete([5, 4, 3, 2]), lambda _: 1e-3)
 
 
 def _greedy_cost(policy: RouteFormerPolicy, obs: dict) -> float:

@@ -142,13 +142,15 @@ def attention(q: th.Tensor, k: th.Tensor, v: th.Tensor, mask: th.Tensor) -> th.T
     return th.bmm(attn.view(-1, 1, c), v.reshape(-1, c, d)).view(q.shape)
 
 
-def folded_logit_keys(keys: th.Tensor, w_q: nn.Linear, w_o: nn.Linear) -> th.Tensor:
+def folded_logit_keys(decoder: HeadDecoder, keys: th.Tensor, w_q: nn.Linear, w_o: nn.Linear) -> th.Tensor:
     """Keys ``k'`` with ``(W_Q W_O g)ᵀ k / √d = gᵀ k'``: the per-step output projections move to the keys.
 
+    :param decoder: the module owning ``w_q`` and ``w_o`` (caches the folded matrix)
     :param keys: ``(..., C, d)`` logit keys ``W_K h``
     :return: ``(..., C, d)``
     """
-    return keys @ (w_q.weight @ w_o.weight) / math.sqrt(keys.shape[-1])
+    scale = 1.0 / math.sqrt(keys.shape[-1])
+    return keys @ decoder.folded("logit", lambda: w_q.weight @ w_o.weight * scale, w_q.weight, w_o.weight)
 
 
 def area_frame(corners: th.Tensor, centers: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
@@ -174,6 +176,18 @@ class HeadDecoder(nn.Module):
     def __init__(self, cfg: DecoderConfig):
         super().__init__()
         self.cfg = cfg
+        self._folds: dict[str, tuple[tuple, th.Tensor]] = {}
+
+    def folded(self, key: str, fn: Callable[[], th.Tensor], *params: th.Tensor) -> th.Tensor:
+        """``fn()``, a product of weight matrices; without gradients it is cached until one of
+        ``params`` changes (new storage or an in-place update such as an optimizer step)."""
+        if th.is_grad_enabled():
+            return fn()
+        version = tuple((p.data_ptr(), p._version) for p in params)
+        hit = self._folds.get(key)
+        if hit is None or hit[0] != version:
+            hit = self._folds[key] = (version, fn())
+        return hit[1]
 
     @property
     def n_choices(self) -> int:
@@ -228,24 +242,39 @@ class AreaDecoder(HeadDecoder):
     def n_choices(self) -> int:
         return self.cfg.n_areas
 
+    def _context_maps(self) -> th.Tensor:
+        """``(W_C1 W_F^g)ᵀ, (W_C1 W_F^f)ᵀ, (W_C1 W_F^l)ᵀ`` and the query part of the two placeholders,
+        stacked ``(4, d, d)`` (the placeholder row is broadcast over the last matrix's rows)."""
+        d = self.cfg.embed_dim
+        wc = self.W_C1.weight
+        wg, wf, wl = ((wc @ self.W_F.weight[:, i * d : (i + 1) * d]).T for i in range(3))
+        start = self.first_placeholder @ wf + self.last_placeholder @ wl
+        return th.stack([wg, wf, wl, start.expand(d, d)])
+
     def precompute(self, enc: Encoding) -> dict[str, th.Tensor]:
         """Static parts: ``Q_1 = W_C1 W_F [h_G, h_first, h_last]`` is linear, so ``W_C1 W_F`` is applied
         to each third ahead (to ``h_G``, to every ``h_j`` and to the placeholders)."""
         bsz, n, d = enc.nodes.shape
         h = self.cfg.n_heads
-        wc = self.W_C1.weight
-        wg, wf, wl = (wc @ self.W_F.weight[:, i * d : (i + 1) * d] for i in range(3))
+        wg, wf, wl, start_rows = self.folded(
+            "context",
+            self._context_maps,
+            self.W_C1.weight,
+            self.W_F.weight,
+            self.first_placeholder,
+            self.last_placeholder,
+        )
         return {
-            "q_graph": enc.graph @ wg.T,
-            "q_first": enc.nodes @ wf.T,
-            "q_last": enc.nodes @ wl.T,
-            "q_start": (self.first_placeholder @ wf.T + self.last_placeholder @ wl.T).expand(bsz, d),
+            "q_graph": enc.graph @ wg,
+            "q_first": enc.nodes @ wf,
+            "q_last": enc.nodes @ wl,
+            "q_start": start_rows[0].expand(bsz, d),
             "glimpse_k": (self.W_A1(enc.nodes) / math.sqrt(d // h))
             .view(bsz, n, h, d // h)
             .transpose(1, 2)
             .contiguous(),
             "glimpse_v": self.W_A2(enc.nodes).view(bsz, n, h, d // h).transpose(1, 2).contiguous(),
-            "logit_k": folded_logit_keys(self.W_K1(enc.nodes), self.W_Q1, self.W_O1),
+            "logit_k": folded_logit_keys(self, self.W_K1(enc.nodes), self.W_Q1, self.W_O1),
         }
 
     def mask(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
@@ -294,12 +323,16 @@ class StartDecoder(HeadDecoder):
     def precompute(self, enc: Encoding) -> dict[str, th.Tensor]:
         u, _ = area_frame(enc.mission.corners, enc.mission.centers)
         emb = self.W_Lambda(u)
-        area = [enc.mission.centers] + ([self.W_H2(enc.nodes)] if self.W_H2 is not None else [])
+        keys = [
+            self.W_Lambda1(emb) / math.sqrt(self.cfg.mode_dim),
+            self.W_Lambda2(emb),
+            folded_logit_keys(self, self.W_K2(emb), self.W_Q2, self.W_O2),
+        ]
+        query_bias = self.W_C2.bias + (self.W_H2(enc.nodes) if self.W_H2 is not None else 0.0)
         return {
-            "k": self.W_Lambda1(emb) / math.sqrt(self.cfg.mode_dim),
-            "v": self.W_Lambda2(emb),
-            "logit_k": folded_logit_keys(self.W_K2(emb), self.W_Q2, self.W_O2),
-            "area": th.cat(area, dim=-1),
+            "kvl": th.stack(keys, dim=2),  # (B, N, 3, K, m): one gather per step, contiguous parts
+            "center": enc.mission.centers,
+            "query_bias": query_bias.expand(*enc.nodes.shape[:2], -1),
         }
 
     def is_fixed(self, enc: Encoding) -> bool:
@@ -309,22 +342,19 @@ class StartDecoder(HeadDecoder):
         return gather_rows(enc.mission.corner_mask, prefix[0], enc.rows)
 
     def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
-        c, area = enc.cache[self.name], prefix[0]
-        info = gather_rows(c["area"], area, enc.rows)
+        """``q = W_C2 [dir · s, dist · s, 1 - s] + W_H2 h_j`` (``s``: started), computed as
+        ``where(s, W_dir dir + w_dist dist, w_flag) + b + W_H2 h_j`` (the same map, fewer ops)."""
+        c, area, rows = enc.cache[self.name], prefix[0], enc.rows
         shape = (-1, *([1] * (area.dim() - 1)), 2)
-        rel = state.current.view(shape) - info[..., :2]
+        rel = state.current.view(shape) - gather_rows(c["center"], area, rows)
         dist = rel.norm(dim=-1, keepdim=True)
-        started = (state.first >= 0).view((*shape[:-1], 1)).to(rel.dtype)
-        feats = th.cat(
-            [rel / dist.clamp_min(1e-6) * started, dist * started, 1.0 - started.expand_as(dist)], -1
-        )
-        q = self.W_C2(feats)
-        if self.W_H2 is not None:
-            q = q + info[..., 2:]
-        rows = enc.rows
+        w = self.W_C2.weight
+        moved = th.addcmul(nn.functional.linear(rel, w[:, :2]) / dist.clamp_min(1e-6), dist, w[:, 2])
+        started = (state.first >= 0).view((*shape[:-1], 1))
+        q = th.where(started, moved, w[:, 3]) + gather_rows(c["query_bias"], area, rows)
+        k, v, logit_k = gather_rows(c["kvl"], area, rows).unbind(dim=-3)
         mask = gather_rows(enc.mission.corner_mask, area, rows)
-        glimpse = attention(q, gather_rows(c["k"], area, rows), gather_rows(c["v"], area, rows), mask)
-        return clipped_compatibility(glimpse, gather_rows(c["logit_k"], area, rows), self.cfg.tanh_clip)
+        return clipped_compatibility(attention(q, k, v, mask), logit_k, self.cfg.tanh_clip)
 
 
 @register_decoder("pattern")
@@ -363,15 +393,35 @@ class PatternDecoder(HeadDecoder):
         from_corner = (ms.exits - ms.corners[:, :, :, None]) / r5
         from_center = (ms.exits - ms.centers[:, :, None, None]) / r5
         rel_len = (ms.lengths - ms.lengths.mean(dim=(2, 3), keepdim=True)) / r[..., None]
-        emb = self.W_Psi(th.cat([from_corner, from_center, rel_len[..., None]], dim=-1))
+        feats = th.cat([from_corner, from_center, rel_len[..., None]], dim=-1)
         q = self.W_C3(u)  # (B, N, K, m)
         if self.W_H3 is not None:
             q = q + self.W_H3(enc.nodes)[:, :, None]
-        keys = self.W_Psi1(emb) / math.sqrt(self.cfg.mode_dim)
-        glimpse = attention(q, keys, self.W_Psi2(emb), ms.pattern_mask)
-        logit_k = folded_logit_keys(self.W_K3(emb), self.W_Q3, self.W_O3)
-        logits = clipped_compatibility(glimpse, logit_k, self.cfg.tanh_clip)
-        return {"logits": logits}
+        # keys, values and logit keys are linear in the 5 exit features: one product with the
+        # folded (5, 3m) map instead of materializing the (B, N, K, P, m) embedding W_Psi g
+        keys, values, logit_k = (feats @ self.folded("keys", self._key_maps, *self._key_params())).chunk(
+            3, dim=-1
+        )
+        glimpse = attention(q, keys, values, ms.pattern_mask)
+        return {"logits": clipped_compatibility(glimpse, logit_k, self.cfg.tanh_clip)}
+
+    def _key_params(self) -> tuple[th.Tensor, ...]:
+        return tuple(
+            m.weight for m in (self.W_Psi, self.W_Psi1, self.W_Psi2, self.W_K3, self.W_Q3, self.W_O3)
+        )
+
+    def _key_maps(self) -> th.Tensor:
+        """``[(W_Psi1 W_Psi)ᵀ / √m | (W_Psi2 W_Psi)ᵀ | (W_K3 W_Psi)ᵀ W_Q3 W_O3 / √m]``, ``(5, 3m)``."""
+        scale = 1.0 / math.sqrt(self.cfg.mode_dim)
+        w = self.W_Psi.weight  # (m, 5)
+        return th.cat(
+            [
+                (self.W_Psi1.weight @ w).T * scale,
+                (self.W_Psi2.weight @ w).T,
+                (self.W_K3.weight @ w).T @ (self.W_Q3.weight @ self.W_O3.weight) * scale,
+            ],
+            dim=1,
+        )
 
     def is_fixed(self, enc: Encoding) -> bool:
         return bool((enc.mission.pattern_mask.sum(-1) <= 1).all())

@@ -105,7 +105,8 @@ class GatedGCNLayer(nn.Module):
         else:
             pre = self.A(e)
         pre = pre.add_(self.B(h)[:, :, None]).add_(self._neighbours(self.C(h), nbr))
-        e_new = e + th.relu_(self.norm_e(pre, edge_mask))
+        update = th.relu_(self.norm_e(pre, edge_mask))
+        e_new = update.add_(e) if not th.is_grad_enabled() else e + update  # in place: no new edge tensor
         return h_new, e_new
 
 

@@ -18,6 +18,7 @@ All of them satisfy: a padded entry never changes a real entry's output.
 from __future__ import annotations
 
 import torch as th
+import torch.nn.functional as F
 from torch import nn
 
 NORMS: tuple[str, ...] = ("batch", "batch_stats", "layer", "none")
@@ -57,24 +58,24 @@ class MaskedBatchNorm(nn.Module):
         :param mask: ``(...)`` bool, the real entries (``None``: all real)
         :return: ``(..., d)``
         """
-        if self.track_running_stats and not self.training:
-            mean, var = self.running_mean, self.running_var
-        else:
-            flat = x.reshape(-1, x.shape[-1])
-            if mask is None:
-                var, mean = th.var_mean(flat, dim=0, correction=0)
-                count = flat.shape[0]
-            else:
-                m = mask.reshape(-1, 1).to(x.dtype)
-                count_t = m.sum().clamp_min(1.0)
-                mean = (flat * m).sum(0) / count_t
-                var = (((flat - mean) ** 2) * m).sum(0) / count_t
-                count = int(count_t.item()) if self.training and self.track_running_stats else 0
-            if self.training and self.track_running_stats:
-                with th.no_grad():
-                    unbiased = var * (count / max(count - 1, 1))
-                    self.running_mean.lerp_(mean.detach(), self.momentum)
-                    self.running_var.lerp_(unbiased.detach(), self.momentum)
+        d = x.shape[-1]
+        use_running = self.track_running_stats and not self.training
+        if use_running or (mask is None and x.numel() > d):  # PyTorch's fused kernel, same statistics
+            running = (self.running_mean, self.running_var) if self.track_running_stats else (None, None)
+            out = F.batch_norm(
+                x.reshape(-1, d), *running, self.weight, self.bias, not use_running, self.momentum, self.eps
+            )
+            return out.view(x.shape)
+        flat = x.reshape(-1, d)
+        m = mask.reshape(-1, 1).to(x.dtype)
+        count_t = m.sum().clamp_min(1.0)
+        mean = (flat * m).sum(0) / count_t
+        var = (((flat - mean) ** 2) * m).sum(0) / count_t
+        if self.training and self.track_running_stats:
+            count = float(count_t.item())
+            with th.no_grad():
+                self.running_mean.lerp_(mean.detach(), self.momentum)
+                self.running_var.lerp_(var.detach() * (count / max(count - 1.0, 1.0)), self.momentum)
         return (x - mean) * (self.weight * th.rsqrt(var + self.eps)) + self.bias
 
 

@@ -114,6 +114,11 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
             )
         heads = tuple(heads)
         nvec = [int(x) for x in np.asarray(action_space.nvec).reshape(-1)]
+        if observation_space["action_mask"].shape[0] != sum(nvec):
+            raise ValueError(
+                f"observation key 'action_mask' has {observation_space['action_mask'].shape[0]} entries but the "
+                f"action space {nvec} needs {sum(nvec)} (one per choice of every head)"
+            )
         if len(nvec) != len(heads):
             raise ValueError(
                 f"action space has {len(nvec)} dimensions but {len(heads)} heads {heads} were given"

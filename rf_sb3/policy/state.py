@@ -51,6 +51,11 @@ def check_observation_space(observation_space: spaces.Space) -> tuple[int, int, 
             f"observation space lacks keys {missing} (joint mode of docs/observation.md expected; "
             "sequential mode is for Discrete-action algorithms)"
         )
+    if len(observation_space["corners"].shape) != 3 or len(observation_space["exits"].shape) != 4:
+        raise ValueError(
+            f"observation keys 'corners' (N, K, 2) and 'exits' (N, K, P, 2) have shapes "
+            f"{observation_space['corners'].shape} and {observation_space['exits'].shape}"
+        )
     n, k, two = observation_space["corners"].shape
     p = observation_space["exits"].shape[2]
     expected = {
@@ -64,7 +69,6 @@ def check_observation_space(observation_space: spaces.Space) -> tuple[int, int, 
         "first_area": (1,),
         "last_area": (1,),
         "step": (1,),
-        "action_mask": (n + k + p,),
         "corner_mask": (n, k),
         "pattern_mask": (n, k, p),
     }
@@ -74,6 +78,10 @@ def check_observation_space(observation_space: spaces.Space) -> tuple[int, int, 
             raise ValueError(
                 f"observation key {key!r} has shape {got}, expected {shape} (N={n}, K={k}, P={p})"
             )
+    if len(observation_space["action_mask"].shape) != 1:
+        raise ValueError(
+            f"observation key 'action_mask' must be flat, got shape {observation_space['action_mask'].shape}"
+        )
     return n, k, p
 
 
@@ -92,6 +100,7 @@ class MissionTensors:
     :param area_mask: ``(B, N)`` bool, real areas
     :param corner_mask: ``(B, N, K)`` bool, valid start corners per area
     :param pattern_mask: ``(B, N, K, P)`` bool, valid patterns per area and corner
+    :param extra: every other observation key (e.g. the mask table of a new decision head), as given
     """
 
     corners: th.Tensor
@@ -101,6 +110,7 @@ class MissionTensors:
     area_mask: th.Tensor
     corner_mask: th.Tensor
     pattern_mask: th.Tensor
+    extra: dict[str, th.Tensor] = field(default_factory=dict)
 
     @classmethod
     def from_obs(cls, obs: dict[str, th.Tensor]) -> MissionTensors:
@@ -116,6 +126,7 @@ class MissionTensors:
             area_mask=obs["area_mask"] > 0.5,
             corner_mask=obs["corner_mask"] > 0.5,
             pattern_mask=obs["pattern_mask"] > 0.5,
+            extra={k: v for k, v in obs.items() if k not in OBS_KEYS},
         )
 
     @property
@@ -124,7 +135,8 @@ class MissionTensors:
 
     def index(self, rows: th.Tensor) -> MissionTensors:
         """Select (or repeat) batch rows, e.g. ``th.arange(B).repeat_interleave(r)`` for multi-start."""
-        return MissionTensors(**{f.name: _rows(getattr(self, f.name), rows) for f in fields(self)})
+        out = {f.name: _rows(getattr(self, f.name), rows) for f in fields(self) if f.name != "extra"}
+        return MissionTensors(**out, extra={k: v[rows] for k, v in self.extra.items()})
 
 
 @dataclass
@@ -179,7 +191,7 @@ class DecodeState:
         if check and bool((live & ~self.area_valid[b, j]).any()):
             row = int(th.nonzero(live & ~self.area_valid[b, j])[0, 0])
             raise ValueError(f"head 'area': action {int(j[row])} in batch row {row} is not a valid area")
-        hit = th.nn.functional.one_hot(j, self.visited.shape[1]).bool() & live[:, None]
+        hit = th.zeros_like(self.visited).scatter_(1, j[:, None], live[:, None])
         visited = self.visited | hit
         exit_point = mission.exits[b, j, k, z]
         return replace(
