@@ -26,4 +26,13 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'rf_sb3' has no attribute {name!r}")
 
 
-__all__ = ["REINFORCE", "Mission", "Plan", "Planner", "RouteFormerPolicy", "make_missions", "make_plan", "plan_cost"]
+__all__ = [
+    "REINFORCE",
+    "Mission",
+    "Plan",
+    "Planner",
+    "RouteFormerPolicy",
+    "make_missions",
+    "make_plan",
+    "plan_cost",
+]

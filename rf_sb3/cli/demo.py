@@ -25,6 +25,8 @@ def run(args: argparse.Namespace) -> int:
     for t, (i, k, z) in enumerate(zip(plan.order, plan.corners, plan.patterns)):
         print(f"{t:>4} {i:>4} {k:>6} {PATTERN_NAMES[z]}")
     check = plan_cost(mission, plan, args.cost_model)
-    print(f"cost ({args.cost_model}) = {plan.cost:.4f}  transit = {plan.transit:.4f}  coverage = {plan.coverage:.4f}")
+    print(
+        f"cost ({args.cost_model}) = {plan.cost:.4f}  transit = {plan.transit:.4f}  coverage = {plan.coverage:.4f}"
+    )
     print(f"recomputed from geometry: {check:.4f}")
     return 0
