@@ -142,9 +142,9 @@ def table(runs: list[list[dict]], load: list[tuple[float, float]]) -> str:
     loads = ", ".join(f"{a:.1f}→{b:.1f}" for a, b in load)
     lines += [
         "",
-        f"Machine: {machine()}. The 2 cores were shared with other engineers' jobs during the runs",
-        f"(1-minute load average before→after each run: {loads}), so absolute rates move between runs;",
-        "the ratio is measured within a run.",
+        f"Machine: {machine()}. 1-minute load average before→after each run: {loads}",
+        "(a load above about 1 means other jobs shared the 2 cores: absolute rates move between runs;",
+        "the ratio is measured within a run).",
         "",
     ]
     return "\n".join(lines)
