@@ -1,10 +1,12 @@
-"""Shared helpers of the env tests: masked random actions and episode rollouts."""
+"""Shared helpers of the env and policy tests: masked random actions, episode rollouts, a toy head."""
 
 from __future__ import annotations
 
 from typing import Any
 
 import numpy as np
+
+from envs.heads import Head
 
 
 def masked_action(obs: dict[str, np.ndarray], mode: str, rng: np.random.Generator) -> np.ndarray | int:
@@ -51,3 +53,24 @@ def rollout(env: Any, rng: np.random.Generator, **reset_kwargs: Any) -> tuple[li
         ret += reward
         done = term or trunc
     return observations, ret, info
+
+
+class DirectionHead(Head):
+    """Toy head for plug-in tests: spiral direction (0 ccw, 1 cw); only the spiral has a choice,
+    lawnmowers take 0. Its choice changes nothing (same length either way in this toy)."""
+
+    name = "direction"
+    mask_key = "direction_mask"
+    pending_key = "pending_direction"
+
+    def n_actions(self) -> int:
+        return 2
+
+    def table(self, state, rows, shape):
+        t = np.zeros(shape[1:], dtype=bool)
+        t[..., 0] = True
+        t[:, :, 2, 1] = True  # pattern 2 (spiral): both directions
+        return t[None]
+
+    def apply(self, state, rows, choices):
+        pass

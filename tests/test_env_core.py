@@ -9,13 +9,13 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
-from _env_helpers import masked_action, rollout
+from _env_helpers import DirectionHead, masked_action, rollout
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import envs
 from envs import CoverageRoutingEnv, Mission, make_missions, make_plan, mode_geometry, plan_cost
-from envs.heads import HEADS, Head, register_head
+from envs.heads import HEADS, register_head
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "observation.md"
 
@@ -296,36 +296,16 @@ def test_bad_configuration(kwargs: dict, message: str) -> None:
 
 
 # ---------------------------------------------------------------- a new head
-class _DirectionHead(Head):
-    """Toy head: spiral direction (0 ccw, 1 cw); only the spiral has a choice, lawnmowers take 0."""
-
-    name = "direction"
-    mask_key = "direction_mask"
-    pending_key = "pending_direction"
-
-    def n_actions(self) -> int:
-        return 2
-
-    def table(self, state, rows, shape):
-        t = np.zeros(shape[1:], dtype=bool)
-        t[..., 0] = True
-        t[:, :, 2, 1] = True  # pattern 2 (spiral): both directions
-        return t[None]
-
-    def apply(self, state, rows, choices):
-        state.visit_cover[rows] *= 1.0  # same length either way in this toy
-
-
 @pytest.fixture
 def direction_head():
-    register_head(_DirectionHead)
-    yield _DirectionHead
+    register_head(DirectionHead)
+    yield DirectionHead
     HEADS.pop("direction")
 
 
 def test_new_head(direction_head) -> None:
     with pytest.raises(ValueError, match="already registered"):
-        register_head(type("Other", (_DirectionHead,), {}))
+        register_head(type("Other", (DirectionHead,), {}))
     env = CoverageRoutingEnv(n_areas=3, heads=("area", "start", "pattern", "direction"))
     assert env.action_space == gym.spaces.MultiDiscrete([3, 4, 3, 2])
     obs, _ = env.reset(seed=0)

@@ -5,33 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch as th
+from _env_helpers import DirectionHead
 from sb3_contrib import MaskablePPO
 
 from envs import CoverageRoutingEnv
-from envs.heads import HEADS, Head, register_head
+from envs.heads import HEADS, register_head
 from rf_sb3.policy import DECODERS, HeadDecoder, RouteFormerPolicy, register_decoder
 from rf_sb3.policy.decoders import gather_rows
 
 th.set_num_threads(1)
 CYCLE = ("area", "start", "pattern", "direction")
 SMALL = {"embed_dim": 16, "n_layers": 1, "n_heads": 2, "mode_dim": 8}
-
-
-class _DirectionHead(Head):
-    """Toy env head: spiral direction (0 ccw, 1 cw); only the spiral has a choice."""
-
-    name = "direction"
-    mask_key = "direction_mask"
-    pending_key = "pending_direction"
-
-    def n_actions(self) -> int:
-        return 2
-
-    def table(self, state, rows, shape):
-        t = np.zeros(shape[1:], dtype=bool)
-        t[..., 0] = True
-        t[:, :, 2, 1] = True
-        return t[None]
 
 
 class _DirectionDecoder(HeadDecoder):
@@ -56,7 +40,7 @@ class _DirectionDecoder(HeadDecoder):
 
 @pytest.fixture
 def direction_head():
-    register_head(_DirectionHead)
+    register_head(DirectionHead)
     register_decoder("direction")(_DirectionDecoder)
     yield
     HEADS.pop("direction")
