@@ -7,6 +7,7 @@ No ``eval``: values are YAML scalars, lists and dicts; a string value of a key e
 from __future__ import annotations
 
 import importlib
+import importlib.resources
 import inspect
 from collections.abc import Mapping
 from pathlib import Path
@@ -22,7 +23,9 @@ ALGORITHMS: dict[str, str] = {
 }
 #: keys of a config entry that are not constructor arguments of the algorithm
 META_KEYS: tuple[str, ...] = ("n_envs", "n_timesteps", "policy", "env_kwargs")
-DEFAULT_CONFIGS = Path(__file__).resolve().parent.parent / "zoo_configs"
+#: folder of the default configs, ``zoo_configs/<algo>.yml``: package data, so it is there after a
+#: regular (wheel) install as well as in a source checkout
+DEFAULT_CONFIGS = Path(str(importlib.resources.files("zoo_configs")))
 
 
 def resolve_dotted(path: str) -> Any:
@@ -57,21 +60,48 @@ def _resolve_classes(value: Any, key: str = "") -> Any:
     return value
 
 
-def load_config(path: str | Path, env_id: str = ENV_ID) -> dict[str, Any]:
+def default_config_path(algo: str) -> Path:
+    """The shipped default config of an algorithm name, ``zoo_configs/<algo>.yml``.
+
+    :raises ValueError: naming the algorithm and the file when no default config ships for it
+    """
+    path = DEFAULT_CONFIGS / f"{algo}.yml"
+    if not path.is_file():
+        shipped = sorted(p.stem for p in DEFAULT_CONFIGS.glob("*.yml"))
+        raise ValueError(
+            f"no default config for algorithm {algo!r} ({path} does not exist; shipped: {shipped}); "
+            "pass one with --conf"
+        )
+    return path
+
+
+def load_config(path: str | Path | None, env_id: str = ENV_ID, algo: str | None = None) -> dict[str, Any]:
     """Read one env id's entry of an rl-zoo style YAML file.
 
-    :raises ValueError: missing file or entry, or an entry that is not a mapping
+    :param path: the YAML file; ``None``: the shipped default of ``algo``
+    :param env_id: the entry to read
+    :param algo: the algorithm the config is for (named in errors)
+    :raises ValueError: missing, unreadable or malformed file, missing entry, or an entry that is not a
+        mapping; the message names the file and the algorithm
     """
+    if path is None:
+        if algo is None:
+            raise ValueError("load_config needs a path or an algorithm name")
+        path = default_config_path(algo)
     path = Path(path)
+    what = f"config file {path}" + (f" (algorithm {algo!r})" if algo else "")
     if not path.is_file():
-        raise ValueError(f"config file {path} does not exist")
-    with path.open() as f:
-        data = yaml.safe_load(f)
+        raise ValueError(f"{what} does not exist or is not a file")
+    try:
+        with path.open(encoding="utf-8") as f:
+            data = yaml.safe_load(f)
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise ValueError(f"{what} cannot be read: {exc}") from exc
     if not isinstance(data, Mapping) or env_id not in data:
-        raise ValueError(f"{path}: no entry for env id {env_id!r}")
+        raise ValueError(f"{what}: no entry for env id {env_id!r}")
     entry = data[env_id]
     if not isinstance(entry, Mapping):
-        raise ValueError(f"{path}: entry {env_id!r} must be a mapping of hyper-parameters")
+        raise ValueError(f"{what}: entry {env_id!r} must be a mapping of hyper-parameters")
     return dict(entry)
 
 

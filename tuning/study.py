@@ -16,7 +16,7 @@ from typing import Any
 
 import optuna
 
-from rf_sb3.train_config import DEFAULT_CONFIGS, algorithm_class, load_config, split_config
+from rf_sb3.train_config import algorithm_class, load_config, split_config
 from tuning.evaluation import Validator, check_reference, env_config, reference_costs, validation_missions
 from tuning.objective import Objective
 from tuning.params import deep_merge, merged_env_kwargs
@@ -159,7 +159,7 @@ def run_study(
     if reference is not None:
         check_reference(reference)
     the_sampler, the_pruner = make_sampler(sampler, seed), make_pruner(pruner, n_timesteps)
-    base = load_config(conf if conf is not None else DEFAULT_CONFIGS / f"{algo}.yml")
+    base = load_config(conf, algo=algo)
     fixed = dict(params or {})
     split_config(algorithm_class(algo), deep_merge(base, fixed))  # unknown keys fail here, by name
     env_kw = merged_env_kwargs(base, fixed, env_kwargs)

@@ -7,7 +7,7 @@ import os
 import tempfile
 from pathlib import Path
 
-from rf_sb3.train_config import ALGORITHMS, DEFAULT_CONFIGS, build_model, load_config, parse_overrides
+from rf_sb3.train_config import ALGORITHMS, build_model, load_config, parse_overrides
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,8 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from stable_baselines3.common.callbacks import CheckpointCallback
     from stable_baselines3.common.logger import configure
 
-    conf = args.conf or DEFAULT_CONFIGS / f"{args.algo}.yml"
-    config = {**load_config(conf), **parse_overrides(args.params)}
+    config = {**load_config(args.conf, algo=args.algo), **parse_overrides(args.params)}
     model, n_timesteps = build_model(
         args.algo,
         config,
