@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import random
 import time
+from pathlib import Path
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -11,16 +13,82 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import obs_as_tensor
+from stable_baselines3.common.save_util import load_from_zip_file
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule, TensorDict
+from stable_baselines3.common.utils import obs_as_tensor, safe_mean
 from torch import nn
 
 from envs import ENV_ID, Mission, make_corners
 from rf_sb3.algos.baselines import Baseline, make_baseline
+from rf_sb3.callbacks import TimeBudgetCallback, call_update_end
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 from rf_sb3.policy.state import DecodeState
 
 SelfREINFORCE = TypeVar("SelfREINFORCE", bound="REINFORCE")
+
+#: marks a list of missions stored as plain arrays in a saved model
+_MISSIONS_TAG = "__missions__"
+
+
+def missions_to_arrays(missions: list[Mission]) -> dict[str, Any]:
+    """Missions as plain arrays (what a saved model stores instead of pickled ``Mission`` objects).
+
+    Layout as in ``envs.save_missions``: ``corners`` ``(count, max_n, K, 2)`` zero-padded,
+    ``n_areas`` ``(count,)``, ``sweep_width`` ``(count,)``.
+
+    :param missions: non-empty, all with the same number of corners ``K``
+    """
+    max_n = max(m.n_areas for m in missions)
+    corners = np.zeros((len(missions), max_n, missions[0].n_corners, 2))
+    for b, m in enumerate(missions):
+        corners[b, : m.n_areas] = m.corners
+    return {
+        _MISSIONS_TAG: 1,
+        "corners": corners,
+        "n_areas": np.array([m.n_areas for m in missions], dtype=np.int64),
+        "sweep_width": np.array([m.sweep_width for m in missions]),
+    }
+
+
+def missions_from_arrays(arrays: dict[str, Any]) -> list[Mission]:
+    """The missions of :func:`missions_to_arrays` (trusted: not validated again)."""
+    return [
+        Mission(c[:n], sweep_width=float(w), validate=False)
+        for c, n, w in zip(arrays["corners"], arrays["n_areas"], arrays["sweep_width"])
+    ]
+
+
+def _arrays_for_missions(value: Any) -> Any:
+    """Replace every non-empty list of missions inside dicts/lists by its arrays."""
+    if isinstance(value, (list, tuple)) and value and all(isinstance(m, Mission) for m in value):
+        if len({m.n_corners for m in value}) == 1:
+            return missions_to_arrays(list(value))
+    if isinstance(value, dict):
+        return {k: _arrays_for_missions(v) for k, v in value.items()}
+    return value
+
+
+def _missions_for_arrays(value: Any) -> Any:
+    """Inverse of :func:`_arrays_for_missions`."""
+    if isinstance(value, dict):
+        if value.get(_MISSIONS_TAG):
+            return missions_from_arrays(value)
+        return {k: _missions_for_arrays(v) for k, v in value.items()}
+    return value
+
+
+def _global_rng_states() -> tuple[Any, ...]:
+    cuda = th.cuda.get_rng_state_all() if th.cuda.is_available() and th.cuda.is_initialized() else None
+    return random.getstate(), np.random.get_state(), th.get_rng_state(), cuda  # noqa: NPY002 (the global state itself)
+
+
+def _set_global_rng_states(states: tuple[Any, ...]) -> None:
+    py, npy, torch_cpu, cuda = states
+    random.setstate(py)
+    np.random.set_state(npy)  # noqa: NPY002
+    th.set_rng_state(torch_cpu)
+    if cuda is not None:
+        th.cuda.set_rng_state_all(cuda)
 
 
 class REINFORCE(BaseAlgorithm):
@@ -42,9 +110,10 @@ class REINFORCE(BaseAlgorithm):
         in joint mode), or the gym id ``"RouteFormer/CoverageRouting-v0"`` to build a batched
         VecEnv of ``batch_size * n_rollouts`` missions with ``env_kwargs``
     :param learning_rate: Adam learning rate (constant or schedule)
-    :param batch_size: missions per update; with an env given, ``env.num_envs // n_rollouts``
-        (kept for the id form of ``env`` and checked against the env)
-    :param epoch_size: missions per epoch (baseline test and log dump at each epoch end)
+    :param batch_size: missions per update. With an env given it is ``env.num_envs // n_rollouts``
+        and may be left ``None``; a different value raises ``ValueError``. With the gym id form
+        of ``env`` it sizes the env (default 128)
+    :param epoch_size: missions per epoch (the baseline's test at each epoch end)
     :param baseline: ``"rollout"``, ``"critic"``, ``"shared"``, ``"exponential"`` or ``"none"``
     :param baseline_kwargs: the baseline's options (``n_eval``, ``alpha``, ``warmup_epochs``,
         ``warmup_beta`` for rollout; ``learning_rate`` for critic; ``n_rollouts`` for shared;
@@ -55,6 +124,11 @@ class REINFORCE(BaseAlgorithm):
         at each epoch end to log the validation cost
     :param reference_costs: ``(len(val_missions),)`` costs of a reference solver on them, to log
         the validation gap ``cost / reference − 1``
+    :param eval_freq: updates between two validation decodes of ``val_missions``; ``None``: at
+        every epoch end
+    :param init_from: warm start: a saved model zip (REINFORCE or MaskablePPO with a
+        RouteFormerPolicy of the same architecture) whose policy weights replace the initial
+        ones; the baseline is built around them (the rollout baseline's frozen copy included)
     :param env_kwargs: keyword arguments of the batched env when ``env`` is the gym id
     :param stats_window_size: window of the episode statistics
     :param tensorboard_log: tensorboard log directory
@@ -67,13 +141,15 @@ class REINFORCE(BaseAlgorithm):
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"RouteFormerPolicy": RouteFormerPolicy}
     policy: RouteFormerPolicy
+    #: ``learn`` calls ``rf_sb3.callbacks.call_update_end`` after every update
+    calls_update_end: ClassVar[bool] = True
 
     def __init__(
         self,
         policy: str | type[RouteFormerPolicy],
         env: GymEnv | str,
         learning_rate: float | Schedule = 1e-4,
-        batch_size: int = 128,
+        batch_size: int | None = None,
         epoch_size: int = 128_000,
         baseline: str = "rollout",
         baseline_kwargs: dict[str, Any] | None = None,
@@ -81,6 +157,8 @@ class REINFORCE(BaseAlgorithm):
         ent_coef: float = 0.0,
         val_missions: list[Mission] | int | None = None,
         reference_costs: np.ndarray | None = None,
+        eval_freq: int | None = None,
+        init_from: str | Path | None = None,
         env_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -99,7 +177,7 @@ class REINFORCE(BaseAlgorithm):
                 raise ValueError(f"REINFORCE builds its batched env only for {ENV_ID!r}, got {env!r}")
             from envs.vec_env import CoverageRoutingVecEnv
 
-            env = CoverageRoutingVecEnv(batch_size * n_rollouts, seed=seed, **(env_kwargs or {}))
+            env = CoverageRoutingVecEnv((batch_size or 128) * n_rollouts, seed=seed, **(env_kwargs or {}))
         super().__init__(
             policy,
             env,
@@ -119,7 +197,18 @@ class REINFORCE(BaseAlgorithm):
                 raise ValueError(
                     f"env.num_envs={self.env.num_envs} is not a multiple of n_rollouts={n_rollouts}"
                 )
-            batch_size = self.env.num_envs // n_rollouts
+            rows = self.env.num_envs // n_rollouts
+            if batch_size is not None and batch_size != rows:
+                raise ValueError(
+                    f"batch_size={batch_size} conflicts with the env: {self.env.num_envs} env rows / "
+                    f"n_rollouts={n_rollouts} give {rows} missions per update (leave batch_size "
+                    f"unset, or give an env of batch_size * n_rollouts rows)"
+                )
+            batch_size = rows
+        elif batch_size is None:
+            batch_size = 128
+        if eval_freq is not None and eval_freq < 1:
+            raise ValueError(f"eval_freq must be >= 1 update (or None: every epoch end), got {eval_freq}")
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
         if epoch_size < batch_size:
@@ -128,16 +217,20 @@ class REINFORCE(BaseAlgorithm):
         self.epoch_size = epoch_size
         self.max_grad_norm = max_grad_norm
         self.ent_coef = ent_coef
+        self.eval_freq = eval_freq
         self.val_missions = val_missions
         self.reference_costs = (
             None if reference_costs is None else np.asarray(reference_costs, dtype=np.float64)
         )
+        self._pending_rng_state: th.Tensor | None = None
         self._n_updates = 0
         self._epoch = 0
         self._missions_done = 0
         self._mission_rng = np.random.default_rng(seed)
         if _init_setup_model:
             self._setup_model()
+            if init_from is not None:
+                self._warm_start(init_from)
 
     # ------------------------------------------------------------------ setup
     def _setup_model(self) -> None:
@@ -153,10 +246,12 @@ class REINFORCE(BaseAlgorithm):
         self.baseline = make_baseline(self.baseline_name, **self.baseline_kwargs)
         saved = self.__dict__.pop("_baseline_state", None)
         if saved is not None:
-            self.baseline.set_state(saved)
-        rng_state = self.__dict__.pop("_torch_rng_state", None)
-        if rng_state is not None:
-            th.set_rng_state(rng_state)
+            # Saved models hold missions as arrays; rebuild them.
+            self.baseline.set_state(_missions_for_arrays(saved))
+        self.val_missions = _missions_for_arrays(self.val_missions)
+        # A loaded model's torch RNG state is applied when it learns (``load`` leaves the caller's
+        # global RNG state alone).
+        self._pending_rng_state = self.__dict__.pop("_torch_rng_state", None)
         if isinstance(self.val_missions, int) and self.env is not None:
             self.val_missions = self.draw_missions(self.val_missions)
         if hasattr(self.baseline, "setup"):
@@ -303,30 +398,89 @@ class REINFORCE(BaseAlgorithm):
         self._train_logs.update(self.baseline.update(self, costs))
         self._train_logs["train/entropy"] = float(entropy.mean().item())
         self._missions_done += len(missions)
+        self._record_batch(costs, values, missions[0].n_areas)
         return True
+
+    def _record_batch(self, costs: th.Tensor, values: th.Tensor, n_steps: int) -> None:
+        """Episode statistics and the baseline's error of one played batch (for the logger).
+
+        :param costs: ``(E,)`` sampled episode costs
+        :param values: ``(E,)`` baseline costs
+        :param n_steps: decisions per episode
+        """
+        elapsed = round((time.time_ns() - self.start_time) / 1e9, 6)
+        window = self.ep_info_buffer.maxlen or len(costs)
+        for cost in costs.detach()[-window:].cpu().tolist():
+            self.ep_info_buffer.append({"r": -cost, "l": n_steps, "t": elapsed})
+        self._train_logs["train/value_loss"] = float(((costs.detach() - values.detach()) ** 2).mean().item())
+
+    def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
+        """Unused: episode statistics come from the played costs (:meth:`_record_batch`), so a
+        ``Monitor``/``VecMonitor`` around the env does not count episodes twice."""
 
     def _epoch_end(self) -> dict[str, float]:
         self._epoch += 1
         logs = dict(self.baseline.epoch_end(self))
-        if self.val_missions:
-            val = self.greedy_costs(self.policy, self.val_missions)
-            logs["eval/val_cost"] = float(val.mean())
-            if self.reference_costs is not None:
-                logs["eval/val_gap"] = float((val / self.reference_costs - 1.0).mean())
+        if self.eval_freq is None:
+            logs.update(self._validate())
         return logs
+
+    def _validate(self) -> dict[str, float]:
+        """Greedy decode of ``val_missions``: ``eval/val_cost`` (and ``eval/val_gap``)."""
+        if not self.val_missions:
+            return {}
+        val = self.greedy_costs(self.policy, self.val_missions)
+        logs = {"eval/val_cost": float(val.mean())}
+        if self.reference_costs is not None:
+            logs["eval/val_gap"] = float((val / self.reference_costs - 1.0).mean())
+        return logs
+
+    def _record_train_logs(self) -> None:
+        """One update's values: ours under their names, plus SB3's standard names."""
+        for key, value in self._train_logs.items():
+            self.logger.record_mean(key, value)
+        if "train/entropy" in self._train_logs:  # SB3: entropy_loss = -mean(entropy)
+            self.logger.record_mean("train/entropy_loss", -self._train_logs["train/entropy"])
+
+    def _dump_logs(self, m_start: int, t_start: float) -> None:
+        """SB3's standard keys (``rollout/``, ``time/``, ``train/n_updates``) and ours, then dump."""
+        elapsed_ns = max(time.time_ns() - self.start_time, 1)
+        fps = int((self.num_timesteps - self._num_timesteps_at_start) / (elapsed_ns / 1e9))
+        if self.ep_info_buffer:
+            self.logger.record("rollout/ep_rew_mean", safe_mean([ep["r"] for ep in self.ep_info_buffer]))
+            self.logger.record("rollout/ep_len_mean", safe_mean([ep["l"] for ep in self.ep_info_buffer]))
+        self.logger.record("time/fps", fps)
+        self.logger.record("time/time_elapsed", int(elapsed_ns / 1e9), exclude="tensorboard")
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        elapsed = max(time.perf_counter() - t_start, 1e-9)
+        self.logger.record("time/missions_per_s", (self._missions_done - m_start) / elapsed)
+        self.logger.record("time/epoch", self._epoch)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.dump(step=self.num_timesteps)
 
     def learn(
         self: SelfREINFORCE,
         total_timesteps: int,
         callback: MaybeCallback = None,
-        log_interval: int = 1,
+        log_interval: int = 10,
         tb_log_name: str = "REINFORCE",
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
+        max_minutes: float | None = None,
     ) -> SelfREINFORCE:
         """Train for ``total_timesteps`` env steps (one step = one area decision of one mission).
 
-        :param log_interval: dump the logs every ``log_interval`` epochs
+        Training runs in whole updates of ``batch_size`` missions, so it stops at the first update
+        boundary at or past ``total_timesteps``.
+
+        :param callback: SB3 callback(s); ``rf_sb3.callbacks.UpdateEndCallback`` ones also get
+            ``on_update_end`` after every update (a ``False`` stops training there)
+        :param log_interval: dump the logs every ``log_interval`` updates (0: only at the end)
+        :param tb_log_name: tensorboard run name
+        :param reset_num_timesteps: restart the step counter (``False`` to continue a run)
+        :param progress_bar: show SB3's progress bar (tqdm + rich)
+        :param max_minutes: wall-clock budget; training stops after the update in progress
+            when it is spent (``rf_sb3.callbacks.TimeBudgetCallback``)
         """
         if self.val_missions is not None and self.reference_costs is not None:
             if len(self.reference_costs) != len(self.val_missions):
@@ -334,43 +488,172 @@ class REINFORCE(BaseAlgorithm):
                     f"reference_costs has {len(self.reference_costs)} entries for "
                     f"{len(self.val_missions)} val_missions"
                 )
+        if log_interval < 0:
+            raise ValueError(f"log_interval must be >= 0 updates, got {log_interval}")
+        if max_minutes is not None:
+            budget = TimeBudgetCallback(max_minutes, verbose=self.verbose)
+            if callback is None:
+                callback = [budget]
+            elif isinstance(callback, list):
+                callback = [*callback, budget]
+            else:
+                callback = [callback, budget]
+        if self._pending_rng_state is not None:  # a loaded model continues its own random stream
+            th.set_rng_state(self._pending_rng_state)
+            self._pending_rng_state = None
         total_timesteps, callback = self._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         callback.on_training_start(locals(), globals())
         updates_per_epoch = max(1, self.epoch_size // self.batch_size)
         t_start, m_start = time.perf_counter(), self._missions_done
+        dumped = True
         while self.num_timesteps < total_timesteps:
             self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
             if not self._one_update(callback):
                 break
-            for key, value in self._train_logs.items():
-                self.logger.record_mean(key, value)
+            self._record_train_logs()
+            dumped = False
             if self._n_updates % updates_per_epoch == 0:
                 for key, value in self._epoch_end().items():
                     self.logger.record(key, value)
-                elapsed = max(time.perf_counter() - t_start, 1e-9)
-                self.logger.record("time/missions_per_s", (self._missions_done - m_start) / elapsed)
-                self.logger.record("time/epoch", self._epoch)
-                self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
-                self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-                if log_interval and self._epoch % log_interval == 0:
-                    self.logger.dump(step=self.num_timesteps)
+            if self.eval_freq is not None and self._n_updates % self.eval_freq == 0:
+                for key, value in self._validate().items():
+                    self.logger.record(key, value)
+            if log_interval and self._n_updates % log_interval == 0:
+                self._dump_logs(m_start, t_start)
+                dumped = True
+            if not call_update_end(callback):
+                break
+        if not dumped:
+            self._dump_logs(m_start, t_start)
         callback.on_training_end()
         return self
 
+    def predict(  # type: ignore[override]
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+        action_masks: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """The policy's action, as ``MaskablePPO.predict``.
+
+        :param observation: the env's observation (one, or a VecEnv batch)
+        :param state: unused (no recurrent state)
+        :param episode_start: unused
+        :param deterministic: greedy actions
+        :param action_masks: optional flat ``(B, N + K + P)`` mask, AND-ed with the observation's
+        :return: ``(actions, state)``
+        """
+        return self.policy.predict(
+            observation, state, episode_start, deterministic, action_masks=action_masks
+        )
+
     # ------------------------------------------------------------ save/load
     def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
-        """Save policy, optimizer, baseline state (frozen policy / critic), mission RNG and torch RNG."""
-        self._baseline_state = self.baseline.get_state()
-        self._torch_rng_state = th.get_rng_state()
+        """Save policy, optimizer, baseline state (frozen policy / critic), mission RNG and torch RNG.
+
+        Missions (the validation set, the rollout baseline's evaluation set) are stored as plain
+        arrays, not pickled ``Mission`` objects.
+        """
+        self._baseline_state = _arrays_for_missions(self.baseline.get_state())
+        self._torch_rng_state = (
+            self._pending_rng_state if self._pending_rng_state is not None else th.get_rng_state()
+        )
+        val_missions = self.val_missions
+        self.val_missions = _arrays_for_missions(val_missions)
         try:
             super().save(path, exclude=exclude, include=include)
         finally:
+            self.val_missions = val_missions
             del self._baseline_state, self._torch_rng_state
 
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfREINFORCE],
+        path: Any,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfREINFORCE:
+        """SB3's ``load``; the caller's global python/numpy/torch RNG states are left as they were.
+
+        The saved torch RNG state is applied when the loaded model starts to ``learn``, so a run
+        saved between two updates continues with the identical next update. With ``env`` given,
+        ``batch_size`` follows its number of rows.
+        """
+        states = _global_rng_states()
+        try:
+            model = super().load(
+                path,
+                env=env,
+                device=device,
+                custom_objects=custom_objects,
+                print_system_info=print_system_info,
+                force_reset=force_reset,
+                **kwargs,
+            )
+        finally:
+            _set_global_rng_states(states)
+        if model.env is not None:
+            rollouts = model.baseline.n_rollouts
+            if model.env.num_envs % rollouts:
+                raise ValueError(
+                    f"env.num_envs={model.env.num_envs} is not a multiple of n_rollouts={rollouts}"
+                )
+            model.batch_size = model.env.num_envs // rollouts
+        return model
+
+    def set_parameters(
+        self,
+        load_path_or_dict: str | TensorDict | Any,
+        exact_match: bool = True,
+        device: th.device | str = "auto",
+    ) -> None:
+        """SB3's ``set_parameters``. When the baseline has modules (rollout: the frozen policy;
+        critic: its network) and the parameters include none of them
+        (a warm start from policy weights: ``{"policy": state_dict}``, a MaskablePPO zip, or a
+        REINFORCE zip of another baseline), the baseline is rebuilt around the new policy, so
+        the rollout baseline's frozen copy is the loaded policy, not the initial one.
+
+        :param load_path_or_dict: a saved zip, or a dict of ``state_dict``s by attribute name
+        :param exact_match: every module of the model must be given
+        :param device: where to load them
+        """
+        if isinstance(load_path_or_dict, dict):
+            params = load_path_or_dict
+        else:
+            _, params, _ = load_from_zip_file(load_path_or_dict, device=device, load_data=False)
+        super().set_parameters(params, exact_match=exact_match, device=device)
+        wanted = {f"baseline.{name}" for name in self.baseline.torch_modules()}
+        if wanted and not wanted & set(params):
+            self.baseline = make_baseline(self.baseline_name, **self.baseline_kwargs)
+            if hasattr(self.baseline, "setup"):
+                self.baseline.setup(self)
+
+    def _warm_start(self, path: str | Path) -> None:
+        """Load only the policy weights of a saved model (``init_from``), rebuilding the baseline."""
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"init_from: {path} does not exist")
+        try:
+            _, params, _ = load_from_zip_file(path, device=self.device, load_data=False)
+        except Exception as exc:
+            raise ValueError(f"init_from: {path} is not a readable SB3 model zip ({exc})") from exc
+        if not params or "policy" not in params:
+            raise ValueError(f"init_from: {path} holds no policy weights")
+        try:
+            self.set_parameters({"policy": params["policy"]}, exact_match=False, device=self.device)
+        except RuntimeError as exc:
+            raise ValueError(f"init_from: {path}: its policy does not fit this architecture ({exc})") from exc
+
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "baseline", "_train_logs"]
+        return [*super()._excluded_save_params(), "baseline", "_train_logs", "_pending_rng_state"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         names = ["policy", "policy.optimizer"]
