@@ -2,6 +2,11 @@
 
 No ``eval``: values are YAML scalars, lists and dicts; a string value of a key ending in
 ``_class`` (e.g. ``optimizer_class: torch.optim.AdamW``) is resolved as a dotted import path.
+
+One merge rule for every override (``rf-sb3 train --params``, ``rf-sb3 tune --params``, the
+tuner's sampled values): :func:`deep_merge` — nested mappings merge key by key, any other value
+replaces. ``--params "policy_kwargs:{embed_dim: 64}"`` changes ``embed_dim`` and keeps the
+config's other ``policy_kwargs``; ``policy_kwargs.embed_dim:64`` says the same.
 """
 
 from __future__ import annotations
@@ -75,14 +80,45 @@ def load_config(path: str | Path, env_id: str = ENV_ID) -> dict[str, Any]:
     return dict(entry)
 
 
+def deep_merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` with ``update`` merged in; nested mappings merge key by key, other values replace.
+
+    :param base: the starting mapping (not modified)
+    :param update: the values that win
+    """
+    out: dict[str, Any] = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in base.items()}
+    for key, value in update.items():
+        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
+            out[key] = deep_merge(out[key], value)
+        elif isinstance(value, Mapping):
+            out[key] = deep_merge({}, value)
+        else:
+            out[key] = value
+    return out
+
+
 def parse_overrides(items: list[str] | None) -> dict[str, Any]:
-    """``["lr:1e-3", "policy_kwargs:{embed_dim: 64}"]`` → dict; values parsed as YAML."""
+    """``["learning_rate:1e-3", "policy_kwargs:{embed_dim: 64}", "baseline_kwargs.alpha:0.1"]`` → dict.
+
+    Values are parsed as YAML. A dotted key ``a.b:v`` means ``a:{b: v}``; items are merged in
+    order with :func:`deep_merge`, so ``policy_kwargs.n_heads:4 policy_kwargs.embed_dim:64``
+    sets both.
+
+    :raises ValueError: naming an item that is not ``key:value``
+    """
     out: dict[str, Any] = {}
     for item in items or []:
         key, sep, value = item.partition(":")
-        if not sep or not key:
-            raise ValueError(f"override {item!r} must look like key:value")
-        out[key.strip()] = yaml.safe_load(value)
+        key = key.strip()
+        if not sep or not key or any(not part for part in key.split(".")):
+            raise ValueError(f"override {item!r} must look like key:value (or a.b:value)")
+        try:
+            parsed = yaml.safe_load(value)
+        except yaml.YAMLError as exc:
+            raise ValueError(f"override {item!r}: value is not valid YAML ({exc})") from exc
+        for part in reversed(key.split(".")[1:]):
+            parsed = {part: parsed}
+        out = deep_merge(out, {key.split(".")[0]: parsed})
     return out
 
 
@@ -111,14 +147,22 @@ def build_model(
     device: str = "auto",
     tensorboard_log: str | None = None,
     verbose: int = 0,
+    load_path: str | Path | None = None,
 ) -> tuple[Any, int]:
     """Build the model of a config entry on the batched ``CoverageRoutingVecEnv``.
+
+    Algorithms other than REINFORCE get the env inside a ``VecMonitor``, so SB3 logs their
+    ``rollout/ep_rew_mean`` and ``rollout/ep_len_mean`` (REINFORCE records its episodes itself).
 
     :param algo: ``"reinforce"``, ``"ppo_mask"`` or a dotted algorithm class path
     :param config: the entry (after overrides)
     :param env_kwargs: keyword arguments of the env (merged over the entry's ``env_kwargs``)
+    :param load_path: load this saved model (a checkpoint to resume) onto the env instead of
+        building a new one; its hyper-parameters come from the file
     :return: ``(model, n_timesteps)``
     """
+    from stable_baselines3.common.vec_env import VecMonitor
+
     from envs.vec_env import CoverageRoutingVecEnv
     from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 
@@ -130,6 +174,15 @@ def build_model(
     if algo_cls.__name__ == "REINFORCE" and kwargs.get("baseline") == "shared":
         rollouts = int((kwargs.get("baseline_kwargs") or {}).get("n_rollouts", 8))
     env = CoverageRoutingVecEnv(n_envs * rollouts, seed=seed, **env_kw)
+    if algo_cls.__name__ != "REINFORCE":
+        env = VecMonitor(env)
+    n_timesteps = int(float(meta.get("n_timesteps", 0)))
+    if load_path is not None:
+        load_path = Path(load_path)
+        if not load_path.is_file():
+            raise ValueError(f"model file {load_path} does not exist")
+        model = algo_cls.load(load_path, env=env, device=device, verbose=verbose, tensorboard_log=tensorboard_log)
+        return model, n_timesteps
     policy = meta.get("policy", "RouteFormerPolicy")
     if policy == "RouteFormerPolicy":
         policy = RouteFormerPolicy
@@ -138,4 +191,16 @@ def build_model(
     model = algo_cls(
         policy, env, seed=seed, device=device, tensorboard_log=tensorboard_log, verbose=verbose, **kwargs
     )
-    return model, int(float(meta.get("n_timesteps", 0)))
+    return model, n_timesteps
+
+
+def steps_per_update(model: Any) -> int:
+    """Env steps one update of ``model`` takes: a REINFORCE batch played to the end (rows ×
+    areas), or an on-policy rollout (``n_steps × num_envs``); 1 when unknown."""
+    env = model.get_env()
+    if env is None:
+        return 1
+    if getattr(model, "calls_update_end", False):  # REINFORCE: one decision per area and row
+        return env.num_envs * int(env.get_attr("config", indices=[0])[0].n_areas)
+    n_steps = getattr(model, "n_steps", None)
+    return int(n_steps) * env.num_envs if isinstance(n_steps, int) else 1

@@ -9,7 +9,14 @@ from sb3_contrib import MaskablePPO
 
 from rf_sb3 import REINFORCE
 from rf_sb3.cli import main
-from rf_sb3.train_config import DEFAULT_CONFIGS, build_model, load_config, parse_overrides, resolve_dotted
+from rf_sb3.train_config import (
+    DEFAULT_CONFIGS,
+    build_model,
+    deep_merge,
+    load_config,
+    parse_overrides,
+    resolve_dotted,
+)
 
 TINY = ["policy_kwargs:{embed_dim: 16, n_heads: 2, n_layers: 1}"]
 
@@ -131,3 +138,314 @@ def test_zoo_registration(tmp_path, monkeypatch):
     monkeypatch.setattr(sys, "argv", argv)
     train()
     assert list((tmp_path / "reinforce").glob("*/RouteFormer-CoverageRouting-v0.zip"))
+
+
+# --------------------------------------------------------------------------- long runs
+SMALL = [
+    "--params",
+    "n_envs:4",
+    "epoch_size:8",
+    "baseline_kwargs:{n_eval: 4}",
+    *TINY,
+    "--env-kwargs",
+    "n_areas:5",
+]
+STEPS_PER_UPDATE = 4 * 5
+UPDATES = 40
+
+
+def _reference_weights() -> dict:
+    """The uninterrupted run, in-process, with the CLI's own model builder."""
+    import torch as th
+
+    config = deep_merge(load_config(DEFAULT_CONFIGS / "reinforce.yml"), parse_overrides(SMALL[1:5]))
+    threads = th.get_num_threads()
+    th.set_num_threads(1)
+    try:
+        model, _ = build_model("reinforce", config, env_kwargs={"n_areas": 5}, seed=0)
+        model.learn(UPDATES * STEPS_PER_UPDATE)
+    finally:
+        th.set_num_threads(threads)
+    return model.policy.state_dict()
+
+
+def _start_training(log_dir, out):
+    import os
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    env = {**os.environ, "PYTHONPATH": str(root), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "rf_sb3", "train", *SMALL, "-n", str(UPDATES * STEPS_PER_UPDATE)]
+    cmd += ["--log-dir", str(log_dir), "--checkpoint-freq", "1", "--out", str(out), "-v", "0"]
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for_checkpoint(proc, folder):
+    import time
+
+    for _ in range(6000):  # up to ~10 minutes on a loaded machine; ends as soon as one exists
+        if folder.is_dir() and any(p.name.endswith("_steps.zip") for p in folder.iterdir()):
+            return
+        assert proc.poll() is None, f"training ended before its first checkpoint: {proc.stderr.read()}"
+        time.sleep(0.1)
+    raise AssertionError("no checkpoint appeared")
+
+
+@pytest.mark.slow
+def test_killed_runs_resume_with_the_identical_next_updates(tmp_path):
+    """A real ``rf-sb3 train`` subprocess is killed (SIGKILL) and stopped (SIGTERM) mid-run;
+    ``--resume latest`` (skipping a truncated newer checkpoint) ends with the weights of the
+    uninterrupted run, so every resumed update equals the one the first run would have made."""
+    import signal
+
+    import torch as th
+
+    runs = {
+        sig: (tmp_path / sig.name / "logs", tmp_path / sig.name / "m.zip")
+        for sig in (signal.SIGKILL, signal.SIGTERM)
+    }
+    procs = {sig: _start_training(log_dir, out) for sig, (log_dir, out) in runs.items()}
+    try:
+        for sig, proc in procs.items():
+            _wait_for_checkpoint(proc, runs[sig][0] / "checkpoints")
+            assert proc.poll() is None, "the run finished before it could be interrupted"
+            proc.send_signal(sig)
+        codes = {sig: proc.wait(timeout=600) for sig, proc in procs.items()}
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+    assert codes[signal.SIGKILL] == -signal.SIGKILL
+    term_err = procs[signal.SIGTERM].stderr.read()
+    assert codes[signal.SIGTERM] == 128 + signal.SIGTERM, term_err
+    assert "SIGTERM: stopped at" in term_err and "--resume latest" in term_err
+    reference = _reference_weights()
+    for sig, (log_dir, out) in runs.items():
+        folder = log_dir / "checkpoints"
+        steps = max(int(p.name.split("_")[1]) for p in folder.glob("reinforce_*_steps.zip"))
+        assert 0 < steps < UPDATES * STEPS_PER_UPDATE and steps % STEPS_PER_UPDATE == 0
+        assert not out.exists()  # an interrupted run does not write the final model
+        if sig == signal.SIGKILL:  # a newer but truncated checkpoint must be skipped
+            good = folder / f"reinforce_{steps}_steps.zip"
+            (folder / "reinforce_99980_steps.zip").write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+        argv = ["train", *SMALL, "-n", str(UPDATES * STEPS_PER_UPDATE), "--log-dir", str(log_dir)]
+        argv += ["--checkpoint-freq", "1", "--out", str(out), "--resume", "latest", "-v", "0"]
+        threads = th.get_num_threads()
+        th.set_num_threads(1)
+        try:
+            if sig == signal.SIGKILL:
+                with pytest.warns(UserWarning, match="skipping unreadable checkpoint .*reinforce_99980"):
+                    assert main(argv) == 0
+            else:
+                assert main(argv) == 0
+        finally:
+            th.set_num_threads(threads)
+        resumed = REINFORCE.load(out)
+        assert resumed.num_timesteps == UPDATES * STEPS_PER_UPDATE
+        assert (log_dir / f"progress_from_{steps}.csv").is_file()  # the first part's log is kept
+        for key, value in reference.items():
+            assert th.equal(value, resumed.policy.state_dict()[key]), (sig.name, key)
+
+
+def test_resume_a_saved_model_to_a_total(tmp_path, capsys):
+    out = tmp_path / "m.zip"
+    base = ["train", *SMALL, "--out", str(out), "-v", "1"]
+    assert main([*base, "-n", "40"]) == 0
+    assert main([*base, "-n", "100", "--resume", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert f"resuming {out} at 40 env steps" in text
+    assert REINFORCE.load(out).num_timesteps == 100
+    assert main([*base, "-n", "60", "--resume", str(out)]) == 0  # already past the total
+    assert "nothing to train" in capsys.readouterr().out
+
+
+def test_rounding_to_whole_updates_is_reported(tmp_path, capsys):
+    out = tmp_path / "m.zip"
+    assert main(["train", *SMALL, "-n", "50", "--out", str(out), "-v", "1"]) == 0
+    text = capsys.readouterr().out
+    assert "-n 50 is not a whole number of updates (20 env steps each): training to 60 env steps" in text
+    assert "after 60 env steps" in text
+
+
+@pytest.mark.parametrize(
+    ("flag", "message"),
+    [
+        (["--tensorboard"], "--tensorboard needs --log-dir"),
+        (["--checkpoint-freq", "5"], "--checkpoint-freq needs --log-dir"),
+        (["--checkpoint-minutes", "1"], "--checkpoint-minutes needs --log-dir"),
+        (["--resume", "nowhere.zip"], "--resume: nowhere.zip does not exist"),
+        (["--max-minutes", "0"], "--max-minutes must be positive"),
+    ],
+)
+def test_dependent_options_are_rejected(tmp_path, capsys, flag, message):
+    out = tmp_path / "m.zip"
+    assert main(["train", *SMALL, "-n", "20", "--out", str(out), *flag]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_missing_tensorboard_is_one_line(tmp_path, capsys, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "tensorboard" else real(name, *a)
+    )
+    rc = main(
+        [
+            "train",
+            *SMALL,
+            "-n",
+            "20",
+            "--out",
+            str(tmp_path / "m.zip"),
+            "--log-dir",
+            str(tmp_path),
+            "--tensorboard",
+        ]
+    )
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1
+    assert "pip install 'rf-sb3[tensorboard]'" in err
+
+
+def test_resume_latest_without_checkpoints_says_where_it_looked(tmp_path, capsys):
+    rc = main(["train", *SMALL, "-n", "20", "--log-dir", str(tmp_path / "logs"), "--resume", "latest"])
+    assert rc == 2 and "checkpoint folder" in capsys.readouterr().err
+
+
+def test_sigterm_without_log_dir_saves_next_to_out(tmp_path, monkeypatch):
+    """In-process: SIGTERM during training writes ``<out stem>_<steps>_steps.zip`` beside ``--out``
+    and returns 143; the previous SIGTERM handler is back afterwards."""
+    import os
+    import signal
+
+    import stable_baselines3.common.callbacks as sb3_callbacks
+
+    class KillAtFirstStep(sb3_callbacks.BaseCallback):
+        def _on_step(self):
+            if self.n_calls == 1:
+                os.kill(os.getpid(), signal.SIGTERM)
+            return True
+
+    before = signal.getsignal(signal.SIGTERM)
+    out = tmp_path / "m.zip"
+    original = REINFORCE.learn
+
+    def learn(self, *args, callback=None, **kwargs):
+        return original(self, *args, callback=[*callback, KillAtFirstStep()], **kwargs)
+
+    monkeypatch.setattr(REINFORCE, "learn", learn)
+    rc = main(["train", *SMALL, "-n", "400", "--out", str(out), "-v", "0"])
+    assert rc == 128 + signal.SIGTERM
+    assert signal.getsignal(signal.SIGTERM) is before
+    assert not out.exists()
+    saved = tmp_path / "m_20_steps.zip"  # the update in progress was finished, then saved
+    assert saved.is_file() and REINFORCE.load(saved).num_timesteps == 20
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o027])
+def test_written_files_follow_the_umask(tmp_path, umask):
+    import os
+
+    old = os.umask(umask)
+    try:
+        out = tmp_path / "m.zip"
+        assert (
+            main(
+                [
+                    "train",
+                    *SMALL,
+                    "-n",
+                    "20",
+                    "--out",
+                    str(out),
+                    "--log-dir",
+                    str(tmp_path / "l"),
+                    "--checkpoint-freq",
+                    "1",
+                    "-v",
+                    "0",
+                ]
+            )
+            == 0
+        )
+    finally:
+        os.umask(old)
+    for path in (out, tmp_path / "l" / "checkpoints" / "reinforce_20_steps.zip"):
+        assert path.stat().st_mode & 0o777 == 0o666 & ~umask, path
+
+
+def test_params_merge_deeply_in_train_and_tune():
+    import tuning.params
+    from rf_sb3.train_config import deep_merge as train_merge
+
+    assert tuning.params.deep_merge is train_merge  # one rule for both commands
+    base = load_config(DEFAULT_CONFIGS / "reinforce.yml")
+    merged = deep_merge(base, parse_overrides(["policy_kwargs:{embed_dim: 64}", "baseline_kwargs.alpha:0.1"]))
+    assert merged["policy_kwargs"] == {**base["policy_kwargs"], "embed_dim": 64}
+    assert merged["baseline_kwargs"] == {**base["baseline_kwargs"], "alpha": 0.1}
+    assert parse_overrides(["a.b:1", "a.c:[2, 3]", "a:{d: x}"]) == {"a": {"b": 1, "c": [2, 3], "d": "x"}}
+    with pytest.raises(ValueError, match=r"a\.\.b:1"):
+        parse_overrides(["a..b:1"])
+
+
+def test_train_params_keep_the_other_policy_kwargs(tmp_path):
+    out = tmp_path / "m.zip"
+    assert (
+        main(
+            [
+                "train",
+                *SMALL[:-2],
+                "policy_kwargs:{embed_dim: 8}",
+                *SMALL[-2:],
+                "-n",
+                "20",
+                "--out",
+                str(out),
+                "-v",
+                "0",
+            ]
+        )
+        == 0
+    )
+    kwargs = REINFORCE.load(out).policy_kwargs
+    assert kwargs["embed_dim"] == 8 and kwargs["n_heads"] == 2 and kwargs["n_layers"] == 1
+    assert kwargs["tanh_clip"] == 10.0  # from the YAML, not dropped by the override
+
+
+def test_ppo_mask_logs_episode_statistics(tmp_path):
+    import csv
+
+    args = ["train", "--algo", "ppo_mask", "--params", "n_envs:4", "n_steps:5", "batch_size:10", "n_epochs:1"]
+    args += [*TINY, "--env-kwargs", "n_areas:5", "-n", "40", "--out", str(tmp_path / "p.zip")]
+    assert main([*args, "--log-dir", str(tmp_path / "logs"), "-v", "0"]) == 0
+    with open(tmp_path / "logs" / "progress.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert rows and float(rows[-1]["rollout/ep_len_mean"]) == 5.0
+    assert float(rows[-1]["rollout/ep_rew_mean"]) < 0.0
+
+
+def test_progress_flag_shows_sb3_progress_bar(tmp_path, monkeypatch):
+    import stable_baselines3.common.callbacks as sb3_callbacks
+
+    bars = []
+
+    class FakeBar:
+        def __init__(self, total):
+            self.total, self.n = total, 0
+            bars.append(self)
+
+        def update(self, n):
+            self.n += n
+
+        def refresh(self):
+            pass
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(sb3_callbacks, "tqdm", FakeBar)
+    assert main(["train", *SMALL, "-n", "40", "--out", str(tmp_path / "m.zip"), "--progress", "-v", "0"]) == 0
+    assert len(bars) == 1 and bars[0].total == 40 and bars[0].n == 40

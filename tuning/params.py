@@ -14,22 +14,9 @@ from typing import Any
 
 import optuna
 
+from rf_sb3.train_config import deep_merge
 
-def deep_merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
-    """``base`` with ``update`` merged in; nested mappings merge key by key, other values replace.
-
-    :param base: the starting mapping (not modified)
-    :param update: the values that win
-    """
-    out: dict[str, Any] = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in base.items()}
-    for key, value in update.items():
-        if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
-            out[key] = deep_merge(out[key], value)
-        elif isinstance(value, Mapping):
-            out[key] = deep_merge({}, value)
-        else:
-            out[key] = value
-    return out
+__all__ = ["PinnedTrial", "deep_merge", "flatten", "merged_env_kwargs", "unflatten"]
 
 
 def flatten(config: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
