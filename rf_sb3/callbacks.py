@@ -222,6 +222,7 @@ class CheckpointCallback(UpdateEndCallback):
 
     def _handle_signal(self, signum: int, frame: Any) -> None:
         if self.received_signal is not None:  # second signal: stop now, without saving
+            self._restore_handlers()
             raise KeyboardInterrupt(f"second signal {signal.Signals(signum).name}")
         self.received_signal = signum
         if self.verbose >= 1:
@@ -243,6 +244,9 @@ class CheckpointCallback(UpdateEndCallback):
         return True
 
     def _on_training_end(self) -> None:
+        self._restore_handlers()
+
+    def _restore_handlers(self) -> None:
         for sig, handler in self._old_handlers.items():
             signal.signal(sig, handler)
         self._old_handlers.clear()

@@ -211,3 +211,179 @@ def test_eval_callback_gives_valid_plans():
     for mission, plan in plans:
         assert sorted(plan.order.tolist()) == list(range(mission.n_areas))
         assert envs.plan_cost(mission, plan) == pytest.approx(plan.cost)
+
+
+# ---------------------------------------------------------------------------- SB3 hygiene
+def test_conflicting_batch_size_raises():
+    env = CoverageRoutingVecEnv(8, n_areas=5, seed=0)
+    with pytest.raises(ValueError, match=r"batch_size=3 conflicts with the env: 8 env rows"):
+        REINFORCE("RouteFormerPolicy", env, batch_size=3, policy_kwargs=TINY)
+    assert REINFORCE("RouteFormerPolicy", env, batch_size=8, policy_kwargs=TINY).batch_size == 8
+    assert REINFORCE("RouteFormerPolicy", env, policy_kwargs=TINY).batch_size == 8
+
+
+def test_load_leaves_the_global_rng_alone(tmp_path):
+    import random
+
+    algo = make_algo("exponential")
+    algo.learn(6 * 16)
+    algo.save(tmp_path / "m.zip")
+    th.manual_seed(123)
+    np.random.seed(123)  # noqa: NPY002 (the global state is what is checked)
+    random.seed(123)
+    expected = (th.rand(3), np.random.rand(3), random.random())  # noqa: NPY002
+    th.manual_seed(123)
+    np.random.seed(123)  # noqa: NPY002
+    random.seed(123)
+    REINFORCE.load(tmp_path / "m.zip", env=CoverageRoutingVecEnv(16, n_areas=6, seed=0))
+    got = (th.rand(3), np.random.rand(3), random.random())  # noqa: NPY002
+    assert th.equal(expected[0], got[0]) and np.array_equal(expected[1], got[1]) and expected[2] == got[2]
+
+
+def _capture_format():
+    from stable_baselines3.common.logger import KVWriter
+
+    class Capture(KVWriter):
+        """A logger output format keeping every dumped row."""
+
+        def __init__(self):
+            self.rows: list[dict] = []
+
+        def write(self, key_values, key_excluded, step=0):
+            self.rows.append(dict(key_values))
+
+        def close(self):
+            pass
+
+    return Capture()
+
+
+def _capturing(algo: REINFORCE):
+    from stable_baselines3.common.logger import Logger
+
+    out = _capture_format()
+    algo.set_logger(Logger(None, [out]))
+    return out
+
+
+STANDARD_KEYS = {
+    "rollout/ep_rew_mean",
+    "rollout/ep_len_mean",
+    "time/fps",
+    "time/time_elapsed",
+    "time/total_timesteps",
+    "train/entropy_loss",
+    "train/value_loss",
+    "train/learning_rate",
+    "train/n_updates",
+}
+
+
+@pytest.mark.parametrize("baseline", ["rollout", "critic"])
+def test_standard_logger_keys(baseline):
+    algo = make_algo(baseline, baseline_kwargs={"n_eval": 16} if baseline == "rollout" else {})
+    out = _capturing(algo)
+    algo.learn(6 * 16 * 2, log_interval=1)
+    assert len(out.rows) == 2
+    row = out.rows[-1]
+    assert STANDARD_KEYS <= set(row), STANDARD_KEYS - set(row)
+    assert row["rollout/ep_len_mean"] == 6 and row["rollout/ep_rew_mean"] < 0
+    assert row["train/entropy_loss"] == pytest.approx(-row["train/entropy"])
+    assert row["train/n_updates"] == 2
+    if baseline == "critic":
+        assert "train/critic_loss" in row  # ours stay beside SB3's
+
+
+def test_log_interval_and_eval_freq_count_updates_not_epochs():
+    val = envs.make_missions("paper", 6, 8, seed=3)
+    algo = make_algo("exponential", epoch_size=16 * 100, val_missions=val, eval_freq=3)
+    out = _capturing(algo)
+    algo.learn(6 * 16 * 7, log_interval=2)  # 7 updates, far from an epoch end
+    steps = [row["train/n_updates"] for row in out.rows]
+    assert steps == [2, 4, 6, 7]  # every 2 updates, and once at the end
+    with_eval = [row["train/n_updates"] for row in out.rows if "eval/val_cost" in row]
+    assert with_eval == [4, 6]  # validated at updates 3 and 6, dumped with the next rows
+    with pytest.raises(ValueError, match="eval_freq"):
+        make_algo("none", eval_freq=0)
+
+
+def test_max_minutes_stops_after_a_whole_update():
+    algo = make_algo("none")
+    algo.learn(6 * 16 * 50, max_minutes=1e-9)  # spent at once: the first update still completes
+    assert algo._n_updates == 1 and algo.num_timesteps == 6 * 16
+
+
+def test_progress_bar_counts_every_env_step(monkeypatch):
+    import stable_baselines3.common.callbacks as sb3_callbacks
+
+    bars = []
+
+    class FakeBar:
+        def __init__(self, total):
+            self.total, self.n = total, 0
+            bars.append(self)
+
+        def update(self, n):
+            self.n += n
+
+        def refresh(self):
+            pass
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(sb3_callbacks, "tqdm", FakeBar)
+    make_algo("none").learn(6 * 16 * 2, progress_bar=True)
+    assert len(bars) == 1 and bars[0].total == bars[0].n == 6 * 16 * 2
+
+
+def test_predict_accepts_action_masks():
+    algo = make_algo("none", num_envs=4)
+    env = CoverageRoutingVecEnv(4, n_areas=6, seed=1)
+    obs = env.reset()
+    masks = obs["action_mask"].astype(bool)
+    masks[:, :6] = False
+    masks[:, 4] = True  # only area 4 may be chosen
+    actions, state = algo.predict(obs, deterministic=True, action_masks=masks)
+    assert state is None and actions.shape == (4, 3) and (actions[:, 0] == 4).all()
+
+
+def test_warm_start_resets_the_rollout_baseline_to_the_loaded_policy(tmp_path):
+    trained = make_algo("rollout", baseline_kwargs={"n_eval": 16})
+    trained.learn(6 * 16 * 2)
+    trained.save(tmp_path / "trained.zip")
+    weights = {k: v.clone() for k, v in trained.policy.state_dict().items()}
+
+    warm = make_algo("rollout", baseline_kwargs={"n_eval": 16}, init_from=tmp_path / "trained.zip")
+    for key, value in weights.items():
+        assert th.equal(warm.policy.state_dict()[key], value)
+        assert th.equal(warm.baseline.policy.state_dict()[key], value), key
+
+    # set_parameters with policy weights only does the same on an existing model
+    other = make_algo("rollout", baseline_kwargs={"n_eval": 16})
+    other.set_parameters({"policy": trained.policy.state_dict()}, exact_match=False)
+    for key, value in weights.items():
+        assert th.equal(other.baseline.policy.state_dict()[key], value), key
+    with pytest.raises(ValueError, match=r"init_from: .*nothing\.zip does not exist"):
+        make_algo("none", init_from=tmp_path / "nothing.zip")
+
+
+def test_saved_missions_are_arrays_not_pickled_objects(tmp_path):
+    import base64
+    import json
+    import zipfile
+
+    val = envs.make_missions("paper", 6, 4, seed=7)
+    algo = make_algo(
+        "rollout", baseline_kwargs={"n_eval": 16, "warmup_epochs": 0}, epoch_size=16, val_missions=val
+    )
+    algo.learn(6 * 16)  # one epoch: the rollout baseline holds its evaluation missions
+    algo.save(tmp_path / "m.zip")
+    with zipfile.ZipFile(tmp_path / "m.zip") as zf:
+        data = json.loads(zf.read("data"))
+    blobs = [v[":serialized:"] for v in data.values() if isinstance(v, dict) and ":serialized:" in v]
+    assert blobs and not any(b"envs.mission" in base64.b64decode(b) for b in blobs)
+    assert isinstance(algo.val_missions[0], envs.Mission)  # the live model is unchanged
+    loaded = REINFORCE.load(tmp_path / "m.zip", env=CoverageRoutingVecEnv(16, n_areas=6, seed=0))
+    assert loaded.val_missions == val
+    assert loaded.baseline.eval_missions == algo.baseline.eval_missions
