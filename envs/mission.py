@@ -204,6 +204,9 @@ def save_missions(path: str | os.PathLike, missions: Sequence[Mission]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp.npz")
     os.close(fd)
+    umask = os.umask(0o022)  # mkstemp makes 0o600; give the file the mode open() would
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)
     try:
         np.savez_compressed(
             tmp,

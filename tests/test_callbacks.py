@@ -13,6 +13,7 @@ from sb3_contrib import MaskablePPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecMonitor
 
+import envs
 from envs.vec_env import CoverageRoutingVecEnv
 from rf_sb3 import REINFORCE, RouteFormerPolicy
 from rf_sb3.callbacks import (
@@ -161,8 +162,10 @@ def test_atomic_files_get_the_umask_mode(tmp_path, umask):
     old = os.umask(umask)
     try:
         write_text_atomic(tmp_path / "a.txt", "x")
+        envs.save_missions(tmp_path / "d.npz", envs.make_missions("paper", 3, 2, seed=0))
         plain = tmp_path / "plain.txt"
         plain.write_text("x")
     finally:
         os.umask(old)
-    assert (tmp_path / "a.txt").stat().st_mode & 0o777 == plain.stat().st_mode & 0o777 == 0o666 & ~umask
+    for path in (tmp_path / "a.txt", tmp_path / "d.npz", plain):
+        assert path.stat().st_mode & 0o777 == 0o666 & ~umask, path

@@ -6,7 +6,6 @@ import hashlib
 import json
 import os
 import re
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -15,6 +14,7 @@ import numpy as np
 import envs
 from envs import Mission
 from rf_sb3.benchmarking.methods import Method, MethodResult
+from rf_sb3.io.atomic import write_text_atomic
 
 CACHE_VERSION = 1
 
@@ -110,12 +110,5 @@ class ResultCache:
             "options": method.options(),
             "results": rows,
         }
-        fd, tmp = tempfile.mkstemp(dir=self.directory, prefix=path.name, suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w") as fh:
-                json.dump(payload, fh, default=str)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        write_text_atomic(path, json.dumps(payload, default=str))
         return path
