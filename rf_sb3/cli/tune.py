@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="*",
         default=[],
         metavar="KEY:VALUE",
-        help="fixed hyper-parameters (they pin the search dimensions they name)",
+        help="fixed hyper-parameters, deep-merged over --conf as in rf-sb3 train (they pin the search dimensions they name)",
     )
     parser.add_argument(
         "--conf", type=Path, default=None, help="base YAML config (default zoo_configs/<algo>.yml)"
