@@ -222,7 +222,8 @@ class REINFORCE(BaseAlgorithm):
         self.reference_costs = (
             None if reference_costs is None else np.asarray(reference_costs, dtype=np.float64)
         )
-        self._pending_rng_state: th.Tensor | None = None
+        #: ``(cpu, cuda or None)`` torch RNG states of a loaded model, applied when it learns
+        self._pending_rng_state: tuple[th.Tensor, th.Tensor | None] | None = None
         self._n_updates = 0
         self._epoch = 0
         self._missions_done = 0
@@ -251,7 +252,9 @@ class REINFORCE(BaseAlgorithm):
         self.val_missions = _missions_for_arrays(self.val_missions)
         # A loaded model's torch RNG state is applied when it learns (``load`` leaves the caller's
         # global RNG state alone).
-        self._pending_rng_state = self.__dict__.pop("_torch_rng_state", None)
+        cpu_state = self.__dict__.pop("_torch_rng_state", None)
+        cuda_state = self.__dict__.pop("_cuda_rng_state", None)
+        self._pending_rng_state = None if cpu_state is None else (cpu_state, cuda_state)
         if isinstance(self.val_missions, int) and self.env is not None:
             self.val_missions = self.draw_missions(self.val_missions)
         if hasattr(self.baseline, "setup"):
@@ -499,7 +502,10 @@ class REINFORCE(BaseAlgorithm):
             else:
                 callback = [callback, budget]
         if self._pending_rng_state is not None:  # a loaded model continues its own random stream
-            th.set_rng_state(self._pending_rng_state)
+            cpu_state, cuda_state = self._pending_rng_state
+            th.set_rng_state(cpu_state)
+            if cuda_state is not None and self.device.type == "cuda":
+                th.cuda.set_rng_state(cuda_state, self.device)
             self._pending_rng_state = None
         total_timesteps, callback = self._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
@@ -559,16 +565,18 @@ class REINFORCE(BaseAlgorithm):
         arrays, not pickled ``Mission`` objects.
         """
         self._baseline_state = _arrays_for_missions(self.baseline.get_state())
-        self._torch_rng_state = (
-            self._pending_rng_state if self._pending_rng_state is not None else th.get_rng_state()
-        )
+        if self._pending_rng_state is not None:  # loaded and not trained since: its own states
+            self._torch_rng_state, self._cuda_rng_state = self._pending_rng_state
+        else:
+            self._torch_rng_state = th.get_rng_state()
+            self._cuda_rng_state = th.cuda.get_rng_state(self.device) if self.device.type == "cuda" else None
         val_missions = self.val_missions
         self.val_missions = _arrays_for_missions(val_missions)
         try:
             super().save(path, exclude=exclude, include=include)
         finally:
             self.val_missions = val_missions
-            del self._baseline_state, self._torch_rng_state
+            del self._baseline_state, self._torch_rng_state, self._cuda_rng_state
 
     @classmethod
     def load(  # type: ignore[override]
