@@ -181,7 +181,9 @@ def build_model(
         load_path = Path(load_path)
         if not load_path.is_file():
             raise ValueError(f"model file {load_path} does not exist")
-        model = algo_cls.load(load_path, env=env, device=device, verbose=verbose, tensorboard_log=tensorboard_log)
+        model = algo_cls.load(
+            load_path, env=env, device=device, verbose=verbose, tensorboard_log=tensorboard_log
+        )
         return model, n_timesteps
     policy = meta.get("policy", "RouteFormerPolicy")
     if policy == "RouteFormerPolicy":

@@ -60,7 +60,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--log-dir", type=Path, default=None, help="stdout/csv logs, and checkpoints in <log-dir>/checkpoints"
     )
     parser.add_argument(
-        "--checkpoint-freq", type=int, default=0, help="updates between checkpoints (0: none; needs --log-dir)"
+        "--checkpoint-freq",
+        type=int,
+        default=0,
+        help="updates between checkpoints (0: none; needs --log-dir)",
     )
     parser.add_argument(
         "--checkpoint-minutes",
@@ -105,7 +108,9 @@ def _check_options(args: argparse.Namespace) -> None:
         raise ValueError(f"-n must be positive, got {args.n_timesteps}")
     if args.tensorboard and importlib.util.find_spec("tensorboard") is None:
         raise ValueError("--tensorboard needs the tensorboard package: pip install 'rf-sb3[tensorboard]'")
-    if args.progress and (importlib.util.find_spec("tqdm") is None or importlib.util.find_spec("rich") is None):
+    if args.progress and (
+        importlib.util.find_spec("tqdm") is None or importlib.util.find_spec("rich") is None
+    ):
         raise ValueError("--progress needs tqdm and rich: pip install tqdm rich")
 
 
@@ -218,6 +223,8 @@ def run(args: argparse.Namespace) -> int:
         )
         return SIGNAL_EXIT + checkpoints.received_signal
     save_model_atomic(model, args.out)
-    note = f" (time budget of {args.max_minutes:g} min reached)" if budget is not None and budget.stopped else ""
+    note = (
+        f" (time budget of {args.max_minutes:g} min reached)" if budget is not None and budget.stopped else ""
+    )
     print(f"saved {args.algo} model to {args.out} after {model.num_timesteps} env steps{note}")
     return 0
