@@ -24,7 +24,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EventCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 from rf_sb3.io.atomic import save_model_atomic
 
@@ -54,19 +54,19 @@ class UpdateEndCallback(BaseCallback):
 
 
 def _walk(callback: BaseCallback | None):
-    """Every callback inside ``callback`` (``CallbackList`` members, ``EventCallback`` children)."""
+    """``callback`` and the members of (nested) ``CallbackList``s. An ``EventCallback``'s child is
+    not visited: it runs only on its parent's events."""
     if callback is None:
         return
     yield callback
     if isinstance(callback, CallbackList):
         for child in callback.callbacks:
             yield from _walk(child)
-    elif isinstance(callback, EventCallback):
-        yield from _walk(callback.callback)
 
 
 def call_update_end(callback: BaseCallback | None) -> bool:
-    """Call :meth:`UpdateEndCallback.on_update_end` on every such callback inside ``callback``.
+    """Call :meth:`UpdateEndCallback.on_update_end` on ``callback`` and every such member of its
+    ``CallbackList``s.
 
     :param callback: the (composite) callback of a ``learn`` call
     :return: ``False`` when any of them asks to stop training (all are called regardless)

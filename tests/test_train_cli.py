@@ -449,3 +449,16 @@ def test_progress_flag_shows_sb3_progress_bar(tmp_path, monkeypatch):
     monkeypatch.setattr(sb3_callbacks, "tqdm", FakeBar)
     assert main(["train", *SMALL, "-n", "40", "--out", str(tmp_path / "m.zip"), "--progress", "-v", "0"]) == 0
     assert len(bars) == 1 and bars[0].total == 40 and bars[0].n == 40
+
+
+def test_ppo_mask_resumes_to_a_total(tmp_path, capsys):
+    out = tmp_path / "p.zip"
+    args = ["train", "--algo", "ppo_mask", "--params", "n_envs:4", "n_steps:5", "batch_size:10", "n_epochs:1"]
+    args += [*TINY, "--env-kwargs", "n_areas:5", "--out", str(out), "-v", "1"]
+    assert main([*args, "-n", "20"]) == 0
+    assert main([*args, "-n", "50", "--resume", str(out)]) == 0
+    assert (
+        "-n 50 is not a whole number of updates (20 env steps each): training to 60"
+        in capsys.readouterr().out
+    )
+    assert MaskablePPO.load(out).num_timesteps == 60

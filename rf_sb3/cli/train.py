@@ -208,12 +208,17 @@ def run(args: argparse.Namespace) -> int:
     if args.max_minutes is not None:
         budget = TimeBudgetCallback(args.max_minutes, verbose=args.verbose)
         callbacks.append(budget)
-    model.learn(
-        remaining,
-        callback=callbacks,
-        reset_num_timesteps=resume is None,
-        progress_bar=args.progress,
-    )
+    try:
+        model.learn(
+            remaining,
+            callback=callbacks,
+            reset_num_timesteps=resume is None,
+            progress_bar=args.progress,
+        )
+    except KeyboardInterrupt:  # a second signal while the first one's checkpoint was pending
+        last = f"; last checkpoint {checkpoints.saved[-1]}" if checkpoints.saved else ""
+        print(f"interrupted twice: stopped without saving{last}", file=sys.stderr)
+        return SIGNAL_EXIT + (checkpoints.received_signal or signal.SIGINT)
     if checkpoints.received_signal is not None:
         name = signal.Signals(checkpoints.received_signal).name
         print(
