@@ -137,7 +137,8 @@ class CheckpointCallback(UpdateEndCallback):
 
     Files are ``<save_path>/<name_prefix>_<num_timesteps>_steps.zip``, as SB3's CheckpointCallback
     names them. While training runs, the callback owns the SIGTERM and SIGINT handlers (main
-    thread only): the first signal finishes the current update, saves, stops ``learn`` and sets
+    thread only; a signal the process was started ignoring stays ignored, as Python leaves an
+    ignored SIGINT): the first signal finishes the current update, saves, stops ``learn`` and sets
     :attr:`received_signal`; a second one raises ``KeyboardInterrupt`` at once. The previous
     handlers are restored at training end.
 
@@ -218,6 +219,8 @@ class CheckpointCallback(UpdateEndCallback):
         self.received_signal = None
         if self.save_on_signal and threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGTERM, signal.SIGINT):
+                if signal.getsignal(sig) is signal.SIG_IGN:  # ignored on purpose (e.g. `cmd &` in a script)
+                    continue
                 self._old_handlers[sig] = signal.signal(sig, self._handle_signal)
 
     def _handle_signal(self, signum: int, frame: Any) -> None:

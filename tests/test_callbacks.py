@@ -169,3 +169,15 @@ def test_atomic_files_get_the_umask_mode(tmp_path, umask):
         os.umask(old)
     for path in (tmp_path / "a.txt", tmp_path / "d.npz", plain):
         assert path.stat().st_mode & 0o777 == 0o666 & ~umask, path
+
+
+def test_an_ignored_signal_stays_ignored(tmp_path):
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        algo = make_algo()
+        cb = CheckpointCallback(tmp_path, name_prefix="rf")
+        algo.learn(STEPS * 3, callback=[SignalAt(signal.SIGINT, (2,)), cb])
+        assert cb.received_signal is None and algo._n_updates == 3
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, old)
