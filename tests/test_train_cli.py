@@ -462,3 +462,35 @@ def test_ppo_mask_resumes_to_a_total(tmp_path, capsys):
         in capsys.readouterr().out
     )
     assert MaskablePPO.load(out).num_timesteps == 60
+
+
+def test_max_minutes_ends_with_a_saved_model(tmp_path, capsys):
+    out = tmp_path / "m.zip"
+    assert main(["train", *SMALL, "-n", "100000", "--max-minutes", "1e-9", "--out", str(out), "-v", "1"]) == 0
+    assert "after 20 env steps (time budget of 1e-09 min reached)" in capsys.readouterr().out
+    assert REINFORCE.load(out).num_timesteps == 20  # the first update completes, then it stops
+
+
+def test_warm_start_from_the_command_line(tmp_path):
+    first = tmp_path / "a.zip"
+    assert main(["train", *SMALL, "-n", "40", "--out", str(first), "-v", "0"]) == 0
+    second = tmp_path / "b.zip"
+    argv = [
+        "train",
+        *SMALL[:-2],
+        f"init_from:{first}",
+        *SMALL[-2:],
+        "-n",
+        "20",
+        "--out",
+        str(second),
+        "-v",
+        "0",
+    ]
+    assert main(argv) == 0
+    import torch as th
+
+    warm, source = REINFORCE.load(second), REINFORCE.load(first)
+    assert warm.num_timesteps == 20
+    frozen = warm.baseline.policy.state_dict()  # no epoch end yet: still the loaded weights
+    assert all(th.equal(frozen[k], v) for k, v in source.policy.state_dict().items())
