@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -181,9 +182,14 @@ def build_model(
         load_path = Path(load_path)
         if not load_path.is_file():
             raise ValueError(f"model file {load_path} does not exist")
-        model = algo_cls.load(
-            load_path, env=env, device=device, verbose=verbose, tensorboard_log=tensorboard_log
-        )
+        try:
+            model = algo_cls.load(
+                load_path, env=env, device=device, verbose=verbose, tensorboard_log=tensorboard_log
+            )
+        except (KeyError, TypeError, ValueError, RuntimeError, OSError, zipfile.BadZipFile) as exc:
+            raise ValueError(
+                f"cannot load {load_path} as a {algo_cls.__name__} model for this env ({type(exc).__name__}: {exc})"
+            ) from exc
         return model, n_timesteps
     policy = meta.get("policy", "RouteFormerPolicy")
     if policy == "RouteFormerPolicy":

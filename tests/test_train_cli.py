@@ -494,3 +494,34 @@ def test_warm_start_from_the_command_line(tmp_path):
     assert warm.num_timesteps == 20
     frozen = warm.baseline.policy.state_dict()  # no epoch end yet: still the loaded weights
     assert all(th.equal(frozen[k], v) for k, v in source.policy.state_dict().items())
+
+
+def test_resume_of_another_algorithm_or_env_is_one_clear_error(tmp_path, capsys):
+    out = tmp_path / "m.zip"
+    assert main(["train", *SMALL, "-n", "20", "--out", str(out), "-v", "0"]) == 0
+    ppo = [
+        "train",
+        "--algo",
+        "ppo_mask",
+        "--params",
+        "n_envs:4",
+        "n_steps:5",
+        *TINY,
+        "--env-kwargs",
+        "n_areas:5",
+    ]
+    assert main([*ppo, "-n", "40", "--resume", str(out), "--out", str(tmp_path / "p.zip")]) == 2
+    assert f"cannot load {out} as a MaskablePPO model" in capsys.readouterr().err
+    bigger = [
+        "train",
+        *SMALL[:-1],
+        "n_areas:6",
+        "-n",
+        "40",
+        "--resume",
+        str(out),
+        "--out",
+        str(tmp_path / "q.zip"),
+    ]
+    assert main(bigger) == 2
+    assert f"cannot load {out} as a REINFORCE model" in capsys.readouterr().err
