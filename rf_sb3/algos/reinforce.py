@@ -411,10 +411,11 @@ class REINFORCE(BaseAlgorithm):
         :param values: ``(E,)`` baseline costs
         :param n_steps: decisions per episode
         """
-        elapsed = round((time.time_ns() - self.start_time) / 1e9, 6)
-        window = self.ep_info_buffer.maxlen or len(costs)
-        for cost in costs.detach()[-window:].cpu().tolist():
-            self.ep_info_buffer.append({"r": -cost, "l": n_steps, "t": elapsed})
+        if self.ep_info_buffer is not None:  # None only outside ``learn``
+            elapsed = round((time.time_ns() - self.start_time) / 1e9, 6)
+            window = self.ep_info_buffer.maxlen or len(costs)
+            for cost in costs.detach()[-window:].cpu().tolist():
+                self.ep_info_buffer.append({"r": -cost, "l": n_steps, "t": elapsed})
         self._train_logs["train/value_loss"] = float(((costs.detach() - values.detach()) ** 2).mean().item())
 
     def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
