@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import random
 import time
 from pathlib import Path
 from typing import Any, ClassVar, TypeVar
@@ -20,75 +19,13 @@ from torch import nn
 
 from envs import ENV_ID, Mission, make_corners
 from rf_sb3.algos.baselines import Baseline, make_baseline
+from rf_sb3.algos.mission_arrays import arrays_for_missions, missions_for_arrays
+from rf_sb3.algos.rng_state import global_rng_states, set_global_rng_states
 from rf_sb3.callbacks import TimeBudgetCallback, call_update_end
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 from rf_sb3.policy.state import DecodeState
 
 SelfREINFORCE = TypeVar("SelfREINFORCE", bound="REINFORCE")
-
-#: marks a list of missions stored as plain arrays in a saved model
-_MISSIONS_TAG = "__missions__"
-
-
-def missions_to_arrays(missions: list[Mission]) -> dict[str, Any]:
-    """Missions as plain arrays (what a saved model stores instead of pickled ``Mission`` objects).
-
-    Layout as in ``envs.save_missions``: ``corners`` ``(count, max_n, K, 2)`` zero-padded,
-    ``n_areas`` ``(count,)``, ``sweep_width`` ``(count,)``.
-
-    :param missions: non-empty, all with the same number of corners ``K``
-    """
-    max_n = max(m.n_areas for m in missions)
-    corners = np.zeros((len(missions), max_n, missions[0].n_corners, 2))
-    for b, m in enumerate(missions):
-        corners[b, : m.n_areas] = m.corners
-    return {
-        _MISSIONS_TAG: 1,
-        "corners": corners,
-        "n_areas": np.array([m.n_areas for m in missions], dtype=np.int64),
-        "sweep_width": np.array([m.sweep_width for m in missions]),
-    }
-
-
-def missions_from_arrays(arrays: dict[str, Any]) -> list[Mission]:
-    """The missions of :func:`missions_to_arrays` (trusted: not validated again)."""
-    return [
-        Mission(c[:n], sweep_width=float(w), validate=False)
-        for c, n, w in zip(arrays["corners"], arrays["n_areas"], arrays["sweep_width"])
-    ]
-
-
-def _arrays_for_missions(value: Any) -> Any:
-    """Replace every non-empty list of missions inside dicts/lists by its arrays."""
-    if isinstance(value, (list, tuple)) and value and all(isinstance(m, Mission) for m in value):
-        if len({m.n_corners for m in value}) == 1:
-            return missions_to_arrays(list(value))
-    if isinstance(value, dict):
-        return {k: _arrays_for_missions(v) for k, v in value.items()}
-    return value
-
-
-def _missions_for_arrays(value: Any) -> Any:
-    """Inverse of :func:`_arrays_for_missions`."""
-    if isinstance(value, dict):
-        if value.get(_MISSIONS_TAG):
-            return missions_from_arrays(value)
-        return {k: _missions_for_arrays(v) for k, v in value.items()}
-    return value
-
-
-def _global_rng_states() -> tuple[Any, ...]:
-    cuda = th.cuda.get_rng_state_all() if th.cuda.is_available() and th.cuda.is_initialized() else None
-    return random.getstate(), np.random.get_state(), th.get_rng_state(), cuda  # noqa: NPY002 (the global state itself)
-
-
-def _set_global_rng_states(states: tuple[Any, ...]) -> None:
-    py, npy, torch_cpu, cuda = states
-    random.setstate(py)
-    np.random.set_state(npy)  # noqa: NPY002
-    th.set_rng_state(torch_cpu)
-    if cuda is not None:
-        th.cuda.set_rng_state_all(cuda)
 
 
 class REINFORCE(BaseAlgorithm):
@@ -248,8 +185,8 @@ class REINFORCE(BaseAlgorithm):
         saved = self.__dict__.pop("_baseline_state", None)
         if saved is not None:
             # Saved models hold missions as arrays; rebuild them.
-            self.baseline.set_state(_missions_for_arrays(saved))
-        self.val_missions = _missions_for_arrays(self.val_missions)
+            self.baseline.set_state(missions_for_arrays(saved))
+        self.val_missions = missions_for_arrays(self.val_missions)
         # A loaded model's torch RNG state is applied when it learns (``load`` leaves the caller's
         # global RNG state alone).
         cpu_state = self.__dict__.pop("_torch_rng_state", None)
@@ -565,14 +502,14 @@ class REINFORCE(BaseAlgorithm):
         Missions (the validation set, the rollout baseline's evaluation set) are stored as plain
         arrays, not pickled ``Mission`` objects.
         """
-        self._baseline_state = _arrays_for_missions(self.baseline.get_state())
+        self._baseline_state = arrays_for_missions(self.baseline.get_state())
         if self._pending_rng_state is not None:  # loaded and not trained since: its own states
             self._torch_rng_state, self._cuda_rng_state = self._pending_rng_state
         else:
             self._torch_rng_state = th.get_rng_state()
             self._cuda_rng_state = th.cuda.get_rng_state(self.device) if self.device.type == "cuda" else None
         val_missions = self.val_missions
-        self.val_missions = _arrays_for_missions(val_missions)
+        self.val_missions = arrays_for_missions(val_missions)
         try:
             super().save(path, exclude=exclude, include=include)
         finally:
@@ -596,7 +533,7 @@ class REINFORCE(BaseAlgorithm):
         saved between two updates continues with the identical next update. With ``env`` given,
         ``batch_size`` follows its number of rows.
         """
-        states = _global_rng_states()
+        states = global_rng_states()
         try:
             model = super().load(
                 path,
@@ -608,7 +545,7 @@ class REINFORCE(BaseAlgorithm):
                 **kwargs,
             )
         finally:
-            _set_global_rng_states(states)
+            set_global_rng_states(states)
         if model.env is not None:
             rollouts = model.baseline.n_rollouts
             if model.env.num_envs % rollouts:
