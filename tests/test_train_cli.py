@@ -525,3 +525,27 @@ def test_resume_of_another_algorithm_or_env_is_one_clear_error(tmp_path, capsys)
     ]
     assert main(bigger) == 2
     assert f"cannot load {out} as a REINFORCE model" in capsys.readouterr().err
+
+
+def test_tensorboard_logs_when_installed(tmp_path):
+    pytest.importorskip("tensorboard")
+    logs = tmp_path / "logs"
+    assert (
+        main(
+            [
+                "train",
+                *SMALL,
+                "-n",
+                "20",
+                "--out",
+                str(tmp_path / "m.zip"),
+                "--log-dir",
+                str(logs),
+                "--tensorboard",
+                "-v",
+                "0",
+            ]
+        )
+        == 0
+    )
+    assert list(logs.glob("events.out.tfevents.*"))
