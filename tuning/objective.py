@@ -18,6 +18,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import optuna
+from stable_baselines3.common.vec_env import VecMonitor, is_vecenv_wrapped
 
 from rf_sb3.train_config import build_model
 from tuning.constraints import fit_config
@@ -39,6 +40,7 @@ class Objective:
     :param seed: seed of every trial's model (the same for all: trials differ by hyper-parameters)
     :param device: torch device
     :param verbose: verbosity of the models
+    :param run_id: written into every trial's ``run`` user attribute (which call ran it)
     """
 
     def __init__(
@@ -53,6 +55,7 @@ class Objective:
         seed: int = 0,
         device: str = "auto",
         verbose: int = 0,
+        run_id: str | None = None,
     ) -> None:
         if n_timesteps < 1:
             raise ValueError(f"n_timesteps must be >= 1, got {n_timesteps}")
@@ -70,6 +73,9 @@ class Objective:
         self.seed = seed
         self.device = device
         self.verbose = verbose
+        self.run_id = run_id
+        #: number of the last trial started in this process (``None`` before the first)
+        self.last_trial: int | None = None
 
     def trial_config(self, trial: optuna.Trial) -> tuple[dict[str, Any], list[str]]:
         """Sample the trial's hyper-parameters and build its full config entry.
@@ -91,21 +97,36 @@ class Objective:
         :return: the last validation score
         :raises optuna.TrialPruned: when the pruner stops the trial
         """
+        self.last_trial = trial.number
         try:
             return self._run(trial)
         except optuna.TrialPruned:
             raise
-        except Exception as exc:
-            trial.set_user_attr("error", f"{type(exc).__name__}: {exc}")
+        except (Exception, KeyboardInterrupt) as exc:
+            message = (
+                str(exc)
+                if isinstance(exc, KeyboardInterrupt) and str(exc)
+                else f"{type(exc).__name__}: {exc}"
+            )
+            try:
+                trial.set_user_attr("error", message)
+            except Exception:  # the storage may be what failed; keep the original error
+                pass
             raise
         finally:
             gc.collect()
 
     def _run(self, trial: optuna.Trial) -> float:
+        if self.run_id is not None:  # a retried trial counts for the call that runs it
+            trial.set_user_attr("run", self.run_id)
         config, notes = self.trial_config(trial)
         trial.set_user_attr("config", config)
         trial.set_user_attr("notes", notes)
+        trial.set_user_attr("model_seed", self.seed)
         model, _ = build_model(self.algo, config, seed=self.seed, device=self.device, verbose=self.verbose)
+        env = model.get_env()
+        if env is not None and not is_vecenv_wrapped(env, VecMonitor):  # rollout/ep_rew_mean in the logs
+            model.set_env(VecMonitor(env))
         value = math.nan
         for i in range(self.n_evaluations):
             target = min(self.n_timesteps, (i + 1) * self.chunk_steps)

@@ -35,7 +35,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--study-name", default=None, help="study name and output file stem (default rf_<algo>)"
     )
     parser.add_argument(
-        "--storage", default=None, help="Optuna storage URL, e.g. sqlite:///tune.db (resumable)"
+        "--storage",
+        default=None,
+        help="where the study is kept (resumable, shared by workers): a database URL "
+        "(sqlite:///tune.db, postgresql://user@host/db) or a journal file (journal:PATH or PATH.log)",
+    )
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="worker processes on the study (> 1 needs --storage; --n-trials is shared between them)",
+    )
+    parser.add_argument(
+        "--heartbeat-interval", type=int, default=30, help="seconds between a running trial's heartbeats"
+    )
+    parser.add_argument(
+        "--grace-period",
+        type=int,
+        default=120,
+        help="seconds without a heartbeat after which a trial (its worker died) is failed and retried",
+    )
+    parser.add_argument(
+        "--max-retry", type=int, default=2, help="retries of a trial whose worker died (-1: no limit)"
     )
     parser.add_argument("--sampler", default="tpe", help="tpe or random")
     parser.add_argument("--pruner", default="median", help="median, halving or none")
@@ -47,7 +68,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="local_search",
         help="solver of the gap the study minimizes ('none': minimize the mean cost)",
     )
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of every trial's model; the samplers' seeds are derived from it per worker and call",
+    )
     parser.add_argument("--device", default="auto")
     parser.add_argument("--out", type=Path, default=Path("tuning_results"), help="output folder")
     parser.add_argument(
@@ -56,13 +82,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import signal
+    import sys
+
     import optuna
 
     from tuning.reports import markdown_table
     from tuning.study import run_study
 
     optuna.logging.set_verbosity(optuna.logging.INFO if args.verbose else optuna.logging.WARNING)
-    result = run_study(
+    try:
+        result = _run_study(args, run_study)
+    except KeyboardInterrupt as exc:
+        print(f"rf-sb3 tune: {exc or 'interrupted'}; the running trials are marked failed", file=sys.stderr)
+        return 128 + (signal.SIGTERM if "SIGTERM" in str(exc) else signal.SIGINT)
+    counts = ", ".join(f"{n} {state.lower()}" for state, n in sorted(result.counts().items()))
+    print(f"study {result.study.study_name!r}: {counts}; trials in {result.csv_path}")
+    if result.best_trial is None:
+        print("no trial completed: no YAML written")
+        return 1
+    print(markdown_table(result.study.trials, top=5))
+    best = result.best_trial
+    print(f"best: trial {best.number}, {result.metric} = {best.value:.6g}; config in {result.yaml_path}")
+    print(f"train it: rf-sb3 train --algo {args.algo} --conf {result.yaml_path} -n <env steps>")
+    return 0
+
+
+def _run_study(args: argparse.Namespace, run_study):
+    return run_study(
         args.algo,
         n_trials=args.n_trials,
         timeout=args.timeout,
@@ -82,14 +129,8 @@ def run(args: argparse.Namespace) -> int:
         reference=None if args.reference.lower() == "none" else args.reference,
         device=args.device,
         verbose=max(0, args.verbose - 1),
+        workers=args.workers,
+        heartbeat_interval=args.heartbeat_interval,
+        grace_period=args.grace_period,
+        max_retry=None if args.max_retry < 0 else args.max_retry,
     )
-    counts = ", ".join(f"{n} {state.lower()}" for state, n in sorted(result.counts().items()))
-    print(f"study {result.study.study_name!r}: {counts}; trials in {result.csv_path}")
-    if result.best_trial is None:
-        print("no trial completed: no YAML written")
-        return 1
-    print(markdown_table(result.study.trials, top=5))
-    best = result.best_trial
-    print(f"best: trial {best.number}, {result.metric} = {best.value:.6g}; config in {result.yaml_path}")
-    print(f"train it: rf-sb3 train --algo {args.algo} --conf {result.yaml_path} -n <env steps>")
-    return 0
