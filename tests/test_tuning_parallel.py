@@ -103,16 +103,22 @@ def test_storage_specs_and_one_line_errors(tmp_path):
         open_storage(str(tmp_path / "d.log"), heartbeat_interval=5, grace_period=5)
 
 
-def test_cli_reports_a_missing_driver_in_one_line_before_any_work(tmp_path, capsys):
-    pytest.importorskip("sqlalchemy")
-    try:
-        import psycopg  # noqa: F401
+def _missing_driver_url() -> str:
+    for url, module in (
+        ("mysql+mysqldb://u@localhost:1/db", "MySQLdb"),
+        ("postgresql+pg8000://u@localhost:1/db", "pg8000"),
+        ("mssql+pymssql://u@localhost:1/db", "pymssql"),
+    ):
+        try:
+            __import__(module)
+        except ImportError:
+            return url
+    pytest.skip("every probed database driver is installed")
 
-        pytest.skip("a PostgreSQL driver is installed")
-    except ImportError:
-        pass
+
+def test_cli_reports_a_missing_driver_in_one_line_before_any_work(tmp_path, capsys):
     out = tmp_path / "out"
-    rc = main(["tune", "--storage", "postgresql://u@localhost:1/db", "--out", str(out), "--n-val", "4"])
+    rc = main(["tune", "--storage", _missing_driver_url(), "--out", str(out), "--n-val", "4"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and "driver is not installed" in err and len(err.splitlines()) == 1
     assert not out.exists()
@@ -131,6 +137,27 @@ def test_workers_started_at_once_on_a_fresh_database_all_succeed(tmp_path):
     errors = [p.communicate(timeout=120)[1] for p in procs]
     assert [p.returncode for p in procs] == [0] * 4, errors
     assert len(optuna.get_all_study_summaries(open_storage(url))) == 1
+
+
+@pytest.mark.slow
+def test_two_processes_against_one_database_url(tmp_path):
+    """The multi-machine recipe of docs/tuning.md: independent ``rf-sb3 tune`` calls on one RDB URL.
+
+    ``RF_SB3_TEST_DB_URL`` (e.g. ``postgresql://postgres@localhost:54329/rftune``) runs it against
+    that server (a study name unique to this run is used); without it, a fresh sqlite file (the same
+    code path).
+    """
+    url = os.environ.get("RF_SB3_TEST_DB_URL") or f"sqlite:///{tmp_path / 'two.db'}"
+    name = f"two_{os.getpid()}_{time.time_ns()}"
+    extra = ["--n-trials", "2", "-n", "200", "--sampler", "random", "--study-name", name]
+    procs = [_worker(url, tmp_path / f"out{i}", *extra) for i in range(2)]
+    errors = [p.communicate(timeout=300)[1] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], [e[-1500:] for e in errors]
+    study = optuna.load_study(study_name=name, storage=open_storage(url))
+    done = [t for t in study.trials if t.state == TrialState.COMPLETE]
+    assert len(done) == 4
+    assert len({tuple(sorted(t.params.items())) for t in done}) == 4  # no worker repeated another
+    optuna.delete_study(study_name=name, storage=open_storage(url))
 
 
 # --------------------------------------------------------------------------- sampling
