@@ -7,6 +7,7 @@ from typing import Any
 
 import gymnasium
 
+from envs.config import normalizable_keys
 from envs.costs import COST_MODELS, mode_cost_tensor, mode_geometry
 from envs.generators import REGIMES, make_corners, make_missions
 from envs.geometry import N_PATTERNS, PATTERN_NAMES, coverage_waypoints, mode_points
@@ -53,6 +54,7 @@ __all__ = [
     "mode_cost_tensor",
     "mode_geometry",
     "mode_points",
+    "normalizable_keys",
     "plan_cost",
     "register_head",
     "save_missions",

@@ -23,10 +23,16 @@ class CoverageRoutingAEC(AECEnv):
     ``-plan_cost``. The episode ends for every agent at once; ``infos[agent]["plan"]`` then holds the
     plan. Dynamics are those of ``CoverageRoutingEnv(mode="sequential")`` (the same batch code).
 
-    :param kwargs: the keyword arguments of ``CoverageRoutingEnv`` (``mode`` must be ``"sequential"``)
+    :param kwargs: the keyword arguments of ``CoverageRoutingEnv`` (``mode`` must be ``"sequential"``;
+        ``render_mode`` as there)
     """
 
-    metadata: dict[str, Any] = {"render_modes": [], "name": "coverage_routing_v0", "is_parallelizable": False}
+    metadata: dict[str, Any] = {
+        "render_modes": ["human", "rgb_array"],
+        "name": "coverage_routing_v0",
+        "is_parallelizable": False,
+        "render_fps": 4,
+    }
 
     def __init__(self, mode: str = "sequential", **kwargs: Any) -> None:
         super().__init__()
@@ -41,13 +47,13 @@ class CoverageRoutingAEC(AECEnv):
             a: spaces.Dict(
                 {
                     "observation": spaces.Dict(inner),
-                    "action_mask": spaces.Box(0, 1, (int(batch.sizes[h]),), np.int8),
+                    "action_mask": spaces.MultiBinary(int(batch.sizes[h])),
                 }
             )
             for a, h in self._heads.items()
         }
         self._act_spaces = {a: spaces.Discrete(int(batch.sizes[h])) for a, h in self._heads.items()}
-        self.render_mode = None
+        self.render_mode = self.env.render_mode
         self._obs: dict[str, np.ndarray] | None = None
 
     def observation_space(self, agent: str) -> spaces.Space:
@@ -106,8 +112,9 @@ class CoverageRoutingAEC(AECEnv):
             self.agent_selection = self._current()
         self._accumulate_rewards()
 
-    def render(self) -> None:
-        return None
+    def render(self) -> np.ndarray | None:
+        """The inner env's frame (``render_mode`` ``"rgb_array"`` or ``"human"``, as ``CoverageRoutingEnv``)."""
+        return self.env.render()
 
     def close(self) -> None:
-        return None
+        self.env.close()

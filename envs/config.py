@@ -164,8 +164,31 @@ def table_shape(heads: Sequence[Head], h: int) -> tuple[int, ...]:
     return tuple(head.n_actions() for head in heads[: h + 1])
 
 
+#: observation keys that are numbers a normalizer may rescale (geometry); the others are 0/1 masks
+#: (``MultiBinary``) or indices (``first_area``, ``last_area``, ``step``, ``pending_*``) that the
+#: policies read as they are
+NORMALIZABLE_KEYS: tuple[str, ...] = ("corners", "centers", "exits", "lengths", "current")
+
+
+def normalizable_keys(observation_space: spaces.Dict) -> list[str]:
+    """The keys SB3's ``VecNormalize`` may normalize: ``VecNormalize(env, norm_obs_keys=...)``.
+
+    Masks are ``MultiBinary``, which ``VecNormalize`` refuses to normalize (it raises, naming the key,
+    when no ``norm_obs_keys`` is given); index keys are ``Box`` but must stay exact.
+    """
+    return [k for k in NORMALIZABLE_KEYS if k in observation_space.spaces]
+
+
+def _binary(shape: tuple[int, ...]) -> spaces.MultiBinary:
+    return spaces.MultiBinary(list(shape))
+
+
 def build_spaces(config: EnvConfig) -> tuple[spaces.Dict, spaces.Space]:
     """Observation and action spaces of one env (``docs/observation.md``).
+
+    Masks and one-hots (``area_mask``, ``visited``, ``action_mask``, the heads' mask tables,
+    ``head``) are ``MultiBinary`` (int8 0/1), so that ``VecNormalize`` leaves them alone; the rest
+    is ``Box``.
 
     :return: ``(observation_space, action_space)``; the action space is ``MultiDiscrete([n_h ...])``
         in joint mode and ``Discrete(max n_h)`` in sequential mode
@@ -178,8 +201,8 @@ def build_spaces(config: EnvConfig) -> tuple[spaces.Dict, spaces.Space]:
         "centers": _box(0.0, 1.0, (n, 2)),
         "exits": _box(0.0, 1.0, (n, k, p, 2)),
         "lengths": _box(0.0, np.inf, (n, k, p)),
-        "area_mask": _box(0, 1, (n,), np.int8),
-        "visited": _box(0, 1, (n,), np.int8),
+        "area_mask": _binary((n,)),
+        "visited": _binary((n,)),
         "current": _box(0.0, 1.0, (2,)),
         "first_area": _box(-1.0, n - 1, (1,)),
         "last_area": _box(-1.0, n - 1, (1,)),
@@ -187,13 +210,13 @@ def build_spaces(config: EnvConfig) -> tuple[spaces.Dict, spaces.Space]:
     }
     for h, head in enumerate(heads):
         if head.mask_key is not None:
-            obs[head.mask_key] = _box(0, 1, table_shape(heads, h), np.int8)
+            obs[head.mask_key] = _binary(table_shape(heads, h))
     if config.mode == "joint":
-        obs["action_mask"] = _box(0, 1, (sum(sizes),), np.int8)
+        obs["action_mask"] = _binary((sum(sizes),))
         action_space: spaces.Space = spaces.MultiDiscrete(np.array(sizes, dtype=np.int64))
     else:
-        obs["action_mask"] = _box(0, 1, (max(sizes),), np.int8)
-        obs["head"] = _box(0, 1, (len(heads),), np.int8)
+        obs["action_mask"] = _binary((max(sizes),))
+        obs["head"] = _binary((len(heads),))
         for head, size in zip(heads[:-1], sizes[:-1]):
             obs[head.pending_key] = _box(-1.0, size - 1, (1,))
         action_space = spaces.Discrete(max(sizes))

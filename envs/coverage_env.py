@@ -86,10 +86,12 @@ class CoverageRoutingEnv(gym.Env):
     :param fixed_heads: head name -> fixed action, e.g. ``{"pattern": 0}`` (the paper without Network III)
     :param tsp_mode: fix ``start`` and ``pattern`` to 0 and use cost model ``"tsp"``
     :param heads: the decision cycle (registered head names; must contain area, start, pattern in order)
-    :param render_mode: only ``None`` (no rendering)
+    :param render_mode: ``None``, ``"rgb_array"`` (:meth:`render` returns an ``(H, W, 3)`` uint8 frame
+        of the plan so far: the areas, the visits made, the drone's position) or ``"human"`` (the
+        frame is shown in a matplotlib window at every step; ``envs.render``)
     """
 
-    metadata: dict[str, Any] = {"render_modes": []}
+    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 4}
 
     def __init__(
         self,
@@ -107,8 +109,10 @@ class CoverageRoutingEnv(gym.Env):
         heads: Sequence[str] = DEFAULT_CYCLE,
         render_mode: str | None = None,
     ) -> None:
-        if render_mode is not None:
-            raise ValueError(f"render_mode must be None (this env does not render), got {render_mode!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
+            )
         self.config = EnvConfig.make(
             n_areas=n_areas,
             max_areas=max_areas,
@@ -123,7 +127,8 @@ class CoverageRoutingEnv(gym.Env):
             tsp_mode=tsp_mode,
             heads=heads,
         )
-        self.render_mode = None
+        self.render_mode = render_mode
+        self._window = None
         self.observation_space, self.action_space = build_spaces(self.config)
         self._batch = CoverageBatch(1, self.config)
         self._row = np.zeros(1, dtype=np.int64)
@@ -183,6 +188,8 @@ class CoverageRoutingEnv(gym.Env):
             self._batch.generate(self._row, self.np_random)
         self._started = True
         self._over = False
+        if self.render_mode == "human":
+            self.render()
         return self._observation(), {}
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
@@ -212,6 +219,8 @@ class CoverageRoutingEnv(gym.Env):
         if term:
             info["plan"], info["mission"] = batch.finished(self._row)[0]
         self._over = term or trunc
+        if self.render_mode == "human":
+            self.render()
         return self._observation(), float(rewards[0]), term, trunc, info
 
     def action_masks(self) -> np.ndarray:
@@ -219,8 +228,26 @@ class CoverageRoutingEnv(gym.Env):
         self._require_reset()
         return self._batch.masks()[0]
 
-    def render(self) -> None:
+    def render(self) -> np.ndarray | None:
+        """The frame of the plan so far (``"rgb_array"``: returned; ``"human"``: shown); ``None`` without
+        a render mode."""
+        if self.render_mode is None:
+            return None
+        from envs.render import HumanWindow, batch_frame
+
+        self._require_reset()
+        frame = batch_frame(self._batch, 0)
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._window is None:
+            self._window = HumanWindow(fps=self.metadata["render_fps"])
+        self._window.show(frame)
         return None
+
+    def close(self) -> None:
+        if self._window is not None:
+            self._window.close()
+            self._window = None
 
     # ------------------------------------------------------------------ helpers
     def _require_reset(self) -> None:

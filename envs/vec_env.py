@@ -57,6 +57,8 @@ class CoverageRoutingVecEnv(VecEnv):
     :param kwargs: the keyword arguments of ``CoverageRoutingEnv`` (``n_areas``, ``max_areas``,
         ``regime``, ``mode``, ``cost_model``, ``sweep_width``, ``invalid_action``,
         ``invalid_penalty``, ``max_steps``, ``fixed_heads``, ``tsp_mode``, ``heads``)
+    :param render_mode: ``None`` or ``"rgb_array"`` (:meth:`get_images` / ``render()``: the plan so far
+        of every env, tiled)
     """
 
     def __init__(
@@ -79,8 +81,10 @@ class CoverageRoutingVecEnv(VecEnv):
     ) -> None:
         if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if render_mode is not None:
-            raise ValueError(f"render_mode must be None (this env does not render), got {render_mode!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(
+                f"render_mode must be None or 'rgb_array' (one frame per env: get_images()), got {render_mode!r}"
+            )
         self.config = EnvConfig.make(
             n_areas=n_areas,
             max_areas=max_areas,
@@ -95,7 +99,7 @@ class CoverageRoutingVecEnv(VecEnv):
             tsp_mode=tsp_mode,
             heads=heads,
         )
-        self.render_mode = None
+        self.render_mode = render_mode
         self._batch = CoverageBatch(int(num_envs), self.config)
         self._rng = np.random.default_rng(seed)
         self._queue: deque[Mission] = deque()
@@ -246,6 +250,16 @@ class CoverageRoutingVecEnv(VecEnv):
 
     def close(self) -> None:
         return None
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        """One ``(H, W, 3)`` uint8 frame per env (``render_mode="rgb_array"``; ``envs.render``)."""
+        if self.render_mode != "rgb_array":
+            return [None] * self.num_envs
+        if not self._started:
+            raise RuntimeError("call reset() before rendering")
+        from envs.render import batch_frame
+
+        return [batch_frame(self._batch, i) for i in range(self.num_envs)]
 
     # ------------------------------------------------------------------ VecEnv attribute API
     def _indices(self, indices: VecEnvIndices) -> list[int]:

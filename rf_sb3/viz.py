@@ -21,11 +21,11 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon
 
-from envs import PATTERN_NAMES, Mission, Plan, coverage_waypoints, mode_geometry
+from envs import PATTERN_NAMES, Mission, Plan
+from envs.render import AREA_EDGE, AREA_FACE, PATTERN_COLORS, draw_areas, draw_visits, fit_axes
 from rf_sb3.io.atomic import write_bytes_atomic
 from rf_sb3.io.frame import GeoFrame
 
-PATTERN_COLORS = ("tab:blue", "tab:orange", "tab:purple")
 FORMATS = (".png", ".svg")
 
 
@@ -33,6 +33,10 @@ def _to_axes(points: np.ndarray, frame: GeoFrame | None) -> np.ndarray:
     if frame is None:
         return np.asarray(points, dtype=np.float64)
     return frame.unit_to_local(points)
+
+
+def _mapper(frame: GeoFrame | None):
+    return lambda points: _to_axes(points, frame)
 
 
 def draw_plan(
@@ -43,8 +47,9 @@ def draw_plan(
     title: str | None = None,
     numbers: bool = True,
     outlines: Sequence[np.ndarray] = (),
+    names: Sequence[str] | None = None,
 ) -> Axes:
-    """Draw a mission and (optionally) a plan of it.
+    """Draw a mission and (optionally) a plan of it (the shapes are drawn by ``envs.render``).
 
     :param ax: the matplotlib axes to draw on
     :param mission: the mission
@@ -54,24 +59,23 @@ def draw_plan(
     :param numbers: write the visiting order (or the area index without a plan) on each area
     :param outlines: source polygons (unit square) drawn dashed, e.g. the non-convex fields whose
         convex hull or bounding box was planned
+    :param names: one name per area (e.g. the GeoJSON fields' names), written at its center
     """
-    for i, poly in enumerate(mission.corners):
-        pts = _to_axes(poly, frame)
-        ax.add_patch(Polygon(pts, closed=True, facecolor="#dde8d0", edgecolor="#4d5a40", lw=1.0, zorder=1))
-        if plan is None and numbers:
-            c = pts.mean(axis=0)
-            ax.text(*c, str(i), ha="center", va="center", fontsize=8, zorder=6)
+    to_axes = _mapper(frame)
+    labels = None
+    if names is not None:
+        if len(names) != mission.n_areas:
+            raise ValueError(f"names: {len(names)} names for {mission.n_areas} areas")
+        labels = [str(n) if n is not None else "" for n in names]
+    elif plan is None and numbers:
+        labels = [str(i) for i in range(mission.n_areas)]
+    draw_areas(ax, mission, to_axes, labels)
     for ring in outlines:
         pts = _to_axes(ring, frame)
         ax.add_patch(Polygon(pts, closed=True, fill=False, edgecolor="0.35", lw=1.0, ls=":", zorder=3))
     if plan is not None:
         _draw_routes(ax, mission, plan, frame, numbers, outlined=len(outlines) > 0)
-    ax.set_aspect("equal")
-    lo = _to_axes(mission.corners.reshape(-1, 2), frame).min(axis=0)
-    hi = _to_axes(mission.corners.reshape(-1, 2), frame).max(axis=0)
-    pad = 0.04 * float((hi - lo).max())
-    ax.set_xlim(lo[0] - pad, hi[0] + pad)
-    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    fit_axes(ax, mission, to_axes)
     ax.set_xlabel("east (m)" if frame is not None else "x")
     ax.set_ylabel("north (m)" if frame is not None else "y")
     if title is None:
@@ -83,15 +87,9 @@ def draw_plan(
 def _draw_routes(
     ax: Axes, mission: Mission, plan: Plan, frame: GeoFrame | None, numbers: bool, outlined: bool = False
 ) -> None:
-    entries, exits, _ = mode_geometry(mission, "mission")
-    n = mission.n_areas
-    ent = _to_axes(entries[plan.order, plan.corners, plan.patterns], frame)
-    ext = _to_axes(exits[plan.order, plan.corners, plan.patterns], frame)
-    scale = float(np.ptp(_to_axes(mission.corners.reshape(-1, 2), frame), axis=0).max())
-    for t, (i, k, z) in enumerate(zip(plan.order, plan.corners, plan.patterns)):
-        path = _to_axes(coverage_waypoints(mission.corners[i], int(k), int(z), mission.sweep_width), frame)
-        ax.plot(path[:, 0], path[:, 1], color=PATTERN_COLORS[z], lw=0.7, zorder=2)
-        if numbers:
+    draw_visits(ax, mission, plan.order, plan.corners, plan.patterns, _mapper(frame), closed=True)
+    if numbers:
+        for t, i in enumerate(plan.order):
             # just outside the area's top-right-most corner, so markers and patterns stay visible
             poly = _to_axes(mission.corners[i], frame)
             corner = poly[np.argmax(poly.sum(axis=1))]
@@ -107,26 +105,13 @@ def _draw_routes(
                 zorder=7,
                 bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "0.3", "lw": 0.5, "alpha": 0.85},
             )
-    for t in range(n):
-        a, b = ext[t], ent[(t + 1) % n]
-        if np.linalg.norm(b - a) <= 1e-12 * max(scale, 1.0):
-            continue
-        ax.annotate(
-            "",
-            xy=tuple(b),
-            xytext=tuple(a),
-            arrowprops={"arrowstyle": "-|>", "color": "0.15", "lw": 1.1, "ls": "--", "mutation_scale": 9},
-            zorder=4,
-        )
-    ax.scatter(ent[:, 0], ent[:, 1], s=22, c="tab:green", edgecolors="k", linewidths=0.5, zorder=5)
-    ax.scatter(ext[:, 0], ext[:, 1], s=26, c="tab:red", marker="X", edgecolors="k", linewidths=0.4, zorder=5)
     used = sorted({int(z) for z in plan.patterns})
     handles = [Line2D([], [], color=PATTERN_COLORS[z], lw=1.5, label=PATTERN_NAMES[z]) for z in used]
     handles += [
         Line2D([], [], color="0.15", lw=1.1, ls="--", label="transit"),
         Line2D([], [], ls="", marker="o", mfc="tab:green", mec="k", label="entry"),
         Line2D([], [], ls="", marker="X", mfc="tab:red", mec="k", label="exit"),
-        Patch(facecolor="#dde8d0", edgecolor="#4d5a40", label="area"),
+        Patch(facecolor=AREA_FACE, edgecolor=AREA_EDGE, label="area"),
     ]
     if outlined:
         handles.append(Line2D([], [], color="0.35", lw=1.0, ls=":", label="source outline"))
@@ -158,6 +143,7 @@ def plan_figure(
     title: str | None = None,
     width: float = 9.0,
     outlines: Sequence[np.ndarray] = (),
+    names: Sequence[str] | None = None,
 ) -> Figure:
     """A new figure (Agg canvas) with :func:`draw_plan` on it, its height fitted to the mission's shape.
 
@@ -168,7 +154,7 @@ def plan_figure(
     height = float(np.clip((width - 2.6) * aspect + 1.2, 3.5, 12.0))
     fig = Figure(figsize=(width, height), layout="constrained")
     FigureCanvasAgg(fig)
-    draw_plan(fig.add_subplot(), mission, plan, frame, title, outlines=outlines)
+    draw_plan(fig.add_subplot(), mission, plan, frame, title, outlines=outlines, names=names)
     return fig
 
 
@@ -180,12 +166,13 @@ def render_plan_figure(
     fmt: str = "png",
     dpi: int = 150,
     outlines: Sequence[np.ndarray] = (),
+    names: Sequence[str] | None = None,
 ) -> bytes:
     """Draw a plan and return the encoded picture (``fmt`` ``"png"`` or ``"svg"``)."""
     if f".{fmt}" not in FORMATS:
         raise ValueError(f"picture format {fmt!r} not supported; use one of {[f[1:] for f in FORMATS]}")
     buf = io.BytesIO()
-    plan_figure(mission, plan, frame, title, outlines=outlines).savefig(buf, dpi=dpi, format=fmt)
+    plan_figure(mission, plan, frame, title, outlines=outlines, names=names).savefig(buf, dpi=dpi, format=fmt)
     return buf.getvalue()
 
 
@@ -210,10 +197,11 @@ def save_plan_figure(
     title: str | None = None,
     dpi: int = 150,
     outlines: Sequence[np.ndarray] = (),
+    names: Sequence[str] | None = None,
 ) -> None:
     """Draw and write a PNG or SVG (by suffix) atomically (no file on error).
 
     :raises ValueError: for another suffix
     """
-    data = render_plan_figure(mission, plan, frame, title, picture_format(path), dpi, outlines)
+    data = render_plan_figure(mission, plan, frame, title, picture_format(path), dpi, outlines, names)
     write_bytes_atomic(path, data)

@@ -287,7 +287,7 @@ def test_step_before_reset_and_after_end() -> None:
         ({"heads": ("area", "pattern", "start")}, "in that order"),
         ({"heads": ("area", "start")}, "missing"),
         ({"max_steps": 0}, "max_steps"),
-        ({"render_mode": "human"}, "render_mode"),
+        ({"render_mode": "ansi"}, "render_mode"),
     ],
 )
 def test_bad_configuration(kwargs: dict, message: str) -> None:
