@@ -281,7 +281,7 @@ def test_cli_tune_rejects_bad_input(tmp_path, capsys):
 
 
 # --------------------------------------------------------------------------- layering
-def test_rf_sb3_imports_tuning_only_inside_the_tune_command():
+def test_rf_sb3_imports_tuning_only_inside_the_tune_command_and_the_zoo_samplers():
     root = Path(__file__).resolve().parent.parent / "rf_sb3"
     offenders = []
     for path in root.rglob("*.py"):
@@ -294,7 +294,8 @@ def test_rf_sb3_imports_tuning_only_inside_the_tune_command():
             elif isinstance(node, ast.ImportFrom) and node.level == 0:
                 names = [node.module or ""]
             if any(n == "tuning" or n.startswith("tuning.") for n in names):
-                allowed = path.relative_to(root).as_posix() == "cli/tune.py" and id(node) not in top_level
+                front_door = path.relative_to(root).as_posix() in ("cli/tune.py", "zoo.py")
+                allowed = front_door and id(node) not in top_level
                 if not allowed:
                     offenders.append(f"{path.relative_to(root)}:{node.lineno}")
     assert not offenders, f"rf_sb3 imports tuning at {offenders}"

@@ -1,0 +1,110 @@
+"""rl-baselines3-zoo, the whole loop: ``python -m rf_sb3.zoo train|enjoy|optimize`` with tiny budgets."""
+
+from __future__ import annotations
+
+import csv
+
+import matplotlib
+import pytest
+import torch
+import yaml
+
+pytest.importorskip("rl_zoo3")
+
+from rf_sb3.zoo import convert_params, main, register
+
+matplotlib.use("Agg")  # enjoy renders with render_mode="human": drawn, not shown
+torch.set_num_threads(1)
+ENV = "RouteFormer/CoverageRouting-v0"
+TINY_POLICY = {"embed_dim": 16, "n_heads": 2, "n_layers": 1}
+
+
+def _yaml(path, **entry) -> str:
+    path.write_text(yaml.safe_dump({ENV: entry}))
+    return str(path)
+
+
+def test_registration_adds_algorithms_and_samplers():
+    import rl_zoo3
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
+
+    register()
+    assert {"reinforce", "ppo_mask"} <= set(rl_zoo3.ALGOS)
+    assert {"reinforce", "ppo_mask"} <= set(HYPERPARAMS_SAMPLER) & set(HYPERPARAMS_CONVERTER)
+    assert convert_params({"policy_kwargs.embed_dim": 32, "n_envs": 8, "learning_rate": 1e-3}) == {
+        "policy_kwargs": {"embed_dim": 32},
+        "learning_rate": 1e-3,
+    }
+
+
+def test_train_with_yaml_env_kwargs_and_eval_freq_then_enjoy_with_rendering(tmp_path, capsys):
+    conf = _yaml(
+        tmp_path / "r.yml",
+        n_envs=4,
+        n_timesteps=100,
+        policy="RouteFormerPolicy",
+        epoch_size=8,
+        baseline="rollout",
+        baseline_kwargs={"n_eval": 4},
+        env_kwargs={"n_areas": 5},  # n_areas 5 != the env's default 20: the eval env must get it too
+        policy_kwargs=TINY_POLICY,
+    )
+    logs = tmp_path / "logs"
+    argv = ["--algo", "reinforce", "--env", ENV, "-f", str(logs), "--verbose", "0", "--seed", "0"]
+    main(["train", *argv, "-conf", conf, "--eval-freq", "50", "--eval-episodes", "2"])
+    run = logs / "reinforce" / "RouteFormer-CoverageRouting-v0_1"
+    assert (run / "RouteFormer-CoverageRouting-v0.zip").is_file()
+    assert (run / "evaluations.npz").is_file()  # the eval callback ran on a 5-area eval env
+    capsys.readouterr()
+    main(["enjoy", *argv[:-4], "-n", "12", "--verbose", "1"])  # renders (no --no-render)
+    out = capsys.readouterr().out
+    assert "Episode Reward" in out and "Episode Length 5" in out
+
+
+def test_optimize_ppo_mask_with_normalize_true(tmp_path):
+    conf = _yaml(
+        tmp_path / "p.yml",
+        n_envs=4,
+        n_timesteps=100,
+        policy="RouteFormerPolicy",
+        n_steps=5,
+        batch_size=20,
+        n_epochs=1,
+        normalize=True,  # masks are MultiBinary: VecNormalize gets norm_obs_keys, masks stay exact
+        env_kwargs={"n_areas": 5},
+        policy_kwargs=TINY_POLICY,
+    )
+    logs = tmp_path / "logs"
+    main(
+        [
+            "optimize",
+            "--algo",
+            "ppo_mask",
+            "--env",
+            ENV,
+            "-conf",
+            conf,
+            "-f",
+            str(logs),
+            "-n",
+            "100",
+            "--n-trials",
+            "2",
+            "--n-evaluations",
+            "1",
+            "--sampler",
+            "random",
+            "--pruner",
+            "none",
+            "--eval-episodes",
+            "2",
+            "--verbose",
+            "0",
+            "--seed",
+            "1",
+        ]
+    )
+    (report,) = (logs / "ppo_mask").glob("report_*.csv")
+    rows = list(csv.DictReader(report.open()))
+    assert len(rows) == 2 and all(r["state"] == "COMPLETE" for r in rows)
+    assert all(float(r["value"]) < 0 for r in rows)  # mean episode reward = -plan_cost
