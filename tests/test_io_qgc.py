@@ -66,7 +66,9 @@ def test_qgc_round_trip(planned, tmp_path: Path) -> None:
     }
     assert "geoFence" in doc and "rallyPoints" in doc
     items = doc["mission"]["items"]
-    assert items[0]["command"] == 178 and items[0]["params"][1] == 7.5
+    assert items[0]["command"] == 22 and items[0]["params"][6] == 60.0  # takeoff to the altitude
+    assert items[1]["command"] == 178 and items[1]["params"][1] == 7.5
+    assert items[-1]["command"] == 20  # return to launch
     assert [it["doJumpId"] for it in items] == list(range(1, len(items) + 1))
     nav = [it for it in items if it["command"] == 16]
     assert all(it["type"] == "SimpleItem" and it["frame"] == 3 and it["autoContinue"] for it in nav)
@@ -74,7 +76,7 @@ def test_qgc_round_trip(planned, tmp_path: Path) -> None:
 
     latlonalt = qgc_waypoints(doc)
     assert len(latlonalt) == len(nav) > 2 * geo.mission.n_areas
-    assert doc["mission"]["plannedHomePosition"][:2] == list(latlonalt[0, :2])
+    assert doc["mission"]["plannedHomePosition"][:2] == list(latlonalt[0, :2])  # default home
 
     # every waypoint lies inside or on one of the source polygons (lon/lat -> the same local plane)
     src = json.loads(FIELDS.read_text())
@@ -110,8 +112,8 @@ def test_options_and_rtl(planned) -> None:
     assert doc["mission"]["vehicleType"] == 1 and doc["mission"]["firmwareType"] == 3
     assert doc["mission"]["cruiseSpeed"] == 20.0
     assert doc["mission"]["items"][-1]["command"] == 20
-    no_speed = plan_to_qgc(geo, plan)
-    assert all(it["command"] == 16 for it in no_speed["mission"]["items"])
+    bare = plan_to_qgc(geo, plan, takeoff=False, end="none")
+    assert all(it["command"] == 16 for it in bare["mission"]["items"])
 
 
 @pytest.mark.parametrize(

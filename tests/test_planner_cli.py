@@ -27,7 +27,7 @@ def test_plan_writes_every_output(tmp_path: Path, capsys) -> None:
     said = capsys.readouterr().out
     assert "planned 8 areas with two_stage" in said and f"wrote {out}" in said
     doc = json.loads(out.read_text())
-    assert doc["mission"]["items"][0]["command"] == 178
+    assert [it["command"] for it in doc["mission"]["items"][:2]] == [22, 178]  # takeoff, speed
     assert set(qgc_waypoints(doc)[:, 2]) == {40.0}
     mission, plan, frame = read_project_json(js)
     assert mission.n_areas == 8 and frame is not None and plan.cost_model == "mission"

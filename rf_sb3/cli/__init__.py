@@ -17,6 +17,7 @@ SUBCOMMANDS: dict[str, str] = {
     "train": "train a RouteFormer policy",
     "benchmark": "compare planners on a dataset",
     "plan": "plan a GeoJSON mission and export it for QGroundControl",
+    "export": "write a saved project plan as it was saved (QGroundControl .plan, GeoJSON, picture)",
     "tune": "Optuna hyper-parameter search",
 }
 

@@ -16,9 +16,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
+
+from rf_sb3.cli.export import add_flight_options, flight_options, home_note
 
 OUT_SUFFIXES = (".plan", ".geojson", ".json")
 
@@ -62,11 +65,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=["exact", "hull", "box"],
         help="non-convex areas: error (exact), convex hull, or bounding box",
     )
-    parser.add_argument("--altitude", type=float, default=50.0, help="flight altitude above home, metres")
-    parser.add_argument("--speed", type=float, help="cruise speed, m/s (adds a DO_CHANGE_SPEED item)")
-    parser.add_argument("--vehicle", default="multirotor", choices=["multirotor", "fixed_wing"])
-    parser.add_argument("--firmware", default="px4", choices=["px4", "ardupilot", "generic"])
-    parser.add_argument("--rtl", action="store_true", help="end the QGC mission with return-to-launch")
+    parser.add_argument(
+        "--strict",
+        action="store_true",
+        help="suspicious GeoJSON (an unclosed ring, a feature far from the others) is an error, not a warning",
+    )
+    add_flight_options(parser)
     parser.add_argument("--origin", help="LON,LAT of the unit square's center, for a .npz mission")
     parser.add_argument(
         "--metres-per-unit", type=float, help="side of the unit square in metres, for a .npz mission"
@@ -102,7 +106,13 @@ def _read_input(args: argparse.Namespace):
         mission, _, frame = read_project_json(path)
         geo = None if frame is None else GeoMission(mission, frame, frame.to_metres(mission.sweep_width))
         return geo, mission, frame
-    geo = parse_geojson(data, sweep_width_m=args.sweep_width, shape=args.shape, source=str(path))
+    with warnings.catch_warnings(record=True) as caught:  # the input's problems, one line each
+        warnings.simplefilter("always", UserWarning)
+        geo = parse_geojson(
+            data, sweep_width_m=args.sweep_width, shape=args.shape, source=str(path), strict=args.strict
+        )
+    for w in caught:
+        print(f"warning: {w.message}", file=sys.stderr)
     has_width = isinstance(data.get("properties"), dict) and "sweep_width_m" in data["properties"]
     if args.sweep_width is None and not has_width:
         print(
@@ -159,13 +169,8 @@ def run(args: argparse.Namespace) -> int:
     planner = _make_planner(args)
     plan = planner.plan(mission, decode=args.decode, samples=args.samples, refine=refine)
 
-    qgc_options = {
-        "altitude": args.altitude,
-        "speed": args.speed,
-        "vehicle": args.vehicle,
-        "firmware": args.firmware,
-        "return_to_launch": args.rtl,
-    }
+    qgc_options = flight_options(args)
+    names = geo.names if geo is not None else None
     kinds = {".plan": "qgc", ".geojson": "geojson", ".json": "project"}
     targets = [(args.out, kinds.get(Path(args.out).suffix.lower()))] if args.out else []
     targets += [(args.geojson, "geojson")] if args.geojson else []
@@ -174,17 +179,20 @@ def run(args: argparse.Namespace) -> int:
     for path, kind in targets:
         if kind == "qgc":
             doc = plan_to_qgc(geo, plan, **qgc_options)
+            home_note(doc, args)
         elif kind == "geojson":
             doc = plan_to_geojson(geo, plan)
         else:
             doc = plan_to_project(
-                mission, plan, frame, sweep_width_m=None if geo is None else geo.sweep_width_m
+                mission, plan, frame, sweep_width_m=None if geo is None else geo.sweep_width_m, names=names
             )
         texts[path] = json.dumps(doc, indent=1, allow_nan=False)
     picture = None
     if args.png is not None:
         outlines = geo.outlines if geo is not None and args.shape != "exact" else ()
-        picture = render_plan_figure(mission, plan, frame, fmt=picture_format(args.png), outlines=outlines)
+        picture = render_plan_figure(
+            mission, plan, frame, fmt=picture_format(args.png), outlines=outlines, names=names
+        )
     for path, text in texts.items():
         write_text_atomic(path, text)
     if picture is not None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 from rf_sb3.io.atomic import atomic_path, write_bytes_atomic, write_text_atomic
 from rf_sb3.io.frame import GeoFrame
 from rf_sb3.io.geojson import (
+    GeoJSONWarning,
     GeoMission,
     mission_to_geojson,
     parse_geojson,
@@ -17,13 +18,15 @@ from rf_sb3.io.geojson import (
     write_plan_geojson,
 )
 from rf_sb3.io.polygons import SHAPES
-from rf_sb3.io.project import plan_to_project, read_project_json, write_project_json
+from rf_sb3.io.project import SavedPlan, plan_to_project, read_project, read_project_json, write_project_json
 from rf_sb3.io.qgc import plan_to_qgc, qgc_waypoints, write_qgc_plan
 
 __all__ = [
     "SHAPES",
     "GeoFrame",
+    "GeoJSONWarning",
     "GeoMission",
+    "SavedPlan",
     "atomic_path",
     "mission_to_geojson",
     "parse_geojson",
@@ -32,6 +35,7 @@ __all__ = [
     "plan_to_qgc",
     "qgc_waypoints",
     "read_geojson",
+    "read_project",
     "read_project_json",
     "write_bytes_atomic",
     "write_mission_geojson",

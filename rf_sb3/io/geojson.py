@@ -37,6 +37,50 @@ _SCALE_WARN = 1e-3
 #: refuse sweep widths that need more lanes than this across one area (a unit mistake, or a path
 #: too long for an autopilot's mission memory)
 MAX_LANES = 5000
+#: a feature farther than ``max(FAR_FACTOR * extent of the others, FAR_MIN_KM)`` from the others is
+#: suspicious (longitude and latitude swapped, or a feature of another mission)
+FAR_FACTOR = 10.0
+FAR_MIN_KM = 20.0
+
+
+class GeoJSONWarning(UserWarning):
+    """A GeoJSON mission that can be planned but is probably not what was meant (an error with
+    ``strict=True``): an unclosed ring, a feature far outside the others' extent."""
+
+
+def _suspicious(message: str, strict: bool) -> None:
+    if strict:
+        raise ValueError(f"{message} (an error with --strict / strict=True)")
+    warnings.warn(message, GeoJSONWarning, stacklevel=3)
+
+
+def _km_offsets(lonlat: np.ndarray, lat0: float) -> np.ndarray:
+    """Rough east/north kilometres (equirectangular, good to a few % over a few hundred km)."""
+    return np.stack([lonlat[:, 0] * 111.32 * math.cos(math.radians(lat0)), lonlat[:, 1] * 110.57], axis=1)
+
+
+def far_features(rings: list[np.ndarray]) -> list[tuple[int, float, float]]:
+    """Features far outside the extent of the others: ``(index, gap km, others' extent km)``.
+
+    With two features, only the second one is reported (either could be the stray one).
+
+    :param rings: each feature's exterior ring, ``(V, 2)`` lon/lat
+    """
+    if len(rings) < 2:
+        return []
+    lat0 = float(np.mean([r[:, 1].mean() for r in rings]))
+    km = [_km_offsets(r, lat0) for r in rings]
+    out = []
+    for i in range(len(rings)):
+        if len(rings) == 2 and i == 0:
+            continue
+        others = np.concatenate([k for j, k in enumerate(km) if j != i])
+        lo, hi = others.min(axis=0), others.max(axis=0)
+        extent = float(np.linalg.norm(hi - lo))
+        gap = float(np.linalg.norm(np.maximum(0.0, np.maximum(lo - km[i], km[i] - hi)), axis=1).min())
+        if gap > max(FAR_FACTOR * extent, FAR_MIN_KM):
+            out.append((i, gap, extent))
+    return out
 
 
 @dataclass(frozen=True)
@@ -58,6 +102,20 @@ class GeoMission:
     labels: tuple[str, ...] = ()
     properties: tuple[dict, ...] = field(default=(), compare=False)
     outlines: tuple[np.ndarray, ...] = field(default=(), compare=False)
+
+    @property
+    def names(self) -> tuple[str | None, ...]:
+        """Each area's name: its feature's ``properties.name``, else its ``id``, else ``None``."""
+        return tuple(_name(p) for p in self.properties)
+
+
+def _name(source: dict) -> str | None:
+    props = source.get("properties") if isinstance(source, dict) else None
+    if isinstance(props, dict) and props.get("name") is not None:
+        return str(props["name"])
+    if isinstance(source, dict) and source.get("id") is not None:
+        return str(source["id"])
+    return None
 
 
 def _label(index: int, feature: object) -> str:
@@ -137,8 +195,13 @@ def parse_geojson(
     shape: str = "exact",
     margin: float = 0.02,
     source: str = "GeoJSON",
+    strict: bool = False,
 ) -> GeoMission:
     """Build a :class:`GeoMission` from a decoded GeoJSON object.
+
+    Suspicious input gives a :class:`GeoJSONWarning` naming the feature (an error with ``strict``):
+    an exterior ring whose last position does not repeat its first (it is closed), a feature far
+    outside the others' extent (:func:`far_features`; e.g. longitude and latitude swapped).
 
     :param data: the decoded JSON (a ``FeatureCollection``)
     :param sweep_width_m: sensor footprint in metres; ``None``: the collection's
@@ -146,6 +209,7 @@ def parse_geojson(
     :param shape: non-convex handling, ``"exact"`` (error), ``"hull"`` or ``"box"``
     :param margin: free border of the unit square (fraction of its side)
     :param source: name used in error messages (the file path)
+    :param strict: suspicious input is an error
     :raises ValueError: naming the feature and the problem
     """
     if shape not in SHAPES:
@@ -161,6 +225,19 @@ def parse_geojson(
         raise ValueError(f"{source}: FeatureCollection has no features (a mission needs at least one area)")
     labels = tuple(_label(i, f) for i, f in enumerate(features))
     rings = [_exterior_ring(f, f"{source}: {lab}") for f, lab in zip(features, labels)]
+    for ring, lab in zip(rings, labels):
+        if len(ring) > 1 and not np.array_equal(ring[0], ring[-1]):
+            _suspicious(
+                f"{source}: {lab}: the exterior ring is not closed (GeoJSON repeats the first position "
+                "last); planned as if it were",
+                strict,
+            )
+    for i, gap, extent in far_features(rings):
+        _suspicious(
+            f"{source}: {labels[i]} lies {gap:,.0f} km from the other features, which span {extent:,.1f} km: "
+            "longitude and latitude swapped, or a feature of another mission?",
+            strict,
+        )
     try:
         frame = GeoFrame.fit(np.concatenate(rings), margin=margin)
     except ValueError as exc:
@@ -234,14 +311,18 @@ def _sweep_width(data: dict, sweep_width_m: float | None, frame: GeoFrame, sourc
 
 
 def read_geojson(
-    path: str | os.PathLike, sweep_width_m: float | None = None, shape: str = "exact", margin: float = 0.02
+    path: str | os.PathLike,
+    sweep_width_m: float | None = None,
+    shape: str = "exact",
+    margin: float = 0.02,
+    strict: bool = False,
 ) -> GeoMission:
     """Read a GeoJSON mission file; see :func:`parse_geojson` for the parameters.
 
     :param path: a ``.geojson``/``.json`` file holding a ``FeatureCollection`` of ``Polygon`` s
     """
     path = Path(path)
-    return parse_geojson(load_json(path), sweep_width_m, shape, margin, source=str(path))
+    return parse_geojson(load_json(path), sweep_width_m, shape, margin, source=str(path), strict=strict)
 
 
 # ---------------------------------------------------------------------------------- output
@@ -293,6 +374,7 @@ def plan_to_geojson(geo: GeoMission, plan: Plan, waypoints: np.ndarray | None = 
             "entry": frame.unit_to_lonlat(entries[i, k, z]).tolist(),
             "exit": frame.unit_to_lonlat(exits[i, k, z]).tolist(),
             "coverage_m": frame.to_metres(float(lengths[i, k, z])),
+            "name": _name(src),
             "source_id": src.get("id"),
             "source_properties": src.get("properties", {}),
         }

@@ -7,10 +7,12 @@ Layout (``format: "rf-sb3-plan"``, ``version: 1``)::
      "mission": {"corners": (n, K, 2) unit square, "sweep_width": units},
      "waypoints": (W, 2) unit square, "length": path length in units,
      "frame": GeoFrame.to_dict() or null,
+     "area_names": one name (or null) per area, optional,
      "sweep_width_m", "length_m", "waypoints_lonlat": only with a frame}
 
 :func:`read_project_json` rebuilds and re-validates the mission and the plan (the cost comes
-from the geometry again and must match the stored one).
+from the geometry again and must match the stored one); :func:`read_project` also returns the
+stored path and names, which ``rf-sb3 export`` writes out unchanged.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +51,7 @@ def plan_to_project(
     frame: GeoFrame | None = None,
     waypoints: np.ndarray | None = None,
     sweep_width_m: float | None = None,
+    names: list[str | None] | tuple[str | None, ...] | None = None,
 ) -> dict:
     """The project JSON document of a plan.
 
@@ -56,7 +60,10 @@ def plan_to_project(
     :param frame: geographic frame, if the mission came from geographic data
     :param waypoints: ``(W, 2)`` path (default ``plan.info["waypoints"]`` or ``plan.waypoints``)
     :param sweep_width_m: sweep width in metres (with a frame)
+    :param names: one name (or ``None``) per area, e.g. ``GeoMission.names``
     """
+    if names is not None and len(names) != mission.n_areas:
+        raise ValueError(f"names: {len(names)} names for {mission.n_areas} areas")
     if waypoints is None:
         waypoints = plan.info.get("waypoints")
         if waypoints is None:
@@ -72,6 +79,8 @@ def plan_to_project(
         "length": length,
         "frame": None if frame is None else frame.to_dict(),
     }
+    if names is not None:
+        doc["area_names"] = [None if n is None else str(n) for n in names]
     if frame is not None:
         doc["sweep_width_m"] = (
             frame.to_metres(mission.sweep_width) if sweep_width_m is None else sweep_width_m
@@ -88,10 +97,64 @@ def write_project_json(
     frame: GeoFrame | None = None,
     waypoints: np.ndarray | None = None,
     sweep_width_m: float | None = None,
+    names: list[str | None] | tuple[str | None, ...] | None = None,
 ) -> None:
     """Write :func:`plan_to_project` to ``path`` atomically (no file on error)."""
-    doc = plan_to_project(mission, plan, frame, waypoints, sweep_width_m)
+    doc = plan_to_project(mission, plan, frame, waypoints, sweep_width_m, names)
     write_text_atomic(path, json.dumps(doc, indent=1, allow_nan=False))
+
+
+@dataclass(frozen=True)
+class SavedPlan:
+    """A project plan file as saved.
+
+    :param mission: the unit-square mission
+    :param plan: the plan (validated against the mission again)
+    :param frame: the geographic frame (``None`` for a unit-square mission)
+    :param waypoints: ``(W, 2)`` the stored flight path (unit square)
+    :param names: one name (or ``None``) per area; ``None`` when the file has none
+    :param sweep_width_m: the sweep width in metres (with a frame)
+    """
+
+    mission: Mission
+    plan: Plan
+    frame: GeoFrame | None
+    waypoints: np.ndarray
+    names: tuple[str | None, ...] | None
+    sweep_width_m: float | None
+
+
+def read_project(path: str | os.PathLike) -> SavedPlan:
+    """Read a file written by :func:`write_project_json`, with its stored path and names.
+
+    :raises ValueError: naming the file and the missing or inconsistent field
+    """
+    path = Path(path)
+    mission, plan, frame = read_project_json(path)
+    doc = json.loads(path.read_text(encoding="utf-8"))
+    try:
+        waypoints = np.asarray(doc["waypoints"], dtype=np.float64)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: missing or malformed field 'waypoints' ({exc})") from None
+    if (
+        waypoints.ndim != 2
+        or waypoints.shape[1] != 2
+        or len(waypoints) < 1
+        or not np.isfinite(waypoints).all()
+    ):
+        raise ValueError(f"{path}: 'waypoints' must be a (W, 2) list of finite points")
+    names = doc.get("area_names")
+    if names is not None and (not isinstance(names, list) or len(names) != mission.n_areas):
+        raise ValueError(f"{path}: 'area_names' must hold one name per area ({mission.n_areas})")
+    width = doc.get("sweep_width_m")
+    return SavedPlan(
+        mission,
+        plan,
+        frame,
+        waypoints,
+        None if names is None else tuple(None if n is None else str(n) for n in names),
+        float(width) if isinstance(width, (int, float)) else None,
+    )
 
 
 def read_project_json(path: str | os.PathLike) -> tuple[Mission, Plan, GeoFrame | None]:
