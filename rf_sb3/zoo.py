@@ -10,11 +10,13 @@ rl-zoo3 knows neither sb3-contrib's MaskablePPO nor this project's REINFORCE, an
   ``policy_kwargs``/``baseline_kwargs`` and fitted to the env by ``tuning.constraints``; ``n_envs``
   stays the YAML's, since rl-zoo builds the envs before it samples) and converters to
   ``HYPERPARAMS_CONVERTER`` (for ``--trial-id``), so ``-optimize`` works;
-* makes rl-zoo use :class:`ExperimentManager` below, which builds the evaluation env with the
+* makes rl-zoo use the ``ExperimentManager`` subclass below, which builds the evaluation env with the
   YAML's ``env_kwargs`` unless ``--eval-env-kwargs`` is given (rl-zoo 2.9 builds it without them,
   and every tuned YAML carries ``env_kwargs``), and which passes ``norm_obs_keys`` =
   ``envs.normalizable_keys(...)`` to ``VecNormalize`` for ``normalize: true`` (the masks are
-  ``MultiBinary`` and must not be normalized) unless the YAML names its own keys.
+  ``MultiBinary`` and must not be normalized) unless the YAML names its own keys, and which
+  seeds the sampler of a stored study (``--storage``) per process (``tuning.study.sampler_seed``),
+  so concurrent ``optimize`` processes do not repeat each other's trials.
 
 Commands (the first argument; none means ``train``)::
 
@@ -104,6 +106,18 @@ def _manager_class() -> type:
             ):
                 self.normalize_kwargs["norm_obs_keys"] = envs.normalizable_keys(space)
             return super()._maybe_normalize(env, eval_env)
+
+        def _create_sampler(self, sampler_method: str):
+            if self.storage is None:
+                return super()._create_sampler(sampler_method)
+            from tuning.study import sampler_seed
+
+            seed = self.seed  # a shared study: each process draws its own points (as rf-sb3 tune)
+            self.seed = sampler_seed(seed, 0, 0, shared=True)
+            try:
+                return super()._create_sampler(sampler_method)
+            finally:
+                self.seed = seed
 
         def hyperparameters_optimization(self) -> None:
             _CONTEXT.update(

@@ -185,6 +185,7 @@ def test_a_resumed_study_samples_new_points_with_the_same_model_seed(tmp_path):
     params = [tuple(sorted(t.params.items())) for t in trials]
     assert len(set(params)) == 4  # the second call did not repeat trials 0 and 1
     assert {t.user_attrs["model_seed"] for t in trials} == {3}
+    assert all(t.user_attrs["train_ep_rew_mean"] < 0 for t in trials)  # VecMonitor episode returns
 
 
 def test_two_workers_share_one_study(tmp_path):

@@ -139,6 +139,11 @@ class Objective:
                 if key != "value":
                     trial.set_user_attr(key, val)
             trial.set_user_attr("timesteps", int(model.num_timesteps))
+            if model.ep_info_buffer:  # VecMonitor's episodes: what rollout/ep_rew_mean logs
+                trial.set_user_attr(
+                    "train_ep_rew_mean",
+                    float(sum(e["r"] for e in model.ep_info_buffer) / len(model.ep_info_buffer)),
+                )
             if not math.isfinite(value):
                 raise RuntimeError(f"validation score is {value} after {model.num_timesteps} steps")
             trial.report(value, step=target)
