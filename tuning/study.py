@@ -350,7 +350,8 @@ def _interrupts_fail_the_trial() -> Iterator[list[int]]:
 
     def handler(signum: int, _frame: object) -> None:
         got.append(signum)
-        raise KeyboardInterrupt(f"interrupted by {signal.Signals(signum).name}")
+        if len(got) == 1:  # a second signal (Ctrl-C and the parent's SIGTERM) must not cut the cleanup
+            raise KeyboardInterrupt(f"interrupted by {signal.Signals(signum).name}")
 
     previous = {}
     try:
