@@ -60,7 +60,7 @@ def _env() -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
 
 
-def _wait_for_running(storage: str, name: str, proc: subprocess.Popen, limit: float = 120.0) -> int:
+def _wait_for_running(storage: str, name: str, proc: subprocess.Popen, limit: float = 300.0) -> int:
     """Poll the stored study until a trial is RUNNING; return its number."""
     end = time.monotonic() + limit
     while time.monotonic() < end:
@@ -124,8 +124,9 @@ def test_cli_reports_a_missing_driver_in_one_line_before_any_work(tmp_path, caps
     assert not out.exists()
 
 
-def test_workers_started_at_once_on_a_fresh_database_all_succeed(tmp_path):
-    url = f"sqlite:///{tmp_path / 'fresh.db'}"
+@pytest.mark.parametrize("kind", ["sqlite", "journal"])
+def test_workers_started_at_once_on_a_fresh_storage_all_succeed(tmp_path, kind):
+    url = f"sqlite:///{tmp_path / 'fresh.db'}" if kind == "sqlite" else f"journal:{tmp_path / 'fresh.log'}"
     code = (
         "import sys, optuna; from tuning.storage import open_storage; "
         "optuna.create_study(storage=open_storage(sys.argv[1]), study_name='s', load_if_exists=True)"

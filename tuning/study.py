@@ -274,7 +274,20 @@ def run_study(
     study.set_user_attr("algo", algo)
     study.set_user_attr("metric", metric)
     first_new = len(study.trials)
-    job = _Job(name, algo, metric, yaml_path, csv_path, n_trials, timeout, run_id, seed, first_new, shared)
+    job = _Job(
+        name,
+        algo,
+        metric,
+        yaml_path,
+        csv_path,
+        n_trials,
+        timeout,
+        run_id,
+        seed,
+        first_new,
+        shared,
+        optuna.logging.get_verbosity(),
+    )
     if workers == 1:
         study.sampler = make_sampler(sampler, sampler_seed(seed, first_new, 0, shared), shared)
         _work(study, objective, job)
@@ -316,6 +329,7 @@ class _Job:
     seed: int
     first_new: int
     shared: bool
+    log_level: int = optuna.logging.WARNING
 
 
 def _write_outputs(study: optuna.Study, job: _Job) -> None:
@@ -413,7 +427,7 @@ def _worker_main(
 ) -> None:
     """The body of one worker process of :func:`run_study` (``workers > 1``)."""
     store = open_storage(storage, heartbeat_interval, grace_period, max_retry)
-    optuna.logging.set_verbosity(optuna.logging.INFO if objective.verbose else optuna.logging.WARNING)
+    optuna.logging.set_verbosity(job.log_level)  # the parent's: one line per trial at -v 1
     study = optuna.load_study(
         study_name=job.name,
         storage=store,
