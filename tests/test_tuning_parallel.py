@@ -239,6 +239,7 @@ def test_a_worker_killed_mid_trial_has_its_trial_retried(tmp_path):
     retries = [t for t in trials if retried_trial_number(t) == killed]
     assert len(retries) == 1 and retries[0].state == TrialState.COMPLETE
     assert retries[0].params == trials[killed].params
+    assert not retries[0].user_attrs.get("error")
     assert result.best_trial is not None
 
 

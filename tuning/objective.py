@@ -117,6 +117,8 @@ class Objective:
             gc.collect()
 
     def _run(self, trial: optuna.Trial) -> float:
+        if trial.user_attrs.get("error"):  # a retry starts with the failed trial's attributes
+            trial.set_user_attr("error", "")
         if self.run_id is not None:  # a retried trial counts for the call that runs it
             trial.set_user_attr("run", self.run_id)
         config, notes = self.trial_config(trial)
