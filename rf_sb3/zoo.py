@@ -8,7 +8,8 @@ rl-zoo3 knows neither sb3-contrib's MaskablePPO nor this project's REINFORCE, an
 * adds their hyper-parameter samplers to rl-zoo's ``HYPERPARAMS_SAMPLER`` (the search spaces of
   ``tuning.search_spaces``, the ones ``rf-sb3 tune`` searches, merged over the YAML's nested
   ``policy_kwargs``/``baseline_kwargs`` and fitted to the env by ``tuning.constraints``; ``n_envs``
-  stays the YAML's, since rl-zoo builds the envs before it samples) and converters to
+  stays the YAML's, since rl-zoo builds the envs before it samples, and REINFORCE's shared
+  baseline gets an ``n_rollouts`` that divides it) and converters to
   ``HYPERPARAMS_CONVERTER`` (for ``--trial-id``), so ``-optimize`` works;
 * makes rl-zoo use the ``ExperimentManager`` subclass below, which builds the evaluation env with the
   YAML's ``env_kwargs`` unless ``--eval-env-kwargs`` is given (rl-zoo 2.9 builds it without them,
@@ -51,6 +52,8 @@ def zoo_sampler(algo: str) -> Callable[..., dict[str, Any]]:
     """
 
     def sample(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+        import optuna
+
         from tuning.constraints import fit_config
         from tuning.params import PinnedTrial, deep_merge
         from tuning.search_spaces import search_space
@@ -62,6 +65,19 @@ def zoo_sampler(algo: str) -> Callable[..., dict[str, Any]]:
         n_areas = int(_CONTEXT.get("n_areas", 20))
         chunk = int(_CONTEXT.get("chunk_steps", 1))
         config, notes = fit_config(algo, config, n_areas, chunk, dict(_CONTEXT.get("fixed") or {}))
+        if config.get("baseline") == "shared":  # rl-zoo's envs are not multiplied by n_rollouts
+            kwargs = dict(config.get("baseline_kwargs") or {})
+            want = int(kwargs.get("n_rollouts", 8))
+            fits = [d for d in range(2, min(want, n_envs) + 1) if n_envs % d == 0]
+            if fits and fits[-1] != want:
+                notes.append(
+                    f"baseline_kwargs.n_rollouts {want} -> {fits[-1]} (a divisor of n_envs={n_envs})"
+                )
+                config["baseline_kwargs"] = {**kwargs, "n_rollouts": fits[-1]}
+            elif not fits:
+                raise optuna.TrialPruned(
+                    f"the shared baseline needs n_envs divisible by n_rollouts (n_envs={n_envs})"
+                )
         trial.set_user_attr("notes", notes)
         config.pop("n_envs")
         return config

@@ -61,50 +61,48 @@ def test_train_with_yaml_env_kwargs_and_eval_freq_then_enjoy_with_rendering(tmp_
     assert "Episode Reward" in out and "Episode Length 5" in out
 
 
-def test_optimize_ppo_mask_with_normalize_true(tmp_path):
-    conf = _yaml(
-        tmp_path / "p.yml",
-        n_envs=4,
-        n_timesteps=100,
-        policy="RouteFormerPolicy",
-        n_steps=5,
-        batch_size=20,
-        n_epochs=1,
-        normalize=True,  # masks are MultiBinary: VecNormalize gets norm_obs_keys, masks stay exact
-        env_kwargs={"n_areas": 5},
-        policy_kwargs=TINY_POLICY,
-    )
+REINFORCE_ENTRY = dict(
+    n_envs=4,
+    n_timesteps=100,
+    policy="RouteFormerPolicy",
+    epoch_size=8,
+    baseline="rollout",
+    baseline_kwargs={"n_eval": 4},
+    env_kwargs={"n_areas": 5},
+    policy_kwargs=TINY_POLICY,
+)
+PPO_MASK_ENTRY = dict(
+    n_envs=4,
+    n_timesteps=100,
+    policy="RouteFormerPolicy",
+    n_steps=5,
+    batch_size=20,
+    n_epochs=1,
+    normalize=True,  # masks are MultiBinary: VecNormalize gets norm_obs_keys, masks stay exact
+    env_kwargs={"n_areas": 5},
+    policy_kwargs=TINY_POLICY,
+)
+
+
+@pytest.mark.parametrize(
+    ("algo", "entry", "n_trials"),
+    [("ppo_mask", PPO_MASK_ENTRY, 2), ("reinforce", REINFORCE_ENTRY, 4)],  # seed 1 draws a shared baseline
+    ids=["ppo_mask-normalize", "reinforce"],
+)
+def test_optimize(tmp_path, algo, entry, n_trials):
+    conf = _yaml(tmp_path / "c.yml", **entry)
     logs = tmp_path / "logs"
     main(
         [
             "optimize",
-            "--algo",
-            "ppo_mask",
-            "--env",
-            ENV,
-            "-conf",
-            conf,
-            "-f",
-            str(logs),
-            "-n",
-            "100",
-            "--n-trials",
-            "2",
-            "--n-evaluations",
-            "1",
-            "--sampler",
-            "random",
-            "--pruner",
-            "none",
-            "--eval-episodes",
-            "2",
-            "--verbose",
-            "0",
-            "--seed",
-            "1",
+            *["--algo", algo, "--env", ENV, "-conf", conf, "-f", str(logs), "-n", "100"],
+            *["--n-trials", str(n_trials), "--n-evaluations", "1", "--sampler", "random", "--pruner", "none"],
+            *["--eval-episodes", "2", "--verbose", "0", "--seed", "1"],
         ]
     )
-    (report,) = (logs / "ppo_mask").glob("report_*.csv")
+    (report,) = (logs / algo).glob("report_*.csv")
     rows = list(csv.DictReader(report.open()))
-    assert len(rows) == 2 and all(r["state"] == "COMPLETE" for r in rows)
+    assert len(rows) == n_trials and all(r["state"] == "COMPLETE" for r in rows)
     assert all(float(r["value"]) < 0 for r in rows)  # mean episode reward = -plan_cost
+    if algo == "reinforce":  # its n_rollouts was fitted to n_envs=4 (rl-zoo does not multiply the envs)
+        assert "shared" in {r["params_baseline"] for r in rows}
