@@ -7,7 +7,9 @@ is used; holes are refused. Rings are cleaned and checked by :mod:`rf_sb3.io.pol
 The polygons are projected into a local metric frame and normalized into the unit square by a
 :class:`~rf_sb3.io.frame.GeoFrame`; the sweep width is given in metres. Every problem raises
 ``ValueError`` naming the file, the feature (index, and ``id`` or ``properties.name`` when present)
-and what is wrong.
+and what is wrong. Input that can be planned but is probably a mistake (an unclosed ring, a feature
+far outside the others' extent, e.g. with longitude and latitude swapped) gives a
+:class:`GeoJSONWarning`, or the same ``ValueError`` with ``strict=True``.
 
 **Output**: a ``FeatureCollection`` whose first feature is the whole flight path as a
 ``LineString`` (with the plan's cost parts in metres), followed by one ``Polygon`` feature per area
