@@ -10,17 +10,21 @@ command does, when it runs). See ``docs/tuning.md``.
 from tuning.evaluation import Validator
 from tuning.objective import Objective
 from tuning.search_spaces import SEARCH_SPACES, sample_ppo_mask, sample_reinforce, search_space
-from tuning.study import PRUNERS, SAMPLERS, StudyResult, run_study
+from tuning.storage import StorageError, open_storage
+from tuning.study import PRUNERS, SAMPLERS, StudyResult, run_study, sampler_seed
 
 __all__ = [
     "PRUNERS",
     "SAMPLERS",
     "SEARCH_SPACES",
     "Objective",
+    "StorageError",
     "StudyResult",
     "Validator",
+    "open_storage",
     "run_study",
     "sample_ppo_mask",
     "sample_reinforce",
+    "sampler_seed",
     "search_space",
 ]
