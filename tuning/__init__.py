@@ -7,11 +7,32 @@ command does, when it runs). See ``docs/tuning.md``.
 >>> result = run_study("reinforce", n_trials=20, n_timesteps=200_000, env_kwargs={"n_areas": 10})
 """
 
-from tuning.evaluation import Validator
-from tuning.objective import Objective
-from tuning.search_spaces import SEARCH_SPACES, sample_ppo_mask, sample_reinforce, search_space
-from tuning.storage import StorageError, open_storage
-from tuning.study import PRUNERS, SAMPLERS, StudyResult, run_study, sampler_seed
+import importlib
+from typing import Any
+
+_LAZY = {
+    "Validator": "tuning.evaluation",
+    "Objective": "tuning.objective",
+    "SEARCH_SPACES": "tuning.search_spaces",
+    "sample_ppo_mask": "tuning.search_spaces",
+    "sample_reinforce": "tuning.search_spaces",
+    "search_space": "tuning.search_spaces",
+    "StorageError": "tuning.storage",
+    "open_storage": "tuning.storage",
+    "PRUNERS": "tuning.study",
+    "SAMPLERS": "tuning.study",
+    "StudyResult": "tuning.study",
+    "run_study": "tuning.study",
+    "sampler_seed": "tuning.study",
+}
+
+
+def __getattr__(name: str) -> Any:
+    """Names are imported on first use, so ``tuning.storage`` alone does not import torch."""
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'tuning' has no attribute {name!r}")
+
 
 __all__ = [
     "PRUNERS",
