@@ -2,6 +2,7 @@
 
 >>> planner = Planner(method="local_search")          # no model needed
 >>> planner = Planner.load("runs/model.zip")           # a trained MaskablePPO / REINFORCE zip
+>>> planner = Planner.load()                           # the shipped default model (rf_sb3.models)
 >>> plan = planner.plan(mission, decode="symmetry", refine="mode_dp")
 
 Every returned :class:`envs.Plan` is built by ``envs.make_plan`` (cost parts from the geometry)
@@ -105,17 +106,23 @@ class Planner:
         cost_model: str = "transit",
         seed: int = 0,
     ) -> Planner:
-        """A planner around a trained model zip.
+        """A planner around a trained model: a shipped one by name, or a model zip.
 
-        :param path: a ``MaskablePPO`` or ``REINFORCE`` ``.zip``; ``None``: the shipped model
+        :param path: ``None``: the default shipped model (``rf_sb3.models.DEFAULT_MODEL``); a
+            shipped model's name (``"dense"``; see ``rf_sb3.models.shipped_names()``); or a
+            ``.zip``: a ``MaskablePPO`` / ``REINFORCE`` checkpoint or a weights-only zip
         :param algo: ``"maskable_ppo"`` or ``"reinforce"`` (default: detected)
         :param device: torch device (``"cpu"``, ``"cuda"``, ``"auto"``)
-        :param env_kwargs: env keyword arguments the model was trained with (e.g. ``fixed_heads``)
+        :param env_kwargs: env keyword arguments the model was trained with (e.g. ``fixed_heads``);
+            default: those stored with a weights-only model, else none
         :param cost_model: see the class
         :param seed: see the class
-        :raises ModelNotFoundError: no such file, or no shipped model yet
+        :raises ModelNotFoundError: no such file, or no shipped model of that name
         """
-        backend = SB3PolicyBackend(load_model(path, algo=algo, device=device), env_kwargs=env_kwargs)
+        model = load_model(path, algo=algo, device=device)
+        if env_kwargs is None:
+            env_kwargs = getattr(model, "env_kwargs", None)
+        backend = SB3PolicyBackend(model, env_kwargs=env_kwargs)
         return cls(backend=backend, cost_model=cost_model, seed=seed)
 
     @property

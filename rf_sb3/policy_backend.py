@@ -22,14 +22,12 @@ from typing import Any, Protocol
 import numpy as np
 
 from envs import Mission
+from rf_sb3.models.registry import DEFAULT_MODEL, MODELS_DIR, ModelNotFoundError, read_info, resolve
 
-#: where a shipped model would live (``pyproject.toml`` packages ``rf_sb3/models/*.zip``)
-SHIPPED_MODEL = Path(__file__).resolve().parent / "models" / "routeformer.zip"
+#: the default shipped model's weights (``rf_sb3.models``; ``pyproject.toml`` packages ``rf_sb3/models/*.zip``)
+SHIPPED_MODEL = MODELS_DIR / f"{DEFAULT_MODEL}.zip"
 ALGOS = ("maskable_ppo", "reinforce")
-
-
-class ModelNotFoundError(FileNotFoundError, ValueError):
-    """No model file where one was asked for (also a ``ValueError`` for the command line)."""
+__all__ = ["ALGOS", "SHIPPED_MODEL", "Decisions", "ModelNotFoundError", "PolicyBackend", "SB3PolicyBackend"]
 
 
 @dataclass(frozen=True)
@@ -88,24 +86,23 @@ def detect_algo(path: Path) -> str:
 
 
 def load_model(path: str | os.PathLike | None = None, algo: str | None = None, device: str = "cpu") -> Any:
-    """Load a trained SB3 model zip (``MaskablePPO`` or ``REINFORCE``).
+    """Load a model: a shipped one by name, a weights-only zip, or a trained SB3 model zip.
 
-    :param path: the ``.zip``; ``None``: the shipped model
-    :param algo: ``"maskable_ppo"`` or ``"reinforce"``; ``None``: detected from the file
+    :param path: a ``.zip`` (``MaskablePPO`` / ``REINFORCE`` checkpoint, or a weights-only zip of
+        ``rf_sb3.models.weights``), a shipped model's name (``rf_sb3.models.shipped_names()``), or
+        ``None``: the default shipped model
+    :param algo: ``"maskable_ppo"`` or ``"reinforce"`` for a checkpoint; ``None``: detected
     :param device: torch device
-    :raises ModelNotFoundError: when the file (or, for ``None``, a shipped model) does not exist
+    :return: the SB3 algorithm, or a ``WeightsOnlyModel`` (its ``env_kwargs`` are the env
+        keyword arguments the model needs)
+    :raises ModelNotFoundError: for a missing file or a name with no shipped weights (naming it
+        and the shipped names)
     """
-    if path is None:
-        if not SHIPPED_MODEL.exists():
-            raise ModelNotFoundError(
-                "no shipped model exists yet (rf_sb3/models/routeformer.zip is not in this version). "
-                "Train one with `rf-sb3 train` and pass its .zip (Planner.load(path), CLI --model PATH), "
-                "or plan with a solver: Planner(method='local_search') / CLI --method local_search"
-            )
-        path = SHIPPED_MODEL
-    path = Path(path)
-    if not path.is_file():
-        raise ModelNotFoundError(f"{path}: no such model file")
+    path = resolve(path)
+    if read_info(path) is not None:
+        from rf_sb3.models.weights import load_weights
+
+        return load_weights(path, device=device)
     name = algo or detect_algo(path)
     return _algo_class(name).load(path, device=device)
 

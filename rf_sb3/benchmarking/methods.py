@@ -1,10 +1,10 @@
 """Benchmark methods: a plug-in interface and a registry (name → factory), no if-chains.
 
-A method turns missions into plans. Solvers are registered here; the learned policy (or anything
-else) plugs in with :func:`register_method`, either with a factory or with a lazy
-``"module:attribute"`` string so that heavy imports happen only when the method is used::
+A method turns missions into plans. Solvers are registered here, and so is the learned planner
+(``routeformer``, :mod:`rf_sb3.benchmarking.routeformer_method`); anything else plugs in with
+:func:`register_method`, either with a factory or with a lazy ``"module:attribute"`` string so that heavy imports happen only when the method is used::
 
-    register_method("routeformer", "rf_sb3.planner_benchmark:PlannerMethod")
+    register_method("my_planner", "my_package.bench:MyMethod")
 
 A factory is called with the method's options as keyword arguments and returns a :class:`Method`.
 """
@@ -157,6 +157,8 @@ def _solver_factory(solver: str) -> MethodFactory:
 
 for _name in ("exact", "mode_dp", "nearest", "two_stage", "local_search", "lkh", "ortools", "fixed_entry"):
     register_method(_name, _solver_factory(_name))
+#: the learned planner (imported only when used: it needs torch and a model)
+register_method("routeformer", "rf_sb3.benchmarking.routeformer_method:factory")
 
 
 def _parse_value(text: str) -> object:

@@ -12,7 +12,7 @@ import sys
 from collections.abc import Sequence
 
 SUBCOMMANDS: dict[str, str] = {
-    "demo": "generate a mission, plan it with a solver and print the plan",
+    "demo": "plan a seeded mission with the shipped model and solvers, side by side",
     "data": "make seeded mission datasets",
     "train": "train a RouteFormer policy",
     "benchmark": "compare planners on a dataset",

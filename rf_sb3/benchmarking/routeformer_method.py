@@ -1,0 +1,139 @@
+"""The ``routeformer`` benchmark method: the learned planner (:class:`rf_sb3.planner.Planner`).
+
+Spec options (``rf-sb3 benchmark --methods routeformer:model=paper:decode=symmetry:refine=mode_dp``):
+
+* ``model``: a shipped model's name or a model ``.zip`` (default: the shipped default model);
+* ``decode``: ``greedy`` (default), ``sample`` or ``symmetry``; ``samples``: see ``Planner.plan``;
+* ``refine``: ``None`` (default), ``mode_dp`` or ``local_search``;
+* ``batch_size``: missions decoded together (default 64); ``device``: torch device (default
+  ``auto``: CUDA when present).
+
+Time per mission is honest for a batched planner: each batch of ``batch_size`` missions is timed
+as a whole (decoding and refinement) and every mission of it gets the batch time divided by the
+batch size. Model loading and the first (warm-up) batch are not timed.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable, Sequence
+
+from envs import Mission
+from rf_sb3.benchmarking.methods import Method, MethodResult
+
+#: missions decoded together when ``batch_size`` is not given
+DEFAULT_BATCH_SIZE = 64
+
+
+class RouteFormerMethod(Method):
+    """The learned planner under benchmark.
+
+    :param model: shipped model name, model zip path, or ``None`` (the default shipped model)
+    :param decode: ``"greedy"``, ``"sample"`` or ``"symmetry"``
+    :param refine: ``None``, ``"mode_dp"`` or ``"local_search"`` (the string ``"None"`` also means none)
+    :param samples: sampled rollouts (see ``Planner.plan``)
+    :param batch_size: missions per batched decode
+    :param device: torch device
+    :param seed: seed of sampled decoding and of the local search
+    :param label: table label
+    :raises ValueError: naming the bad option; ``ModelNotFoundError`` for a missing model
+    """
+
+    name = "routeformer"
+
+    def __init__(
+        self,
+        model: str | os.PathLike | None = None,
+        decode: str = "greedy",
+        refine: str | None = None,
+        samples: int | None = None,
+        batch_size: int = DEFAULT_BATCH_SIZE,
+        device: str = "auto",
+        seed: int = 0,
+        label: str | None = None,
+    ) -> None:
+        from rf_sb3.models.registry import resolve
+        from rf_sb3.planner import DECODES, REFINES
+
+        if refine in ("None", "none", ""):
+            refine = None
+        if decode not in DECODES:
+            raise ValueError(f"routeformer: unknown decode {decode!r}; choose one of {list(DECODES)}")
+        if refine not in REFINES:
+            raise ValueError(f"routeformer: unknown refine {refine!r}; choose one of {list(REFINES)}")
+        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+            raise ValueError(f"routeformer: batch_size must be a positive integer, got {batch_size!r}")
+        if samples is not None and (isinstance(samples, bool) or not isinstance(samples, int) or samples < 1):
+            raise ValueError(f"routeformer: samples must be a positive integer, got {samples!r}")
+        self.model_path = resolve(None if model is None else str(model))  # fails now, not mid-run
+        self.model_spec = "default" if model is None else str(model)
+        self.decode = decode
+        self.refine = refine
+        self.samples = samples
+        self.batch_size = batch_size
+        self.device = device
+        self.seed = int(seed)
+        self._planners: dict[str, object] = {}
+        super().__init__(label)
+
+    def options(self) -> dict:
+        return {
+            "model": self.model_spec,
+            "decode": self.decode,
+            "refine": self.refine,
+            "samples": self.samples,
+            "batch_size": self.batch_size,
+            "seed": self.seed,
+        }
+
+    def version(self) -> str:
+        """The model file's content hash: other weights, other cached results."""
+        from rf_sb3.models.weights import file_sha256
+
+        return f"routeformer-1-{file_sha256(self.model_path)[:16]}"
+
+    def planner(self, cost_model: str):
+        """The :class:`~rf_sb3.planner.Planner` for ``cost_model`` (loaded once)."""
+        if cost_model not in self._planners:
+            from rf_sb3.planner import Planner
+
+            self._planners[cost_model] = Planner.load(
+                self.model_path, device=self.device, cost_model=cost_model, seed=self.seed
+            )
+        return self._planners[cost_model]
+
+    def max_areas(self) -> int:
+        """The largest mission the model takes."""
+        return int(self.planner("transit").max_areas)
+
+    def warmup(self, mission: Mission, cost_model: str) -> None:
+        self.planner(cost_model).plan([mission], decode=self.decode, samples=self.samples, refine=self.refine)
+
+    def solve_one(self, mission: Mission, cost_model: str) -> MethodResult:
+        return self.solve_batch([mission], cost_model)[0]
+
+    def solve_batch(
+        self, missions: Sequence[Mission], cost_model: str, progress: Callable[[int], None] | None = None
+    ) -> list[MethodResult]:
+        """Plan in batches of ``batch_size``; each mission's time is its batch's time / batch size."""
+        planner = self.planner(cost_model)
+        out: list[MethodResult] = []
+        for start in range(0, len(missions), self.batch_size):
+            chunk = list(missions[start : start + self.batch_size])
+            t0 = time.perf_counter()
+            plans = planner.plan(chunk, decode=self.decode, samples=self.samples, refine=self.refine)
+            per = (time.perf_counter() - t0) / len(chunk)
+            out.extend(MethodResult(p, per) for p in plans)
+            if progress is not None:
+                progress(len(chunk))
+        return out
+
+
+def factory(label: str | None = None, **options: object) -> RouteFormerMethod:
+    """``make_method("routeformer:...")``: unknown options are named in the error."""
+    valid = {"model", "decode", "refine", "samples", "batch_size", "device", "seed"}
+    unknown = sorted(set(options) - valid)
+    if unknown:
+        raise ValueError(f"unknown option(s) {unknown} for method 'routeformer'; valid: {sorted(valid)}")
+    return RouteFormerMethod(label=label, **options)  # type: ignore[arg-type]
