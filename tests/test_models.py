@@ -1,0 +1,277 @@
+"""Shipped-model registry, weights-only zips, the ``routeformer`` benchmark method, the model card
+script and ``rf-sb3 demo``, on a tiny REINFORCE model trained here (5 areas, seconds)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+
+import envs
+from rf_sb3.models import registry
+from rf_sb3.models.registry import ModelInfo, ModelNotFoundError
+from rf_sb3.planner import Planner
+
+REPO = Path(__file__).resolve().parent.parent
+MAX_AREAS = 10
+TINY = dict(embed_dim=16, n_heads=2, n_layers=1, mode_dim=8)
+
+
+def _script(name: str):
+    spec = importlib.util.spec_from_file_location(f"_bench_{name}", REPO / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    n = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(n)
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    from rf_sb3 import REINFORCE
+
+    th.set_num_threads(1)
+    env = envs.CoverageRoutingVecEnv(16, n_areas=5, max_areas=MAX_AREAS, seed=0)
+    model = REINFORCE(
+        "RouteFormerPolicy",
+        env,
+        baseline="exponential",
+        epoch_size=64,
+        policy_kwargs=TINY,
+        seed=0,
+        device="cpu",
+    )
+    model.learn(16 * 5 * 4)
+    path = tmp_path_factory.mktemp("ckpt") / "reinforce_320_steps.zip"
+    model.save(path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def weights(checkpoint: Path, tmp_path_factory) -> Path:
+    from rf_sb3.models.weights import export_checkpoint
+
+    info = ModelInfo(name="tiny", n=5, recipe="REINFORCE, exponential baseline, 4 updates", cpu_hours=0.001)
+    return export_checkpoint(checkpoint, tmp_path_factory.mktemp("w") / "tiny.zip", info)
+
+
+@pytest.fixture()
+def models_dir(tmp_path, monkeypatch) -> Path:
+    d = tmp_path / "models"
+    d.mkdir()
+    monkeypatch.setattr(registry, "MODELS_DIR", d)
+    return d
+
+
+@pytest.fixture(scope="module")
+def missions() -> list[envs.Mission]:
+    return envs.make_missions("paper", 7, 3, seed=11)
+
+
+# --------------------------------------------------------------------------- weights-only zips
+def test_export_keeps_only_the_policy_and_plans_the_same(checkpoint, weights, missions) -> None:
+    with zipfile.ZipFile(weights) as zf:
+        names = set(zf.namelist())
+        data = json.loads(zf.read("data"))
+    assert "policy.pth" in names and not any("optimizer" in n for n in names)
+    assert weights.stat().st_size < checkpoint.stat().st_size
+    meta = registry.read_info(weights)
+    assert meta.name == "tiny" and meta.algo == "reinforce" and meta.n == 5
+    assert meta.source["checkpoint"] == checkpoint.name and len(meta.source["sha256"]) == 64
+    assert meta.policy_kwargs == TINY and data["policy_class"] == "RouteFormerPolicy"
+    assert registry.read_info(checkpoint) is None  # a checkpoint has no metadata
+    for decode, refine in (("greedy", None), ("symmetry", "mode_dp")):
+        a = Planner.load(checkpoint).plan(missions, decode=decode, refine=refine)
+        b = Planner.load(weights).plan(missions, decode=decode, refine=refine)
+        for pa, pb in zip(a, b):
+            assert np.array_equal(pa.order, pb.order) and np.array_equal(pa.corners, pb.corners)
+            assert np.array_equal(pa.patterns, pb.patterns) and pa.cost == pb.cost
+
+
+def test_weights_only_model_keeps_its_env_kwargs(checkpoint, tmp_path) -> None:
+    from rf_sb3.models.weights import export_checkpoint
+
+    fixed = {"pattern": 2}
+    path = export_checkpoint(
+        checkpoint, tmp_path / "f.zip", ModelInfo(name="f", env_kwargs={"fixed_heads": fixed})
+    )
+    planner = Planner.load(path)
+    assert planner.backend.env_kwargs == {"fixed_heads": fixed}
+    plans = planner.plan(envs.make_missions("paper", 6, 2, seed=1))
+    assert all(np.all(p.patterns == 2) for p in plans)
+
+
+def test_export_refuses_bad_input_and_leaves_no_file(checkpoint, tmp_path, monkeypatch) -> None:
+    from rf_sb3.models import weights as w
+
+    with pytest.raises(ValueError, match=r"env_kwargs \['n_areas'\] are set by the planner"):
+        w.export_checkpoint(checkpoint, tmp_path / "a.zip", ModelInfo(name="a", env_kwargs={"n_areas": 20}))
+    with pytest.raises(ValueError, match="not JSON-serializable"):
+        w.export_checkpoint(checkpoint, tmp_path / "b.zip", ModelInfo(name="b", notes=object()))  # type: ignore[arg-type]
+    monkeypatch.setattr(w, "MAX_BYTES", 1000)
+    with pytest.raises(ValueError, match=r"over the .* limit"):
+        w.export_checkpoint(checkpoint, tmp_path / "c.zip", ModelInfo(name="c"))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_export_script(checkpoint, tmp_path, capsys) -> None:
+    export = _script("export_model")
+    out = tmp_path / "paper.zip"
+    argv = [str(checkpoint), "--name", "paper", "--out", str(out), "--cpu-hours", "0.5", "--missions", "64"]
+    assert export.main([*argv, "--env-kwargs", "[1]"]) == 2
+    assert "--env-kwargs: expected a JSON object" in capsys.readouterr().err and not out.exists()
+    assert export.main([*argv, "--env-kwargs", "{bad"]) == 2
+    assert export.main([str(tmp_path / "nope.zip"), "--name", "x"]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert export.main([*argv, "--zoo-config", "zoo_configs/reinforce.yml"]) == 0
+    meta = registry.read_info(out)
+    assert (meta.name, meta.cpu_hours, meta.missions, meta.zoo_config) == (
+        "paper",
+        0.5,
+        64,
+        "zoo_configs/reinforce.yml",
+    )
+
+
+# --------------------------------------------------------------------------- registry
+def test_load_by_name_default_and_path(weights, models_dir, missions) -> None:
+    with pytest.raises(
+        ModelNotFoundError, match=r"no shipped model exists yet.*'paper'.*shipped: none.*method="
+    ):
+        Planner.load()
+    with pytest.raises(
+        ModelNotFoundError, match=r"no shipped model named 'dense' \(dense regime.*shipped: none"
+    ):
+        Planner.load("dense")
+    (models_dir / "paper.zip").write_bytes(weights.read_bytes())
+    assert registry.shipped_names() == ["paper"]
+    with pytest.raises(ModelNotFoundError, match=r"'other'.*shipped: 'paper'"):
+        Planner.load("other")
+    with pytest.raises(ModelNotFoundError, match="no such model file"):
+        Planner.load(str(models_dir / "dense.zip"))
+    expected = [p.cost for p in Planner.load(weights).plan(missions)]
+    assert [p.cost for p in Planner.load().plan(missions)] == expected
+    assert [p.cost for p in Planner.load("paper").plan(missions)] == expected
+    assert registry.info("paper").name == "tiny"
+
+
+def test_a_checkpoint_has_no_card(checkpoint) -> None:
+    with pytest.raises(ValueError, match=r"training checkpoint.*export_model"):
+        registry.info(checkpoint)
+
+
+# --------------------------------------------------------------------------- benchmark method
+def test_routeformer_benchmark_method(weights, missions) -> None:
+    from rf_sb3.benchmarking import make_method, run_benchmark
+
+    method = make_method(f"routeformer:model={weights}:decode=greedy:refine=mode_dp:batch_size=2")
+    result = run_benchmark(missions, [method, make_method("exact")], progress=False)
+    res = result.results[method.label]
+    expected = Planner.load(weights).plan(missions, refine="mode_dp")
+    assert [r.plan.cost for r in res] == [p.cost for p in expected]
+    assert res[0].time_s == res[1].time_s > 0  # one batch of 2: its time split evenly
+    assert res[2].time_s > 0
+    assert np.all(result.costs()[method.label] >= result.costs()["exact"] - 1e-9)
+    assert method.options()["batch_size"] == 2 and method.version().startswith("routeformer-1-")
+    with pytest.raises(ValueError, match=r"unknown option\(s\) \['beam'\] for method 'routeformer'"):
+        make_method(f"routeformer:model={weights}:beam=4")
+    with pytest.raises(ValueError, match="unknown decode 'beam'"):
+        make_method(f"routeformer:model={weights}:decode=beam")
+    with pytest.raises(ValueError, match="batch_size must be a positive integer"):
+        make_method(f"routeformer:model={weights}:batch_size=0")
+    with pytest.raises(ModelNotFoundError, match="no such model file"):
+        make_method("routeformer:model=missing/model.zip")
+
+
+def test_benchmark_cli_runs_routeformer(weights, tmp_path, capsys) -> None:
+    from rf_sb3.cli import main
+
+    data = tmp_path / "d.npz"
+    envs.save_missions(data, envs.make_missions("paper", 6, 2, seed=5))
+    spec = f"routeformer:model={weights}:decode=symmetry:refine=mode_dp"
+    rc = main(
+        ["benchmark", "--data", str(data), "--methods", f"nearest,{spec}", "--out", str(tmp_path / "r")]
+    )
+    assert rc == 0
+    assert spec in capsys.readouterr().out
+
+
+# --------------------------------------------------------------------------- model card
+def test_model_card_end_to_end(weights, tmp_path, capsys) -> None:
+    card = _script("model_card")
+    doc = tmp_path / "models.md"
+    begin, end = card.markers("tiny")
+    doc.write_text(f"# Models\n\nintro stays\n\n{begin}\nold card\n{end}\n\ntail stays\n")
+    argv = ["--model", str(weights), "--missions", "2", "--sets", "paper_n10", "--solvers", "nearest,exact"]
+    argv += ["--doc", str(doc), "--out", str(tmp_path / "out")]
+    assert card.main(argv) == 0
+    text = doc.read_text()
+    assert text.startswith("# Models\n\nintro stays\n") and text.rstrip().endswith("tail stays")
+    assert "old card" not in text and text.count(begin) == 1 and text.count(end) == 1
+    assert "REINFORCE, exponential baseline, 4 updates" in text and "0.001 CPU-hours" in text
+    rows = {line.split(" | ")[1]: line for line in text.splitlines() if line.startswith("| paper_n10")}
+    assert set(rows) == {"nearest", "exact", *(lab for lab, _, _ in card.MODEL_ROWS)}
+    missions = envs.make_missions("paper", 10, 1280, seed=3010)[:2]
+    greedy = np.mean([p.cost for p in Planner.load(weights).plan(missions)])
+    assert f"| {greedy:.4f} |" in rows["routeformer greedy"]
+    assert "| 0.00 % | 0.00 % | 2 |" in rows["exact"]  # exact is the best known on every mission
+    assert (tmp_path / "out" / "paper_n10.md").exists()
+    # a second run rewrites the same section only
+    assert card.main(argv) == 0
+    assert doc.read_text().count(begin) == 1
+    # a broken marker pair fails before anything runs, the doc untouched
+    doc.write_text(f"{begin}\nno end marker\n")
+    assert card.main(argv) == 2
+    assert "has no" in capsys.readouterr().err and doc.read_text() == f"{begin}\nno end marker\n"
+
+
+def test_docs_models_has_the_card_markers() -> None:
+    text = (REPO / "docs" / "models.md").read_text()
+    card = _script("model_card")
+    for name in registry.DOCUMENTED_MODELS:
+        begin, end = card.markers(name)
+        assert text.count(begin) == 1 and text.count(end) == 1 and text.index(begin) < text.index(end)
+
+
+# --------------------------------------------------------------------------- demo
+def test_demo_without_a_shipped_model_shows_the_solvers(models_dir, tmp_path, capsys) -> None:
+    from rf_sb3.cli import main
+
+    png = tmp_path / "demo.png"
+    assert main(["demo", "--n", "6", "--png", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert sum("no shipped model 'paper'" in line for line in out.splitlines()) == 1
+    table = [
+        line.split() for line in out.splitlines() if line.split()[:1] in (["two_stage"], ["local_search"])
+    ]
+    assert [r[0] for r in table] == ["two_stage", "local_search"] and all(r[3] == "%" for r in table)
+    assert min(float(r[2]) for r in table) == 0.0  # gaps against the best plan shown
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_demo_with_a_model(weights, models_dir, capsys) -> None:
+    from rf_sb3.cli import main
+
+    (models_dir / "paper.zip").write_bytes(weights.read_bytes())
+    assert main(["demo", "--n", "6", "--solvers", "local_search"]) == 0
+    out = capsys.readouterr().out
+    row = next(line for line in out.splitlines() if line.startswith("routeformer paper (symmetry + mode_dp)"))
+    mission = envs.make_missions("paper", 6, 1, seed=0)[0]
+    cost = Planner.load(weights).plan(mission, decode="symmetry", refine="mode_dp").cost
+    assert f"{cost:.4f}" in row and "plan of routeformer paper" in out
+    assert main(["demo", "--n", str(MAX_AREAS + 1), "--solvers", "nearest"]) == 0
+    assert f"the model takes at most {MAX_AREAS} areas" in capsys.readouterr().out
+    assert main(["demo", "--model", "dense"]) == 2
+    assert "no shipped model named 'dense'" in capsys.readouterr().err
+    assert main(["demo", "--png", "x.gif"]) == 2
