@@ -183,6 +183,7 @@ def test_routeformer_benchmark_method(weights, missions) -> None:
     assert res[0].time_s == res[1].time_s > 0  # one batch of 2: its time split evenly
     assert res[2].time_s > 0
     assert np.all(result.costs()[method.label] >= result.costs()["exact"] - 1e-9)
+    assert method.label.endswith(" [batch 2]")
     assert method.options()["batch_size"] == 2 and method.version().startswith("routeformer-1-")
     with pytest.raises(ValueError, match=r"unknown option\(s\) \['beam'\] for method 'routeformer'"):
         make_method(f"routeformer:model={weights}:beam=4")
@@ -204,7 +205,7 @@ def test_benchmark_cli_runs_routeformer(weights, tmp_path, capsys) -> None:
         ["benchmark", "--data", str(data), "--methods", f"nearest,{spec}", "--out", str(tmp_path / "r")]
     )
     assert rc == 0
-    assert spec in capsys.readouterr().out
+    assert f"| {spec} [batch 64] |" in capsys.readouterr().out
 
 
 # --------------------------------------------------------------------------- model card

@@ -8,7 +8,7 @@ Spec options (``rf-sb3 benchmark --methods routeformer:model=paper:decode=symmet
 * ``batch_size``: missions decoded together (default 64); ``device``: torch device (default
   ``auto``: CUDA when present).
 
-Time per mission is honest for a batched planner: each batch of ``batch_size`` missions is timed
+Time per mission is honest for a batched planner (the table label ends in ``[batch B]``): each batch of ``batch_size`` missions is timed
 as a whole (decoding and refinement) and every mission of it gets the batch time divided by the
 batch size. Model loading and the first (warm-up) batch are not timed.
 """
@@ -131,9 +131,12 @@ class RouteFormerMethod(Method):
 
 
 def factory(label: str | None = None, **options: object) -> RouteFormerMethod:
-    """``make_method("routeformer:...")``: unknown options are named in the error."""
+    """``make_method("routeformer:...")``: unknown options are named in the error. The table label
+    is the spec followed by ``[batch B]``, so every table says its time is a batch's share."""
     valid = {"model", "decode", "refine", "samples", "batch_size", "device", "seed"}
     unknown = sorted(set(options) - valid)
     if unknown:
         raise ValueError(f"unknown option(s) {unknown} for method 'routeformer'; valid: {sorted(valid)}")
-    return RouteFormerMethod(label=label, **options)  # type: ignore[arg-type]
+    method = RouteFormerMethod(label=label, **options)  # type: ignore[arg-type]
+    method.label = f"{method.label} [batch {method.batch_size}]"
+    return method
