@@ -74,8 +74,9 @@ def _fmt_ms(seconds: float) -> str:
     return f"{ms:.2f} ms" if ms < 1000 else f"{ms / 1000:.2f} s"
 
 
-def card_fields(info, path: Path) -> list[str]:
-    """The card's metadata lines (from the model zip's ``ModelInfo``)."""
+def card_fields(info, path: Path, doc_dir: Path) -> list[str]:
+    """The card's metadata lines (from the model zip's ``ModelInfo``); the learning-curve link is
+    made relative to ``doc_dir`` (the metadata holds a repository path)."""
     from rf_sb3.models.weights import file_sha256
 
     def show(value: object, missing: str = "not recorded") -> str:
@@ -97,7 +98,7 @@ def card_fields(info, path: Path) -> list[str]:
         f"- **command**: `{show(info.command)}`" if info.command else "- **command**: not recorded",
         f"- **zoo config**: `{info.zoo_config}`" if info.zoo_config else "- **zoo config**: not recorded",
         f"- **budget**: {budget}",
-        f"- **learning curve**: ![learning curve]({info.learning_curve})"
+        f"- **learning curve**: ![learning curve]({Path(os.path.relpath(REPO / info.learning_curve, doc_dir)).as_posix()})"
         if info.learning_curve
         else "- **learning curve**: not recorded",
         f"- **checkpoint chosen by**: {show(info.selection)}",
@@ -177,7 +178,7 @@ def run_card(args: argparse.Namespace) -> str:
     lines = [
         f"## Model `{meta.name}`",
         "",
-        *card_fields(meta, path),
+        *card_fields(meta, path, Path(args.doc).resolve().parent),
         "",
         f"### Evaluation (regenerated {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC by "
         f"`python benchmarks/model_card.py --model {args.model} --missions {args.missions}"

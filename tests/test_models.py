@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import os
 import zipfile
 from pathlib import Path
 
@@ -62,7 +63,13 @@ def checkpoint(tmp_path_factory) -> Path:
 def weights(checkpoint: Path, tmp_path_factory) -> Path:
     from rf_sb3.models.weights import export_checkpoint
 
-    info = ModelInfo(name="tiny", n=5, recipe="REINFORCE, exponential baseline, 4 updates", cpu_hours=0.001)
+    info = ModelInfo(
+        name="tiny",
+        n=5,
+        recipe="REINFORCE, exponential baseline, 4 updates",
+        cpu_hours=0.001,
+        learning_curve="docs/img/tiny_curve.png",
+    )
     return export_checkpoint(checkpoint, tmp_path_factory.mktemp("w") / "tiny.zip", info)
 
 
@@ -221,6 +228,8 @@ def test_model_card_end_to_end(weights, tmp_path, capsys) -> None:
     assert text.startswith("# Models\n\nintro stays\n") and text.rstrip().endswith("tail stays")
     assert "old card" not in text and text.count(begin) == 1 and text.count(end) == 1
     assert "REINFORCE, exponential baseline, 4 updates" in text and "0.001 CPU-hours" in text
+    curve = Path(os.path.relpath(REPO / "docs" / "img" / "tiny_curve.png", tmp_path)).as_posix()
+    assert f"![learning curve]({curve})" in text  # relative to the doc's folder
     rows = {line.split(" | ")[1]: line for line in text.splitlines() if line.startswith("| paper_n10")}
     assert set(rows) == {"nearest", "exact", *(lab for lab, _, _ in card.MODEL_ROWS)}
     missions = envs.make_missions("paper", 10, 1280, seed=3010)[:2]
