@@ -27,7 +27,16 @@ from rf_sb3.models.registry import DEFAULT_MODEL, MODELS_DIR, ModelNotFoundError
 #: the default shipped model's weights (``rf_sb3.models``; ``pyproject.toml`` packages ``rf_sb3/models/*.zip``)
 SHIPPED_MODEL = MODELS_DIR / f"{DEFAULT_MODEL}.zip"
 ALGOS = ("maskable_ppo", "reinforce")
-__all__ = ["ALGOS", "SHIPPED_MODEL", "Decisions", "ModelNotFoundError", "PolicyBackend", "SB3PolicyBackend"]
+__all__ = [
+    "ALGOS",
+    "SHIPPED_MODEL",
+    "Decisions",
+    "ModelNotFoundError",
+    "PolicyBackend",
+    "SB3PolicyBackend",
+    "detect_algo",
+    "load_model",
+]
 
 
 @dataclass(frozen=True)
