@@ -176,7 +176,7 @@ def run_card(args: argparse.Namespace) -> str:
 
     device = model_methods[0].planner("transit").backend.model.policy.device
     lines = [
-        f"## Model `{meta.name}`",
+        f"## Model `{getattr(args, 'card_name', meta.name)}`",
         "",
         *card_fields(meta, path, Path(args.doc).resolve().parent),
         "",
@@ -231,6 +231,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from rf_sb3.io.atomic import write_text_atomic
     from rf_sb3.models.registry import info as model_info
+    from rf_sb3.models.registry import looks_like_name
 
     args = build_parser().parse_args(argv)
     th.set_num_threads(1)
@@ -240,7 +241,10 @@ def main(argv: list[str] | None = None) -> int:
         doc = Path(args.doc)
         if not doc.parent.is_dir():
             raise ValueError(f"--doc folder {str(doc.parent)!r} does not exist")
-        name = model_info(args.model).name
+        # a shipped model's card is named by its registry name, a file's by the name in its metadata
+        name = args.model if looks_like_name(args.model) else model_info(args.model).name
+        model_info(args.model)  # a training checkpoint fails here, before the run
+        args.card_name = name
         text = doc.read_text(encoding="utf-8") if doc.exists() else "# Models\n"
         replace_section(text, name, "")  # a broken marker pair fails before the run
         body = run_card(args)

@@ -246,6 +246,18 @@ def test_model_card_end_to_end(weights, tmp_path, capsys) -> None:
     assert "has no" in capsys.readouterr().err and doc.read_text() == f"{begin}\nno end marker\n"
 
 
+def test_model_card_of_a_shipped_model_uses_its_registry_name(weights, models_dir, tmp_path) -> None:
+    card = _script("model_card")
+    (models_dir / "paper.zip").write_bytes(weights.read_bytes())  # metadata name "tiny"
+    doc = tmp_path / "models.md"
+    argv = ["--model", "paper", "--missions", "1", "--sets", "paper_n10", "--solvers", "nearest"]
+    assert card.main([*argv, "--doc", str(doc), "--out", str(tmp_path / "out"), "--no-cache"]) == 0
+    text = doc.read_text()
+    assert card.markers("paper")[0] in text and "## Model `paper`" in text
+    assert card.markers("tiny")[0] not in text
+    assert not (tmp_path / "out" / "cache").exists()
+
+
 def test_docs_models_has_the_card_markers() -> None:
     text = (REPO / "docs" / "models.md").read_text()
     card = _script("model_card")
