@@ -94,6 +94,15 @@ def test_checkpoints_by_minutes_and_keep_last(tmp_path, monkeypatch):
     assert _names(tmp_path) == ["rf_120_steps.zip", "rf_160_steps.zip"]
 
 
+@pytest.fixture(autouse=True)
+def _python_sigint_handler():
+    """A job started in the background by a non-interactive shell has SIGINT ignored, which the
+    callback rightly keeps; these tests need Python's own handler, whatever started pytest."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGINT])
 def test_signal_finishes_the_update_saves_and_stops(tmp_path, signum):
     before = signal.getsignal(signum)
