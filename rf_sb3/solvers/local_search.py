@@ -1,12 +1,32 @@
-"""``local_search``: iterated local search over the order, every move scored with exact mode DP.
+"""``local_search``: an iterated local search that scales, started from the best construction.
 
-Moves (numba kernel :func:`rf_sb3.solvers._kernels.descent`): or-opt of segments of 1 to
-``max_seg`` areas (length 1 = relocate), forward or reversed, and 2-opt segment reversal. A move is
-scored exactly in ``O(M²)`` (or-opt) or ``O(M³)`` (2-opt) from prefix/suffix min-plus vectors,
-with one area (the anchor) held in its current optimal mode and all other modes re-optimised;
-after each applied move the modes are re-solved by the full mode DP. Between descents the best
-tour is perturbed by a random double bridge (``n ≥ 8``) or random segment reversals (smaller
-``n``); a perturbed tour replaces the best only if its descent ends strictly better.
+Every step only accepts improvements, so the result is never worse than its start:
+
+1. **Start.** ``init="best"`` (default): the cheaper of ``two_stage``'s tour (the LKH-3 tour over
+   the area centers with the same ``seed``, both directions, exact modes by mode DP — the plan
+   ``solve(m, "two_stage", seed=seed)`` returns) and a nearest-neighbour tour over modes. So by
+   default the result is never worse than ``two_stage``. ``start`` replaces the construction by a
+   given order (the result is then never worse than that order with exact modes).
+2. **Fast descent** (:func:`rf_sb3.solvers._local_search_kernels.descend`) from the start and from
+   its reverse (``both_directions``; the mode problem is asymmetric): 2-opt and or-opt of 1 to
+   ``max_seg`` areas (1 = relocate; forward or reversed), generated from neighbour lists (the
+   ``neighbours`` nearest areas) with don't-look bits. A move is scored by an exact incremental
+   cost in which the ``window`` areas at each end of every moved segment re-choose their modes by
+   a small DP (the GTSP-aware part) and the rest keep theirs; when no move improves, the modes of
+   the whole order are re-solved by the exact mode DP. One pass is about linear in ``n``.
+3. **Exact polish** (:func:`rf_sb3.solvers._kernels.descent`), only up to ``exact_max_n`` areas:
+   or-opt and 2-opt scored with every mode re-optimised (one anchor held); stronger, ``O(n²)`` per
+   pass.
+4. **Perturbation rounds** (``restarts``; ``None``: :func:`default_rounds`, ``max(20, min(5 n,
+   400))``): a local double bridge (two adjacent segments of 1 to ``kick_span`` areas swapped, the
+   areas at the three new legs re-choosing their modes) on the current tour, then the fast descent
+   from the areas it touched. A round that beats the best tour is polished (step 3, and its reverse
+   is tried) and becomes the best; a round's tour becomes the current one if it costs less than
+   ``1 + accept`` times the current cost.
+
+The result is a function of ``seed`` and the options when ``time_limit`` does not bind. With
+``time_limit`` (seconds, counted from the call), no new round starts after it and the best tour so
+far is returned (anytime); the start and the first descent always run.
 """
 
 from __future__ import annotations
@@ -15,142 +35,207 @@ import time
 
 import numpy as np
 
+import envs
 from envs import Mission, Plan
 from rf_sb3.solvers import _kernels
+from rf_sb3.solvers import _local_search_kernels as lsk
 from rf_sb3.solvers._common import Problem, check_positive, check_seed, enumerate_small, make_problem, to_plan
 
-INITS = ("nearest", "two_stage", "random")
+INITS = ("best", "two_stage", "nearest", "random")
+#: ``exact_max_n`` default: the exact-DP polish runs up to this many areas
+EXACT_MAX_N = 60
+#: ``kick_span`` default: the longest segment a perturbation moves
+KICK_SPAN = 10
 
 
-def _perturb(order: np.ndarray, rng: np.random.Generator, kicks: int, near: np.ndarray | None) -> np.ndarray:
-    """``kicks`` random or-opt moves: a segment of 1-3 areas, reversed with probability 1/2, moved
-    next to a random candidate neighbour of its first area (anywhere if ``near`` is ``None``)."""
-    out = order
-    n = order.shape[0]
-    for _ in range(kicks):
-        L = int(rng.integers(1, min(3, n - 2) + 1))
-        s = int(rng.integers(0, n - L + 1))
-        seg = out[s : s + L]
-        rest = np.concatenate([out[:s], out[s + L :]])
-        if near is not None:
-            cands = np.flatnonzero(near[seg[0]][rest])
-        if near is None or cands.size == 0:
-            p = int(rng.integers(0, rest.shape[0] + 1))
-        else:
-            p = int(cands[rng.integers(cands.size)]) + int(rng.integers(2))  # before or after it
-        if rng.random() < 0.5:
-            seg = seg[::-1]
-        out = np.concatenate([rest[:p], seg, rest[p:]])
-    return out.astype(np.int64)
+def default_rounds(n: int) -> int:
+    """Perturbation rounds of ``restarts=None``: ``min(5 n, 400)``, at least 20."""
+    return max(20, min(5 * n, 400))
 
 
-def _changed(old: np.ndarray, new: np.ndarray) -> np.ndarray:
-    """``(n,)`` by area: whether its predecessor or successor differs between two tours."""
-    n = old.shape[0]
-    succ_old = np.empty(n, dtype=np.int64)
-    succ_new = np.empty(n, dtype=np.int64)
-    succ_old[old] = np.roll(old, -1)
-    succ_new[new] = np.roll(new, -1)
-    diff = succ_old != succ_new
-    out = diff.copy()
-    out[succ_old[diff]] = True
-    out[succ_new[diff]] = True
-    return out
-
-
-def candidate_matrix(D: np.ndarray, k: int | None) -> np.ndarray:
-    """``(n, n)`` bool: ``near[i, j]`` if ``j`` is among the ``k`` areas nearest to ``i`` (cheapest
-    leg over all modes, either direction); all ``True`` for ``k=None`` or ``k ≥ n - 1``."""
+def neighbour_lists(D: np.ndarray, k: int | None) -> np.ndarray:
+    """``(n, k')`` the ``k`` areas nearest to each area (cheapest leg over all modes, either
+    direction), nearest first; ``k' = min(k, n - 1)``, every other area for ``k=None``."""
     n = D.shape[0]
-    if k is None or k >= n - 1:
-        return np.ones((n, n), dtype=np.bool_)
+    kk = n - 1 if k is None else min(int(k), n - 1)
     d = D.min(axis=(1, 3))
     d = np.minimum(d, d.T)
     np.fill_diagonal(d, np.inf)
-    idx = np.argsort(d, axis=1, kind="stable")[:, :k]
+    return np.ascontiguousarray(np.argsort(d, axis=1, kind="stable")[:, :kk], dtype=np.int64)
+
+
+def candidate_matrix(D: np.ndarray, k: int | None) -> np.ndarray:
+    """``(n, n)`` bool: ``near[i, j]`` if ``j`` is among the ``k`` areas nearest to ``i`` or the other
+    way round (see :func:`neighbour_lists`); all ``True`` for ``k=None`` or ``k ≥ n - 1``."""
+    n = D.shape[0]
+    if k is None or k >= n - 1:
+        return np.ones((n, n), dtype=np.bool_)
+    idx = neighbour_lists(D, k)
     near = np.zeros((n, n), dtype=np.bool_)
     near[np.arange(n)[:, None], idx] = True
     return near | near.T
 
 
-def _initial_order(problem: Problem, init: str, rng: np.random.Generator) -> np.ndarray:
+def reverse_modes(mission: Mission, problem: Problem) -> np.ndarray:
+    """``(n, M')`` for every area and solver mode, the mode whose entry and exit points are closest
+    to that mode's exit and entry (the same path flown backwards, where the geometry has one).
+
+    Only a heuristic for the modes of a reversed segment: a move's cost is exact whatever it says.
+    """
+    entries, exits, _ = envs.mode_geometry(mission, problem.cost_model)
     n = problem.n
-    if init == "random":
-        return rng.permutation(n).astype(np.int64)
-    if init == "two_stage":
+    rows = np.arange(n)[:, None]
+    ent = entries.reshape(n, -1, 2)[rows, problem.mode_map]  # (n, M', 2)
+    ext = exits.reshape(n, -1, 2)[rows, problem.mode_map]
+    mis = np.linalg.norm(ent[:, None, :, :] - ext[:, :, None, :], axis=-1)  # [i, a, b]: entry b vs exit a
+    mis = mis + np.linalg.norm(ext[:, None, :, :] - ent[:, :, None, :], axis=-1)
+    return np.ascontiguousarray(np.argmin(mis, axis=2), dtype=np.int64)
+
+
+def _start(problem: Problem, init: str, rng: np.random.Generator, seed: int) -> tuple[float, np.ndarray]:
+    """Cost and order of the construction named by ``init``."""
+    n = problem.n
+    cands = []
+    if init in ("best", "two_stage"):
         from rf_sb3.solvers.two_stage import center_tour
 
-        return center_tour(problem.centers, seed=int(rng.integers(1 << 30)))
-    return _kernels.nearest_neighbour(problem.D, int(rng.integers(n)), 0)
+        order = center_tour(problem.centers, seed=seed)
+        cands += [order, order[::-1].copy()]
+    if init in ("best", "nearest"):
+        cands.append(_kernels.nearest_neighbour(problem.D, int(rng.integers(n)), 0))
+    if init == "random":
+        cands.append(rng.permutation(n).astype(np.int64))
+    costs = [_kernels.mode_dp(problem.D, o)[0] for o in cands]
+    b = int(np.argmin(costs))  # first of equal costs: two_stage's forward tour wins ties, as there
+    return float(costs[b]), cands[b]
 
 
 def local_search(
     problem: Problem,
     *,
-    restarts: int = 20,
+    restarts: int | None = None,
     seed: int = 0,
     time_limit: float | None = None,
     max_seg: int = 3,
     use_2opt: bool = True,
     anchors: int = 3,
-    kicks: int = 2,
-    accept: float = 0.01,
     neighbours: int | None = 10,
-    local_kicks: bool = False,
-    init: str = "nearest",
+    init: str = "best",
     max_moves: int = 100_000,
     start: np.ndarray | None = None,
+    rev: np.ndarray | None = None,
+    exact_max_n: int = EXACT_MAX_N,
+    kick_span: int = KICK_SPAN,
+    accept: float = 0.0,
+    window: int = 2,
+    both_directions: bool = True,
 ) -> tuple[float, np.ndarray, np.ndarray, dict]:
     """Iterated local search on a problem (see the module docstring).
 
     :param problem: the problem
-    :param restarts: perturbation + descent rounds after the first descent
-    :param seed: seed of the start area and of the perturbations
+    :param restarts: perturbation rounds after the first descent (``None``: :func:`default_rounds`)
+    :param seed: seed of the construction and of the perturbations
     :param time_limit: stop starting new rounds after this many seconds (``None``: no limit)
     :param max_seg: longest or-opt segment
     :param use_2opt: include 2-opt moves
-    :param anchors: consecutive anchors without an improving move before a descent stops
-    :param kicks: random or-opt moves per perturbation
-    :param accept: a round's tour becomes the current one if it is less than ``1 + accept`` times
-        the current cost (the best tour is kept apart)
-    :param neighbours: candidate neighbours per area; a move is scored only if it creates a leg
-        to one (``None``: score every move)
-    :param local_kicks: kicks move a segment next to a candidate neighbour (else anywhere)
-    :param init: ``"nearest"``, ``"two_stage"`` (LKH over the centers) or ``"random"``
+    :param anchors: anchors tried without improvement before an exact polish stops
+    :param neighbours: candidate neighbours per area (``None``: every area)
+    :param init: ``"best"``, ``"two_stage"``, ``"nearest"`` or ``"random"``
     :param max_moves: cap on applied moves per descent
     :param start: ``(n,)`` start order (overrides ``init``)
-    :return: ``(cost, order, modes, info)``
+    :param rev: ``(n, M)`` reverse mode of each (area, mode) (default: the identity)
+    :param exact_max_n: run the exact-DP polish only up to this many areas
+    :param kick_span: longest segment a perturbation moves
+    :param accept: a round's tour becomes the one the next kick starts from if it costs less than
+        ``1 + accept`` times the current one (``0``: only improvements; the best tour is kept apart)
+    :param window: areas that re-choose their modes at each end of a moved segment (1 to 4)
+    :param both_directions: also descend from the reversed start, and try the reversed tour each
+        time the best improves (the mode problem is asymmetric)
+    :return: ``(cost, order, modes, info)``; ``info`` has ``rounds``, ``time_limit_hit``,
+        ``start_cost`` and ``improved_rounds``
     """
     t0 = time.perf_counter()
     n = problem.n
+    D = problem.D
     if n <= 4:
         cost, order, modes = enumerate_small(problem)
-        return cost, order, modes, {"rounds": 0, "time_limit_hit": False}
+        return (
+            cost,
+            order,
+            modes,
+            {"rounds": 0, "time_limit_hit": False, "start_cost": cost, "improved_rounds": 0},
+        )
     rng = np.random.default_rng(seed)
-    order0 = np.asarray(start, dtype=np.int64) if start is not None else _initial_order(problem, init, rng)
+    if start is not None:
+        order0 = np.asarray(start, dtype=np.int64)
+        start_cost = float(_kernels.mode_dp(D, order0)[0])
+    else:
+        start_cost, order0 = _start(problem, init, rng, seed)
+    if rev is None:
+        rev = np.tile(np.arange(problem.m, dtype=np.int64), (n, 1))
+    dmin = np.ascontiguousarray(D.min(axis=(1, 3)))
+    neigh = neighbour_lists(D, neighbours)
+    exact = n <= exact_max_n
+    near = candidate_matrix(D, neighbours) if exact else None
     all_active = np.ones(n, dtype=np.bool_)
-    near = candidate_matrix(problem.D, neighbours)
-    best_cost, best_order, best_modes, _ = _kernels.descent(
-        problem.D, order0, max_seg, use_2opt, anchors, max_moves, all_active, near
-    )
-    cur_cost, cur_order = best_cost, best_order
-    eps = 1e-12 * max(1.0, best_cost)
+
+    def polish(
+        order: np.ndarray, modes: np.ndarray, active: np.ndarray
+    ) -> tuple[float, np.ndarray, np.ndarray]:
+        cost, order, modes, _ = lsk.descend(
+            D, order, modes, rev, neigh, dmin, active, max_seg, use_2opt, max_moves, True, window
+        )
+        if exact:
+            c2, o2, m2, _ = _kernels.descent(
+                D, order, max_seg, use_2opt, anchors, max_moves, all_active, near
+            )
+            if c2 < cost:
+                cost, order, modes = c2, o2, m2
+        return float(cost), order, modes
+
+    _, modes0 = _kernels.mode_dp(D, order0)
+    best_cost, best_order, best_modes = polish(order0, modes0, all_active)
+    if both_directions:  # the mode problem is asymmetric: the other direction can be another basin
+        rev_order = order0[::-1].copy()
+        cost, order, modes = polish(rev_order, _kernels.mode_dp(D, rev_order)[1], all_active)
+        if cost < best_cost:
+            best_cost, best_order, best_modes = cost, order, modes
+    if best_cost > start_cost:  # cannot happen (every step only improves); guard the promise anyway
+        best_cost, best_order, best_modes = start_cost, order0, modes0
+    eps = 1e-10 * max(1.0, best_cost)
     rounds = 0
+    improved = 0
     hit = False
-    for _ in range(restarts):
+    total_rounds = default_rounds(n) if restarts is None else restarts
+    span = max(1, min(kick_span, (n - 1) // 2))
+    cur_cost, cur_order, cur_modes = best_cost, best_order, best_modes
+    for _ in range(total_rounds):
         if time_limit is not None and time.perf_counter() - t0 >= time_limit:
             hit = True
             break
-        cand = _perturb(cur_order, rng, kicks, near if local_kicks else None)
-        cost, order, modes, _ = _kernels.descent(
-            problem.D, cand, max_seg, use_2opt, anchors, max_moves, _changed(cur_order, cand), near
-        )
         rounds += 1
+        p = int(rng.integers(n))
+        a = int(rng.integers(1, span + 1))
+        b = a + int(rng.integers(1, span + 1))
+        _, cand, cmodes = lsk.kick(D, cur_order, cur_modes, rev, dmin, p, a, b, window)
+        active = np.zeros(n, dtype=np.bool_)
+        active[cand[[n - 1, 0, b - a - 1, b - a, b - 1, b]]] = True
+        cost, order, modes, _ = lsk.descend(
+            D, cand, cmodes, rev, neigh, dmin, active, max_seg, use_2opt, max_moves, False, window
+        )
         if cost < best_cost - eps:
-            best_cost, best_order, best_modes = cost, order, modes
+            cost, order, modes = polish(order, modes, active)
+            if both_directions:
+                rev_order = order[::-1].copy()
+                cost_r, modes_r = _kernels.mode_dp(D, rev_order)
+                if cost_r < cost:
+                    cost, order, modes = polish(rev_order, modes_r, all_active)
+            best_cost, best_order, best_modes = float(cost), order, modes
+            improved += 1
         if cost < cur_cost * (1.0 + accept):
-            cur_cost, cur_order = cost, order
-    return best_cost, best_order, best_modes, {"rounds": rounds, "time_limit_hit": hit}
+            cur_cost, cur_order, cur_modes = float(cost), order, modes
+    info = {"rounds": rounds, "time_limit_hit": hit, "start_cost": start_cost, "improved_rounds": improved}
+    return best_cost, best_order, best_modes, info
 
 
 def solve_local_search(
@@ -159,39 +244,58 @@ def solve_local_search(
     cost_model: str = "transit",
     seed: int = 0,
     time_limit: float | None = None,
-    restarts: int = 20,
+    restarts: int | None = None,
     max_seg: int = 3,
     use_2opt: bool = True,
     anchors: int = 3,
-    init: str = "nearest",
+    init: str = "best",
     start: np.ndarray | None = None,
     neighbours: int | None = 10,
+    exact_max_n: int = EXACT_MAX_N,
+    kick_span: int = KICK_SPAN,
+    accept: float = 0.0,
+    window: int = 2,
     fixed_modes: object = None,
 ) -> tuple[Plan, dict]:
-    """Iterated local search over orders with exact mode DP.
+    """Iterated local search over orders with exact modes; never worse than its start (see the
+    module docstring: by default never worse than ``two_stage`` with the same ``seed``).
 
     :param mission: the mission
     :param cost_model: ``"transit"``, ``"mission"`` or ``"tsp"``
     :param seed: seed (the result is a function of the seed when ``time_limit`` does not bind)
-    :param time_limit: wall-clock budget in seconds for starting new rounds
-    :param restarts: perturbation rounds after the first descent
+    :param time_limit: wall-clock budget in seconds; no new round starts after it (anytime: the best
+        tour so far is returned)
+    :param restarts: perturbation rounds after the first descent (``None``: :func:`default_rounds`)
     :param max_seg: longest or-opt segment (1 = relocate only)
     :param use_2opt: include 2-opt (segment reversal) moves
-    :param anchors: anchors tried without improvement before a descent stops
-    :param init: ``"nearest"``, ``"two_stage"`` or ``"random"``
+    :param anchors: anchors tried without improvement before the exact polish stops
+    :param init: ``"best"`` (two_stage's tour or nearest neighbour, the cheaper), ``"two_stage"``,
+        ``"nearest"`` or ``"random"``
     :param start: ``(n,)`` order to start from (a permutation of the areas; overrides ``init``)
-    :param neighbours: candidate neighbours per area for move scoring (``None``: all moves)
+    :param neighbours: candidate neighbours per area for move generation (``None``: all areas)
+    :param exact_max_n: the exact-DP polish runs up to this many areas (0: never)
+    :param kick_span: longest segment a perturbation moves
+    :param accept: a round's tour becomes the one the next kick starts from if it costs less than
+        ``1 + accept`` times the current one (the best tour is kept apart)
+    :param window: areas that re-choose their modes at each end of a moved segment (1 to 4)
     :param fixed_modes: fix every area's mode in advance (see ``make_problem``)
     :return: ``(plan, info)``
     """
     t0 = time.perf_counter()
-    check_positive("restarts", restarts, integer=True, allow_zero=True)
+    check_positive("restarts", restarts, integer=True, allow_zero=True, allow_none=True)
     check_positive("max_seg", max_seg, integer=True)
     check_positive("anchors", anchors, integer=True)
     check_positive("time_limit", time_limit, allow_none=True)
+    check_positive("exact_max_n", exact_max_n, integer=True, allow_zero=True)
+    check_positive("kick_span", kick_span, integer=True)
+    check_positive("accept", accept, allow_zero=True)
+    check_positive("window", window, integer=True)
+    if window > lsk._MAX_WIN:
+        raise ValueError(f"option 'window' must be at most {lsk._MAX_WIN}, got {window!r}")
     if init not in INITS:
         raise ValueError(f"option 'init' must be one of {list(INITS)}, got {init!r}")
     check_positive("neighbours", neighbours, integer=True, allow_none=True)
+    seed = check_seed(seed)
     problem = make_problem(mission, cost_model, fixed_modes)
     if start is not None:
         start = np.asarray(start)
@@ -203,14 +307,19 @@ def solve_local_search(
     _, order, modes, info = local_search(
         problem,
         restarts=restarts,
-        seed=check_seed(seed),
-        time_limit=time_limit,
+        seed=seed,
+        time_limit=None if time_limit is None else time_limit - (time.perf_counter() - t0),
         max_seg=max_seg,
         use_2opt=bool(use_2opt),
         anchors=anchors,
         init=init,
         start=start,
         neighbours=neighbours,
+        rev=reverse_modes(mission, problem),
+        exact_max_n=exact_max_n,
+        kick_span=kick_span,
+        accept=accept,
+        window=window,
     )
     info.update(optimal=False, lower_bound=None, time_s=time.perf_counter() - t0)
     return to_plan(mission, problem, order, modes, info), info
