@@ -32,6 +32,7 @@ import numpy as np
 
 from envs import COST_MODELS, Mission, Plan, make_plan, plan_cost
 from rf_sb3 import symmetry
+from rf_sb3.planner_memory import check_planner_memory
 from rf_sb3.policy_backend import PolicyBackend, SB3PolicyBackend, load_model
 
 DECODES: tuple[str, ...] = ("greedy", "sample", "symmetry")
@@ -214,6 +215,11 @@ class Planner:
                     jobs.append((b, name, seen, True))
                 if decode != "greedy":
                     jobs.extend((b, name, seen, False) for _ in range(samples))
+        greedy_jobs = sum(j[3] for j in jobs)
+        check_planner_memory(
+            getattr(self.backend, "model", None),
+            [self.backend.max_areas] * max(greedy_jobs, len(jobs) - greedy_jobs),
+        )
         results: list = [None] * len(jobs)
         for greedy in (True, False):
             idx = [t for t, j in enumerate(jobs) if j[3] == greedy]

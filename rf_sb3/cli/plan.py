@@ -72,6 +72,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--metres-per-unit", type=float, help="side of the unit square in metres, for a .npz mission"
     )
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--quiet", action="store_true", help="no progress display (also off when stderr is not a terminal)"
+    )
 
 
 def _read_input(args: argparse.Namespace):
@@ -148,16 +151,33 @@ def _check_outputs(args: argparse.Namespace, has_frame: bool) -> None:
             raise ValueError(f"{p}: folder {Path(p).parent} does not exist")
 
 
+def _progress(args: argparse.Namespace, stage: str):
+    """A stage bar (read, plan, write) on stderr; disabled by ``--quiet`` or when stderr is not a tty."""
+    from tqdm import tqdm
+
+    off = getattr(args, "quiet", False) or not sys.stderr.isatty()
+    return tqdm(total=3, desc=stage, file=sys.stderr, disable=off, bar_format="{desc} {bar} {elapsed}")
+
+
 def run(args: argparse.Namespace) -> int:
     """Plan and write the requested files; returns the exit status."""
     from rf_sb3.io import plan_to_geojson, plan_to_project, plan_to_qgc, write_bytes_atomic, write_text_atomic
     from rf_sb3.viz import picture_format, render_plan_figure
 
-    geo, mission, frame = _read_input(args)
-    _check_outputs(args, frame is not None)
-    refine = None if args.refine == "none" else args.refine
-    planner = _make_planner(args)
-    plan = planner.plan(mission, decode=args.decode, samples=args.samples, refine=refine)
+    bar = _progress(args, f"reading {Path(args.mission).name}")
+    try:
+        geo, mission, frame = _read_input(args)
+        _check_outputs(args, frame is not None)
+        bar.update()
+        bar.set_description_str(f"planning {mission.n_areas} areas")
+        refine = None if args.refine == "none" else args.refine
+        planner = _make_planner(args)
+        plan = planner.plan(mission, decode=args.decode, samples=args.samples, refine=refine)
+        bar.update()
+        bar.set_description_str("writing")
+    except BaseException:
+        bar.close()
+        raise
 
     qgc_options = {
         "altitude": args.altitude,
@@ -189,6 +209,8 @@ def run(args: argparse.Namespace) -> int:
         write_text_atomic(path, text)
     if picture is not None:
         write_bytes_atomic(args.png, picture)
+    bar.update()
+    bar.close()
 
     waypoints = plan.info["waypoints"]
     length = float(np.linalg.norm(np.diff(waypoints, axis=0), axis=1).sum())

@@ -1,0 +1,78 @@
+"""The learned planner's memory bound: the estimate's scaling, the refusal above the limit, errors."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from envs import Mission, make_missions
+from rf_sb3.planner import Planner
+from rf_sb3.planner_memory import (
+    BASE,
+    DECODER_BYTES_PER_AREA,
+    DEFAULT_LIMIT_MB,
+    PlannerMemoryError,
+    check_planner_memory,
+    memory_limit_bytes,
+    planner_memory_bytes,
+)
+from rf_sb3.policy_backend import Decisions
+
+
+class FakeBackend:
+    """A policy stand-in that visits areas in index order and records its calls."""
+
+    def __init__(self, max_areas: int) -> None:
+        self.max_areas, self.n_corners = max_areas, 4
+        self.calls: list[int] = []
+
+    def rollout(self, missions: Sequence[Mission], deterministic: bool) -> list[Decisions]:
+        self.calls.append(len(missions))
+        zeros = [np.zeros(m.n_areas, np.int64) for m in missions]
+        return [Decisions(np.arange(m.n_areas), z, z) for m, z in zip(missions, zeros)]
+
+
+def _model(knn: int | None = None, embed_dim: int = 128) -> SimpleNamespace:
+    encoder = SimpleNamespace(embed_dim=embed_dim, knn=knn, chunk_elems=1 << 21)
+    return SimpleNamespace(policy=SimpleNamespace(encoder=encoder))
+
+
+def test_dense_estimate_is_quadratic_and_knn_linear() -> None:
+    def enc(n: int, knn: int | None) -> int:  # the encoder part alone
+        return planner_memory_bytes(n, 1, 128, knn) - BASE - DECODER_BYTES_PER_AREA * n
+
+    assert enc(400, None) / enc(200, None) == pytest.approx(4.0, rel=0.05)
+    assert enc(400, 16) / enc(200, 16) == pytest.approx(2.0, rel=0.05)
+    assert enc(200, 16) < enc(200, None) / 5
+    # without gradients the encoder takes one large mission at a time: B only scales the decoder
+    one, eight = planner_memory_bytes(200, 1), planner_memory_bytes(200, 8)
+    assert eight - one == 7 * DECODER_BYTES_PER_AREA * 200
+
+
+def test_200_areas_fit_the_default_limit_with_symmetries() -> None:
+    need = check_planner_memory(_model(), [200] * 8)
+    assert 0 < need < DEFAULT_LIMIT_MB * 2**20
+
+
+def test_planner_refuses_above_the_limit_before_decoding(monkeypatch) -> None:
+    backend = FakeBackend(200)
+    backend.model = _model()
+    planner = Planner(backend=backend)
+    mission = make_missions("paper", 150, 1, seed=1)[0]
+    monkeypatch.setenv("RF_SB3_PLANNER_MEMORY_MB", "50")
+    with pytest.raises(PlannerMemoryError, match=r"limit of 50 MiB.*RF_SB3_PLANNER_MEMORY_MB"):
+        planner.plan(mission, decode="symmetry")
+    assert backend.calls == []  # nothing ran
+    monkeypatch.setenv("RF_SB3_PLANNER_MEMORY_MB", "4096")
+    plan = planner.plan(mission, decode="symmetry")
+    assert sorted(plan.order.tolist()) == list(range(150))
+
+
+def test_bad_limit_is_named(monkeypatch) -> None:
+    for bad in ("lots", "0", "-5"):
+        monkeypatch.setenv("RF_SB3_PLANNER_MEMORY_MB", bad)
+        with pytest.raises(ValueError, match="RF_SB3_PLANNER_MEMORY_MB"):
+            memory_limit_bytes()
