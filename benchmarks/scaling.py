@@ -11,9 +11,10 @@ included), worst gap, wall time per mission, and peak memory (the rise of the pr
 resident set over its size before the solve, reset per mission through ``/proc/self/clear_refs``;
 so it counts C/LKH and torch memory too; Linux only, else ``n/a``).
 
-Writes ``<out>/scaling.csv`` (one row per size and method), ``<out>/scaling.md``, the
-``### Scaling`` subsection of ``## Solvers`` in ``docs/benchmarks.md`` (unless ``--no-docs``) and
-``docs/img/scaling.png`` (mean cost against n, one line per method). Per-(size, method) results
+Writes ``<out>/scaling.csv`` (one row per size and method) and ``<out>/scaling.md``; unless
+``--no-docs`` also ``docs/scaling.csv`` (the same CSV; ``results/`` is not committed), the
+``### Scaling`` subsection of ``## Solvers`` in ``docs/benchmarks.md`` and ``docs/img/scaling.png``
+(mean cost against n, one line per method). Per-(size, method) results
 are checkpointed in ``<out>/cache`` so an interrupted run resumes.
 
 ``--model PATH`` adds RouteFormer rows through ``rf_sb3.Planner``: greedy, and the 8 symmetries
@@ -316,6 +317,7 @@ def main() -> None:
     (out / "scaling.md").write_text(table + "\n")
     print(table)
     if not args.no_docs:
+        (ROOT / "docs" / "scaling.csv").write_text((out / "scaling.csv").read_text())
         plot(all_rows, PLOT)
         note = (
             f"`python benchmarks/scaling.py --out {args.out}` ({platform.machine()}, 1 thread per solver; "

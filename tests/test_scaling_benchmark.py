@@ -1,0 +1,66 @@
+"""``benchmarks/scaling.py`` on a tiny case: solver rows, RouteFormer rows from a model zip, table, plot."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import scaling
+
+
+@pytest.fixture(scope="module")
+def model_zip(tmp_path_factory) -> Path:
+    from sb3_contrib import MaskablePPO
+
+    from envs import CoverageRoutingEnv
+    from rf_sb3.policy import RouteFormerPolicy
+
+    env = CoverageRoutingEnv(n_areas=20, max_areas=20)
+    model = MaskablePPO(
+        RouteFormerPolicy,
+        env,
+        n_steps=16,
+        batch_size=16,
+        policy_kwargs={"embed_dim": 16, "n_layers": 1, "n_heads": 2, "mode_dim": 8},
+        seed=0,
+        device="cpu",
+    )
+    path = tmp_path_factory.mktemp("model") / "tiny.zip"
+    model.save(path)
+    return path
+
+
+def test_rows_for_solvers_and_the_learned_planner(model_zip: Path, tmp_path: Path) -> None:
+    methods = [
+        ("two_stage", "two_stage"),
+        ("local_search", "local_search:restarts=5"),
+        ("RF greedy (knn=4)", lambda: scaling.PlannerMethod(str(model_zip), "greedy", None, 4, "RF greedy (knn=4)", "transit")),
+        (
+            "RF symmetry + mode_dp",
+            lambda: scaling.PlannerMethod(str(model_zip), "symmetry", "mode_dp", None, "RF symmetry + mode_dp", "transit"),
+        ),
+    ]  # fmt: skip
+    rows, where = scaling.run_size(20, 2, methods, "transit", tmp_path / "cache")
+    assert where.startswith("paper_n20[:2]")
+    by = {r["method"]: r for r in rows}
+    assert set(by) == {m[0] for m in methods}
+    assert min(r["gap_mean_pct"] for r in rows) == 0.0  # the best known comes from some row
+    assert by["local_search"]["mean_cost"] <= by["two_stage"]["mean_cost"]
+    assert all(r["instances"] == 2 and r["time_ms_mean"] > 0 for r in rows)
+    # a second run reads the checkpoints and gives the same table
+    again, _ = scaling.run_size(20, 2, methods, "transit", tmp_path / "cache")
+    assert [r["mean_cost"] for r in again] == [r["mean_cost"] for r in rows]
+    table = scaling.markdown(rows, {20: where})
+    assert "RF symmetry + mode_dp" in table and "paper_n20[:2]" in table
+    scaling.plot(rows, tmp_path / "s.png")
+    assert (tmp_path / "s.png").stat().st_size > 5_000
+
+
+def test_missing_model_is_a_clear_error(tmp_path: Path) -> None:
+    from rf_sb3.policy_backend import ModelNotFoundError
+
+    with pytest.raises(ModelNotFoundError, match=r"tiny\.zip"):
+        scaling.PlannerMethod(str(tmp_path / "tiny.zip"), "greedy", None, 4, "x", "transit")
