@@ -231,14 +231,13 @@ def plot(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def write_docs(body: str) -> None:
-    """Replace (or add) ``### Scaling`` inside ``## Solvers`` of ``docs/benchmarks.md``."""
+def write_docs(body: str, title: str = "### Scaling (n = 20 to 200)") -> None:
+    """Replace (or add) the subsection ``title`` inside ``## Solvers`` of ``docs/benchmarks.md``."""
     import re
 
     from rf_sb3.io.atomic import atomic_path
 
     text = DOCS.read_text()
-    title = "### Scaling (n = 20 to 200)"
     block = f"{title}\n\n{body.strip()}\n"
     sec = re.search(r"^## Solvers\s*$", text, flags=re.M)
     if sec is None:

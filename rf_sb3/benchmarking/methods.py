@@ -108,7 +108,7 @@ class SolverMethod(Method):
         return {k: (v.tolist() if hasattr(v, "tolist") else v) for k, v in sorted(self._options.items())}
 
     def version(self) -> str:
-        return "solvers-1"
+        return "solvers-2"  # 2: local_search rewritten (issue 14), older cached results are stale
 
     def warmup(self, mission: Mission, cost_model: str) -> None:
         # compile the numba kernels once; a cheap solve suffices for the costly solvers
