@@ -11,8 +11,8 @@ Estimate, in bytes::
 with the constants fitted (rounded up) to the peak resident-set rise of a random-initialised
 ``RouteFormerPolicy`` (d = 128, 3 layers) decoding greedily in a fresh process
 (``benchmarks/planner_memory.py``; table in ``docs/benchmarks.md``, ``### Learned planner
-memory``). At N = 200 with the dense encoder the estimate is about 92 MiB for one mission and
-147 MiB for the 8 symmetries of one mission. The default limit is 4 GiB per planner call; set the
+memory``). At N = 200 with the dense encoder the estimate is about 97 MiB for one mission and
+152 MiB for the 8 symmetries of one mission. The default limit is 4 GiB per planner call; set the
 environment variable ``RF_SB3_PLANNER_MEMORY_MB`` (MiB) to change it.
 """
 
@@ -24,7 +24,7 @@ from collections.abc import Sequence
 #: fixed cost of a first rollout (torch workspaces, observation tensors), bytes
 BASE = 16 * 2**20
 #: live ``(N, E, d)`` float32 edge tensors at the peak of one encoder layer (fitted)
-ENCODER_EDGE_TENSORS = 3.5
+ENCODER_EDGE_TENSORS = 3.75
 #: decoder + rollout state per mission and area, bytes (fitted)
 DECODER_BYTES_PER_AREA = 40 * 2**10
 #: default limit per planner call, MiB (``RF_SB3_PLANNER_MEMORY_MB`` overrides it)
