@@ -29,8 +29,11 @@ import csv
 import json
 import os
 import platform
+import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 import envs
 from envs import Mission
@@ -140,7 +143,9 @@ def run_method(method: Method, missions: list[Mission], cost_model: str) -> tupl
     records, peaks = [], []
     for m in missions:
         before = _reset_peak()
+        cpu = time.process_time()
         r = method.solve_one(m, cost_model)
+        cpu = time.process_time() - cpu
         hwm = _status_kb("VmHWM")
         if before is not None and hwm is not None:
             peaks.append((hwm - before) / 1024)
@@ -168,6 +173,7 @@ def run_size(
     result = BenchmarkResult(f"paper n={n}", cost_model, len(missions))
     memory: dict[str, float | None] = {}
     loads: dict[str, float] = {}
+    cpus: dict[str, float] = {}
     for label, make in methods:
         path = cache / f"n{n}_c{count}_{cost_model}_{label.replace('/', '_').replace(' ', '_')}.json"
         if path.exists():
@@ -185,24 +191,31 @@ def run_size(
         result.results[label] = [load_records(m, r, cost_model) for m, r in zip(missions, saved["records"])]
         memory[label] = saved["peak_mb"]
         loads[label] = saved["load1"]
+        cpus[label] = float(np.mean([r.get("cpu_s", np.nan) for r in saved["records"]]))
     rows = summarize(result)
     for row in rows:
-        row.update(n=n, peak_mb=memory[row["method"]], load1=loads[row["method"]])
+        label = row["method"]
+        row.update(n=n, peak_mb=memory[label], load1=loads[label], cpu_ms_mean=1000 * cpus[label])
     return rows, where
+
+
+def _ms(t: float) -> str:
+    if not np.isfinite(t):
+        return "n/a"
+    return f"{t / 1000:.2f} s" if t >= 1000 else f"{t:.1f} ms"
 
 
 def markdown(rows: list[dict], wheres: dict[int, str]) -> str:
     out = [
-        "| n | method | mean cost | gap mean | gap max | time / mission | peak memory | load |",
-        "|---:|---|---:|---:|---:|---:|---:|---:|",
+        "| n | method | mean cost | gap mean | gap max | wall / mission | CPU / mission | peak memory | load |",
+        "|---:|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         mem = "n/a" if r["peak_mb"] is None else f"{r['peak_mb']:.1f} MB"
-        t = r["time_ms_mean"]
-        ts = f"{t / 1000:.2f} s" if t >= 1000 else f"{t:.1f} ms"
         out.append(
             f"| {r['n']} | {r['method']} | {r['mean_cost']:.4f} | {r['gap_mean_pct']:.3f} % | "
-            f"{r['gap_max_pct']:.2f} % | {ts} | {mem} | {r['load1']:.1f} |"
+            f"{r['gap_max_pct']:.2f} % | {_ms(r['time_ms_mean'])} | {_ms(r['cpu_ms_mean'])} | {mem} | "
+            f"{r['load1']:.1f} |"
         )
     out.append("")
     out.append("Missions: " + "; ".join(f"n = {n}: {w}" for n, w in wheres.items()) + ".")
@@ -258,7 +271,17 @@ def write_docs(body: str, title: str = "### Scaling (n = 20 to 200)") -> None:
         tmp.write_text(text)
 
 
+def _fixed_malloc_thresholds() -> None:
+    """Re-run this script with glibc's dynamic mmap threshold off: large blocks are then always
+    mapped and unmapped, so a freed tensor leaves the resident set and every solve's peak rise is
+    its own (otherwise memory freed by an earlier solve is reused unseen and reads as 0 MB)."""
+    if os.environ.get("MALLOC_MMAP_THRESHOLD_") is None and platform.system() == "Linux":
+        env = {**os.environ, "MALLOC_MMAP_THRESHOLD_": "131072", "MALLOC_TRIM_THRESHOLD_": "131072"}
+        os.execve(sys.executable, [sys.executable, *sys.argv], env)
+
+
 def main() -> None:
+    _fixed_malloc_thresholds()
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -327,7 +350,9 @@ def main() -> None:
             f"{REFERENCE_ROUNDS} rounds). `{FIXED_ENTRY_LABEL}` fixes every area's entry corner and pattern "
             f"in advance (the paper's comparison) and is not a real baseline. `lkh` is LKH-3 on the "
             f"Noon-Bean transform with {LKH_TRIALS} trials and, at n >= 100, TIME_LIMIT = 30 s. Peak memory: "
-            "rise of the process's peak resident set during one solve (largest over the missions)."
+            "rise of the process's peak resident set during one solve (largest over the missions; glibc's "
+            "mmap threshold fixed so freed memory leaves the resident set). CPU = process CPU time of the "
+            "solve (1 thread), less sensitive to the load than wall time."
         )
         if args.model is None:
             note += (

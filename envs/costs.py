@@ -64,5 +64,5 @@ def mode_cost_tensor(mission: Mission, cost_model: str = "transit") -> np.ndarra
     del dy
     np.sqrt(d, out=d)
     if cost_model == "mission":
-        d = d + lengths.reshape(n, -1)[None, None, :, :]
+        d += lengths.reshape(n, -1)[None, None, :, :]
     return d
