@@ -155,6 +155,7 @@ def run_method(method: Method, missions: list[Mission], cost_model: str) -> tupl
                 "corners": r.plan.corners.tolist(),
                 "patterns": r.plan.patterns.tolist(),
                 "time_s": r.time_s,
+                "cpu_s": cpu,
             }
         )
     return records, (max(peaks) if peaks else None)

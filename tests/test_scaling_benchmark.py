@@ -49,7 +49,7 @@ def test_rows_for_solvers_and_the_learned_planner(model_zip: Path, tmp_path: Pat
     assert set(by) == {m[0] for m in methods}
     assert min(r["gap_mean_pct"] for r in rows) == 0.0  # the best known comes from some row
     assert by["local_search"]["mean_cost"] <= by["two_stage"]["mean_cost"]
-    assert all(r["instances"] == 2 and r["time_ms_mean"] > 0 for r in rows)
+    assert all(r["instances"] == 2 and r["time_ms_mean"] > 0 and r["cpu_ms_mean"] > 0 for r in rows)
     # a second run reads the checkpoints and gives the same table
     again, _ = scaling.run_size(20, 2, methods, "transit", tmp_path / "cache")
     assert [r["mean_cost"] for r in again] == [r["mean_cost"] for r in rows]
