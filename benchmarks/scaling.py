@@ -66,6 +66,9 @@ def scaling_missions(n: int, count: int) -> tuple[list[Mission], str]:
     return es.missions(count=count), f"{name}[:{count}] (seed {es.seed})"
 
 
+LKH_LABEL = f"lkh ({LKH_TRIALS} trials; TIME_LIMIT 30 s at n >= 100)"
+
+
 def solver_specs(n: int) -> list[tuple[str, str]]:
     """``(label, method spec)`` of the solver rows at size ``n``."""
     limit = LKH_TIME_LIMIT.get(n, 30.0)
@@ -74,7 +77,7 @@ def solver_specs(n: int) -> list[tuple[str, str]]:
         ("nearest", "nearest"),
         ("two_stage", "two_stage"),
         ("local_search", "local_search"),
-        (lkh, lkh),
+        (LKH_LABEL, lkh),
         (FIXED_ENTRY_LABEL, "fixed_entry"),
         (
             f"local_search:restarts={REFERENCE_ROUNDS} (reference)",
@@ -229,15 +232,21 @@ def plot(rows: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+    fig, (ax, gx) = plt.subplots(1, 2, figsize=(11, 4.5))
     labels = list(dict.fromkeys(r["method"] for r in rows))
     for label in labels:
-        pts = sorted((r["n"], r["mean_cost"]) for r in rows if r["method"] == label)
+        pts = sorted((r["n"], r["mean_cost"], r["gap_mean_pct"]) for r in rows if r["method"] == label)
         ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=label)
+        gx.plot([p[0] for p in pts], [max(p[2], 1e-3) for p in pts], marker="o", label=label)
     ax.set_xlabel("areas n")
     ax.set_ylabel("mean cost (transit, unit square)")
     ax.set_title("Mean cost against mission size (paper regime)")
-    ax.grid(alpha=0.3)
+    gx.set_xlabel("areas n")
+    gx.set_ylabel("mean gap to best known, % (0 drawn at 0.001)")
+    gx.set_yscale("log")
+    gx.set_title("Gap to the best known")
+    for a in (ax, gx):
+        a.grid(alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
