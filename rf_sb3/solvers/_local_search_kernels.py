@@ -1,22 +1,24 @@
 """Numba kernels of the scalable local search: neighbour-list moves scored by an exact incremental cost.
 
 A tour is ``order`` (areas by position) and ``modes`` (mode of each position) on the cost tensor
-``D`` ``(n, M, n, M)`` (see :mod:`rf_sb3.solvers._kernels`). A move (2-opt, or-opt, relocate)
-rebuilds the cyclic tour from at most three *segments* of the current one — ``(start position,
-length, reversed)`` in the new visiting order. Its cost is computed exactly for one concrete
-assignment of modes: inside a forward segment every area keeps its mode, inside a reversed one it
-takes its *reverse mode* ``rev[i, a]`` (the mode entered where ``a`` exits, so the segment's own
-legs keep their length when the geometry allows it), and the two end areas of every segment — the
-areas touching the changed legs — have their modes re-chosen by a min-plus DP over the chain of
-free areas between fixed neighbours (the GTSP part of the move). Interior legs come from prefix
-sums, so one move costs ``O(M²)`` per free area, independent of ``n``. A move is applied only if
-that cost is below the current one; the modes of the new order are then re-solved by the full
-mode DP, which can only lower the cost further. So the cost never goes up.
+``D`` ``(n, M, n, M)`` (see :mod:`rf_sb3.solvers._kernels`). A move (2-opt, or-opt, relocate, and
+the perturbation's segment swap) rebuilds the cyclic tour from at most three *segments* of the
+current one — ``(start position, length, reversed)`` in the new visiting order. Its cost is
+computed exactly for one concrete assignment of modes: inside a forward segment every area keeps
+its mode, inside a reversed one it takes its *reverse mode* ``rev[i, a]`` (the mode entered where
+``a`` exits, so the segment's own legs keep their length when the geometry allows it), and the
+``win`` areas at each end of every segment — the areas around the changed legs — re-choose their
+modes by a min-plus DP over the chain of free areas between fixed ones (the GTSP part of the
+move). Interior legs come from prefix sums, so a move costs ``O(M²)`` per free area, independent
+of ``n``; a lower bound (every chain leg at its cheapest modes) skips the DP of hopeless moves. A
+move is applied, with the modes the DP chose, only if its cost is below the current one, so the
+cost never goes up; at the end of a descent the modes of the whole order are re-solved by the
+exact mode DP (:func:`rf_sb3.solvers._kernels.mode_dp`), which can only lower it further.
 
 Moves are generated from neighbour lists (``neigh[a]``: the ``k`` nearest areas of ``a``) so that
 one of the legs a move creates joins ``a`` to a candidate; areas are processed from a queue with
 don't-look bits (an area leaves the queue when no move from it improves, and re-enters when a leg
-next to it changes). One pass is ``O(n · k · max_seg · M²)``.
+next to it changes). One pass is ``O(n · k · max_seg · win · M²)``.
 """
 
 from __future__ import annotations
@@ -108,8 +110,20 @@ def evaluate(
     vis: np.ndarray,
     dmin: np.ndarray,
 ) -> float:
-    """Exact cost of the tour made of segments ``(ss[k], ll[k], rr[k])``, ``k < K``, with the end
-    areas of every segment in their best modes and the others fixed (see the module docstring).
+    """Exact cost of the tour made of segments ``(ss[k], ll[k], rr[k])``, ``k < K``, with the ``win``
+    areas at each end of every segment in their best modes and the others fixed (see the module
+    docstring).
+
+    :param D: ``(n, M, n, M)`` cost tensor
+    :param order: ``(n,)`` current areas by position
+    :param modes: ``(n,)`` current modes by position
+    :param rmode: ``(n,)`` reverse modes by position (:func:`prepare`)
+    :param F: ``(n + 1,)`` forward prefix sums (:func:`prepare`)
+    :param G: ``(n + 1,)`` reversed prefix sums (:func:`prepare`)
+    :param ss: ``(3,)`` segment start positions in the current order
+    :param ll: ``(3,)`` segment lengths (summing to ``n`` over ``k < K``)
+    :param rr: ``(3,)`` whether each segment is visited reversed
+    :param K: number of segments (2 or 3)
 
     :param win: areas re-choosing their modes at each end of a segment (all of a segment of at
         most ``2 win`` areas)
@@ -122,9 +136,8 @@ def evaluate(
     :param vis: ``(5, _MAX_VISITS)`` int64 work array (the chain's visits)
     :param dmin: ``(n, n)`` cheapest leg between two areas over all modes (for a lower bound that
         skips the DP of hopeless moves)
-    :return: the cost, ``inf`` if not below ``limit``, or ``-1`` if no segment has an area with a
-        fixed mode
-        (no fixed area to cut the cycle at; the caller re-solves the new order's modes instead)
+    :return: the cost, ``inf`` if not below ``limit``, or ``-1`` if no area keeps a fixed mode (no
+        fixed area to cut the cycle at; the caller re-solves the new order's modes instead)
     """
     n = order.shape[0]
     m = D.shape[1]
