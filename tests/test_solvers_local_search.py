@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import envs
-from rf_sb3.solvers import _kernels, solve, solve_with_info
+from rf_sb3.solvers import SOLVERS, _kernels, solve, solve_with_info
 from rf_sb3.solvers import _local_search_kernels as lsk
 from rf_sb3.solvers._common import make_problem
 from rf_sb3.solvers.local_search import neighbour_lists, reverse_modes
@@ -151,3 +151,12 @@ def test_bad_options_name_the_problem() -> None:
         solve(mission, "local_search", accept=-0.1)
     with pytest.raises(ValueError, match="'restarts'"):
         solve(mission, "local_search", restarts=2.5)
+
+
+@pytest.mark.parametrize("method", sorted(SOLVERS))
+def test_every_method_names_a_bad_time_limit_or_seed(method: str) -> None:
+    mission = envs.make_missions("paper", 5, 1, seed=0)[0]
+    with pytest.raises(ValueError, match="'time_limit'"):
+        solve(mission, method, time_limit=0)
+    with pytest.raises(ValueError, match="'seed'"):
+        solve(mission, method, seed=2.5)

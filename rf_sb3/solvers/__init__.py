@@ -16,6 +16,7 @@ import inspect
 from collections.abc import Callable
 
 from envs import Mission, Plan
+from rf_sb3.solvers._common import check_positive, check_seed
 from rf_sb3.solvers.exact import solve_exact
 from rf_sb3.solvers.fixed_entry import solve_fixed_entry
 from rf_sb3.solvers.lkh import solve_lkh
@@ -71,13 +72,18 @@ def solve_with_info(mission: Mission, method: str, **options: object) -> tuple[P
     :param options: the method's options (see :func:`solver_options`)
     :return: ``(plan, info)``; ``info`` has at least ``optimal`` (proven), ``lower_bound``
         (``None`` if unknown) and ``time_s``
-    :raises ValueError: naming an unknown method or option, or a bad option value
+    :raises ValueError: naming an unknown method or option, or a bad option value (``time_limit``
+        must be positive or ``None`` and ``seed`` a non-negative integer, for every method)
     """
     fn = _lookup(method)
     valid = solver_options(method)
     unknown = sorted(set(options) - set(valid))
     if unknown:
         raise ValueError(f"unknown option(s) {unknown} for solver {method!r}; valid: {sorted(valid)}")
+    if "time_limit" in options:  # common options, checked alike for every method
+        check_positive("time_limit", options["time_limit"], allow_none=True)
+    if "seed" in options:
+        check_seed(options["seed"])
     return fn(mission, **options)
 
 
