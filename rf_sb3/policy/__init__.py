@@ -9,6 +9,10 @@ observation). Whole-episode algorithms encode once and decode on the encoding::
     cost = tour_cost(enc.mission, roll.actions, roll.live)          # (B,), = envs.plan_cost
     loss = ((cost - baseline) * roll.log_prob).mean()               # roll.log_prob (B,) = Σ_t log p
 
+    # or, with missions of any sizes and the cost: rf_sb3.policy.player.EpisodePlayer
+    player = EpisodePlayer(policy, cost_model="transit")
+    ep = player.play(player.observe(missions))    # ep.costs (B,), ep.log_prob (B,)
+
     # step by step instead (e.g. alongside an env): state = DecodeState.from_obs(obs)
     dist = policy.decode_step(enc, state)         # joint distribution of one step
     a = dist.sample(); lp = dist.log_prob(a)      # (B, 3), (B,)
@@ -27,7 +31,8 @@ from rf_sb3.policy.distribution import RouteFormerDistribution
 from rf_sb3.policy.encoder import GatedGCNEncoder
 from rf_sb3.policy.norm import NORMS
 from rf_sb3.policy.observation import reset_observation, to_tensors
-from rf_sb3.policy.rollout import Rollout, decode_episode, tour_cost
+from rf_sb3.policy.player import EpisodePlayer
+from rf_sb3.policy.rollout import Rollout, tour_cost
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 from rf_sb3.policy.state import DecodeState, Encoding, MissionTensors
 
@@ -37,13 +42,13 @@ __all__ = [
     "DecodeState",
     "DecoderConfig",
     "Encoding",
+    "EpisodePlayer",
     "GatedGCNEncoder",
     "HeadDecoder",
     "MissionTensors",
     "Rollout",
     "RouteFormerDistribution",
     "RouteFormerPolicy",
-    "decode_episode",
     "register_decoder",
     "reset_observation",
     "to_tensors",

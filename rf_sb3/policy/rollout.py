@@ -1,16 +1,13 @@
-"""Whole-episode decoding on one encoding (REINFORCE, greedy inference) and the tour cost in torch."""
+"""A decoded batch of episodes (:class:`Rollout`, played by :mod:`rf_sb3.policy.player`) and its tour cost in torch."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
+import numpy as np
 import torch as th
 
-from rf_sb3.policy.state import DecodeState, Encoding, MissionTensors
-
-if TYPE_CHECKING:
-    from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
+from rf_sb3.policy.state import Encoding, MissionTensors
 
 
 @dataclass
@@ -23,6 +20,8 @@ class Rollout:
     :param live: ``(B, T)`` bool, the step was a real decision
     :param entropy: ``(B, T)`` per-step joint entropy (0 when finished), or ``None``
     :param encoding: the encoding that was decoded
+    :param costs: ``(B,)`` closed-tour cost of each episode (set by the
+        :class:`~rf_sb3.policy.player.EpisodePlayer`, which knows the cost model), or ``None``
     """
 
     actions: th.Tensor
@@ -30,62 +29,23 @@ class Rollout:
     live: th.Tensor
     entropy: th.Tensor | None
     encoding: Encoding
+    costs: th.Tensor | None = None
 
     @property
     def log_prob(self) -> th.Tensor:
         """``(B,)`` log-probability of each whole plan: the sum of its steps' joint log-probabilities."""
         return self.step_log_probs.sum(dim=1)
 
+    @property
+    def n_steps(self) -> th.Tensor:
+        """``(B,)`` long, decisions of each episode (its mission's number of areas)."""
+        return self.live.sum(dim=1)
 
-def decode_episode(
-    policy: RouteFormerPolicy,
-    encoding: Encoding,
-    state: DecodeState,
-    deterministic: bool = False,
-    actions: th.Tensor | None = None,
-    with_entropy: bool = False,
-) -> Rollout:
-    """Decode from ``state`` until every mission is finished, reusing ``encoding`` at every step.
-
-    :param policy: the policy whose decoders are used
-    :param encoding: :meth:`RouteFormerPolicy.encode` of the missions
-    :param state: the start state (usually :meth:`DecodeState.from_obs` of the reset observation)
-    :param deterministic: greedy (each head's argmax given the earlier heads) instead of sampling
-    :param actions: ``(B, T, H)`` teacher-forced actions (e.g. a stored episode): their
-        log-probabilities are computed instead of choosing actions
-    :param with_entropy: also compute each step's exact joint entropy
-    """
-    steps, lps, lives, ents = [], [], [], []
-    t = 0
-    while True:
-        live = ~state.done
-        if not bool(live.any()) or (actions is not None and t >= actions.shape[1]):
-            break
-        dist = policy.decode_step(encoding, state, allow_empty=True)
-        if actions is None:
-            a = dist.get_actions(deterministic=deterministic)
-            lp = dist.log_prob(a)
-        else:
-            a = actions[:, t].long()
-            lp = dist.log_prob(a)
-        zero = th.zeros((), dtype=lp.dtype, device=lp.device)
-        lps.append(th.where(live, lp, zero))
-        if with_entropy:
-            ents.append(th.where(live, dist.entropy(), zero))
-        a = th.where(live[:, None], a, th.zeros_like(a))
-        steps.append(a)
-        lives.append(live)
-        state = state.advance(encoding.mission, a, check=actions is not None)
-        t += 1
-    if actions is not None and bool((~state.done).any()):
-        raise ValueError(f"teacher-forced actions end after {t} steps but some missions are not finished")
-    return Rollout(
-        actions=th.stack(steps, dim=1),
-        step_log_probs=th.stack(lps, dim=1),
-        live=th.stack(lives, dim=1),
-        entropy=th.stack(ents, dim=1) if with_entropy else None,
-        encoding=encoding,
-    )
+    def decisions(self, row: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(order, corners, patterns)`` of one row as ``int64`` arrays of its mission's length."""
+        n = int(self.live[row].sum())
+        a = self.actions[row, :n].cpu().numpy().astype(np.int64)
+        return a[:, 0].copy(), a[:, 1].copy(), a[:, 2].copy()
 
 
 def tour_cost(

@@ -22,7 +22,7 @@ from torch import nn
 from rf_sb3.policy.decoders import DecoderConfig, make_decoder
 from rf_sb3.policy.distribution import RouteFormerDistribution
 from rf_sb3.policy.encoder import GatedGCNEncoder
-from rf_sb3.policy.rollout import Rollout, decode_episode
+from rf_sb3.policy.rollout import Rollout
 from rf_sb3.policy.state import DecodeState, Encoding, MissionTensors, check_observation_space
 
 DEFAULT_HEADS: tuple[str, ...] = ("area", "start", "pattern")
@@ -268,8 +268,13 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         :param encoding: reuse an encoding of the same missions instead of encoding ``obs``
         :param with_entropy: also return per-step exact joint entropies
         """
+        from rf_sb3.policy.player import decode
+
         enc = self.encode(obs) if encoding is None else encoding
-        return decode_episode(self, enc, DecodeState.from_obs(obs), deterministic, actions, with_entropy)
+        acts, lps, live, ents = decode(
+            self, enc, DecodeState.from_obs(obs), deterministic, actions, with_entropy=with_entropy
+        )
+        return Rollout(acts, lps, live, ents, enc)
 
     # ------------------------------------------------------- SB3 interface
     def _distribution_and_state(

@@ -1,0 +1,268 @@
+"""The episode player: whole episodes of a :class:`RouteFormerPolicy` on one encoding, in torch.
+
+Every user of whole episodes goes through :class:`EpisodePlayer` — REINFORCE (its sampled
+episodes and greedy costs), the REINFORCE baselines, the :class:`~rf_sb3.planner.Planner`'s model
+backend, tuning's validation and the benchmarks::
+
+    player = EpisodePlayer(policy, cost_model="transit")
+    obs = player.observe(missions)                    # padded reset observation (B, ...), any sizes
+    ep = player.play(obs)                             # sampled, with gradients when grad is enabled
+    ep.costs, ep.log_prob                             # (B,), (B,): loss = ((ep.costs - b) * ep.log_prob)
+    player.play(obs, deterministic=True)              # greedy
+    player.play(obs, actions=ep.actions)              # teacher forcing: log-probs of given actions
+    player.play(obs, first_areas=th.tensor([...]))    # multi-start: forced first area per row
+    player.greedy_costs(missions)                     # numpy (M,), eval mode, no autograd, batched
+    player.symmetric(missions)                        # the 8 symmetry-transformed copies of each
+
+The mission is encoded once per episode (:meth:`RouteFormerPolicy.encode`); every decoder step
+reads that encoding and a torch-side :class:`DecodeState` advanced with the env's dynamics
+(:meth:`DecodeState.advance`), so nothing goes through numpy between steps. Missions of
+different sizes share a batch: the reset observation is padded to the policy's ``N`` and each
+row's episode ends when its areas are used up (its later steps are masked, ``Rollout.live``).
+The numpy env is the reference: ``tests/test_policy_player.py`` steps it with the player's
+actions and checks every observation, log-probability and cost.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch as th
+
+from envs import Mission
+from rf_sb3.policy.observation import reset_observation, to_tensors
+from rf_sb3.policy.rollout import Rollout, tour_cost
+from rf_sb3.policy.state import DecodeState, Encoding
+
+if TYPE_CHECKING:
+    from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
+
+
+def decode(
+    policy: RouteFormerPolicy,
+    encoding: Encoding,
+    state: DecodeState,
+    deterministic: bool = False,
+    actions: th.Tensor | None = None,
+    first_areas: th.Tensor | None = None,
+    with_entropy: bool = False,
+) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor | None]:
+    """Decode from ``state`` until every row is finished, reusing ``encoding`` at every step.
+
+    :param policy: the policy whose decoders are used
+    :param encoding: :meth:`RouteFormerPolicy.encode` of the missions
+    :param state: the start state (:meth:`DecodeState.from_obs` of the reset observation)
+    :param deterministic: greedy (each head's argmax given the earlier heads) instead of sampling
+    :param actions: ``(B, T, H)`` teacher-forced actions: their log-probabilities are computed
+        instead of choosing actions
+    :param first_areas: ``(B,)`` long, the area each row must visit first (its probability is then
+        1, so the first step's log-probability is that of the other heads only)
+    :param with_entropy: also compute each step's exact joint entropy
+    :return: actions ``(B, T, H)``, step log-probabilities ``(B, T)``, live ``(B, T)``, entropies
+        ``(B, T)`` or ``None``
+    """
+    bsz = encoding.batch_size
+    n_max = state.visited.shape[1]
+    forced_mask = None
+    if first_areas is not None:
+        first_areas = th.as_tensor(first_areas, device=state.visited.device).long().reshape(-1)
+        if first_areas.shape[0] != bsz:
+            raise ValueError(f"first_areas has {first_areas.shape[0]} entries for {bsz} batch rows")
+        bad = (first_areas < 0) | (first_areas >= n_max)
+        if not bool(bad.any()):
+            bad = ~state.area_valid[encoding.rows, first_areas]
+        if bool(bad.any()):
+            row = int(th.nonzero(bad)[0, 0])
+            raise ValueError(
+                f"first_areas[{row}] = {int(first_areas[row])} is not a valid area of batch row {row}"
+            )
+        total = sum(d.n_choices for d in policy.decoders.values())
+        forced_mask = th.ones((bsz, total), dtype=th.bool, device=state.visited.device)
+        forced_mask[:, :n_max] = False
+        forced_mask[encoding.rows, first_areas] = True
+    if actions is not None:
+        actions = th.as_tensor(actions, device=state.visited.device).long()
+        if actions.dim() != 3 or actions.shape[0] != bsz:
+            raise ValueError(f"teacher-forced actions must be (B={bsz}, T, H), got {tuple(actions.shape)}")
+    steps, lps, lives, ents = [], [], [], []
+    live = ~state.done
+    all_live = bool(live.all())  # equal-size missions: no per-step masking needed until the end
+    t = 0
+    while bool(live.any()):
+        if actions is not None and t >= actions.shape[1]:
+            break
+        dist = policy.decode_step(
+            encoding, state, action_masks=forced_mask if t == 0 else None, allow_empty=True
+        )
+        if actions is None:
+            a = dist.get_actions(deterministic=deterministic)
+        else:
+            a = actions[:, t]
+        lp = dist.log_prob(a)
+        ent = dist.entropy() if with_entropy else None
+        if not all_live:
+            zero = th.zeros((), dtype=lp.dtype, device=lp.device)
+            lp = th.where(live, lp, zero)
+            ent = th.where(live, ent, zero) if ent is not None else None
+            a = th.where(live[:, None], a, th.zeros_like(a))
+        steps.append(a)
+        lps.append(lp)
+        lives.append(live)
+        if ent is not None:
+            ents.append(ent)
+        state = state.advance(encoding.mission, a, check=actions is not None)
+        live = ~state.done
+        all_live = all_live and bool(live.all())
+        t += 1
+    if actions is not None and bool((~state.done).any()):
+        raise ValueError(f"teacher-forced actions end after {t} steps but some missions are not finished")
+    if not steps:
+        raise ValueError("nothing to decode: every mission of the batch is already finished")
+    return (
+        th.stack(steps, dim=1),
+        th.stack(lps, dim=1),
+        th.stack(lives, dim=1),
+        th.stack(ents, dim=1) if with_entropy else None,
+    )
+
+
+class EpisodePlayer:
+    """Play whole episodes of ``policy`` on missions, encoding each mission once.
+
+    :param policy: the policy that decides (its ``N`` = ``max_areas`` pads every batch)
+    :param cost_model: ``"transit"``, ``"mission"`` or ``"tsp"`` (as the env's)
+    :param fixed_heads: e.g. ``{"pattern": 0}``: that head's mask allows only the given value (as
+        the env's ``fixed_heads``; TSP mode fixes ``start`` and ``pattern`` to 0)
+    :param batch_size: missions per batch of :meth:`greedy_costs` and :meth:`plan_greedy`
+    """
+
+    def __init__(
+        self,
+        policy: RouteFormerPolicy,
+        cost_model: str = "transit",
+        fixed_heads: Mapping[str, int] | None = None,
+        batch_size: int = 1024,
+    ) -> None:
+        if cost_model not in ("transit", "mission", "tsp"):
+            raise ValueError(f"unknown cost_model {cost_model!r}; choose 'transit', 'mission' or 'tsp'")
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        fixed = dict(fixed_heads or {})  # cost_model "tsp" fixes start and pattern itself (TSP mode)
+        self.policy = policy
+        self.cost_model = cost_model
+        self.fixed_heads = fixed
+        self.batch_size = int(batch_size)
+
+    @classmethod
+    def for_env_config(cls, policy: RouteFormerPolicy, config: object, **kwargs: object) -> EpisodePlayer:
+        """The player of an ``envs.config.EnvConfig`` (its cost model and fixed heads)."""
+        return cls(
+            policy,
+            cost_model=config.cost_model,  # type: ignore[attr-defined]
+            fixed_heads=config.fixed_heads,  # type: ignore[attr-defined]
+            **kwargs,  # type: ignore[arg-type]
+        )
+
+    @property
+    def max_areas(self) -> int:
+        """``N``: the largest mission the policy takes."""
+        return int(self.policy.observation_space["area_mask"].shape[0])
+
+    # ------------------------------------------------------------ observations
+    def observe(self, missions: Sequence[Mission]) -> dict[str, th.Tensor]:
+        """The reset observation of ``missions``, padded to :attr:`max_areas`, on the policy's device.
+
+        :raises ValueError: naming a mission with more areas than the policy takes
+        """
+        for b, m in enumerate(missions):
+            if m.n_areas > self.max_areas:
+                raise ValueError(
+                    f"mission {b} has {m.n_areas} areas; the policy takes at most {self.max_areas} (max_areas)"
+                )
+        obs = reset_observation(missions, self.max_areas, self.cost_model, self.fixed_heads or None)
+        return to_tensors(obs, self.policy.device)
+
+    # ------------------------------------------------------------------ episodes
+    def play(
+        self,
+        obs: dict[str, th.Tensor] | Sequence[Mission],
+        deterministic: bool = False,
+        actions: th.Tensor | None = None,
+        first_areas: th.Tensor | np.ndarray | None = None,
+        with_entropy: bool = False,
+        encoding: Encoding | None = None,
+    ) -> Rollout:
+        """Play one episode per row (gradients flow when grad is enabled).
+
+        :param obs: reset observation tensors (:meth:`observe`) or the missions themselves
+        :param deterministic: greedy decoding instead of sampling
+        :param actions: ``(B, T, H)`` teacher-forced actions whose log-probabilities are wanted
+        :param first_areas: ``(B,)`` forced first area of each row (multi-start)
+        :param with_entropy: also compute each step's exact joint entropy
+        :param encoding: reuse an encoding of the same observation instead of encoding it
+        """
+        if not isinstance(obs, dict):
+            obs = self.observe(list(obs))
+        enc = self.policy.encode(obs) if encoding is None else encoding
+        acts, lps, live, ents = decode(
+            self.policy,
+            enc,
+            DecodeState.from_obs(obs),
+            deterministic=deterministic,
+            actions=actions,
+            first_areas=first_areas,
+            with_entropy=with_entropy,
+        )
+        costs = tour_cost(enc.mission, acts, live, self.cost_model)
+        return Rollout(acts, lps, live, ents, enc, costs)
+
+    def _batches(self, missions: Sequence[Mission]) -> list[list[Mission]]:
+        missions = list(missions)
+        if not missions:
+            raise ValueError("no missions given")
+        return [missions[s : s + self.batch_size] for s in range(0, len(missions), self.batch_size)]
+
+    def greedy(self, missions: Sequence[Mission]) -> list[Rollout]:
+        """Greedy episodes of any number of missions (any sizes up to :attr:`max_areas`), in
+        batches of :attr:`batch_size`, in eval mode and without autograd; the policy's training
+        mode is restored afterwards."""
+        was_training = self.policy.training
+        self.policy.set_training_mode(False)
+        try:
+            with th.inference_mode():
+                return [
+                    self.play(self.observe(chunk), deterministic=True) for chunk in self._batches(missions)
+                ]
+        finally:
+            self.policy.set_training_mode(was_training)
+
+    def greedy_costs(self, missions: Sequence[Mission]) -> np.ndarray:
+        """Greedy plan cost of every mission.
+
+        :return: ``(len(missions),)`` float64
+        """
+        return np.concatenate([ep.costs.double().cpu().numpy() for ep in self.greedy(missions)])
+
+    def sample(self, missions: Sequence[Mission], generator_seed: int | None = None) -> list[Rollout]:
+        """Sampled episodes (eval mode, no autograd), in batches; ``generator_seed`` seeds torch's
+        global RNG inside a fork (the caller's RNG state is left alone)."""
+        was_training = self.policy.training
+        self.policy.set_training_mode(False)
+        devices = [self.policy.device] if self.policy.device.type == "cuda" else []
+        try:
+            with th.random.fork_rng(devices=devices), th.inference_mode():
+                if generator_seed is not None:
+                    th.manual_seed(generator_seed)
+                return [self.play(self.observe(chunk)) for chunk in self._batches(missions)]
+        finally:
+            self.policy.set_training_mode(was_training)
+
+    @staticmethod
+    def symmetric(missions: Sequence[Mission]) -> list[tuple[str, Mission]]:
+        """The 8 symmetry-transformed copies of each mission, mission by mission
+        (``(transform name, transformed mission)``; see :mod:`rf_sb3.symmetry`)."""
+        from rf_sb3 import symmetry
+
+        return [(name, symmetry.transform_mission(m, name)) for m in missions for name in symmetry.TRANSFORMS]
