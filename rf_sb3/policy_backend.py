@@ -1,18 +1,17 @@
-"""Planning with a trained model: load an SB3 model zip and roll it out through the env.
+"""Planning with a trained model: load an SB3 model zip and play its policy's episodes.
 
 :class:`PolicyBackend` is the small interface the :class:`~rf_sb3.planner.Planner` needs from a
 learned planner: the largest mission it accepts and one rollout per mission.
-:class:`SB3PolicyBackend` implements it for any SB3 ``BaseAlgorithm`` whose observation follows
-``docs/observation.md`` (``MaskablePPO`` with ``RouteFormerPolicy``, this project's ``REINFORCE``):
-each mission is loaded into an ``envs.CoverageRoutingEnv`` (joint mode) with
-``reset(options={"mission": ...})``, and all missions of a batch step in lock step, with one
-``model.predict`` call per step on the stacked observations (the ``action_mask`` key is also
-passed as ``action_masks`` when ``predict`` accepts it, as ``MaskablePPO`` does while training).
+:class:`SB3PolicyBackend` implements it for any SB3 ``BaseAlgorithm`` whose policy is a
+``RouteFormerPolicy`` (``MaskablePPO``, this project's ``REINFORCE``) with the
+:class:`~rf_sb3.policy.player.EpisodePlayer`: all missions of a call (any sizes up to the model's
+``max_areas``) are padded into one batch, encoded once and decoded in torch with the env's
+dynamics — the same plans as stepping ``envs.CoverageRoutingEnv`` with ``model.predict``
+(``tests/test_planner_model.py`` checks it), without re-encoding at every step.
 """
 
 from __future__ import annotations
 
-import inspect
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -111,14 +110,19 @@ def load_model(path: str | os.PathLike | None = None, algo: str | None = None, d
 
 
 class SB3PolicyBackend:
-    """Roll out a loaded SB3 model through ``envs.CoverageRoutingEnv``.
+    """Play a loaded SB3 model's ``RouteFormerPolicy`` with the :class:`EpisodePlayer`.
 
     :param model: an SB3 algorithm with a ``Dict`` observation space as in ``docs/observation.md``
-    :param env_kwargs: extra keyword arguments of the env (for example ``fixed_heads``), the same
-        as the model was trained with
+        and a ``RouteFormerPolicy``
+    :param env_kwargs: keyword arguments of the env the model was trained with that change the
+        episode (``cost_model``, ``tsp_mode``, ``fixed_heads``); others are accepted and unused
+    :param batch_size: missions decoded together
     """
 
-    def __init__(self, model: Any, env_kwargs: dict | None = None) -> None:
+    def __init__(self, model: Any, env_kwargs: dict | None = None, batch_size: int = 1024) -> None:
+        from envs.config import EnvConfig
+        from rf_sb3.policy import EpisodePlayer, RouteFormerPolicy
+
         space = getattr(model, "observation_space", None)
         spaces = getattr(space, "spaces", None)
         if not spaces or "area_mask" not in spaces or "corners" not in spaces:
@@ -130,58 +134,50 @@ class SB3PolicyBackend:
             raise ValueError(
                 "model was trained in the env's sequential mode; the planner needs a joint-mode model"
             )
+        policy = getattr(model, "policy", None)
+        if not isinstance(policy, RouteFormerPolicy):
+            raise ValueError(
+                f"the planner plays RouteFormerPolicy models; this model's policy is {type(policy).__name__}"
+            )
         self.model = model
         self.max_areas = int(spaces["area_mask"].shape[0])
         self.n_corners = int(spaces["corners"].shape[1])
         self.env_kwargs = dict(env_kwargs or {})
-        self._pass_masks = "action_masks" in inspect.signature(model.predict).parameters
-
-    def _make_env(self, mission: Mission) -> Any:
-        from envs import CoverageRoutingEnv
-
-        kwargs = {
-            "n_areas": mission.n_areas,
-            "max_areas": self.max_areas,
-            "mode": "joint",
-            "sweep_width": mission.sweep_width,
-            "invalid_action": "raise",
-            **self.env_kwargs,
-        }
-        return CoverageRoutingEnv(**kwargs)
+        keep = {k: v for k, v in self.env_kwargs.items() if k in ("cost_model", "tsp_mode", "fixed_heads")}
+        try:
+            cfg = EnvConfig.make(n_areas=self.max_areas, max_areas=self.max_areas, mode="joint", **keep)
+        except TypeError as exc:
+            raise ValueError(f"bad env_kwargs {sorted(self.env_kwargs)}: {exc}") from exc
+        self.player = EpisodePlayer.for_env_config(policy, cfg, batch_size=batch_size)
 
     def rollout(self, missions: Sequence[Mission], deterministic: bool) -> list[Decisions]:
-        """Run one episode per mission, all missions stepping together.
+        """One episode per mission, all missions decoded together (eval mode, no autograd).
+
+        Sampling draws from torch's global RNG (the planner seeds it inside a fork).
 
         :param missions: missions with at most :attr:`max_areas` areas of :attr:`n_corners` corners
         :param deterministic: greedy decoding (``True``) or sampling from the policy
         """
-        envs_ = [self._make_env(m) for m in missions]
-        obs = [env.reset(options={"mission": m})[0] for env, m in zip(envs_, missions)]
-        steps: list[list[np.ndarray]] = [[] for _ in missions]
-        active = list(range(len(missions)))
-        while active:
-            batch = {k: np.stack([obs[b][k] for b in active]) for k in obs[active[0]]}
-            extra = (
-                {"action_masks": batch["action_mask"]} if self._pass_masks and "action_mask" in batch else {}
-            )
-            actions, _ = self.model.predict(batch, deterministic=deterministic, **extra)
-            actions = np.asarray(actions).reshape(len(active), -1)
-            still = []
-            for j, b in enumerate(active):
-                obs[b], _, terminated, truncated, _ = envs_[b].step(actions[j])
-                steps[b].append(actions[j, :3].astype(np.int64))
-                if not (terminated or truncated):
-                    if len(steps[b]) >= missions[b].n_areas:
-                        raise RuntimeError(f"mission {b}: episode did not end after {len(steps[b])} steps")
-                    still.append(b)
-                elif len(steps[b]) != missions[b].n_areas:
-                    raise RuntimeError(
-                        f"mission {b}: episode ended after {len(steps[b])} steps, "
-                        f"expected {missions[b].n_areas}"
-                    )
-            active = still
+        import torch as th
+
+        policy = self.player.policy
+        was_training = policy.training
+        policy.set_training_mode(False)
         out = []
-        for s in steps:
-            a = np.stack(s)
-            out.append(Decisions(a[:, 0].copy(), a[:, 1].copy(), a[:, 2].copy()))
+        try:
+            with th.inference_mode():
+                for s in range(0, len(missions), self.player.batch_size):
+                    chunk = list(missions[s : s + self.player.batch_size])
+                    ep = self.player.play(self.player.observe(chunk), deterministic=deterministic)
+                    actions = ep.actions.cpu().numpy().astype(np.int64)
+                    n_steps = ep.n_steps.cpu().numpy()
+                    for b, m in enumerate(chunk):
+                        if n_steps[b] != m.n_areas:
+                            raise RuntimeError(
+                                f"mission {s + b}: episode ended after {n_steps[b]} steps, expected {m.n_areas}"
+                            )
+                        a = actions[b, : m.n_areas]
+                        out.append(Decisions(a[:, 0].copy(), a[:, 1].copy(), a[:, 2].copy()))
+        finally:
+            policy.set_training_mode(was_training)
         return out

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch as th
 
 from envs import CoverageRoutingEnv, make_missions, plan_cost
 from rf_sb3.planner import Planner
@@ -52,26 +51,40 @@ def test_load_detects_maskable_ppo(model_zip: Path) -> None:
     assert isinstance(planner.backend.model, MaskablePPO)
 
 
-def test_greedy_matches_the_policy_own_decoder(model_zip: Path, missions) -> None:
-    """The env-stepped greedy rollout equals the policy's internal whole-episode greedy decoding."""
-    from rf_sb3.policy import DecodeState, decode_episode, reset_observation, to_tensors
+def env_greedy_decisions(model, missions) -> list[np.ndarray]:
+    """The reference: each mission in its own ``CoverageRoutingEnv``, stepped with
+    ``model.predict(obs, deterministic=True, action_masks=...)`` (what the planner did before the
+    episode player)."""
+    out = []
+    for m in missions:
+        env = CoverageRoutingEnv(n_areas=m.n_areas, max_areas=MAX_AREAS, sweep_width=m.sweep_width)
+        obs, _ = env.reset(options={"mission": m})
+        steps, done = [], False
+        while not done:
+            action, _ = model.predict(obs, deterministic=True, action_masks=env.action_masks())
+            obs, _, done, _, _ = env.step(action)
+            steps.append(np.asarray(action).reshape(-1)[:3])
+        out.append(np.stack(steps))
+    return out
+
+
+def test_greedy_matches_the_env_stepped_model(model_zip: Path, missions) -> None:
+    """Planner greedy plans = the env stepped with ``model.predict`` (the plans of before), for
+    missions of different sizes in one batch."""
+    from sb3_contrib import MaskablePPO
 
     planner = Planner.load(model_zip, cost_model="mission")
     plans = planner.plan(missions)
-    policy = planner.backend.model.policy
-    policy.set_training_mode(False)
-    obs = to_tensors(reset_observation(missions, max_areas=MAX_AREAS))
-    with th.no_grad():
-        roll = decode_episode(policy, policy.encode(obs), DecodeState.from_obs(obs), deterministic=True)
-    actions = roll.actions.numpy()
-    for b, (m, p) in enumerate(zip(missions, plans)):
-        n = m.n_areas
-        assert np.array_equal(p.order, actions[b, :n, 0])
-        assert np.array_equal(p.corners, actions[b, :n, 1])
-        assert np.array_equal(p.patterns, actions[b, :n, 2])
+    reference = env_greedy_decisions(MaskablePPO.load(model_zip, device="cpu"), missions)
+    for m, p, a in zip(missions, plans, reference):
+        assert np.array_equal(p.order, a[:, 0])
+        assert np.array_equal(p.corners, a[:, 1])
+        assert np.array_equal(p.patterns, a[:, 2])
         assert p.cost == pytest.approx(plan_cost(m, p, "mission"), rel=1e-12)
         assert p.info["method"] == "policy" and p.info["waypoints"].shape[1] == 2
     assert [p.cost for p in planner.plan(missions)] == [p.cost for p in plans]  # deterministic
+    alone = [planner.plan(m) for m in missions]  # batch of one: the same plans
+    assert [p.order.tolist() for p in alone] == [p.order.tolist() for p in plans]
 
 
 def test_sample_and_symmetry_decoding(model_zip: Path, missions) -> None:

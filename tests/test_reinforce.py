@@ -57,12 +57,12 @@ def test_rollout_replacement_draws_a_new_eval_set(monkeypatch):
     algo = make_algo("rollout", baseline_kwargs={"n_eval": 16, "warmup_epochs": 0})
     bl = algo.baseline
     assert isinstance(bl, RolloutBaseline)
-    bl._ensure_eval_set(algo)
+    bl._ensure_eval_set()
     first_set = bl.eval_missions
     # Candidate no better: nothing changes.
-    monkeypatch.setattr(algo, "greedy_costs", lambda policy, missions: np.full(len(missions), 5.0))
+    monkeypatch.setattr(bl.ctx.player, "greedy_costs", lambda missions: np.full(len(missions), 5.0))
     bl.eval_costs = np.full(16, 5.0)
-    logs = bl.epoch_end(algo)
+    logs = bl.epoch_end()
     assert logs["baseline/replaced"] == 0.0 and bl.eval_missions is first_set
     # Candidate significantly better: the baseline copies the policy and draws a new set.
     with th.no_grad():
@@ -70,7 +70,7 @@ def test_rollout_replacement_draws_a_new_eval_set(monkeypatch):
             p.add_(0.01)
     rng = np.random.default_rng(1)
     bl.eval_costs = 5.0 + rng.uniform(0.5, 1.0, 16)
-    logs = bl.epoch_end(algo)
+    logs = bl.epoch_end()
     assert logs["baseline/replaced"] == 1.0 and bl.replacements == 1
     assert bl.eval_missions is not first_set
     assert not all(a == b for a, b in zip(bl.eval_missions, first_set))

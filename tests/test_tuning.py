@@ -201,16 +201,32 @@ def test_nested_key_helpers():
 
 
 # --------------------------------------------------------------------------- evaluation
-def test_predict_path_equals_reinforce_greedy_costs():
+def _env_greedy_costs(model, missions) -> np.ndarray:
+    """Reference: step a CoverageRoutingVecEnv with ``model.predict(deterministic=True)``."""
+    from envs.vec_env import CoverageRoutingVecEnv
+
+    env = CoverageRoutingVecEnv(len(missions), n_areas=5)
+    env.set_options([{"mission": m} for m in missions])
+    obs = env.reset()
+    costs, done = np.zeros(len(missions)), np.zeros(len(missions), dtype=bool)
+    while not done.all():
+        actions, _ = model.predict(obs, deterministic=True)
+        obs, rewards, dones, _ = env.step(actions)
+        costs[~done] -= rewards[~done]
+        done |= dones
+    return costs
+
+
+def test_validator_costs_equal_the_env_stepped_model():
     config = deep_merge(load_config(DEFAULT_CONFIGS / "reinforce.yml"), FIXED["reinforce"])
     config["policy_kwargs"]["norm"] = "layer"  # batch-independent outputs
     model, _ = build_model("reinforce", config, env_kwargs={"n_areas": 5}, seed=0)
     model.learn(80)
     missions = envs.make_missions("paper", 5, 10, seed=7)
-    validator = Validator(missions, {"n_areas": 5}, max_envs=4)  # 3 chunks, the last one padded
+    validator = Validator(missions, {"n_areas": 5}, batch_size=4)  # 3 batches, the last one short
     greedy = validator.costs(model)
     assert greedy.shape == (10,) and np.all(greedy > 0)
-    np.testing.assert_allclose(validator.predict_costs(model), greedy, rtol=1e-5)
+    np.testing.assert_allclose(_env_greedy_costs(model, missions), greedy, rtol=1e-5)
     assert len(set(np.round(greedy, 6))) > 1  # different missions, different costs (no row mix-up)
 
 

@@ -1,16 +1,13 @@
 """Greedy validation of a model on a fixed seeded set of missions, and a reference solver's costs.
 
-Two paths give the greedy cost of each validation mission:
-
-* REINFORCE: ``model.greedy_costs(model.policy, missions)`` (encodes each mission once);
-* any other SB3 model: ``model.predict(obs, deterministic=True)`` step by step on a separate
-  ``CoverageRoutingVecEnv`` (the training env is left alone, so PPO's rollout state survives), the
-  missions loaded with ``set_options`` and each row's cost the negated return of its first episode.
+The greedy cost of each validation mission comes from the
+:class:`~rf_sb3.policy.player.EpisodePlayer` of the model's ``RouteFormerPolicy`` (REINFORCE and
+MaskablePPO alike): the missions are encoded once and decoded in torch with the env's cost model
+and fixed heads; the training env is not touched, so PPO's rollout state survives.
 """
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -18,7 +15,7 @@ import numpy as np
 
 from envs import Mission, make_missions
 from envs.config import EnvConfig
-from envs.vec_env import CoverageRoutingVecEnv
+from rf_sb3.policy import EpisodePlayer, RouteFormerPolicy
 from rf_sb3.solvers import solve, solver_options
 
 
@@ -63,31 +60,6 @@ def reference_costs(missions: Sequence[Mission], method: str, cost_model: str) -
     return np.array([solve(m, method, **options).cost for m in missions], dtype=np.float64)
 
 
-def _predict_costs(model: Any, missions: Sequence[Mission], env: CoverageRoutingVecEnv) -> np.ndarray:
-    pass_masks = "action_masks" in inspect.signature(model.predict).parameters
-    e = env.num_envs
-    out: list[np.ndarray] = []
-    for start in range(0, len(missions), e):
-        chunk = list(missions[start : start + e])
-        rows = chunk + chunk[:1] * (e - len(chunk))
-        env.set_options([{"mission": m} for m in rows])
-        obs = env.reset()
-        costs = np.zeros(e)
-        done = np.zeros(e, dtype=bool)
-        for _ in range(10 * env.config.max_areas * len(env.config.heads) + 10):
-            extra = {"action_masks": env.action_masks()} if pass_masks else {}
-            actions, _ = model.predict(obs, deterministic=True, **extra)
-            obs, rewards, dones, _ = env.step(actions)
-            costs[~done] -= rewards[~done]
-            done |= dones
-            if done.all():
-                break
-        else:
-            raise RuntimeError(f"validation episodes did not end (rows {np.flatnonzero(~done).tolist()})")
-        out.append(costs[: len(chunk)])
-    return np.concatenate(out)
-
-
 class Validator:
     """Greedy costs of a model on fixed missions, and the score a study minimizes.
 
@@ -95,7 +67,7 @@ class Validator:
     :param env_kwargs: keyword arguments of the env the model was trained on
     :param reference: ``(len(missions),)`` reference costs; given, the score is the mean gap
         ``cost / reference − 1``, else the mean cost
-    :param max_envs: rows of the evaluation env of the ``predict`` path
+    :param batch_size: missions decoded together
     """
 
     def __init__(
@@ -103,7 +75,7 @@ class Validator:
         missions: Sequence[Mission],
         env_kwargs: Mapping[str, Any],
         reference: np.ndarray | None = None,
-        max_envs: int = 64,
+        batch_size: int = 256,
     ) -> None:
         if not missions:
             raise ValueError("the validation set is empty")
@@ -112,28 +84,21 @@ class Validator:
         self.missions = list(missions)
         self.env_kwargs = dict(env_kwargs)
         self.reference = None if reference is None else np.asarray(reference, dtype=np.float64)
-        self.max_envs = max_envs
-        self._env: CoverageRoutingVecEnv | None = None
+        self.config = env_config(self.env_kwargs)
+        self.batch_size = batch_size
 
     def costs(self, model: Any) -> np.ndarray:
         """Greedy cost of each validation mission under ``model``'s policy.
 
-        :param model: a REINFORCE model (its ``greedy_costs``) or any SB3 model (``predict``)
+        :param model: an SB3 model whose ``policy`` is a ``RouteFormerPolicy``
         :return: ``(len(missions),)``
+        :raises TypeError: for another policy class
         """
-        greedy = getattr(model, "greedy_costs", None)
-        if callable(greedy):
-            return np.asarray(greedy(model.policy, self.missions), dtype=np.float64)
-        return self.predict_costs(model)
-
-    def predict_costs(self, model: Any) -> np.ndarray:
-        """Greedy costs through ``model.predict(obs, deterministic=True)`` on a separate env.
-
-        :param model: any SB3 model of the coverage-routing observation
-        """
-        if self._env is None:
-            self._env = CoverageRoutingVecEnv(min(self.max_envs, len(self.missions)), **self.env_kwargs)
-        return _predict_costs(model, self.missions, self._env)
+        policy = getattr(model, "policy", None)
+        if not isinstance(policy, RouteFormerPolicy):
+            raise TypeError(f"validation plays RouteFormerPolicy models, got policy {type(policy).__name__}")
+        player = EpisodePlayer.for_env_config(policy, self.config, batch_size=self.batch_size)
+        return player.greedy_costs(self.missions)
 
     def score(self, costs: np.ndarray) -> dict[str, float]:
         """``{"val_cost": mean cost, "val_gap": mean gap (with a reference), "value": the objective}``.

@@ -1,18 +1,29 @@
 """REINFORCE baselines ``b(s)``: ``none``, ``exponential``, ``rollout`` (Kool et al.), ``critic``, ``shared`` (POMO).
 
-A baseline sees each batch after the policy's sampled episodes were played: :meth:`Baseline.values`
-gives ``b(s)`` for every row (it may play its own episodes through the algorithm's env, or use
-the sampled costs themselves, as the shared baseline does), then :meth:`Baseline.update` learns
-from the sampled costs (the critic trains there). :meth:`Baseline.epoch_end` runs once per
-epoch (the rollout baseline's significance test). ``state_dict``-bearing modules are listed by
-:meth:`Baseline.torch_modules` so ``REINFORCE.save`` stores them with ``torch.save``; everything
-else is in :meth:`Baseline.get_state`.
+A baseline depends only on a :class:`BaselineContext` — the policy being trained, a source of
+fresh missions and the :class:`~rf_sb3.policy.player.EpisodePlayer` that plays them — given once
+by :meth:`Baseline.setup`, so a baseline can be built and tested without an algorithm::
+
+    ctx = BaselineContext(policy, EpisodePlayer(policy), draw_missions)
+    bl = make_baseline("rollout", n_eval=64); bl.setup(ctx)
+    b = bl.values(missions, obs, costs)        # (E,) b(s) of each row of a played batch
+    logs = bl.update(costs); logs = bl.epoch_end()
+
+Every hook exists on the base class (the no-op ``"none"`` baseline): :meth:`Baseline.first_areas`
+(forced first areas of multi-start batches, ``None``), :meth:`Baseline.values` (zeros),
+:meth:`Baseline.update` (learn from the sampled costs; the critic trains there),
+:meth:`Baseline.epoch_end` (the rollout baseline's significance test) and
+:meth:`Baseline.reset_to_policy` (re-synchronize with the policy after its weights were replaced,
+e.g. a warm start). ``state_dict``-bearing modules are listed by :meth:`Baseline.torch_modules` so
+``REINFORCE.save`` stores them with ``torch.save``; everything else is in :meth:`Baseline.get_state`.
 """
 
 from __future__ import annotations
 
 import copy
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch as th
@@ -21,40 +32,67 @@ from torch import nn
 from envs import Mission
 from rf_sb3.algos.baseline_stats import ExponentialMean, rollout_should_replace
 from rf_sb3.policy.encoder import GatedGCNEncoder
+from rf_sb3.policy.player import EpisodePlayer
+from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 from rf_sb3.policy.state import MissionTensors
-
-if TYPE_CHECKING:
-    from rf_sb3.algos.reinforce import REINFORCE
 
 BASELINES: tuple[str, ...] = ("rollout", "critic", "shared", "exponential", "none")
 
 
+@dataclass
+class BaselineContext:
+    """What a baseline may use.
+
+    :param policy: the policy being trained
+    :param player: plays episodes of ``policy`` with the env's cost model and fixed heads
+        (:meth:`EpisodePlayer.with_policy` plays another policy the same way)
+    :param draw_missions: ``count -> missions`` of the training regime and size
+    """
+
+    policy: RouteFormerPolicy
+    player: EpisodePlayer
+    draw_missions: Callable[[int], list[Mission]]
+
+    @property
+    def device(self) -> th.device:
+        return self.policy.device
+
+
 class Baseline:
-    """No baseline: ``b(s) = 0``."""
+    """No baseline: ``b(s) = 0``; also the base class with every hook as a no-op."""
 
     name = "none"
     #: rollouts per mission in a batch (only the shared baseline uses more than one)
     n_rollouts = 1
 
-    def values(
-        self, algo: REINFORCE, missions: list[Mission], obs: dict[str, th.Tensor], costs: th.Tensor
-    ) -> th.Tensor:
+    def setup(self, ctx: BaselineContext) -> None:
+        """Bind the baseline to its context (called once the policy exists, and again after a load)."""
+        self.ctx = ctx
+
+    def first_areas(self, n_missions: int, n_areas: int) -> np.ndarray | None:
+        """Forced first area of each of the ``n_missions * n_rollouts`` rows, or ``None`` (free)."""
+        return None
+
+    def values(self, missions: list[Mission], obs: dict[str, th.Tensor], costs: th.Tensor) -> th.Tensor:
         """Baseline cost of every row of the batch.
 
-        :param algo: the algorithm (its env and policy)
         :param missions: the ``E`` missions of the batch, one per row
         :param obs: the reset observation of the batch, ``(E, ...)`` tensors
         :param costs: ``(E,)`` the sampled episodes' costs
         :return: ``(E,)``
         """
-        return th.zeros(len(missions), device=algo.device)
+        return th.zeros(len(missions), device=costs.device)
 
-    def update(self, algo: REINFORCE, costs: th.Tensor) -> dict[str, float]:
+    def update(self, costs: th.Tensor) -> dict[str, float]:
         """Learn from the batch's sampled costs ``(E,)``; returns values to log."""
         return {}
 
-    def epoch_end(self, algo: REINFORCE) -> dict[str, float]:
+    def epoch_end(self) -> dict[str, float]:
+        """Once per epoch; returns values to log."""
         return {}
+
+    def reset_to_policy(self) -> None:
+        """The policy's weights were replaced (warm start, load): drop what was derived from the old ones."""
 
     def torch_modules(self) -> dict[str, Any]:
         """Attribute name → module/optimizer saved with its ``state_dict``."""
@@ -78,14 +116,12 @@ class ExponentialBaseline(Baseline):
     def __init__(self, beta: float = 0.8) -> None:
         self.mean = ExponentialMean(beta)
 
-    def values(
-        self, algo: REINFORCE, missions: list[Mission], obs: dict[str, th.Tensor], costs: th.Tensor
-    ) -> th.Tensor:
+    def values(self, missions: list[Mission], obs: dict[str, th.Tensor], costs: th.Tensor) -> th.Tensor:
         if self.mean.value is None:  # first batch: its own mean cost
             return costs.detach().mean().expand(len(missions))
-        return th.full((len(missions),), self.mean.value, device=algo.device)
+        return th.full((len(missions),), self.mean.value, device=costs.device)
 
-    def update(self, algo: REINFORCE, costs: th.Tensor) -> dict[str, float]:
+    def update(self, costs: th.Tensor) -> dict[str, float]:
         self.mean.update(costs.detach().cpu().numpy())
         return {}
 
@@ -126,42 +162,52 @@ class RolloutBaseline(Baseline):
         self.epochs_done = 0
         self.replacements = 0
 
-    def setup(self, algo: REINFORCE) -> None:
-        """Freeze a copy of the algorithm's policy (the evaluation set is drawn when first needed)."""
-        self.policy = copy.deepcopy(algo.policy)
+    def setup(self, ctx: BaselineContext) -> None:
+        """Freeze a copy of the context's policy (the evaluation set is drawn when first needed)."""
+        super().setup(ctx)
+        self.policy = copy.deepcopy(ctx.policy)
         self.policy.set_training_mode(False)
         for p in self.policy.parameters():
             p.requires_grad_(False)
+        self.player = ctx.player.with_policy(self.policy)
 
-    def _ensure_eval_set(self, algo: REINFORCE) -> None:
+    def reset_to_policy(self) -> None:
+        """Copy the context policy's current weights into the frozen one; costs of the evaluation
+        set are recomputed when next needed."""
+        self.policy.load_state_dict(self.ctx.policy.state_dict())
+        if self.eval_missions is not None:
+            self.eval_costs = self.player.greedy_costs(self.eval_missions)
+
+    def _ensure_eval_set(self) -> None:
         if self.eval_missions is None:
-            self._new_eval_set(algo)
+            self._new_eval_set()
 
-    def _new_eval_set(self, algo: REINFORCE) -> None:
-        self.eval_missions = algo.draw_missions(self.n_eval)
-        self.eval_costs = algo.greedy_costs(self.policy, self.eval_missions)
+    def _new_eval_set(self) -> None:
+        self.eval_missions = self.ctx.draw_missions(self.n_eval)
+        self.eval_costs = self.player.greedy_costs(self.eval_missions)
 
     @property
     def warming_up(self) -> bool:
         return self.epochs_done < self.warmup_epochs
 
-    def values(
-        self, algo: REINFORCE, missions: list[Mission], obs: dict[str, th.Tensor], costs: th.Tensor
-    ) -> th.Tensor:
+    def values(self, missions: list[Mission], obs: dict[str, th.Tensor], costs: th.Tensor) -> th.Tensor:
+        """The frozen policy's greedy episode on the batch's own reset observation (no re-encoding
+        of anything but the frozen policy's pass; eval mode, no autograd)."""
         if self.warming_up:
-            return self.warmup.values(algo, missions, obs, costs)
-        costs = algo.greedy_costs(self.policy, missions)
-        return th.as_tensor(costs, dtype=th.float32, device=algo.device)
+            return self.warmup.values(missions, obs, costs)
+        with th.inference_mode():
+            greedy = self.player.play(obs, deterministic=True).costs
+        return greedy.clone().to(costs.dtype)
 
-    def update(self, algo: REINFORCE, costs: th.Tensor) -> dict[str, float]:
+    def update(self, costs: th.Tensor) -> dict[str, float]:
         if self.warming_up:
-            self.warmup.update(algo, costs)
+            self.warmup.update(costs)
         return {}
 
-    def epoch_end(self, algo: REINFORCE) -> dict[str, float]:
+    def epoch_end(self) -> dict[str, float]:
         self.epochs_done += 1
-        self._ensure_eval_set(algo)
-        candidate = algo.greedy_costs(algo.policy, self.eval_missions)
+        self._ensure_eval_set()
+        candidate = self.ctx.player.greedy_costs(self.eval_missions)
         replace = rollout_should_replace(candidate, self.eval_costs, self.alpha)
         logs = {
             "baseline/candidate_eval_cost": float(candidate.mean()),
@@ -169,9 +215,9 @@ class RolloutBaseline(Baseline):
             "baseline/replaced": float(replace),
         }
         if replace:
-            self.policy.load_state_dict(algo.policy.state_dict())
+            self.policy.load_state_dict(self.ctx.policy.state_dict())
             self.replacements += 1
-            self._new_eval_set(algo)
+            self._new_eval_set()
         logs["baseline/replacements"] = float(self.replacements)
         return logs
 
@@ -223,33 +269,36 @@ class CriticBaseline(Baseline):
     """A learned value ``b(s) = v(s; w)`` of the reset observation, trained by MSE on the costs.
 
     :param learning_rate: Adam learning rate of the critic
+    :param max_grad_norm: gradient-norm clipping of the critic
     """
 
     name = "critic"
 
-    def __init__(self, learning_rate: float = 1e-4) -> None:
+    def __init__(self, learning_rate: float = 1e-4, max_grad_norm: float = 1.0) -> None:
         self.learning_rate = learning_rate
+        self.max_grad_norm = max_grad_norm
         self.critic: CriticNetwork | None = None
         self.optimizer: th.optim.Optimizer | None = None
         self._pred: th.Tensor | None = None
 
-    def setup(self, algo: REINFORCE) -> None:
-        pol = algo.policy
+    def setup(self, ctx: BaselineContext) -> None:
+        super().setup(ctx)
+        pol = ctx.policy
         k = pol.observation_space["corners"].shape[1]
-        self.critic = CriticNetwork(k, pol.embed_dim, pol.n_layers, pol.norm, pol.aggregation).to(algo.device)
+        self.critic = CriticNetwork(k, pol.embed_dim, pol.n_layers, pol.norm, pol.aggregation).to(ctx.device)
         self.optimizer = th.optim.Adam(self.critic.parameters(), lr=self.learning_rate)
 
-    def values(
-        self, algo: REINFORCE, missions: list[Mission], obs: dict[str, th.Tensor], costs: th.Tensor
-    ) -> th.Tensor:
+    def values(self, missions: list[Mission], obs: dict[str, th.Tensor], costs: th.Tensor) -> th.Tensor:
         self._pred = self.critic(obs)
         return self._pred.detach()
 
-    def update(self, algo: REINFORCE, costs: th.Tensor) -> dict[str, float]:
+    def update(self, costs: th.Tensor) -> dict[str, float]:
+        if self._pred is None:
+            raise RuntimeError("critic baseline: update() needs the values() of the same batch first")
         loss = nn.functional.mse_loss(self._pred, costs.detach().float())
         self.optimizer.zero_grad()
         loss.backward()
-        nn.utils.clip_grad_norm_(self.critic.parameters(), algo.max_grad_norm)
+        nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
         self.optimizer.step()
         self._pred = None
         return {"train/critic_loss": float(loss.item())}
@@ -279,9 +328,7 @@ class SharedBaseline(Baseline):
             raise ValueError(f"shared baseline: n_rollouts={self.n_rollouts} exceeds the {n_areas} areas")
         return np.tile(np.arange(self.n_rollouts), n_missions)
 
-    def values(
-        self, algo: REINFORCE, missions: list[Mission], obs: dict[str, th.Tensor], costs: th.Tensor
-    ) -> th.Tensor:
+    def values(self, missions: list[Mission], obs: dict[str, th.Tensor], costs: th.Tensor) -> th.Tensor:
         groups = costs.detach().reshape(-1, self.n_rollouts)
         return groups.mean(dim=1, keepdim=True).expand_as(groups).reshape(-1)
 
@@ -302,6 +349,8 @@ def make_baseline(name: str, **kwargs: Any) -> Baseline:
     if name not in classes:
         raise ValueError(f"unknown baseline {name!r}; choose one of {list(BASELINES)}")
     try:
-        return classes[name](**kwargs)
+        baseline = classes[name](**kwargs)
     except TypeError as exc:
         raise ValueError(f"baseline {name!r}: bad baseline_kwargs {sorted(kwargs)} ({exc})") from exc
+    baseline.kwargs = dict(kwargs)
+    return baseline

@@ -12,13 +12,12 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import obs_as_tensor
 from torch import nn
 
 from envs import ENV_ID, Mission, make_corners
-from rf_sb3.algos.baselines import Baseline, make_baseline
+from rf_sb3.algos.baselines import Baseline, BaselineContext, make_baseline
+from rf_sb3.policy.player import EpisodePlayer
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
-from rf_sb3.policy.state import DecodeState
 
 SelfREINFORCE = TypeVar("SelfREINFORCE", bound="REINFORCE")
 
@@ -27,12 +26,13 @@ class REINFORCE(BaseAlgorithm):
     """
     REINFORCE (Williams, 1992) for coverage routing, with the baselines of the RouteFormer paper.
 
-    Every update plays ``batch_size`` missions to the end in lock step through the VecEnv (the
-    batched ``CoverageRoutingVecEnv`` by default): the policy encodes each mission **once per
-    episode** and every decoder step reuses that encoding. The loss is
-    ``mean((cost − b(s)) · log p(plan)) − ent_coef · mean(entropy)``. The missions of each update
-    are drawn by the algorithm (from the env's regime and size) so that the rollout baseline and the
-    shared baseline can replay them; the env plays them through ``reset`` options.
+    Every update plays ``batch_size`` missions to the end with the
+    :class:`~rf_sb3.policy.player.EpisodePlayer`: the policy encodes each mission **once per
+    episode** and every decoder step reuses that encoding, with the env's dynamics and cost
+    computed in torch (the VecEnv gives the spaces, the regime and the cost model; it is not
+    stepped). The loss is ``mean((cost − b(s)) · log p(plan)) − ent_coef · mean(entropy)``. The
+    missions of each update are drawn by the algorithm (from the env's regime and size) so that
+    the rollout baseline and the shared baseline can replay them.
 
     Papers: Kool et al., "Attention, learn to solve routing problems!" (rollout baseline);
     Kwon et al., "POMO" (shared baseline).
@@ -149,8 +149,16 @@ class REINFORCE(BaseAlgorithm):
         self.policy = self.policy.to(self.device)
         if not isinstance(self.policy, RouteFormerPolicy):
             raise TypeError(f"REINFORCE needs a RouteFormerPolicy, got {type(self.policy).__name__}")
-        # Rebuild the baseline (loading replaces the pickled attributes, then restores its state).
-        self.baseline = make_baseline(self.baseline_name, **self.baseline_kwargs)
+        # The baseline is built once, in __init__; a load replaces the pickled attributes
+        # (baseline_name, baseline_kwargs) after __init__ ran with the defaults, so it is rebuilt
+        # only when those differ from what it was built from.
+        built = getattr(self, "baseline", None)
+        if (
+            built is None
+            or built.name != self.baseline_name
+            or getattr(built, "kwargs", None) != self.baseline_kwargs
+        ):
+            self.baseline = make_baseline(self.baseline_name, **self.baseline_kwargs)
         saved = self.__dict__.pop("_baseline_state", None)
         if saved is not None:
             self.baseline.set_state(saved)
@@ -159,8 +167,10 @@ class REINFORCE(BaseAlgorithm):
             th.set_rng_state(rng_state)
         if isinstance(self.val_missions, int) and self.env is not None:
             self.val_missions = self.draw_missions(self.val_missions)
-        if hasattr(self.baseline, "setup"):
-            self.baseline.setup(self)
+        if self.env is not None:  # saved with the model, so a model loaded without an env plays the same
+            cfg = self._env_config()
+            self.episode_kwargs = {"cost_model": cfg.cost_model, "fixed_heads": dict(cfg.fixed_heads)}
+        self.baseline.setup(BaselineContext(self.policy, self.player_for(self.policy), self.draw_missions))
 
     def _env_config(self) -> Any:
         """The ``envs.config.EnvConfig`` of the env (batched or a VecEnv of single envs)."""
@@ -176,6 +186,10 @@ class REINFORCE(BaseAlgorithm):
         return [Mission(c, sweep_width=cfg.sweep_width, validate=False) for c in corners]
 
     # ------------------------------------------------------------- episodes
+    def player_for(self, policy: RouteFormerPolicy) -> EpisodePlayer:
+        """The :class:`EpisodePlayer` of ``policy`` with the env's cost model and fixed heads."""
+        return EpisodePlayer(policy, **getattr(self, "episode_kwargs", {}))
+
     def play(
         self,
         policy: RouteFormerPolicy,
@@ -184,79 +198,58 @@ class REINFORCE(BaseAlgorithm):
         first_areas: np.ndarray | None = None,
         callback: BaseCallback | None = None,
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor, dict[str, th.Tensor]] | None:
-        """Play one mission per env row to the end, encoding once.
+        """Play one episode per mission to the end with the :class:`EpisodePlayer` (encode once,
+        decode in torch; the env is not stepped). Missions may have different sizes.
 
-        Gradients flow when called with grad enabled. ``callback.on_step`` is called after every
-        env step of training episodes (``callback`` given), and the time-step counter advances.
+        Gradients flow when called with grad enabled. For a training episode (``callback``
+        given) the time-step counter advances by one per decision of each mission and
+        ``callback.on_step`` is called once per decoder step after the episode, the last call
+        with ``infos`` holding each mission's ``"episode"`` record (``r`` = −cost, ``l`` = areas).
+
+        Entropy: with ``ent_coef != 0`` the exact per-step joint entropies are summed (with
+        gradients); otherwise the plan's ``−log p`` is returned, an unbiased estimate of the
+        same quantity (the expected sum of per-step entropies is the plan distribution's
+        entropy, by the chain rule), so logging it costs nothing.
 
         :param policy: the policy that decides
-        :param missions: exactly ``env.num_envs`` missions
+        :param missions: the missions, one row each
         :param deterministic: greedy decoding
-        :param first_areas: ``(num_envs,)`` forced first area of each row, or ``None``
+        :param first_areas: ``(E,)`` forced first area of each row, or ``None``
         :param callback: SB3 callback of a training episode
-        :return: costs ``(E,)``, log-probabilities ``(E,)``, summed entropies ``(E,)``, reset
+        :return: costs ``(E,)``, log-probabilities ``(E,)``, entropies ``(E,)``, reset
             observation tensors; ``None`` when the callback stopped training
         """
-        env = self.env
-        if len(missions) != env.num_envs:
-            raise ValueError(f"play: got {len(missions)} missions for {env.num_envs} env rows")
-        env.set_options([{"mission": m} for m in missions])
-        obs = env.reset()
-        obs0 = obs_t = obs_as_tensor(obs, self.device)
-        enc = policy.encode(obs_t)
-        n_max = obs["visited"].shape[1]
-        costs = np.zeros(env.num_envs)
-        log_prob = th.zeros(env.num_envs, device=self.device)
-        entropy = th.zeros(env.num_envs, device=self.device)
-        for t in range(n_max):
-            masks = None
-            if t == 0 and first_areas is not None:
-                masks = obs["action_mask"].astype(bool)
-                masks[:, :n_max] = False
-                masks[np.arange(env.num_envs), first_areas] = True
-            dist = policy.decode_step(enc, DecodeState.from_obs(obs_t), action_masks=masks)
-            actions = dist.get_actions(deterministic=deterministic)
-            log_prob = log_prob + dist.log_prob(actions)
-            if callback is not None:  # training episode: entropy is logged (and used if ent_coef)
-                with th.set_grad_enabled(th.is_grad_enabled() and self.ent_coef != 0):
-                    entropy = entropy + dist.entropy()
-            obs, rewards, dones, infos = env.step(actions.cpu().numpy())
-            costs -= rewards
-            if callback is not None:
-                self.num_timesteps += env.num_envs
-                self._update_info_buffer(infos, dones)
+        player = self.player_for(policy)
+        obs = player.observe(missions)
+        exact_entropy = callback is not None and self.ent_coef != 0 and th.is_grad_enabled()
+        ep = player.play(
+            obs, deterministic=deterministic, first_areas=first_areas, with_entropy=exact_entropy
+        )
+        entropy = ep.entropy.sum(dim=1) if ep.entropy is not None else -ep.log_prob.detach()
+        if callback is not None:
+            n_steps = ep.n_steps.cpu().numpy()
+            t_total = ep.live.shape[1]
+            for t in range(t_total):
+                alive = n_steps > t
+                self.num_timesteps += int(alive.sum())
+                dones = n_steps == t + 1
+                infos: list[dict[str, Any]] = [{} for _ in missions]
+                if t == t_total - 1:
+                    cost = ep.costs.detach().cpu().numpy()
+                    for row in range(len(missions)):
+                        infos[row]["episode"] = {"r": -float(cost[row]), "l": int(n_steps[row])}
+                    self._update_info_buffer(infos, dones)
                 callback.update_locals(locals())
                 if not callback.on_step():
                     return None
-            if dones.all():
-                break
-            if dones.any():
-                raise ValueError(
-                    "REINFORCE plays missions in lock step: all missions of a batch need the same "
-                    "number of areas (and no invalid actions)"
-                )
-            obs_t = obs_as_tensor(obs, self.device)
-        else:
-            raise RuntimeError(f"episodes did not end after {n_max} steps")
-        return th.as_tensor(costs, dtype=th.float32, device=self.device), log_prob, entropy, obs0
+        return ep.costs, ep.log_prob, entropy, obs
 
-    @th.no_grad()
     def greedy_costs(self, policy: RouteFormerPolicy, missions: list[Mission]) -> np.ndarray:
-        """Greedy costs of ``policy`` on any number of missions, ``env.num_envs`` at a time.
+        """Greedy costs of ``policy`` on any number of missions of any sizes (eval mode, no autograd).
 
         :return: ``(len(missions),)``
         """
-        was_training = policy.training
-        policy.set_training_mode(False)
-        e = self.env.num_envs
-        out = []
-        for start in range(0, len(missions), e):
-            chunk = list(missions[start : start + e])
-            pad = e - len(chunk)
-            costs = self.play(policy, chunk + chunk[:1] * pad, deterministic=True)[0]
-            out.append(costs[: len(chunk)].cpu().numpy())
-        policy.set_training_mode(was_training)
-        return np.concatenate(out).astype(np.float64)
+        return self.player_for(policy).greedy_costs(missions)
 
     # --------------------------------------------------------------- update
     def train(self, costs: th.Tensor, log_prob: th.Tensor, entropy: th.Tensor, values: th.Tensor) -> None:
@@ -288,9 +281,7 @@ class REINFORCE(BaseAlgorithm):
         missions = self.draw_missions(self.batch_size)
         rollouts = self.baseline.n_rollouts
         rows = [m for m in missions for _ in range(rollouts)]
-        first = None
-        if rollouts > 1:
-            first = self.baseline.first_areas(len(missions), missions[0].n_areas)  # type: ignore[attr-defined]
+        first = self.baseline.first_areas(len(missions), min(m.n_areas for m in missions))
         self.policy.set_training_mode(True)
         callback.on_rollout_start()
         played = self.play(self.policy, rows, deterministic=False, first_areas=first, callback=callback)
@@ -298,16 +289,16 @@ class REINFORCE(BaseAlgorithm):
             return False
         costs, log_prob, entropy, obs0 = played
         callback.on_rollout_end()
-        values = self.baseline.values(self, rows, obs0, costs)
+        values = self.baseline.values(rows, obs0, costs)
         self.train(costs, log_prob, entropy, values)
-        self._train_logs.update(self.baseline.update(self, costs))
+        self._train_logs.update(self.baseline.update(costs))
         self._train_logs["train/entropy"] = float(entropy.mean().item())
         self._missions_done += len(missions)
         return True
 
     def _epoch_end(self) -> dict[str, float]:
         self._epoch += 1
-        logs = dict(self.baseline.epoch_end(self))
+        logs = dict(self.baseline.epoch_end())
         if self.val_missions:
             val = self.greedy_costs(self.policy, self.val_missions)
             logs["eval/val_cost"] = float(val.mean())

@@ -135,7 +135,7 @@ class EpisodePlayer:
     :param cost_model: ``"transit"``, ``"mission"`` or ``"tsp"`` (as the env's)
     :param fixed_heads: e.g. ``{"pattern": 0}``: that head's mask allows only the given value (as
         the env's ``fixed_heads``; TSP mode fixes ``start`` and ``pattern`` to 0)
-    :param batch_size: missions per batch of :meth:`greedy_costs` and :meth:`plan_greedy`
+    :param batch_size: missions per batch of :meth:`greedy`, :meth:`greedy_costs` and :meth:`sample`
     """
 
     def __init__(
@@ -164,6 +164,10 @@ class EpisodePlayer:
             fixed_heads=config.fixed_heads,  # type: ignore[attr-defined]
             **kwargs,  # type: ignore[arg-type]
         )
+
+    def with_policy(self, policy: RouteFormerPolicy) -> EpisodePlayer:
+        """A player of another policy with the same cost model, fixed heads and batch size."""
+        return EpisodePlayer(policy, self.cost_model, self.fixed_heads, self.batch_size)
 
     @property
     def max_areas(self) -> int:
