@@ -1,7 +1,8 @@
-"""Shared pieces of the policy benchmarks: greedy evaluation and the ``## Policy`` section of the docs.
+"""Shared pieces of the policy and REINFORCE benchmarks: greedy evaluation and their docs sections.
 
-Only the ``## Policy`` section of ``docs/benchmarks.md`` is written, and within it only the
-``### <title>`` subsection a script owns; everything else in the file is left as it is.
+Only the ``### <title>`` subsection a script owns, inside its ``## <section>`` of
+``docs/benchmarks.md`` (``## Policy`` or ``## REINFORCE``), is written; everything else in the
+file is left as it is.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import torch as th
 
 from envs import Mission
 from rf_sb3.io.atomic import atomic_path
-from rf_sb3.policy import RouteFormerPolicy, reset_observation, to_tensors, tour_cost
+from rf_sb3.policy import EpisodePlayer, RouteFormerPolicy
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 SECTION = "## Policy"
@@ -30,19 +31,11 @@ def machine() -> str:
 def greedy_costs(
     policy: RouteFormerPolicy, missions: Sequence[Mission], cost_model: str = "transit", batch: int = 256
 ) -> np.ndarray:
-    """Greedy plan cost of every mission (encode once, decode on the encoding), in batches.
+    """Greedy plan cost of every mission (the :class:`EpisodePlayer`, in batches of ``batch``).
 
     :return: ``(len(missions),)`` float64
     """
-    policy.set_training_mode(False)
-    n = max(m.n_areas for m in missions)
-    out = []
-    with th.no_grad():
-        for s in range(0, len(missions), batch):
-            obs = to_tensors(reset_observation(missions[s : s + batch], max_areas=n, cost_model=cost_model))
-            r = policy.rollout(obs, deterministic=True)
-            out.append(tour_cost(r.encoding.mission, r.actions, r.live, cost_model).double().numpy())
-    return np.concatenate(out)
+    return EpisodePlayer(policy, cost_model=cost_model, batch_size=batch).greedy_costs(missions)
 
 
 def random_valid_costs(missions: Sequence[Mission], seed: int = 0, cost_model: str = "transit") -> np.ndarray:
@@ -60,13 +53,13 @@ def random_valid_costs(missions: Sequence[Mission], seed: int = 0, cost_model: s
     return np.asarray(out)
 
 
-def write_subsection(title: str, body: str) -> None:
-    """Replace (or add) ``### title`` inside the ``## Policy`` section of ``docs/benchmarks.md``."""
+def write_subsection(title: str, body: str, section: str = SECTION) -> None:
+    """Replace (or add) ``### title`` inside ``section`` (default ``## Policy``) of ``docs/benchmarks.md``."""
     text = DOCS.read_text() if DOCS.exists() else "# Benchmarks\n"
     block = f"### {title}\n\n{body.strip()}\n"
-    sec = re.search(rf"^{re.escape(SECTION)}\s*$", text, flags=re.M)
+    sec = re.search(rf"^{re.escape(section)}\s*$", text, flags=re.M)
     if sec is None:
-        text = text.rstrip("\n") + f"\n\n{SECTION}\n\n{block}"
+        text = text.rstrip("\n") + f"\n\n{section}\n\n{block}"
     else:
         nxt = re.search(r"^## ", text[sec.end() :], flags=re.M)
         end = sec.end() + nxt.start() if nxt else len(text)

@@ -1,28 +1,44 @@
-"""Training throughput: REINFORCE (rollout baseline included) vs MaskablePPO with the same policy.
+"""REINFORCE training throughput: this checkout against an older commit, in one run; profile of an update.
 
-Both train ``RouteFormerPolicy`` (paper configuration unless told otherwise) on the batched
-``CoverageRoutingVecEnv`` at ``n`` areas in the same process, one after the other; the figure is
-missions per second of training (a mission = one whole episode of ``n`` area decisions), and the
-ratio between the two. MaskablePPO runs with its default update (10 epochs over each rollout,
-minibatches of 64) and with a single epoch, as the cheapest PPO update.
+Both engines train ``RouteFormerPolicy`` (paper configuration: L = 3, d = 128, 8 heads) with the
+rollout baseline (its greedy episode of the frozen policy included) on ``n``-area paper-regime
+missions, ``batch`` missions per update, 1 torch thread. The older commit runs from a
+``git archive`` of it in a temporary directory, in a subprocess (its own imports), alternating
+with this checkout round by round so both see the same machine load; each figure is the best
+round (missions per second; a mission = one whole ``n``-area episode). The profile times the parts
+of one update of this checkout. MaskablePPO with the same policy is optional (``--ppo``).
 
-    python benchmarks/reinforce_throughput.py --n 20 --batch 128 --updates 4 --out results/reinforce_throughput.md
+    python benchmarks/reinforce_throughput.py --n 20 --batch 128 --updates 4 --rounds 3 --old 5edbcd5
+
+Writes ``results/reinforce_throughput.md`` and ``### Training throughput (n = 20, paper
+configuration)`` in the ``## REINFORCE`` section of ``docs/benchmarks.md`` (``--no-write``: print only).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
+import tarfile
+import tempfile
 import time
 from pathlib import Path
 
-import torch as th
-from sb3_contrib import MaskablePPO
-
-from envs.vec_env import CoverageRoutingVecEnv
-from rf_sb3 import REINFORCE, RouteFormerPolicy
+ROOT = Path(__file__).resolve().parents[1]
+TITLE = "Training throughput (n = 20, paper configuration)"
 
 
-def reinforce_rate(n: int, batch: int, updates: int, policy_kwargs: dict) -> float:
+def reinforce_rate(n: int, batch: int, updates: int) -> float:
+    """Missions per second of ``updates`` REINFORCE updates after one warm-up update (whatever
+    ``rf_sb3`` is importable: this checkout, or the old commit in the subprocess)."""
+    import torch as th
+
+    from envs.vec_env import CoverageRoutingVecEnv
+    from rf_sb3 import REINFORCE
+
+    th.set_num_threads(1)
     env = CoverageRoutingVecEnv(batch, n_areas=n, seed=0)
     algo = REINFORCE(
         "RouteFormerPolicy",
@@ -30,7 +46,6 @@ def reinforce_rate(n: int, batch: int, updates: int, policy_kwargs: dict) -> flo
         baseline="rollout",
         baseline_kwargs={"n_eval": batch, "warmup_epochs": 0},
         epoch_size=batch * 10_000,
-        policy_kwargs=policy_kwargs,
         seed=0,
     )
     algo.learn(n * batch)  # warm-up update (allocations, first-call overheads)
@@ -39,21 +54,95 @@ def reinforce_rate(n: int, batch: int, updates: int, policy_kwargs: dict) -> flo
     return batch * updates / (time.perf_counter() - t0)
 
 
-def ppo_rate(n: int, batch: int, rollouts: int, policy_kwargs: dict, n_epochs: int) -> float:
+def run_rate(src: Path, n: int, batch: int, updates: int) -> float:
+    """:func:`reinforce_rate` in a fresh interpreter importing the code under ``src``."""
+    env = {**os.environ, "PYTHONPATH": str(src), "OMP_NUM_THREADS": "1"}
+    code = (
+        f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parent)!r}); "
+        f"from reinforce_throughput import reinforce_rate; import json; "
+        f"print(json.dumps(reinforce_rate({n}, {batch}, {updates})))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=src, env=env, capture_output=True, text=True, check=False
+    )
+    if out.returncode != 0:
+        raise RuntimeError(f"throughput run under {src} failed:\n{out.stderr[-3000:]}")
+    return float(json.loads(out.stdout.strip().splitlines()[-1]))
+
+
+def export_commit(commit: str, dest: Path) -> Path:
+    """Extract ``commit``'s tree into ``dest`` (``git archive``; no worktree, no change to the repo)."""
+    archive = dest / "src.tar"
+    with archive.open("wb") as fh:
+        subprocess.run(["git", "archive", commit], cwd=ROOT, stdout=fh, check=True)
+    src = dest / "src"
+    src.mkdir()
+    with tarfile.open(archive) as tar:
+        tar.extractall(src, filter="data")
+    return src
+
+
+def profile_update(n: int, batch: int, repeats: int = 3) -> list[tuple[str, float]]:
+    """Best-of-``repeats`` milliseconds of the parts of one update of this checkout."""
+    import torch as th
+
+    from envs import make_missions
+    from envs.vec_env import CoverageRoutingVecEnv
+    from rf_sb3 import REINFORCE
+
+    th.set_num_threads(1)
     env = CoverageRoutingVecEnv(batch, n_areas=n, seed=0)
-    model = MaskablePPO(
-        RouteFormerPolicy,
+    algo = REINFORCE(
+        "RouteFormerPolicy",
         env,
-        n_steps=n,
-        batch_size=64,
-        n_epochs=n_epochs,
-        policy_kwargs=policy_kwargs,
+        baseline="rollout",
+        baseline_kwargs={"n_eval": batch, "warmup_epochs": 0},
+        epoch_size=batch * 10_000,
         seed=0,
     )
-    model.learn(n * batch)
-    t0 = time.perf_counter()
-    model.learn(n * batch * rollouts, reset_num_timesteps=False)
-    return batch * rollouts / (time.perf_counter() - t0)
+    policy = algo.policy
+    player = algo.player_for(policy)
+    frozen = algo.baseline.player
+    missions = make_missions("paper", n, batch, seed=0)
+
+    def best(fn) -> float:
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        return min(times) * 1e3
+
+    obs = player.observe(missions)
+
+    def encode_nograd() -> None:
+        with th.no_grad():
+            policy.encode(obs)
+
+    def encode_backward() -> None:
+        policy.encode(obs).nodes.sum().backward()
+
+    def sampled_backward() -> None:
+        ep = player.play(obs)
+        (ep.costs.detach() * ep.log_prob).mean().backward()
+
+    def baseline_episode() -> None:
+        with th.inference_mode():
+            frozen.play(obs, deterministic=True)
+
+    def whole_update() -> None:
+        algo.learn(n * batch, reset_num_timesteps=False)
+
+    policy.set_training_mode(True)
+    whole_update()  # warm-up
+    return [
+        ("reset observation of 128 missions (numpy, then tensors)", best(lambda: player.observe(missions))),
+        ("encoder forward, no grad", best(encode_nograd)),
+        ("encoder forward + backward", best(encode_backward)),
+        ("sampled episode (encode + 20 decoder steps, with grad) + backward", best(sampled_backward)),
+        ("greedy baseline episode (frozen policy, inference mode)", best(baseline_episode)),
+        ("whole update (draw, sampled episode, baseline, optimizer step)", best(whole_update)),
+    ]
 
 
 def main() -> None:
@@ -62,32 +151,61 @@ def main() -> None:
     )
     parser.add_argument("--n", type=int, default=20)
     parser.add_argument("--batch", type=int, default=128)
-    parser.add_argument("--updates", type=int, default=4, help="timed REINFORCE updates")
-    parser.add_argument("--ppo-rollouts", type=int, default=1, help="timed MaskablePPO rollouts+updates")
-    parser.add_argument("--embed-dim", type=int, default=128)
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--out", type=Path, default=Path("results/reinforce_throughput.md"))
+    parser.add_argument("--updates", type=int, default=4, help="timed updates per round")
+    parser.add_argument("--rounds", type=int, default=3, help="alternating old/new rounds")
+    parser.add_argument("--old", default="5edbcd5", help="the commit to compare against")
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "reinforce_throughput.md")
+    parser.add_argument("--no-write", action="store_true", help="do not edit docs/benchmarks.md")
     args = parser.parse_args()
-    th.set_num_threads(args.threads)
-    kw = dict(embed_dim=args.embed_dim)
-    rows = [("REINFORCE (rollout baseline)", reinforce_rate(args.n, args.batch, args.updates, kw))]
-    rows.append(("MaskablePPO, n_epochs=1", ppo_rate(args.n, args.batch, args.ppo_rollouts, kw, 1)))
-    rows.append(
-        ("MaskablePPO, n_epochs=10 (default)", ppo_rate(args.n, args.batch, args.ppo_rollouts, kw, 10))
-    )
-    base = rows[0][1]
+
+    loads = [os.getloadavg()[0]]
+    rates: dict[str, list[float]] = {"old": [], "new": []}
+    with tempfile.TemporaryDirectory(prefix="rf_old_") as tmp:
+        old_src = export_commit(args.old, Path(tmp))
+        for r in range(args.rounds):
+            for which, src in (("old", old_src), ("new", ROOT)):
+                rates[which].append(run_rate(src, args.n, args.batch, args.updates))
+                loads.append(os.getloadavg()[0])
+                print(
+                    f"round {r}: {which} {rates[which][-1]:.1f} missions/s (load {loads[-1]:.2f})", flush=True
+                )
+    parts = profile_update(args.n, args.batch)
+    loads.append(os.getloadavg()[0])
+    old, new = max(rates["old"]), max(rates["new"])
+    stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    fmt = ", ".join
     lines = [
-        f"Training throughput, n = {args.n}, {args.batch} missions per batch, embed_dim {args.embed_dim}, "
-        f"{args.threads} torch threads ({time.strftime('%Y-%m-%d %H:%M')})",
+        f"`python benchmarks/reinforce_throughput.py --n {args.n} --batch {args.batch} --updates "
+        f"{args.updates} --rounds {args.rounds} --old {args.old}` ({stamp}): REINFORCE with the rollout "
+        f"baseline, paper configuration (L = 3, d = 128, 8 heads), {args.batch} paper-regime missions of "
+        f"{args.n} areas per update, 1 torch thread. `old` is commit {args.old} (each decoder step went "
+        "through the numpy VecEnv) run from a `git archive` in a subprocess, `new` this checkout (the "
+        "episode player: encode once, torch-side state, no env stepping); the two alternate round by "
+        f"round, {args.updates} timed updates per round after a warm-up update, best round kept. "
+        f"1-minute load average during the run: {fmt(f'{x:.2f}' for x in loads)} (2 cores shared with "
+        "other engineers' jobs: absolute figures are inflated and noisy, the ratio is measured under the "
+        "same load).",
         "",
-        "| algorithm | missions/s | REINFORCE ÷ this |",
+        "| engine | missions/s, each round | best | ratio |",
+        "|---|---|---:|---:|",
+        f"| old ({args.old}) | {fmt(f'{x:.1f}' for x in rates['old'])} | {old:.1f} | 1.00 |",
+        f"| new (this checkout) | {fmt(f'{x:.1f}' for x in rates['new'])} | {new:.1f} | **{new / old:.2f}×** |",
+        "",
+        f"Where the time of one update goes in the new engine (best of 3, ms, same run; {args.batch} missions):",
+        "",
+        "| part | ms | missions/s if it were alone |",
         "|---|---:|---:|",
     ]
-    lines += [f"| {name} | {rate:.1f} | {base / rate:.1f}× |" for name, rate in rows]
+    lines += [f"| {name} | {ms:.0f} | {args.batch / ms * 1e3:,.0f} |" for name, ms in parts]
     text = "\n".join(lines) + "\n"
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text)
     print(text)
+    if not args.no_write:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from policy_common import write_subsection
+
+        write_subsection(TITLE, text, section="## REINFORCE")
 
 
 if __name__ == "__main__":

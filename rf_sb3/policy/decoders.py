@@ -107,14 +107,16 @@ def gather_rows2(x: th.Tensor, i: th.Tensor, j: th.Tensor, rows: th.Tensor | Non
 
 
 def _dot(k: th.Tensor, q: th.Tensor) -> th.Tensor:
-    """``out[..., c] = k[..., c, :] · q[..., :]`` as one batched matrix product.
+    """``out[..., c] = k[..., c, :] · q[..., :]``.
+
+    A broadcast product and a sum rather than a batched matrix product: the matrices are tiny
+    (one query), and on CPU ``bmm``'s backward over thousands of them is 3-5x slower.
 
     :param k: ``(..., C, d)``
     :param q: ``(..., d)``
     :return: ``(..., C)``
     """
-    c, d = k.shape[-2], k.shape[-1]
-    return th.bmm(k.reshape(-1, c, d), q.reshape(-1, d, 1)).view(k.shape[:-1])
+    return (k * q.unsqueeze(-2)).sum(-1)
 
 
 def clipped_compatibility(q: th.Tensor, k: th.Tensor, clip: float) -> th.Tensor:
@@ -137,9 +139,8 @@ def attention(q: th.Tensor, k: th.Tensor, v: th.Tensor, mask: th.Tensor) -> th.T
         they are unused)
     :return: ``(..., d)``
     """
-    c, d = v.shape[-2], v.shape[-1]
     attn = th.softmax(_dot(k, q).masked_fill(~mask, -1e9), dim=-1)
-    return th.bmm(attn.view(-1, 1, c), v.reshape(-1, c, d)).view(q.shape)
+    return (attn.unsqueeze(-1) * v).sum(-2)
 
 
 def folded_logit_keys(decoder: HeadDecoder, keys: th.Tensor, w_q: nn.Linear, w_o: nn.Linear) -> th.Tensor:

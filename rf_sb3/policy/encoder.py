@@ -30,6 +30,17 @@ from rf_sb3.policy.norm import MaskedNorm, check_norm
 AGGREGATIONS: tuple[str, ...] = ("mean", "max", "sum")
 
 
+def outer(x: th.Tensor, w: th.Tensor) -> th.Tensor:
+    """``x[..., None] * w`` as a matrix product ``(E, 1) @ (1, d)``: its backward is two
+    matrix-vector products instead of a broadcast product over the ``(..., d)`` edge tensor.
+
+    :param x: ``(...)``
+    :param w: ``(d,)``
+    :return: ``(..., d)``
+    """
+    return (x.reshape(-1, 1) @ w.view(1, -1)).view(*x.shape, w.shape[0])
+
+
 class GatedGCNLayer(nn.Module):
     """One residual gated graph-convolution layer.
 
@@ -101,7 +112,7 @@ class GatedGCNLayer(nn.Module):
             return h_new, None
         if rank1 is not None:
             dist, w, b = rank1
-            pre = th.addcmul(self.A(b), dist[..., None], self.A.weight @ w)
+            pre = outer(dist, self.A.weight @ w).add_(self.A(b))
         else:
             pre = self.A(e)
         pre = pre.add_(self.B(h)[:, :, None]).add_(self._neighbours(self.C(h), nbr))
@@ -185,7 +196,7 @@ class GatedGCNEncoder(nn.Module):
         graph, dist = self._graph(centers, area_mask)
         h = self.node_embed(corners.flatten(2))
         w, b = self.edge_embed.weight[:, 0], self.edge_embed.bias
-        e = th.addcmul(b, dist[..., None], w)
+        e = outer(dist, w).add_(b)
         rank1: tuple | None = (dist, w, b)
         for layer in self.layers:
             h, e = layer(h, e, graph, rank1)
