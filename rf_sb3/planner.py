@@ -18,13 +18,15 @@ Decoding (model planners):
   (:mod:`rf_sb3.symmetry`: the mission is transformed, decisions are mapped back by geometry),
   the cheapest kept; ``samples=k`` adds ``k`` sampled rollouts per symmetry.
 
-Refinement (any planner): ``"mode_dp"`` re-solves the modes of the chosen order exactly;
-``"local_search"`` runs the solvers' local search from the chosen order. A refined plan is kept
-only if it is not worse.
+Refinement (any planner): ``"mode_dp"`` re-solves the modes of a plan's order exactly;
+``"local_search"`` runs the solvers' local search from its order. With several candidates
+(``"sample"``, ``"symmetry"``) every candidate is refined and then the cheapest is kept. A
+refined plan replaces its candidate only if it is not worse.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Sequence
 
@@ -48,12 +50,12 @@ def best_solver(n_areas: int) -> str:
 
 
 def _with_path(mission: Mission, plan: Plan, **info: object) -> Plan:
-    """A copy of ``plan`` (re-validated by ``make_plan``) whose info holds the waypoints."""
+    """A copy of ``plan`` (built by ``make_plan``) whose info also holds the waypoints."""
     merged = {**plan.info, **info}
     path = plan.waypoints(mission)
     path.setflags(write=False)
     merged["waypoints"] = path
-    return make_plan(mission, plan.order, plan.corners, plan.patterns, plan.cost_model, info=merged)
+    return dataclasses.replace(plan, info=merged)  # decisions and cost already validated by make_plan
 
 
 class Planner:
@@ -170,11 +172,11 @@ class Planner:
             plans = [self._solve(m) for m in missions]
         else:
             self._check_fits(missions)
-            plans = self._decode(missions, decode, int(samples))
+            plans = self._decode(missions, decode, int(samples), refine)
         out = []
         for m, p in zip(missions, plans):
-            if refine is not None:
-                p = self._refine(m, p, refine)
+            if self.backend is None and refine is not None:
+                p = self._refine_all(m, [p], refine)[0]
             out.append(_with_path(m, p, refine=refine))
         return out[0] if single else out
 
@@ -202,8 +204,9 @@ class Planner:
                     f"{self.backend.n_corners}-corner areas"
                 )
 
-    def _decode(self, missions: list[Mission], decode: str, samples: int) -> list[Plan]:
-        """All rollouts of all missions in one batched backend call per decoding kind."""
+    def _decode(self, missions: list[Mission], decode: str, samples: int, refine: str | None) -> list[Plan]:
+        """All rollouts of all missions in one batched backend call per decoding kind; every
+        candidate is refined (when asked), then each mission's cheapest is kept."""
         assert self.backend is not None
         names = list(symmetry.TRANSFORMS) if decode == "symmetry" else ["identity"]
         jobs: list[tuple[int, str, Mission, bool]] = []  # (mission index, transform, mission seen, greedy)
@@ -230,24 +233,51 @@ class Planner:
                     decisions = self.backend.rollout(seen, deterministic=False)
             for t, d in zip(idx, decisions):
                 results[t] = d
-        best: list[tuple[float, Plan] | None] = [None] * len(missions)
-        counts = [0] * len(missions)
+        candidates: list[list[Plan]] = [[] for _ in missions]
         for (b, name, seen, greedy), d in zip(jobs, results):
             order, corners, patterns = symmetry.map_decisions_back(
                 missions[b], seen, name, d.order, d.corners, d.patterns
             )
             info = {"method": "policy", "decode": decode, "transform": name, "greedy": greedy}
-            plan = make_plan(missions[b], order, corners, patterns, self.cost_model, info=info)
-            counts[b] += 1
-            if best[b] is None or plan.cost < best[b][0]:
-                best[b] = (plan.cost, plan)
+            candidates[b].append(make_plan(missions[b], order, corners, patterns, self.cost_model, info=info))
         out = []
         for b, m in enumerate(missions):
-            plan = best[b][1]
-            info = {**plan.info, "candidates": counts[b]}
+            cands = candidates[b] if refine is None else self._refine_all(m, candidates[b], refine)
+            plan = min(cands, key=lambda p: p.cost)  # the first of equal costs, in job order
+            info = {**plan.info, "candidates": len(cands)}
             if decode != "symmetry":
                 info.pop("transform")
-            out.append(make_plan(m, plan.order, plan.corners, plan.patterns, self.cost_model, info=info))
+            out.append(dataclasses.replace(plan, info=info))
+        return out
+
+    def _refine_all(self, mission: Mission, plans: list[Plan], refine: str) -> list[Plan]:
+        """Each plan refined (kept as it is where refining would make it worse).
+
+        ``"mode_dp"`` builds the mission's cost tensor once and solves the modes of each distinct
+        order with the exact dynamic program; ``"local_search"`` starts one search per plan.
+        """
+        if refine != "mode_dp":
+            return [self._refine(mission, p, refine) for p in plans]
+        from rf_sb3.solvers import _kernels
+        from rf_sb3.solvers._common import make_problem, to_plan
+
+        problem = make_problem(mission, self.cost_model)
+        solved: dict[bytes, Plan] = {}
+        out = []
+        for p in plans:
+            order = np.ascontiguousarray(p.order, dtype=np.int64)
+            key = order.tobytes()
+            if key not in solved:
+                _, modes = _kernels.mode_dp(problem.D, order)
+                solved[key] = to_plan(mission, problem, order, modes)
+            better = solved[key]
+            if better.cost > p.cost:
+                out.append(p)
+                continue
+            info = {**p.info, "unrefined_cost": p.cost}
+            out.append(
+                make_plan(mission, better.order, better.corners, better.patterns, self.cost_model, info=info)
+            )
         return out
 
     def _refine(self, mission: Mission, plan: Plan, refine: str) -> Plan:

@@ -59,11 +59,30 @@ def swaps_axes(name: str) -> bool:
     return a[0, 0] == 0.0
 
 
+def canonical_corners(corners: np.ndarray) -> np.ndarray:
+    """Every polygon of ``(n, K, 2)`` convex ``corners`` put into the mission convention at once:
+    counter-clockwise, corner 0 the bottom-left-most (``envs.mission.canonical_corner_order``,
+    vectorized)."""
+    x, y = corners[..., 0], corners[..., 1]
+    signed = 0.5 * (x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y).sum(axis=1)
+    out = np.where((signed < 0)[:, None, None], corners[:, ::-1], corners)
+    first = np.lexsort((out[..., 0], out[..., 1]), axis=-1)[:, 0]
+    k = corners.shape[1]
+    idx = (first[:, None] + np.arange(k)[None, :]) % k
+    return np.take_along_axis(out, idx[..., None], axis=1)
+
+
 def transform_mission(mission: Mission, name: str) -> Mission:
-    """The mission seen through ``g``: corners transformed and put back into the convention."""
+    """The mission seen through ``g``: corners transformed and put back into the convention.
+
+    The image of a valid mission under a symmetry of the square is valid (convexity, disjointness
+    and the unit square are preserved), so it is built without re-running the checks; the result
+    equals ``Mission.from_polygons(apply(name, mission.corners))``.
+    """
     if name == "identity":
         return mission
-    return Mission.from_polygons(list(apply(name, mission.corners)), sweep_width=mission.sweep_width)
+    corners = canonical_corners(apply(name, mission.corners))
+    return Mission(corners, sweep_width=mission.sweep_width, validate=False)
 
 
 def map_decisions_back(

@@ -142,7 +142,7 @@ class GatedGCNEncoder(nn.Module):
         norm: str = "batch",
         aggregation: str = "mean",
         knn: int | None = None,
-        chunk_elems: int = 1 << 21,
+        chunk_elems: int = 1 << 18,
     ):
         super().__init__()
         check_norm(norm)

@@ -1,0 +1,196 @@
+"""Planner speed with a model (n = 20, paper configuration, 1 thread): this checkout against an older commit.
+
+One REINFORCE model zip (paper configuration, untrained unless ``--model`` is given: the work
+does not depend on the weights) is planned with by ``Planner.load(zip)`` of this checkout and of
+``--old`` (a ``git archive`` of it run in a subprocess, in the same run), on the same 32
+paper-regime missions of 20 areas:
+
+* the episode player's own batched greedy decode (reset observation + encode + 20 decoder steps),
+  the reference the planner is compared with;
+* ``Planner.plan(missions)`` greedy, 32 missions in one call, and one mission per call;
+* ``decode="symmetry", refine="mode_dp"``, batched and alone.
+
+Figures are ms per mission, best of ``--repeats`` passes. The plans are compared: greedy plans
+and unrefined symmetry plans must be identical to the old commit's (refinement changed on
+purpose: every candidate is refined now, not only the best, so refined plans can only be cheaper).
+
+    python benchmarks/planner_speed.py --old 5edbcd5 --repeats 3
+
+Writes ``results/planner_speed.md`` and ``### Planner speed`` in the ``## Policy`` section of
+``docs/benchmarks.md`` (``--no-write``: print only).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+N = 20
+TITLE = "Planner speed"
+
+
+def make_model(path: Path) -> None:
+    """Save an untrained paper-configuration REINFORCE model for missions of ``N`` areas."""
+    import torch as th
+
+    from envs.vec_env import CoverageRoutingVecEnv
+    from rf_sb3 import REINFORCE
+
+    th.manual_seed(0)
+    env = CoverageRoutingVecEnv(4, n_areas=N, seed=0)
+    REINFORCE("RouteFormerPolicy", env, batch_size=4, epoch_size=8, baseline="exponential", seed=0).save(path)
+
+
+def measure(model: str, repeats: int, with_player: bool) -> dict:
+    """Time the planner of whatever ``rf_sb3`` is importable on :func:`missions` (and dump its plans)."""
+    import torch as th
+
+    from envs import make_missions
+    from rf_sb3.planner import Planner
+
+    th.set_num_threads(1)
+    missions = make_missions("paper", N, 32, seed=2024)
+    planner = Planner.load(model)
+
+    def best(fn, per: int) -> float:
+        fn()  # warm-up
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        return min(times) / per * 1e3
+
+    out: dict = {}
+    if with_player:
+        player = planner.backend.player
+        out["player_batch"] = best(lambda: player.greedy(missions), len(missions))
+    out["greedy_batch"] = best(lambda: planner.plan(missions), len(missions))
+    alone = missions[:16]
+    out["greedy_alone"] = best(lambda: [planner.plan(m) for m in alone], len(alone))
+    out["sym_dp_batch"] = best(
+        lambda: planner.plan(missions, decode="symmetry", refine="mode_dp"), len(missions)
+    )
+    few = missions[:8]
+    out["sym_dp_alone"] = best(
+        lambda: [planner.plan(m, decode="symmetry", refine="mode_dp") for m in few], len(few)
+    )
+
+    def decisions(plans: list) -> list:
+        return [[p.order.tolist(), p.corners.tolist(), p.patterns.tolist(), p.cost] for p in plans]
+
+    out["plans_greedy"] = decisions(planner.plan(missions))
+    out["plans_sym"] = decisions(planner.plan(missions, decode="symmetry"))
+    out["plans_sym_dp"] = decisions(planner.plan(missions, decode="symmetry", refine="mode_dp"))
+    return out
+
+
+def run_old(src: Path, model: Path, repeats: int) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(src), "OMP_NUM_THREADS": "1"}
+    code = (
+        f"import sys, json; sys.path.insert(0, {str(HERE)!r}); from planner_speed import measure; "
+        f"print(json.dumps(measure({str(model)!r}, {repeats}, False)))"
+    )
+    res = subprocess.run([sys.executable, "-c", code], cwd=src, env=env, capture_output=True, text=True)
+    if res.returncode != 0:
+        raise RuntimeError(f"old planner run failed:\n{res.stderr[-3000:]}")
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--old", default="5edbcd5")
+    parser.add_argument("--model", type=Path, default=None, help="a trained n = 20 model zip")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "planner_speed.md")
+    parser.add_argument("--no-write", action="store_true")
+    args = parser.parse_args()
+    sys.path.insert(0, str(HERE))
+    from reinforce_throughput import export_commit
+
+    loads = [os.getloadavg()[0]]
+    with tempfile.TemporaryDirectory(prefix="rf_planner_") as tmp:
+        model = args.model or Path(tmp) / "model.zip"
+        if args.model is None:
+            make_model(model)
+        old = run_old(export_commit(args.old, Path(tmp)), model, args.repeats)
+        loads.append(os.getloadavg()[0])
+        new = measure(str(model), args.repeats, True)
+        loads.append(os.getloadavg()[0])
+
+    def same(key: str) -> int:
+        return sum(a[:3] == b[:3] for a, b in zip(old[key], new[key]))
+
+    cheaper = sum(b[3] <= a[3] + 1e-9 for a, b in zip(old["plans_sym_dp"], new["plans_sym_dp"]))
+    player = new["player_batch"]
+    rows = [
+        ("player's batched greedy decode (32 missions)", None, player, None),
+        (
+            "`Planner.plan`, greedy, 32 missions per call",
+            old["greedy_batch"],
+            new["greedy_batch"],
+            1.5 * player,
+        ),
+        ("`Planner.plan`, greedy, one mission per call", old["greedy_alone"], new["greedy_alone"], 10.0),
+        (
+            '`decode="symmetry", refine="mode_dp"`, 32 per call',
+            old["sym_dp_batch"],
+            new["sym_dp_batch"],
+            25.0,
+        ),
+        (
+            '`decode="symmetry", refine="mode_dp"`, one per call',
+            old["sym_dp_alone"],
+            new["sym_dp_alone"],
+            40.0,
+        ),
+    ]
+    stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    what = "an untrained" if args.model is None else f"the trained `{args.model.name}`"
+    lines = [
+        f"`python benchmarks/planner_speed.py --old {args.old} --repeats {args.repeats}` ({stamp}): {what} "
+        "REINFORCE model zip, paper configuration (L = 3, d = 128, 8 heads), 32 paper-regime missions of "
+        f"20 areas, 1 torch thread, ms per mission (best of {args.repeats} passes). `old` is commit "
+        f"{args.old} (one env per mission, `model.predict` — a full re-encoding — at every decoder step) "
+        "run from a `git archive` in a subprocess of the same run; `new` is this checkout (the episode "
+        "player: one batch, encode once). Every plan carries its whole flight path (`info['waypoints']`, "
+        "envs' geometry), computed the same way in both. 1-minute load average before, between and "
+        f"after: {', '.join(f'{x:.2f}' for x in loads)} (2 cores shared with other jobs).",
+        "",
+        "| what | old ms | new ms | goal | speed-up |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for name, o, n_, goal in rows:
+        o_s = "" if o is None else f"{o:.1f}"
+        goal_s = "" if goal is None else f"≤ {goal:.1f} {'met' if n_ <= goal else '**not met**'}"
+        speed = "" if o is None else f"{o / n_:.1f}×"
+        lines.append(f"| {name} | {o_s} | {n_:.1f} | {goal_s} | {speed} |")
+    lines += [
+        "",
+        f"Same plans: greedy {same('plans_greedy')}/32 identical to the old commit's, symmetry (no "
+        f'refinement) {same("plans_sym")}/32; with `refine="mode_dp"` (now every candidate is refined '
+        f"before the best is kept) {cheaper}/32 plans cost the same or less than before and "
+        f"{same('plans_sym_dp')}/32 are identical.",
+    ]
+    text = "\n".join(lines) + "\n"
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text)
+    print(text)
+    if not args.no_write:
+        from policy_common import write_subsection
+
+        write_subsection(TITLE, text)
+
+
+if __name__ == "__main__":
+    main()
