@@ -112,6 +112,24 @@ def test_sample_keeps_the_cheapest(missions) -> None:
     assert plan.cost == pytest.approx(min(costs), rel=1e-12)
 
 
+def test_refine_improves_every_candidate_before_the_best_is_kept(missions) -> None:
+    """With several candidates, each one is refined and the cheapest refined plan wins (refining only
+    the unrefined best could miss it)."""
+    from envs import make_plan
+    from rf_sb3.solvers import solve
+
+    planner = Planner(backend=FakeBackend(seed=9), cost_model="mission")
+    plan = planner.plan(missions[0], decode="sample", samples=6, refine="mode_dp")
+    replay = FakeBackend(seed=9).rollout([missions[0]] * 6, deterministic=False)
+    refined = [solve(missions[0], "mode_dp", order=d.order, cost_model="mission").cost for d in replay]
+    raw = [make_plan(missions[0], d.order, d.corners, d.patterns, "mission").cost for d in replay]
+    assert plan.cost == pytest.approx(min(refined), rel=1e-12)
+    winner = int(np.argmin(refined))
+    assert np.array_equal(plan.order, replay[winner].order)
+    assert plan.info["unrefined_cost"] == pytest.approx(raw[winner], rel=1e-12)
+    assert plan.info["candidates"] == 6 and plan.info["refine"] == "mode_dp"
+
+
 def test_symmetry_runs_all_eight_and_maps_back(missions) -> None:
     backend = FakeBackend()
     planner = Planner(backend=backend, cost_model="transit")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from envs import make_missions, make_plan, plan_cost
+from envs import Mission, make_missions, make_plan, plan_cost
 from rf_sb3.symmetry import TRANSFORMS, apply, invert, map_decisions_back, swaps_axes, transform_mission
 
 
@@ -58,3 +58,14 @@ def test_general_quadrilaterals_map_to_valid_plans() -> None:
             assert np.array_equal(patterns[~spiral], 1 - z[~spiral])
         else:
             assert np.array_equal(patterns, z)
+
+
+@pytest.mark.parametrize("regime", ["paper", "large", "dense", "polygons"])
+def test_fast_transform_equals_rebuilding_from_polygons(regime: str) -> None:
+    """The vectorized convention (no re-validation) gives exactly ``Mission.from_polygons``'s corners."""
+    for m in make_missions(regime, 12, 3, seed=5):
+        for name in TRANSFORMS:
+            fast = transform_mission(m, name)
+            ref = Mission.from_polygons(list(apply(name, m.corners)), sweep_width=m.sweep_width)
+            assert np.array_equal(fast.corners, ref.corners), name
+            assert fast.sweep_width == m.sweep_width

@@ -12,6 +12,7 @@ from envs.vec_env import CoverageRoutingVecEnv
 from rf_sb3 import REINFORCE
 from rf_sb3.algos.baseline_stats import ExponentialMean, rollout_should_replace
 from rf_sb3.algos.baselines import RolloutBaseline
+from rf_sb3.policy import EpisodePlayer
 
 TINY = dict(embed_dim=32, n_heads=4, n_layers=2)
 
@@ -60,7 +61,7 @@ def test_rollout_replacement_draws_a_new_eval_set(monkeypatch):
     bl._ensure_eval_set()
     first_set = bl.eval_missions
     # Candidate no better: nothing changes.
-    monkeypatch.setattr(bl.ctx.player, "greedy_costs", lambda missions: np.full(len(missions), 5.0))
+    monkeypatch.setattr(EpisodePlayer, "greedy_costs", lambda self, missions: np.full(len(missions), 5.0))
     bl.eval_costs = np.full(16, 5.0)
     logs = bl.epoch_end()
     assert logs["baseline/replaced"] == 0.0 and bl.eval_missions is first_set

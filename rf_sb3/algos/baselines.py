@@ -1,10 +1,11 @@
 """REINFORCE baselines ``b(s)``: ``none``, ``exponential``, ``rollout`` (Kool et al.), ``critic``, ``shared`` (POMO).
 
-A baseline depends only on a :class:`BaselineContext` — the policy being trained, a source of
-fresh missions and the :class:`~rf_sb3.policy.player.EpisodePlayer` that plays them — given once
-by :meth:`Baseline.setup`, so a baseline can be built and tested without an algorithm::
+A baseline depends only on a :class:`BaselineContext` protocol — the policy being trained, a
+source of fresh missions and the :class:`~rf_sb3.policy.player.EpisodePlayer` that plays them —
+given by :meth:`Baseline.setup`; ``REINFORCE`` satisfies it, and :class:`SimpleContext` builds one
+from its parts, so a baseline can be built and tested without an algorithm::
 
-    ctx = BaselineContext(policy, EpisodePlayer(policy), draw_missions)
+    ctx = SimpleContext(policy, EpisodePlayer(policy), draw_missions)   # or a REINFORCE
     bl = make_baseline("rollout", n_eval=64); bl.setup(ctx)
     b = bl.values(missions, obs, costs)        # (E,) b(s) of each row of a played batch
     logs = bl.update(costs); logs = bl.epoch_end()
@@ -23,7 +24,7 @@ from __future__ import annotations
 import copy
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch as th
@@ -39,23 +40,37 @@ from rf_sb3.policy.state import MissionTensors
 BASELINES: tuple[str, ...] = ("rollout", "critic", "shared", "exponential", "none")
 
 
+class BaselineContext(Protocol):
+    """What a baseline may use (``REINFORCE`` is one; :class:`SimpleContext` another)."""
+
+    @property
+    def policy(self) -> RouteFormerPolicy:
+        """The policy being trained."""
+        ...
+
+    @property
+    def player(self) -> EpisodePlayer:
+        """Plays episodes of :attr:`policy` with the env's cost model and fixed heads
+        (:meth:`EpisodePlayer.with_policy` plays another policy the same way)."""
+        ...
+
+    def draw_missions(self, count: int) -> list[Mission]:
+        """``count`` fresh missions of the training regime and size."""
+        ...
+
+
 @dataclass
-class BaselineContext:
-    """What a baseline may use.
+class SimpleContext:
+    """A :class:`BaselineContext` from its three parts (tests, custom training loops).
 
     :param policy: the policy being trained
-    :param player: plays episodes of ``policy`` with the env's cost model and fixed heads
-        (:meth:`EpisodePlayer.with_policy` plays another policy the same way)
-    :param draw_missions: ``count -> missions`` of the training regime and size
+    :param player: the player of ``policy``
+    :param draw_missions: ``count -> missions``
     """
 
     policy: RouteFormerPolicy
     player: EpisodePlayer
     draw_missions: Callable[[int], list[Mission]]
-
-    @property
-    def device(self) -> th.device:
-        return self.policy.device
 
 
 class Baseline:
@@ -285,7 +300,7 @@ class CriticBaseline(Baseline):
         super().setup(ctx)
         pol = ctx.policy
         k = pol.observation_space["corners"].shape[1]
-        self.critic = CriticNetwork(k, pol.embed_dim, pol.n_layers, pol.norm, pol.aggregation).to(ctx.device)
+        self.critic = CriticNetwork(k, pol.embed_dim, pol.n_layers, pol.norm, pol.aggregation).to(pol.device)
         self.optimizer = th.optim.Adam(self.critic.parameters(), lr=self.learning_rate)
 
     def values(self, missions: list[Mission], obs: dict[str, th.Tensor], costs: th.Tensor) -> th.Tensor:

@@ -15,7 +15,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from torch import nn
 
 from envs import ENV_ID, Mission, make_corners
-from rf_sb3.algos.baselines import Baseline, BaselineContext, make_baseline
+from rf_sb3.algos.baselines import Baseline, make_baseline
 from rf_sb3.policy.player import EpisodePlayer
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 
@@ -170,7 +170,7 @@ class REINFORCE(BaseAlgorithm):
         if self.env is not None:  # saved with the model, so a model loaded without an env plays the same
             cfg = self._env_config()
             self.episode_kwargs = {"cost_model": cfg.cost_model, "fixed_heads": dict(cfg.fixed_heads)}
-        self.baseline.setup(BaselineContext(self.policy, self.player_for(self.policy), self.draw_missions))
+        self.baseline.setup(self)  # REINFORCE is the baseline's context (policy, player, draw_missions)
 
     def _env_config(self) -> Any:
         """The ``envs.config.EnvConfig`` of the env (batched or a VecEnv of single envs)."""
@@ -186,6 +186,11 @@ class REINFORCE(BaseAlgorithm):
         return [Mission(c, sweep_width=cfg.sweep_width, validate=False) for c in corners]
 
     # ------------------------------------------------------------- episodes
+    @property
+    def player(self) -> EpisodePlayer:
+        """The :class:`EpisodePlayer` of the trained policy (part of the baselines' context)."""
+        return self.player_for(self.policy)
+
     def player_for(self, policy: RouteFormerPolicy) -> EpisodePlayer:
         """The :class:`EpisodePlayer` of ``policy`` with the env's cost model and fixed heads."""
         return EpisodePlayer(policy, **getattr(self, "episode_kwargs", {}))
