@@ -74,6 +74,8 @@ def measure(model: str, repeats: int, with_player: bool) -> dict:
         player = planner.backend.player
         out["player_batch"] = best(lambda: player.greedy(missions), len(missions))
     out["greedy_batch"] = best(lambda: planner.plan(missions), len(missions))
+    plans = planner.plan(missions)
+    out["waypoints"] = best(lambda: [p.waypoints(m) for p, m in zip(plans, missions)], len(missions))
     alone = missions[:16]
     out["greedy_alone"] = best(lambda: [planner.plan(m) for m in alone], len(alone))
     out["sym_dp_batch"] = best(
@@ -141,6 +143,7 @@ def main() -> None:
             new["greedy_batch"],
             1.5 * player,
         ),
+        ("of which the flight paths (`Plan.waypoints`, envs)", old["waypoints"], new["waypoints"], None),
         ("`Planner.plan`, greedy, one mission per call", old["greedy_alone"], new["greedy_alone"], 10.0),
         (
             '`decode="symmetry", refine="mode_dp"`, 32 per call',
