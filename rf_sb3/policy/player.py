@@ -112,7 +112,7 @@ def decode(
         lives.append(live)
         if ent is not None:
             ents.append(ent)
-        state = state.advance(encoding.mission, a, check=actions is not None)
+        state = state.advance(encoding.mission, a, check=actions is not None, all_live=all_live)
         live = ~state.done
         all_live = all_live and bool(live.all())
         t += 1

@@ -176,7 +176,9 @@ class DecodeState:
         """``(B,)`` bool: no area left to choose."""
         return ~self.area_valid.any(dim=-1)
 
-    def advance(self, mission: MissionTensors, actions: th.Tensor, check: bool = True) -> DecodeState:
+    def advance(
+        self, mission: MissionTensors, actions: th.Tensor, check: bool = True, all_live: bool = False
+    ) -> DecodeState:
         """The state after taking ``actions``, with the env's dynamics (rows already done stay put).
 
         Returns a new state; tensors are not modified in place (safe under autograd).
@@ -184,9 +186,21 @@ class DecodeState:
         :param mission: the episode's static tensors
         :param actions: ``(B, 3)`` long ``(area, corner, pattern)``
         :param check: raise if a live row's area is not valid (skip for actions the policy chose)
+        :param all_live: the caller knows no row is done (skips the per-row masking)
         """
         b = th.arange(actions.shape[0], device=actions.device)
         j, k, z = actions[:, 0], actions[:, 1], actions[:, 2]
+        if all_live and not check:
+            hit = th.zeros_like(self.visited).scatter_(1, j[:, None], True)
+            return replace(
+                self,
+                visited=self.visited | hit,
+                first=th.where(self.first < 0, j, self.first),
+                last=j,
+                current=mission.exits[b, j, k, z],
+                step=self.step + 1,
+                area_valid=self.area_valid & ~hit,
+            )
         live = ~self.done
         if check and bool((live & ~self.area_valid[b, j]).any()):
             row = int(th.nonzero(live & ~self.area_valid[b, j])[0, 0])
