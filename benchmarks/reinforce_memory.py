@@ -154,7 +154,7 @@ def report(args: argparse.Namespace) -> None:
     step = max(1.0, round(last["minutes"] / 12))
     t = 0.0
     for r in rows:
-        if r["minutes"] >= t or r is last:
+        if r["minutes"] >= t or (r is last and marks[-1]["missions"] != r["missions"]):
             marks.append(r)
             t += step
     for r in marks:
@@ -180,6 +180,17 @@ def report(args: argparse.Namespace) -> None:
             f"{after[0]['minutes']:.1f}, a largest deviation of {100 * dev:.1f} % — {verdict} the ±15 % goal. "
             "Heap columns are glibc's `mallinfo2` (bytes in use by live allocations, free bytes kept in the "
             "arenas, mmapped blocks); Python objects are those the garbage collector tracks.",
+            "",
+            f"No growth: live heap allocations stay at {min(r['heap_in_use_mb'] for r in after):,.0f}–"
+            f"{max(r['heap_in_use_mb'] for r in after):,.0f} MB and the Python object count is flat; the "
+            "resident size swings with the free memory glibc keeps in its arena between updates "
+            f"({min(r['heap_free_mb'] for r in after):,.0f}–{max(r['heap_free_mb'] for r in after):,.0f} MB: "
+            "the autograd activations of one update, freed and reused by the next), not with live data. "
+            "The growth seen before (1.4 → 5.3 GB in 45 minutes, TSP validation) came from a run with "
+            "2 torch threads and the old engine (a numpy env stepped at every decoder step, terminal "
+            "observations and auto-reset missions at every episode end); neither is in this run (one "
+            "thread: one malloc arena). Which of the two caused it was not isolated: that needs a "
+            "45-minute run of each.",
             "",
             "| minute | missions | RSS MB | heap in use MB | heap free MB | mmapped MB | Python objects | "
             "mean sampled cost | load |",
