@@ -16,6 +16,7 @@ __version__ = "0.1.0"
 _LAZY = {
     "RouteFormerPolicy": "rf_sb3.policy.routeformer_policy",
     "REINFORCE": "rf_sb3.algos.reinforce",
+    "Imitation": "rf_sb3.algos.imitation",
     "Planner": "rf_sb3.planner",
 }
 
@@ -28,6 +29,7 @@ def __getattr__(name: str) -> Any:
 
 __all__ = [
     "REINFORCE",
+    "Imitation",
     "Mission",
     "Plan",
     "Planner",

@@ -18,6 +18,7 @@ from envs import ENV_ID
 
 ALGORITHMS: dict[str, str] = {
     "reinforce": "rf_sb3.algos.reinforce.REINFORCE",
+    "imitation": "rf_sb3.algos.imitation.Imitation",
     "ppo_mask": "sb3_contrib.MaskablePPO",
 }
 #: keys of a config entry that are not constructor arguments of the algorithm
@@ -114,7 +115,7 @@ def build_model(
 ) -> tuple[Any, int]:
     """Build the model of a config entry on the batched ``CoverageRoutingVecEnv``.
 
-    :param algo: ``"reinforce"``, ``"ppo_mask"`` or a dotted algorithm class path
+    :param algo: ``"reinforce"``, ``"imitation"``, ``"ppo_mask"`` or a dotted algorithm class path
     :param config: the entry (after overrides)
     :param env_kwargs: keyword arguments of the env (merged over the entry's ``env_kwargs``)
     :return: ``(model, n_timesteps)``

@@ -1,0 +1,450 @@
+"""Imitation learning (behaviour cloning by teacher forcing on solver plans), as an SB3 algorithm."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from torch import nn
+
+from envs import ENV_ID, Mission, make_corners
+from envs.heads import DEFAULT_CYCLE
+from rf_sb3.algos.labels import FileLabels, LabelBatch, LabelSource, SolverLabels, check_solver
+from rf_sb3.policy.player import EpisodePlayer
+from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
+
+SelfImitation = TypeVar("SelfImitation", bound="Imitation")
+
+#: the wall clock of ``max_minutes`` and the throughput logs
+_clock = time.perf_counter
+#: entropy-tuple tag of the validation draws (never one of the training batches' ``[seed, i]``)
+_VAL_STREAM = (2**32 - 1, 7)
+
+
+class Imitation(BaseAlgorithm):
+    """
+    Imitation learning for coverage routing: behaviour cloning of a learning-free solver.
+
+    Every update takes ``batch_size`` missions with an expert plan each from a label source and
+    minimises the cross-entropy of the expert's decisions, ``−mean(log p(expert plan))``, with the
+    joint log-probability of all its (area, corner, pattern) decisions computed by teacher
+    forcing through the :class:`~rf_sb3.policy.player.EpisodePlayer` (one encoding per mission).
+    A closed tour has ``n`` equivalent starting areas, so with ``rotate`` each expert plan is
+    started at a random one of its areas per sample.
+
+    Labels come from ``solver`` (``"two_stage"`` by default, or ``"local_search"``; any name of
+    ``rf_sb3.solvers.SOLVERS``) on fresh missions of the env's regime and size, solved inline
+    (``n_workers=0``) or ahead in ``n_workers`` background processes, or from a ``label_file``
+    (:func:`~rf_sb3.algos.labels.save_labels`). Batch ``i`` is a pure function of the seed and
+    ``i``, and ``save`` stores the position, so a loaded model resumes the same label sequence.
+
+    Warm start: :func:`init_policy_from` copies an imitation model's policy weights into another
+    model (e.g. a :class:`~rf_sb3.algos.reinforce.REINFORCE` model) before it learns.
+
+    :param policy: the policy model (``"RouteFormerPolicy"`` or a subclass)
+    :param env: the VecEnv (``CoverageRoutingVecEnv``; it gives the spaces, the regime, the size
+        and the cost model; it is not stepped), or the gym id ``"RouteFormer/CoverageRouting-v0"``
+        to build a batched VecEnv of ``batch_size`` missions with ``env_kwargs``
+    :param learning_rate: Adam learning rate (constant or schedule)
+    :param batch_size: missions per update; with an env given, ``env.num_envs``
+    :param solver: the expert solver (ignored with ``label_file``)
+    :param solver_kwargs: the solver's options
+    :param label_file: an ``.npz`` label file to learn from instead of solving
+    :param n_workers: background label processes (0: solve inline)
+    :param max_pending: label batches solved ahead at most
+    :param rotate: start each expert plan at a random area per sample
+    :param max_grad_norm: gradient-norm clipping
+    :param eval_freq: updates between validation runs (greedy cost of ``val_missions``); 0: none
+    :param val_missions: missions (or a count, drawn once from the env's regime, apart from the
+        training draws) decoded greedily every ``eval_freq`` updates
+    :param reference_costs: ``(len(val_missions),)`` reference costs for the validation gap
+        ``cost / reference − 1``; by default the expert solver's costs on the validation missions
+    :param max_minutes: stop ``learn`` after this many minutes of wall clock (``None``: no limit)
+    :param env_kwargs: keyword arguments of the batched env when ``env`` is the gym id
+    :param stats_window_size: window of the episode statistics
+    :param tensorboard_log: tensorboard log directory
+    :param policy_kwargs: policy keyword arguments
+    :param verbose: 0 none, 1 training information
+    :param seed: seed of the labels, the rotations, the validation draws and torch/numpy
+    :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
+    :param _init_setup_model: build the network at creation
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"RouteFormerPolicy": RouteFormerPolicy}
+    policy: RouteFormerPolicy
+
+    def __init__(
+        self,
+        policy: str | type[RouteFormerPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 3e-4,
+        batch_size: int = 128,
+        solver: str = "two_stage",
+        solver_kwargs: dict[str, Any] | None = None,
+        label_file: str | None = None,
+        n_workers: int = 1,
+        max_pending: int = 4,
+        rotate: bool = True,
+        max_grad_norm: float = 1.0,
+        eval_freq: int = 500,
+        val_missions: list[Mission] | int | None = 256,
+        reference_costs: np.ndarray | None = None,
+        max_minutes: float | None = None,
+        env_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        if isinstance(env, str):
+            if env != ENV_ID:
+                raise ValueError(f"Imitation builds its batched env only for {ENV_ID!r}, got {env!r}")
+            from envs.vec_env import CoverageRoutingVecEnv
+
+            env = CoverageRoutingVecEnv(batch_size, seed=seed, **(env_kwargs or {}))
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            support_multi_env=True,
+            monitor_wrapper=False,
+            seed=seed,
+            supported_action_spaces=(spaces.MultiDiscrete,),
+        )
+        if self.env is not None:
+            batch_size = self.env.num_envs
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        if max_minutes is not None and not max_minutes > 0:
+            raise ValueError(f"max_minutes must be positive or None, got {max_minutes!r}")
+        if eval_freq < 0:
+            raise ValueError(f"eval_freq must be >= 0, got {eval_freq}")
+        self.batch_size = int(batch_size)
+        self.solver = solver
+        self.solver_kwargs = dict(solver_kwargs or {})
+        self.label_file = None if label_file is None else str(label_file)
+        self.n_workers = int(n_workers)
+        self.max_pending = int(max_pending)
+        self.rotate = bool(rotate)
+        self.max_grad_norm = max_grad_norm
+        self.eval_freq = int(eval_freq)
+        self.val_missions = val_missions
+        self.reference_costs = (
+            None if reference_costs is None else np.asarray(reference_costs, dtype=np.float64)
+        )
+        self.max_minutes = max_minutes
+        # labels need a fixed seed to be resumable: without one, one is drawn now and saved
+        self.label_seed = int(seed) if seed is not None else int(np.random.SeedSequence().entropy % 2**32)
+        self._n_updates = 0
+        self._label_position = 0
+        self._missions_done = 0
+        self.label_source: LabelSource | None = None
+        if _init_setup_model:
+            self._setup_model()
+
+    # ------------------------------------------------------------------ setup
+    def _setup_model(self) -> None:
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        self.policy = self.policy_class(  # type: ignore[assignment]
+            self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
+        )
+        self.policy = self.policy.to(self.device)
+        if not isinstance(self.policy, RouteFormerPolicy):
+            raise TypeError(f"Imitation needs a RouteFormerPolicy, got {type(self.policy).__name__}")
+        if tuple(self.policy.heads) != DEFAULT_CYCLE:
+            raise ValueError(
+                f"Imitation learns the heads {DEFAULT_CYCLE} of a solver plan; the policy has {self.policy.heads}"
+            )
+        rng_state = self.__dict__.pop("_torch_rng_state", None)
+        if rng_state is not None:
+            th.set_rng_state(rng_state)
+        if self.env is not None:  # saved with the model, so a model loaded without an env plays the same
+            cfg = self._env_config()
+            if cfg.fixed_heads and cfg.cost_model != "tsp":
+                raise ValueError(
+                    f"Imitation learns every head from the solver's plan; the env fixes {dict(cfg.fixed_heads)}"
+                )
+            self.episode_kwargs = {"cost_model": cfg.cost_model, "fixed_heads": dict(cfg.fixed_heads)}
+            self.label_source = self._make_label_source()  # checks the solver or the label file now
+            if isinstance(self.val_missions, int):
+                self._setup_validation(self.val_missions)
+
+    def _env_config(self) -> Any:
+        """The ``envs.config.EnvConfig`` of the env (batched or a VecEnv of single envs)."""
+        return self.env.get_attr("config", indices=[0])[0]
+
+    def _make_label_source(self) -> LabelSource:
+        cfg = self._env_config()
+        if self.label_file is not None:
+            source = FileLabels(self.label_file, self.batch_size, self.label_seed, self._label_position)
+            problems = []
+            if source.n_areas > cfg.max_areas:
+                problems.append(f"{source.n_areas} areas per mission (the env takes at most {cfg.max_areas})")
+            if source.n_corners != self.observation_space["corners"].shape[1]:
+                problems.append(f"{source.n_corners}-corner areas")
+            if not np.isclose(source.sweep_width, cfg.sweep_width):
+                problems.append(f"sweep width {source.sweep_width} (the env's is {cfg.sweep_width})")
+            if source.cost_model != cfg.cost_model:
+                problems.append(
+                    f"plans for cost model {source.cost_model!r} (the env's is {cfg.cost_model!r})"
+                )
+            if problems:
+                raise ValueError(f"label file {self.label_file} does not fit the env: " + "; ".join(problems))
+            return source
+        return SolverLabels(
+            self.solver,
+            self.solver_kwargs,
+            regime=cfg.regime,
+            n_areas=cfg.n_areas,
+            sweep_width=cfg.sweep_width,
+            cost_model=cfg.cost_model,
+            batch_size=self.batch_size,
+            seed=self.label_seed,
+            n_workers=self.n_workers,
+            max_pending=self.max_pending,
+            position=self._label_position,
+        )
+
+    def _setup_validation(self, count: int) -> None:
+        """Draw ``count`` validation missions apart from the training draws; unless reference
+        costs were given, solve them with the expert solver (inline) for the validation gap."""
+        cfg = self._env_config()
+        rng = np.random.default_rng([self.label_seed, *_VAL_STREAM])
+        corners = make_corners(cfg.regime, cfg.n_areas, count, rng)
+        self.val_missions = [Mission(c, sweep_width=cfg.sweep_width, validate=False) for c in corners]
+        if self.reference_costs is None and count > 0:
+            solver = self.solver if self.label_file is None else "two_stage"
+            kwargs = self.solver_kwargs if self.label_file is None else {}
+            check_solver(solver, kwargs, cfg.cost_model)
+            from rf_sb3.solvers import solve
+
+            self.reference_costs = np.array(
+                [solve(m, solver, cost_model=cfg.cost_model, **kwargs).cost for m in self.val_missions]
+            )
+
+    # ------------------------------------------------------------- episodes
+    @property
+    def player(self) -> EpisodePlayer:
+        """The :class:`EpisodePlayer` of the trained policy with the env's cost model."""
+        return EpisodePlayer(self.policy, **getattr(self, "episode_kwargs", {}))
+
+    def teacher_forced(self, labels: LabelBatch, sweep_width: float) -> tuple[th.Tensor, th.Tensor]:
+        """Log-probabilities and costs of the expert plans under the policy (gradients flow when
+        grad is enabled).
+
+        :param labels: the missions and expert plans
+        :param sweep_width: the missions' sweep width
+        :return: plan log-probabilities ``(B,)`` and plan costs ``(B,)`` (from the geometry)
+        """
+        player = self.player
+        obs = player.observe(labels.missions(sweep_width))
+        actions = th.as_tensor(labels.actions(), device=self.device)
+        ep = player.play(obs, actions=actions)
+        return ep.log_prob, ep.costs
+
+    def greedy_costs(self, missions: list[Mission]) -> np.ndarray:
+        """Greedy costs of the policy (eval mode, no autograd).
+
+        :return: ``(len(missions),)``
+        """
+        return self.player.greedy_costs(missions)
+
+    # --------------------------------------------------------------- update
+    def _next_labels(self) -> LabelBatch:
+        source = self.label_source
+        assert source is not None
+        labels = source.next_batch()
+        if self.rotate:  # a pure function of (seed, position): the same rotations after a resume
+            labels = labels.rotated(np.random.default_rng([self.label_seed, source.position, 1]))
+        self._label_position = source.position
+        return labels
+
+    def train(self, labels: LabelBatch) -> None:
+        """One gradient step of cross-entropy on a label batch.
+
+        :param labels: ``B`` missions with their expert plans
+        """
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        assert self.label_source is not None
+        log_prob, costs = self.teacher_forced(labels, self.label_source.sweep_width)
+        loss = -log_prob.mean()
+        self.policy.optimizer.zero_grad()
+        loss.backward()
+        grad_norm = nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+        self.policy.optimizer.step()
+        self._n_updates += 1
+        n = labels.order.shape[1]
+        self._train_logs = {
+            "train/loss": float(loss.item()),
+            "train/nll_per_decision": float(loss.item()) / n,
+            "train/expert_cost": float(costs.detach().mean().item()),
+            "train/grad_norm": float(grad_norm.item()),
+        }
+
+    def _one_update(self, callback: BaseCallback) -> bool:
+        callback.on_rollout_start()
+        labels = self._next_labels()
+        callback.on_rollout_end()
+        self.train(labels)
+        b, n = labels.order.shape
+        self._missions_done += b
+        for _ in range(n):  # one env step per decision of every mission (as REINFORCE counts)
+            self.num_timesteps += b
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return False
+        return True
+
+    def _evaluate(self) -> dict[str, float]:
+        val = self.greedy_costs(self.val_missions)  # type: ignore[arg-type]
+        logs = {"eval/val_cost": float(val.mean())}
+        if self.reference_costs is not None:
+            logs["eval/val_gap"] = float((val / self.reference_costs - 1.0).mean())
+        return logs
+
+    def learn(
+        self: SelfImitation,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 100,
+        tb_log_name: str = "Imitation",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfImitation:
+        """Train for ``total_timesteps`` env steps (one step = one area decision of one mission),
+        or until ``max_minutes`` have passed. Background label workers run during the call and are
+        shut down when it returns (or raises).
+
+        :param total_timesteps: env steps to train for
+        :param callback: SB3 callback(s), called once per decision of each update's missions
+        :param log_interval: dump the logs every ``log_interval`` updates
+        :param tb_log_name: tensorboard run name
+        :param reset_num_timesteps: start the step count at zero
+        :param progress_bar: show a progress bar
+        """
+        if self.val_missions and self.reference_costs is not None:
+            if len(self.reference_costs) != len(self.val_missions):  # type: ignore[arg-type]
+                raise ValueError(
+                    f"reference_costs has {len(self.reference_costs)} entries for "
+                    f"{len(self.val_missions)} val_missions"  # type: ignore[arg-type]
+                )
+        total_timesteps, callback = self._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        if self.label_source is None:
+            self.label_source = self._make_label_source()
+        callback.on_training_start(locals(), globals())
+        t_start = _clock()
+        deadline = None if self.max_minutes is None else t_start + 60.0 * self.max_minutes
+        steps_start, missions_start = self.num_timesteps, self._missions_done
+        try:
+            if isinstance(self.label_source, SolverLabels):
+                self.label_source.start()
+            while self.num_timesteps < total_timesteps:
+                if deadline is not None and _clock() >= deadline:
+                    break
+                self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+                if not self._one_update(callback):
+                    break
+                for key, value in self._train_logs.items():
+                    self.logger.record_mean(key, value)
+                if self.eval_freq and self.val_missions and self._n_updates % self.eval_freq == 0:
+                    for key, value in self._evaluate().items():
+                        self.logger.record(key, value)
+                if log_interval and self._n_updates % log_interval == 0:
+                    elapsed = max(_clock() - t_start, 1e-9)
+                    self.logger.record("time/fps", int((self.num_timesteps - steps_start) / elapsed))
+                    self.logger.record(
+                        "time/missions_per_s", (self._missions_done - missions_start) / elapsed
+                    )
+                    self.logger.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
+                    self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+                    self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+                    self.logger.dump(step=self.num_timesteps)
+        finally:
+            self.label_source.close()
+        callback.on_training_end()
+        return self
+
+    # ------------------------------------------------------------ save/load
+    def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
+        """Save policy, optimizer, label position and torch RNG (a loaded model resumes)."""
+        self._torch_rng_state = th.get_rng_state()
+        try:
+            super().save(path, exclude=exclude, include=include)
+        finally:
+            del self._torch_rng_state
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "label_source", "_train_logs"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "policy.optimizer"], []
+
+
+def init_policy_from(model: BaseAlgorithm, source: BaseAlgorithm | str | Path) -> None:
+    """Warm start: copy the policy weights of ``source`` (a model, or a saved model's zip, e.g.
+    an :class:`Imitation` model) into ``model``'s policy, keeping ``model``'s optimizer. A
+    REINFORCE model's baseline is rebound afterwards, so a rollout baseline starts from the
+    copied weights too::
+
+        bc = Imitation("RouteFormerPolicy", env).learn(...)
+        rl = REINFORCE("RouteFormerPolicy", env, policy_kwargs=same_kwargs)
+        init_policy_from(rl, bc)          # or init_policy_from(rl, "imitation.zip")
+        rl.learn(...)
+
+    :param model: the model to start (its policy must have the same architecture)
+    :param source: the model or zip whose policy weights are copied
+    :raises ValueError: naming the source when its policy does not fit ``model``'s
+    """
+    if isinstance(source, BaseAlgorithm):
+        state = source.policy.state_dict()
+        name = type(source).__name__
+    else:
+        from stable_baselines3.common.save_util import load_from_zip_file
+
+        path = Path(source)
+        if not path.is_file():
+            raise ValueError(f"warm start: model file {path} does not exist")
+        try:
+            _, params, _ = load_from_zip_file(path, device=model.device)
+        except Exception as exc:
+            raise ValueError(f"warm start: {path} is not a saved SB3 model: {exc}") from exc
+        if not params or "policy" not in params:
+            raise ValueError(f"warm start: {path} holds no policy weights")
+        state, name = params["policy"], str(path)
+    own = model.policy.state_dict()
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    shapes = sorted(k for k in set(own) & set(state) if tuple(own[k].shape) != tuple(state[k].shape))
+    if missing or unexpected or shapes:  # checked before copying anything: no half-copied policy
+        raise ValueError(
+            f"warm start: the policy of {name} does not fit this model's policy (same policy_kwargs "
+            f"and max_areas needed): missing {missing[:3]}, unexpected {unexpected[:3]}, "
+            f"other shapes {shapes[:3]}"
+        )
+    model.policy.load_state_dict(state)
+    baseline = getattr(model, "baseline", None)
+    if baseline is not None and hasattr(baseline, "setup"):
+        baseline.setup(model)
+
+
+__all__ = ["Imitation", "init_policy_from"]
