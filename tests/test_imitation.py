@@ -137,6 +137,21 @@ def test_file_labels_deal_every_row_once_per_pass(tmp_path):
     assert np.array_equal(again.next_batch().costs, first_pass[8:])
 
 
+def test_label_file_command_line(tmp_path, capsys):
+    from rf_sb3.algos.labels import main as labels_main
+
+    out = tmp_path / "cli.npz"
+    assert (
+        labels_main(
+            ["--out", str(out), "--count", "6", "--n-areas", str(N), "--batch", "4", "--workers", "0"]
+        )
+        == 0
+    )
+    labels, sweep, cost_model = load_labels(out)
+    assert len(labels) == 6 and sweep == 0.01 and cost_model == "transit"
+    assert "wrote 6 two_stage labels" in capsys.readouterr().out
+
+
 # --------------------------------------------------------------------------- save / load
 def test_save_load_resumes_the_same_run(tmp_path):
     path = tmp_path / "bc.zip"

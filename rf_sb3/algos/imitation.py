@@ -67,6 +67,7 @@ class Imitation(BaseAlgorithm):
         training draws) decoded greedily every ``eval_freq`` updates
     :param reference_costs: ``(len(val_missions),)`` reference costs for the validation gap
         ``cost / reference − 1``; by default the expert solver's costs on the validation missions
+        (``two_stage``'s with a ``label_file``), solved inline at construction
     :param max_minutes: stop ``learn`` after this many minutes of wall clock (``None``: no limit)
     :param env_kwargs: keyword arguments of the batched env when ``env`` is the gym id
     :param stats_window_size: window of the episode statistics
