@@ -122,10 +122,19 @@ def test_background_labels_equal_inline_labels_and_shut_down_cleanly():
 
 
 def test_learn_with_background_workers_closes_them():
+    class Boom(BaseCallback):
+        def _on_step(self) -> bool:
+            if self.num_timesteps > 2 * 8 * N:
+                raise RuntimeError("boom")
+            return True
+
     algo = make_algo(n_workers=1, max_pending=2)
-    algo.learn(3 * 8 * N)
-    assert algo._n_updates == 3 and not algo.label_source.running
+    algo.learn(2 * 8 * N)
+    assert algo._n_updates == 2 and not algo.label_source.running
     assert not mp.active_children()
+    with pytest.raises(RuntimeError, match="boom"):  # an error mid-training still stops the workers
+        algo.learn(10 * 8 * N, callback=Boom(), reset_num_timesteps=False)
+    assert not algo.label_source.running and not mp.active_children()
 
 
 def test_file_labels_deal_every_row_once_per_pass(tmp_path):
@@ -167,6 +176,29 @@ def test_save_load_resumes_the_same_run(tmp_path):
     assert resumed._n_updates == 4 and resumed.num_timesteps == 4 * 8 * N
     for (k, a), b in zip(straight.policy.state_dict().items(), resumed.policy.state_dict().values()):
         assert th.allclose(a.float(), b.float(), atol=1e-5), k
+
+
+def test_logs_the_sb3_keys_and_the_validation_gap(tmp_path):
+    import csv
+
+    from stable_baselines3.common.logger import configure
+
+    algo = make_algo(eval_freq=2, val_missions=4)
+    assert algo.reference_costs.shape == (4,)  # the expert's costs on the validation missions
+    algo.set_logger(configure(str(tmp_path), ["csv"]))
+    algo.learn(4 * 8 * N, log_interval=100)
+    rows = list(csv.DictReader((tmp_path / "progress.csv").open()))
+    assert len(rows) == 2  # one dump per validation run (updates 2 and 4)
+    for key in (
+        "train/loss",
+        "train/learning_rate",
+        "train/n_updates",
+        "time/fps",
+        "eval/val_cost",
+        "eval/val_gap",
+    ):
+        assert rows[-1][key] != "", key
+    assert rows[-1]["train/n_updates"] == "4" and float(rows[-1]["eval/val_gap"]) > -0.5
 
 
 def test_callbacks_and_max_minutes_stop_training(monkeypatch):

@@ -336,7 +336,7 @@ class Imitation(BaseAlgorithm):
 
         :param total_timesteps: env steps to train for
         :param callback: SB3 callback(s), called once per decision of each update's missions
-        :param log_interval: dump the logs every ``log_interval`` updates
+        :param log_interval: dump the logs every ``log_interval`` updates (and after every validation run)
         :param tb_log_name: tensorboard run name
         :param reset_num_timesteps: start the step count at zero
         :param progress_bar: show a progress bar
@@ -367,10 +367,13 @@ class Imitation(BaseAlgorithm):
                     break
                 for key, value in self._train_logs.items():
                     self.logger.record_mean(key, value)
-                if self.eval_freq and self.val_missions and self._n_updates % self.eval_freq == 0:
+                evaluated = bool(
+                    self.eval_freq and self.val_missions and self._n_updates % self.eval_freq == 0
+                )
+                if evaluated:
                     for key, value in self._evaluate().items():
                         self.logger.record(key, value)
-                if log_interval and self._n_updates % log_interval == 0:
+                if evaluated or (log_interval and self._n_updates % log_interval == 0):
                     elapsed = max(_clock() - t_start, 1e-9)
                     self.logger.record("time/fps", int((self.num_timesteps - steps_start) / elapsed))
                     self.logger.record(
