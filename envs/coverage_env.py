@@ -1,4 +1,4 @@
-"""``CoverageRoutingEnv``: the Gymnasium env of the coverage-routing problem (``DESIGN.md`` §3)."""
+"""``CoverageRoutingEnv``: the Gymnasium env of the coverage-routing problem (``docs/problem.md``)."""
 
 from __future__ import annotations
 

@@ -4,7 +4,7 @@ Every function here is vectorised over any leading batch shape, so a batched env
 modes of thousands of missions at once: :func:`mode_points` / :func:`exits_and_lengths` run one
 compiled (numba) pass per polygon, whose result depends on that polygon alone (a batch gives its
 members' values bit for bit); :func:`coverage_waypoints` is the independent numpy reference the
-tests compare them with. Conventions (``DESIGN.md`` §1):
+tests compare them with. Conventions (``docs/problem.md``):
 
 * an area is a convex polygon ``C`` of shape ``(K, 2)``, counter-clockwise, corner 0 the
   bottom-left-most (smallest y, then smallest x); its center ``p`` is the mean of its corners;

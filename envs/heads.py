@@ -1,4 +1,4 @@
-"""Decision heads: the short cycle of decisions that visits one area (``DESIGN.md`` §2).
+"""Decision heads: the short cycle of decisions that visits one area (``docs/problem.md``).
 
 One step of a mission is a cycle of heads, like the agents of a PettingZoo AEC cycle:
 ``area`` → ``start`` → ``pattern``. A head has a name, a number of actions, a mask that depends on

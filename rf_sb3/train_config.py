@@ -25,6 +25,7 @@ from envs import ENV_ID
 
 ALGORITHMS: dict[str, str] = {
     "reinforce": "rf_sb3.algos.reinforce.REINFORCE",
+    "imitation": "rf_sb3.algos.imitation.Imitation",
     "ppo_mask": "sb3_contrib.MaskablePPO",
 }
 #: keys of a config entry that are not constructor arguments of the algorithm
@@ -185,7 +186,7 @@ def build_model(
     Algorithms other than REINFORCE get the env inside a ``VecMonitor``, so SB3 logs their
     ``rollout/ep_rew_mean`` and ``rollout/ep_len_mean`` (REINFORCE records its episodes itself).
 
-    :param algo: ``"reinforce"``, ``"ppo_mask"`` or a dotted algorithm class path
+    :param algo: ``"reinforce"``, ``"imitation"``, ``"ppo_mask"`` or a dotted algorithm class path
     :param config: the entry (after overrides)
     :param env_kwargs: keyword arguments of the env (merged over the entry's ``env_kwargs``)
     :param load_path: load this saved model (a checkpoint to resume) onto the env instead of
