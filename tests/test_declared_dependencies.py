@@ -33,7 +33,8 @@ def _requirement_names(reqs: list[str]) -> set[str]:
 
 
 def _top_level_imports(folder: Path) -> dict[str, Path]:
-    local = {p.stem for p in folder.glob("*.py")}
+    # modules of the folder itself, and the benchmark scripts some tests import from benchmarks/
+    local = {p.stem for p in (*folder.glob("*.py"), *(ROOT / "benchmarks").glob("*.py"))}
     found: dict[str, Path] = {}
     for path in sorted(folder.rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
