@@ -25,7 +25,7 @@ from rf_sb3.models.registry import DEFAULT_MODEL, MODELS_DIR, ModelNotFoundError
 
 #: the default shipped model's weights (``rf_sb3.models``; ``pyproject.toml`` packages ``rf_sb3/models/*.zip``)
 SHIPPED_MODEL = MODELS_DIR / f"{DEFAULT_MODEL}.zip"
-ALGOS = ("maskable_ppo", "reinforce")
+ALGOS = ("maskable_ppo", "reinforce", "imitation")
 __all__ = [
     "ALGOS",
     "SHIPPED_MODEL",
@@ -67,12 +67,16 @@ def _algo_class(name: str) -> Any:
         from rf_sb3 import REINFORCE
 
         return REINFORCE
+    if name == "imitation":
+        from rf_sb3.algos.imitation import Imitation
+
+        return Imitation
     raise ValueError(f"unknown algo {name!r}; choose one of {list(ALGOS)}")
 
 
 def detect_algo(path: Path) -> str:
     """Which algorithm saved a model zip: ``MaskablePPO`` saves PPO's ``clip_range``, this
-    project's ``REINFORCE`` its ``baseline_name``.
+    project's ``REINFORCE`` its ``baseline_name``, ``Imitation`` its ``solver`` and ``rotate``.
 
     :raises ValueError: for an unreadable zip or one saved by another algorithm
     """
@@ -87,8 +91,10 @@ def detect_algo(path: Path) -> str:
         return "maskable_ppo"
     if "baseline_name" in data:
         return "reinforce"
+    if "solver" in data and "rotate" in data:
+        return "imitation"
     raise ValueError(
-        f"{path}: cannot tell which algorithm saved this model (neither MaskablePPO nor REINFORCE); "
+        f"{path}: cannot tell which algorithm saved this model (not MaskablePPO, REINFORCE or Imitation); "
         f"pass algo= one of {list(ALGOS)}"
     )
 
@@ -99,7 +105,7 @@ def load_model(path: str | os.PathLike | None = None, algo: str | None = None, d
     :param path: a ``.zip`` (``MaskablePPO`` / ``REINFORCE`` checkpoint, or a weights-only zip of
         ``rf_sb3.models.weights``), a shipped model's name (``rf_sb3.models.shipped_names()``), or
         ``None``: the default shipped model
-    :param algo: ``"maskable_ppo"`` or ``"reinforce"`` for a checkpoint; ``None``: detected
+    :param algo: ``"maskable_ppo"``, ``"reinforce"`` or ``"imitation"`` for a checkpoint; ``None``: detected
     :param device: torch device
     :return: the SB3 algorithm, or a ``WeightsOnlyModel`` (its ``env_kwargs`` are the env
         keyword arguments the model needs)

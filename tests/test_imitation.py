@@ -315,3 +315,19 @@ def test_zoo_config_and_cli_train(tmp_path):
         ]
     )
     assert rc == 0 and Imitation.load(out).num_timesteps == 40
+
+
+def test_planner_loads_an_imitation_checkpoint(tmp_path):
+    from envs import make_missions
+    from rf_sb3 import Planner
+    from rf_sb3.policy_backend import detect_algo
+
+    path, _ = labels_file(tmp_path)
+    algo = make_algo(label_file=str(path))
+    algo.learn(16 * N)
+    algo.save(tmp_path / "bc.zip")
+    assert detect_algo(tmp_path / "bc.zip") == "imitation"
+    mission = make_missions("paper", N, 1, seed=11)[0]
+    plan = Planner.load(tmp_path / "bc.zip").plan(mission)
+    assert sorted(plan.order) == list(range(N))
+    assert abs(plan_cost(mission, plan) - plan.cost) < 1e-9
