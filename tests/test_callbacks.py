@@ -8,7 +8,6 @@ import signal
 import time
 
 import pytest
-import torch as th
 from sb3_contrib import MaskablePPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecMonitor
@@ -27,14 +26,6 @@ from rf_sb3.io.atomic import save_model_atomic, write_text_atomic
 
 TINY = dict(embed_dim=16, n_heads=2, n_layers=1)
 STEPS = 4 * 5  # env steps per REINFORCE update (4 rows, 5 areas)
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(n)
 
 
 def make_algo() -> REINFORCE:

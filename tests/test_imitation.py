@@ -23,14 +23,6 @@ TINY = dict(embed_dim=16, n_heads=2, n_layers=2)
 N = 5
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(n)
-
-
 def make_algo(num_envs: int = 8, **kwargs) -> Imitation:
     env = CoverageRoutingVecEnv(num_envs, n_areas=N, seed=0)
     kwargs.setdefault("n_workers", 0)

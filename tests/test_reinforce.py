@@ -17,14 +17,6 @@ from rf_sb3.policy import EpisodePlayer
 TINY = dict(embed_dim=32, n_heads=4, n_layers=2)
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(n)
-
-
 def make_algo(baseline: str = "rollout", num_envs: int = 16, n_areas: int = 6, **kwargs) -> REINFORCE:
     env = CoverageRoutingVecEnv(num_envs, n_areas=n_areas, seed=0, tsp_mode=kwargs.pop("tsp_mode", False))
     kwargs.setdefault("epoch_size", 4 * (num_envs // kwargs.get("_rollouts", 1)))
