@@ -108,6 +108,7 @@ class Planner:
         env_kwargs: dict | None = None,
         cost_model: str = "transit",
         seed: int = 0,
+        max_areas: int | None = None,
     ) -> Planner:
         """A planner around a trained model: a shipped one by name, or a model zip.
 
@@ -120,9 +121,13 @@ class Planner:
             default: those stored with a weights-only model, else none
         :param cost_model: see the class
         :param seed: see the class
+        :param max_areas: plan missions of up to this many areas with the same weights (e.g. a
+            model trained at 20 on 200-area missions; missions are padded to it, so keep it no
+            larger than needed); ``None``: the size the model was trained with
         :raises ModelNotFoundError: no such file, or no shipped model of that name
+        :raises ValueError: for a ``max_areas`` that is not a positive integer
         """
-        model = load_model(path, algo=algo, device=device)
+        model = load_model(path, algo=algo, device=device, max_areas=max_areas)
         if env_kwargs is None:
             env_kwargs = getattr(model, "env_kwargs", None)
         backend = SB3PolicyBackend(model, env_kwargs=env_kwargs)
@@ -203,8 +208,8 @@ class Planner:
             if m.n_areas > self.backend.max_areas:
                 raise ValueError(
                     f"mission {b} has {m.n_areas} areas; this model supports at most "
-                    f"{self.backend.max_areas} (its max_areas). Use a model trained with a larger "
-                    "max_areas, or a solver (method=...)"
+                    f"{self.backend.max_areas} (its max_areas). Load it with Planner.load(..., "
+                    "max_areas=M) to plan larger missions with the same weights, or use a solver (method=...)"
                 )
             if m.n_corners != self.backend.n_corners:
                 raise ValueError(

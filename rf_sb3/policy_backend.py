@@ -35,6 +35,7 @@ __all__ = [
     "SB3PolicyBackend",
     "detect_algo",
     "load_model",
+    "with_max_areas",
 ]
 
 
@@ -93,7 +94,12 @@ def detect_algo(path: Path) -> str:
     )
 
 
-def load_model(path: str | os.PathLike | None = None, algo: str | None = None, device: str = "cpu") -> Any:
+def load_model(
+    path: str | os.PathLike | None = None,
+    algo: str | None = None,
+    device: str = "cpu",
+    max_areas: int | None = None,
+) -> Any:
     """Load a model: a shipped one by name, a weights-only zip, or a trained SB3 model zip.
 
     :param path: a ``.zip`` (``MaskablePPO`` / ``REINFORCE`` checkpoint, or a weights-only zip of
@@ -101,18 +107,65 @@ def load_model(path: str | os.PathLike | None = None, algo: str | None = None, d
         ``None``: the default shipped model
     :param algo: ``"maskable_ppo"`` or ``"reinforce"`` for a checkpoint; ``None``: detected
     :param device: torch device
+    :param max_areas: serve missions of up to this many areas (``N``) instead of the size the model
+        was trained with: the policy is rebuilt for ``N`` with the same weights (no parameter of a
+        ``RouteFormerPolicy`` depends on ``N``; see :func:`with_max_areas`). ``None``: as trained
     :return: the SB3 algorithm, or a ``WeightsOnlyModel`` (its ``env_kwargs`` are the env
         keyword arguments the model needs)
     :raises ModelNotFoundError: for a missing file or a name with no shipped weights (naming it
         and the shipped names)
+    :raises ValueError: for a ``max_areas`` that is not a positive integer, or a model whose
+        policy is not a ``RouteFormerPolicy``
     """
+    if max_areas is not None:
+        _check_max_areas(max_areas)
     path = resolve(path)
     if read_info(path) is not None:
         from rf_sb3.models.weights import load_weights
 
-        return load_weights(path, device=device)
-    name = algo or detect_algo(path)
-    return _algo_class(name).load(path, device=device)
+        model = load_weights(path, device=device)
+    else:
+        name = algo or detect_algo(path)
+        model = _algo_class(name).load(path, device=device)
+    return model if max_areas is None else with_max_areas(model, int(max_areas))
+
+
+def _check_max_areas(max_areas: object) -> None:
+    if isinstance(max_areas, bool) or not isinstance(max_areas, (int, np.integer)) or max_areas < 1:
+        raise ValueError(f"max_areas must be a positive integer, got {max_areas!r}")
+
+
+def with_max_areas(model: Any, max_areas: int) -> Any:
+    """Give a loaded model a policy for missions of up to ``max_areas`` areas, same weights.
+
+    The model's ``policy``, ``observation_space`` and ``action_space`` are replaced in place (the
+    model is for planning afterwards: an SB3 algorithm's rollout buffer keeps the trained size).
+
+    :param model: an SB3 algorithm or a ``WeightsOnlyModel`` with a ``RouteFormerPolicy``
+    :param max_areas: ``N`` of the rebuilt policy
+    :return: ``model``
+    :raises ValueError: for a bad ``max_areas`` or a policy of another class
+    """
+    from rf_sb3.policy import RouteFormerPolicy
+
+    _check_max_areas(max_areas)
+    policy = getattr(model, "policy", None)
+    if not isinstance(policy, RouteFormerPolicy):
+        raise ValueError(
+            f"max_areas= rebuilds a RouteFormerPolicy; this model's policy is {type(policy).__name__}"
+        )
+    if int(policy.observation_space["area_mask"].shape[0]) == max_areas:
+        return model
+    k = int(policy.observation_space["corners"].shape[1])
+    new = policy.with_max_areas(int(max_areas))
+    if int(new.observation_space["corners"].shape[1]) != k:
+        raise ValueError(
+            f"max_areas= cannot rebuild a policy for {k}-corner areas (only the default corners)"
+        )
+    model.policy = new
+    model.observation_space = new.observation_space
+    model.action_space = new.action_space
+    return model
 
 
 class SB3PolicyBackend:
