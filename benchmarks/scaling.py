@@ -19,13 +19,18 @@ are checkpointed in ``<out>/cache`` so an interrupted run resumes.
 
 ``--model PATH`` adds RouteFormer rows through ``rf_sb3.Planner``: greedy, and the 8 symmetries
 with exact modes (``decode="symmetry", refine="mode_dp"``); above ``--dense-max-n`` areas the
-encoder uses its k-nearest-neighbour graph (``knn=--knn``) instead of the dense one.
+encoder uses its k-nearest-neighbour graph (``knn=--knn``) instead of the dense one
+(``--dense-also``: and the dense one too, to tell the graph's effect from the size's). The model is
+loaded per size with ``Planner.load(PATH, max_areas=n)`` (same weights, policy rebuilt for N = n),
+so a model trained at n = 20 plans every size. ``--model-label`` names its rows (default
+"RouteFormer"); the label is part of the cache key.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import itertools
 import json
 import os
 import platform
@@ -94,17 +99,29 @@ class PlannerMethod(Method):
     :param refine: ``None`` or ``"mode_dp"``
     :param knn: the encoder's k-NN graph size for this row (``None``: as trained)
     :param label: table label
+    :param cost_model: what the planner picks candidates by
+    :param max_areas: the size the policy is rebuilt for (``None``: as trained)
     """
 
     name = "routeformer"
 
     def __init__(
-        self, path: str, decode: str, refine: str | None, knn: int | None, label: str, cost_model: str
+        self,
+        path: str,
+        decode: str,
+        refine: str | None,
+        knn: int | None,
+        label: str,
+        cost_model: str,
+        max_areas: int | None = None,
     ) -> None:
+        import torch
+
         from rf_sb3.planner import Planner
 
         super().__init__(label)
-        self.planner = Planner.load(path, cost_model=cost_model)
+        torch.set_num_threads(1)  # like the solvers: 1 thread
+        self.planner = Planner.load(path, cost_model=cost_model, max_areas=max_areas)
         self.decode, self.refine = decode, refine
         if knn is not None:
             encoder = getattr(getattr(self.planner.backend.model, "policy", None), "encoder", None)
@@ -299,8 +316,14 @@ def main() -> None:
     parser.add_argument("--sizes", default=",".join(map(str, SIZES)), help="comma-separated n")
     parser.add_argument("--cost-model", default="transit")
     parser.add_argument("--model", help="RouteFormer model zip: adds the learned planner's rows")
+    parser.add_argument(
+        "--model-label", default="RouteFormer", help="name of the model's rows (e.g. which checkpoint)"
+    )
     parser.add_argument("--knn", type=int, default=16, help="k-NN encoder graph above --dense-max-n")
     parser.add_argument("--dense-max-n", type=int, default=100, help="largest n encoded with the dense graph")
+    parser.add_argument(
+        "--dense-also", action="store_true", help="above --dense-max-n, also the dense encoder's rows"
+    )
     parser.add_argument("--no-docs", action="store_true", help="do not touch docs/")
     args = parser.parse_args()
     out = Path(args.out)
@@ -310,18 +333,19 @@ def main() -> None:
     for n in sizes:
         methods: list[tuple[str, object]] = list(solver_specs(n))
         if args.model is not None:
-            knn = args.knn if n > args.dense_max_n else None
-            graph = "dense" if knn is None else f"knn={knn}"
-            for decode, refine, tag in (
-                ("greedy", None, "greedy"),
-                ("symmetry", "mode_dp", "symmetry + mode_dp"),
+            graphs: list[int | None] = [None]
+            if n > args.dense_max_n:
+                graphs = [args.knn, None] if args.dense_also else [args.knn]
+            for knn, (decode, refine, tag) in itertools.product(
+                graphs, (("greedy", None, "greedy"), ("symmetry", "mode_dp", "symmetry + mode_dp"))
             ):
-                label = f"RouteFormer {tag} ({graph})"
+                graph = "dense" if knn is None else f"knn={knn}"
+                label = f"{args.model_label} {tag} ({graph})"
                 methods.append(
                     (
                         label,
-                        lambda d=decode, r=refine, k=knn, lab=label: PlannerMethod(
-                            args.model, d, r, k, lab, args.cost_model
+                        lambda d=decode, r=refine, k=knn, lab=label, n=n: PlannerMethod(
+                            args.model, d, r, k, lab, args.cost_model, max_areas=n
                         ),
                     )
                 )
@@ -351,8 +375,12 @@ def main() -> None:
     if not args.no_docs:
         (ROOT / "docs" / "scaling.csv").write_text((out / "scaling.csv").read_text())
         plot(all_rows, PLOT)
+        command = f"python benchmarks/scaling.py --out {args.out}"
+        if args.model is not None:
+            command += f' --model {Path(args.model).name} --model-label "{args.model_label}"'
+            command += " --dense-also" if args.dense_also else ""
         note = (
-            f"`python benchmarks/scaling.py --out {args.out}` ({platform.machine()}, 1 thread per solver; "
+            f"`{command}` ({platform.machine()}, 1 thread per solver and for torch; "
             "2 logical cores shared with other engineers' jobs, so times are inflated and noisy: the "
             "`load` column is the 1-minute load average while the row ran). Regime `paper`, cost model "
             f"`{args.cost_model}`. Gap = cost / best known - 1 per instance, best known = the cheapest plan of "
@@ -368,6 +396,19 @@ def main() -> None:
             note += (
                 " No RouteFormer rows: no trained model is shipped yet; rerun with `--model PATH` to add "
                 "them (greedy, and symmetry + mode_dp; k-NN encoder above n = 100)."
+            )
+        else:
+            from rf_sb3.policy_backend import load_model
+
+            trained = int(load_model(args.model).observation_space["area_mask"].shape[0])
+            note += (
+                f" `{args.model_label}` rows: the model `{Path(args.model).name}` (trained with "
+                f"max_areas = {trained}) loaded per size with `Planner.load(path, max_areas=n)`, the same "
+                "weights in a policy rebuilt for N = n; `greedy` is one greedy rollout, `symmetry + mode_dp` "
+                "the best of the 8 square symmetries' greedy rollouts, each with its modes re-chosen "
+                f"exactly; above n = {args.dense_max_n} the encoder uses its k-NN graph (k = {args.knn}; "
+                "the model was trained with the dense one)"
+                + (", and the `(dense)` rows there the dense graph." if args.dense_also else ".")
             )
         write_docs(note + "\n\n" + table + "\n\n![mean cost against n](img/scaling.png)")
 
