@@ -243,18 +243,21 @@ def markdown(rows: list[dict], wheres: dict[int, str]) -> str:
     return "\n".join(out)
 
 
-def plot(rows: list[dict], path: Path) -> None:
+def plot(rows: list[dict], path: Path, learned: str | None = None) -> None:
+    """Mean cost and gap against n, one line per method (dashed: labels starting with ``learned``)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax, gx) = plt.subplots(1, 2, figsize=(11, 4.5))
     labels = list(dict.fromkeys(r["method"] for r in rows))
+    fig, (ax, gx) = plt.subplots(1, 2, figsize=(11, 5.0 + 0.16 * len(labels)))
     for label in labels:
         pts = sorted((r["n"], r["mean_cost"], r["gap_mean_pct"]) for r in rows if r["method"] == label)
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=label)
-        gx.plot([p[0] for p in pts], [max(p[2], 1e-3) for p in pts], marker="o", label=label)
+        style = "--" if learned and label.startswith(learned) else "-"
+        marker = "s" if len(pts) == 1 else "o"
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], style, marker=marker, label=label)
+        gx.plot([p[0] for p in pts], [max(p[2], 1e-3) for p in pts], style, marker=marker, label=label)
     ax.set_xlabel("areas n")
     ax.set_ylabel("mean cost (transit, unit square)")
     ax.set_title("Mean cost against mission size (paper regime)")
@@ -264,8 +267,9 @@ def plot(rows: list[dict], path: Path) -> None:
     gx.set_title("Gap to the best known")
     for a in (ax, gx):
         a.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
+    handles, names = ax.get_legend_handles_labels()
+    fig.legend(handles, names, loc="lower center", ncol=2, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.035 * len(labels) / 2 + 0.02, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -374,7 +378,7 @@ def main() -> None:
     print(table)
     if not args.no_docs:
         (ROOT / "docs" / "scaling.csv").write_text((out / "scaling.csv").read_text())
-        plot(all_rows, PLOT)
+        plot(all_rows, PLOT, learned=args.model_label if args.model is not None else None)
         command = f"python benchmarks/scaling.py --out {args.out}"
         if args.model is not None:
             command += f' --model {Path(args.model).name} --model-label "{args.model_label}"'
