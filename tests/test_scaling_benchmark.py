@@ -64,3 +64,15 @@ def test_missing_model_is_a_clear_error(tmp_path: Path) -> None:
 
     with pytest.raises(ModelNotFoundError, match=r"tiny\.zip"):
         scaling.PlannerMethod(str(tmp_path / "tiny.zip"), "greedy", None, 4, "x", "transit")
+
+
+def test_learned_rows_beyond_the_training_size(model_zip: Path, tmp_path: Path) -> None:
+    """The model (max_areas = 20) is rebuilt for the row's size: n = 30 plans, and a valid plan."""
+    label = "RF greedy (dense)"
+    methods = [(label, lambda: scaling.PlannerMethod(str(model_zip), "greedy", None, None, label, "transit", max_areas=30))]  # fmt: skip
+    rows, _ = scaling.run_size(30, 1, methods, "transit", tmp_path / "cache")
+    assert rows[0]["instances"] == 1 and rows[0]["gap_mean_pct"] == 0.0  # the only row is the best known
+    with pytest.raises(ValueError, match="has 30 areas; this model supports at most 20"):
+        scaling.PlannerMethod(str(model_zip), "greedy", None, None, label, "transit").solve_one(
+            scaling.scaling_missions(30, 1)[0][0], "transit"
+        )
