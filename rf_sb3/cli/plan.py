@@ -8,7 +8,9 @@ or ``.json`` (project JSON); ``--png`` a ``.png``/``.svg`` picture. Everything i
 before anything is written, and every file is written atomically.
 
 Planner: ``--model PATH`` (or ``--method policy`` for the shipped model), else ``--method``
-(a solver, or ``auto``: the model when one is shipped, else the best solver for the size).
+(a solver, or ``auto``: the best solver for the size). ``auto`` does not pick the shipped model:
+the model shipped in this version misses its quality targets (``docs/models.md``), and a
+default must not plan worse than the solvers do.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--method",
         default="auto",
-        help="'auto' (default: model if shipped, else best solver), 'policy', or a solver: "
+        help="'auto' (default: the best solver for the size), 'policy' (the shipped model), or a solver: "
         "exact, local_search, lkh, ortools, two_stage, nearest, mode_dp, fixed_entry",
     )
     parser.add_argument(
@@ -128,15 +130,11 @@ def _read_input(args: argparse.Namespace):
 
 def _make_planner(args: argparse.Namespace):
     from rf_sb3.planner import Planner
-    from rf_sb3.policy_backend import SHIPPED_MODEL
-
     common = {"cost_model": args.cost_model, "seed": args.seed}
     if args.model is not None and args.method not in ("auto", "policy"):
         raise ValueError(f"--model plans with the model; it cannot be combined with --method {args.method}")
     if args.model is not None or args.method == "policy":
         return Planner.load(args.model, algo=args.algo, **common)
-    if args.method == "auto" and SHIPPED_MODEL.exists():
-        return Planner.load(None, **common)
     return Planner(method=args.method, **common)
 
 
