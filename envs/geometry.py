@@ -359,14 +359,11 @@ def coverage_waypoints(
     center = polygon.mean(axis=0)
     if pattern == SPIRAL:
         rings = int(_spiral_rings(polygon, sweep_width))
-        pts = [start]
-        order = [(corner + q) % k_corners for q in range(k_corners)]
-        for r in range(rings):
-            s = 1.0 - r / rings
-            ring = center + s * (polygon - center)
-            pts.extend(ring[order] if r > 0 else ring[order][1:])
-        pts.append(center)
-        return np.asarray(pts)
+        scale = 1.0 - np.arange(rings) / rings  # ring r: 1 - r / R
+        ccw = np.roll(polygon, -corner, axis=0)  # corners k, k + 1, ... counter-clockwise
+        ring_pts = (center + scale[:, None, None] * (ccw - center)).reshape(-1, 2)
+        # ring 0 starts at the start corner itself, which is the path's first point
+        return np.concatenate([start[None], ring_pts[1:], center[None]], axis=0)
     axis = 0 if pattern == LAWNMOWER_V else 1
     other = 1 - axis
     m = int(_lane_counts(polygon, axis, sweep_width))
@@ -376,12 +373,87 @@ def coverage_waypoints(
     if start[axis] > center[axis] + _EPS:
         pos, lo, hi = pos[::-1], lo[::-1], hi[::-1]
     up = start[other] <= center[other] + _EPS
-    pts = [start]
-    for i in range(m):
-        a, b = (lo[i], hi[i]) if up else (hi[i], lo[i])
-        for v in (a, b):
-            q = np.empty(2)
-            q[axis], q[other] = pos[i], v
-            pts.append(q)
-        up = not up
-    return np.asarray(pts)
+    flown_up = (np.arange(m) % 2 == 0) == up  # lanes alternate, the first one away from the start
+    ends = np.where(flown_up[:, None], np.stack([lo, hi], axis=1), np.stack([hi, lo], axis=1))
+    pts = np.empty((2 * m + 1, 2))
+    pts[0] = start
+    pts[1:, axis] = np.repeat(pos, 2)
+    pts[1:, other] = ends.reshape(-1)
+    return pts
+
+
+def plan_waypoints(
+    corners: np.ndarray, order: np.ndarray, starts: np.ndarray, patterns: np.ndarray, sweep_width: float
+) -> np.ndarray:
+    """A whole plan's flight path at once: :func:`coverage_waypoints` of every visited area, in
+    order, closed back to the first entry (the same points, computed for all areas together).
+
+    :param corners: ``(N, K, 2)`` the mission's polygons
+    :param order: ``(n,)`` visited areas in order
+    :param starts: ``(n,)`` start corner of each visited area
+    :param patterns: ``(n,)`` pattern of each visited area
+    :param sweep_width: sensor footprint ``w``
+    :return: ``(W, 2)`` waypoints
+    """
+    order = np.asarray(order, dtype=np.int64)
+    starts = np.asarray(starts, dtype=np.int64)
+    patterns = np.asarray(patterns, dtype=np.int64)
+    n = order.shape[0]
+    if n == 0:
+        raise ValueError("plan_waypoints needs at least one visited area")
+    poly = np.asarray(corners, dtype=np.float64)[order]  # (n, K, 2) in visiting order
+    k_corners = poly.shape[1]
+    if np.any((starts < 0) | (starts >= k_corners)):
+        raise ValueError(f"start corner out of range [0, {k_corners})")
+    if np.any((patterns < 0) | (patterns >= N_PATTERNS)):
+        raise ValueError(f"pattern out of range [0, {N_PATTERNS})")
+    rows = np.arange(n)
+    start = poly[rows, starts]  # (n, 2)
+    center = poly.mean(axis=1)  # (n, 2)
+    groups: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (areas, padded paths, lengths)
+    spiral = np.flatnonzero(patterns == SPIRAL)
+    if spiral.size:
+        p, c = poly[spiral], center[spiral]
+        rings = _spiral_rings(p, sweep_width)  # (S,)
+        scale = 1.0 - np.arange(rings.max())[None] / rings[:, None]  # (S, R): ring r at 1 - r / R
+        ccw = p[np.arange(spiral.size)[:, None], (starts[spiral, None] + np.arange(k_corners)) % k_corners]
+        ring_pts = c[:, None, None] + scale[..., None, None] * (ccw[:, None] - c[:, None, None])
+        ring_pts = ring_pts.reshape(spiral.size, -1, 2)  # (S, R K, 2), padded rings at the end
+        used = rings * k_corners  # ring 0 starts at the start corner, the path's first point
+        path = np.empty((spiral.size, ring_pts.shape[1] + 1, 2))
+        path[:, 0] = start[spiral]
+        path[:, 1:-1] = ring_pts[:, 1:]
+        path[np.arange(spiral.size), used] = c  # the exit, right after the last real ring point
+        groups.append((spiral, path, used + 1))
+    for pattern, axis in ((LAWNMOWER_V, 0), (LAWNMOWER_H, 1)):
+        idx = np.flatnonzero(patterns == pattern)
+        if not idx.size:
+            continue
+        other = 1 - axis
+        p, st, c = poly[idx], start[idx], center[idx]
+        m = _lane_counts(p, axis, sweep_width)  # (L,)
+        lo_ext, hi_ext = p[..., axis].min(axis=-1), p[..., axis].max(axis=-1)
+        lane = np.arange(m.max())[None]  # (1, M); lanes at or beyond m are padding
+        pos = lo_ext[:, None] + (lane + 0.5) * (hi_ext - lo_ext)[:, None] / m[:, None]
+        lo, hi = _clip_line(p, axis, pos)
+        flip = st[:, axis] > c[:, axis] + _EPS  # lanes flown in decreasing sweep coordinate
+        src = np.where(flip[:, None], m[:, None] - 1 - lane, lane).clip(0)
+        pos, lo, hi = (np.take_along_axis(x, src, axis=1) for x in (pos, lo, hi))
+        up = st[:, other] <= c[:, other] + _EPS
+        flown_up = (lane % 2 == 0) == up[:, None]
+        ends = np.where(flown_up[..., None], np.stack([lo, hi], -1), np.stack([hi, lo], -1))
+        path = np.empty((idx.size, 2 * lane.shape[1] + 1, 2))
+        path[:, 0] = st
+        path[:, 1:, axis] = np.repeat(pos, 2, axis=1)
+        path[:, 1:, other] = ends.reshape(idx.size, -1)
+        groups.append((idx, path, 2 * m + 1))
+    lengths = np.zeros(n, dtype=np.int64)
+    for idx, _, length in groups:
+        lengths[idx] = length
+    offsets = np.concatenate([[0], np.cumsum(lengths)])
+    out = np.empty((offsets[-1] + 1, 2))
+    for idx, path, length in groups:
+        keep = np.arange(path.shape[1])[None] < length[:, None]
+        out[(offsets[idx][:, None] + np.arange(path.shape[1])[None])[keep]] = path[keep]
+    out[-1] = start[0]  # closed back to the first entry
+    return out

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from envs.costs import check_cost_model, mode_geometry
-from envs.geometry import N_PATTERNS, coverage_waypoints
+from envs.geometry import N_PATTERNS, plan_waypoints
 from envs.mission import Mission
 
 
@@ -44,12 +44,7 @@ class Plan:
 
         :return: ``(W, 2)`` points in mission (unit-square) coordinates
         """
-        parts = [
-            coverage_waypoints(mission.corners[i], int(k), int(z), mission.sweep_width)
-            for i, k, z in zip(self.order, self.corners, self.patterns)
-        ]
-        parts.append(parts[0][:1])
-        return np.concatenate(parts, axis=0)
+        return plan_waypoints(mission.corners, self.order, self.corners, self.patterns, mission.sweep_width)
 
     def to_dict(self) -> dict:
         """JSON-ready description."""

@@ -238,14 +238,16 @@ class EpisodePlayer:
         batches of :attr:`batch_size`, in eval mode and without autograd; the policy's training
         mode is restored afterwards."""
         was_training = self.policy.training
-        self.policy.set_training_mode(False)
+        if was_training:  # a module walk: skipped when the policy is in eval mode already (planning)
+            self.policy.set_training_mode(False)
         try:
             with th.inference_mode():
                 return [
                     self.play(self.observe(chunk), deterministic=True) for chunk in self._batches(missions)
                 ]
         finally:
-            self.policy.set_training_mode(was_training)
+            if was_training:
+                self.policy.set_training_mode(True)
 
     def greedy_costs(self, missions: Sequence[Mission]) -> np.ndarray:
         """Greedy plan cost of every mission.
