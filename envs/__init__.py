@@ -12,7 +12,7 @@ from envs.costs import COST_MODELS, mode_cost_tensor, mode_geometry
 from envs.generators import REGIMES, make_corners, make_missions
 from envs.geometry import N_PATTERNS, PATTERN_NAMES, coverage_waypoints, mode_points
 from envs.mission import Mission, load_missions, save_missions
-from envs.plan import Plan, make_plan, plan_cost
+from envs.plan import Plan, make_plan, plan_cost, plans_waypoints
 
 ENV_ID = "RouteFormer/CoverageRouting-v0"
 
@@ -56,6 +56,7 @@ __all__ = [
     "mode_points",
     "normalizable_keys",
     "plan_cost",
+    "plans_waypoints",
     "register_head",
     "save_missions",
 ]

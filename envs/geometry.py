@@ -396,25 +396,40 @@ def plan_waypoints(
     :return: ``(W, 2)`` waypoints
     """
     order = np.asarray(order, dtype=np.int64)
+    if order.shape[0] == 0:
+        raise ValueError("plan_waypoints needs at least one visited area")
+    flat, _ = coverage_paths(np.asarray(corners, dtype=np.float64)[order], starts, patterns, sweep_width)
+    return np.concatenate([flat, flat[:1]], axis=0)
+
+
+def coverage_paths(
+    polygons: np.ndarray, starts: np.ndarray, patterns: np.ndarray, sweep_width: float | np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`coverage_waypoints` of many (polygon, mode) pairs at once, concatenated.
+
+    :param polygons: ``(A, K, 2)`` convex counter-clockwise polygons
+    :param starts: ``(A,)`` start corner of each
+    :param patterns: ``(A,)`` pattern of each
+    :param sweep_width: ``w``, a float or ``(A,)`` (one per polygon)
+    :return: ``(sum(lengths), 2)`` the paths one after the other, and ``lengths`` ``(A,)``
+    """
+    poly = np.asarray(polygons, dtype=np.float64)
     starts = np.asarray(starts, dtype=np.int64)
     patterns = np.asarray(patterns, dtype=np.int64)
-    n = order.shape[0]
-    if n == 0:
-        raise ValueError("plan_waypoints needs at least one visited area")
-    poly = np.asarray(corners, dtype=np.float64)[order]  # (n, K, 2) in visiting order
-    k_corners = poly.shape[1]
+    n, k_corners = poly.shape[:2]
+    width = np.broadcast_to(np.asarray(sweep_width, dtype=np.float64), (n,))
     if np.any((starts < 0) | (starts >= k_corners)):
         raise ValueError(f"start corner out of range [0, {k_corners})")
     if np.any((patterns < 0) | (patterns >= N_PATTERNS)):
         raise ValueError(f"pattern out of range [0, {N_PATTERNS})")
     rows = np.arange(n)
-    start = poly[rows, starts]  # (n, 2)
-    center = poly.mean(axis=1)  # (n, 2)
-    groups: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (areas, padded paths, lengths)
+    start = poly[rows, starts]  # (A, 2)
+    center = poly.mean(axis=1)  # (A, 2)
+    groups: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (polygons, padded paths, lengths)
     spiral = np.flatnonzero(patterns == SPIRAL)
     if spiral.size:
         p, c = poly[spiral], center[spiral]
-        rings = _spiral_rings(p, sweep_width)  # (S,)
+        rings = _spiral_rings(p, width[spiral])  # (S,)
         scale = 1.0 - np.arange(rings.max())[None] / rings[:, None]  # (S, R): ring r at 1 - r / R
         ccw = p[np.arange(spiral.size)[:, None], (starts[spiral, None] + np.arange(k_corners)) % k_corners]
         ring_pts = c[:, None, None] + scale[..., None, None] * (ccw[:, None] - c[:, None, None])
@@ -431,7 +446,7 @@ def plan_waypoints(
             continue
         other = 1 - axis
         p, st, c = poly[idx], start[idx], center[idx]
-        m = _lane_counts(p, axis, sweep_width)  # (L,)
+        m = _lane_counts(p, axis, width[idx])  # (L,)
         lo_ext, hi_ext = p[..., axis].min(axis=-1), p[..., axis].max(axis=-1)
         lane = np.arange(m.max())[None]  # (1, M); lanes at or beyond m are padding
         pos = lo_ext[:, None] + (lane + 0.5) * (hi_ext - lo_ext)[:, None] / m[:, None]
@@ -451,9 +466,8 @@ def plan_waypoints(
     for idx, _, length in groups:
         lengths[idx] = length
     offsets = np.concatenate([[0], np.cumsum(lengths)])
-    out = np.empty((offsets[-1] + 1, 2))
+    out = np.empty((offsets[-1], 2))
     for idx, path, length in groups:
         keep = np.arange(path.shape[1])[None] < length[:, None]
         out[(offsets[idx][:, None] + np.arange(path.shape[1])[None])[keep]] = path[keep]
-    out[-1] = start[0]  # closed back to the first entry
-    return out
+    return out, lengths

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from envs.costs import check_cost_model, mode_geometry
-from envs.geometry import N_PATTERNS, plan_waypoints
+from envs.geometry import N_PATTERNS, coverage_paths, plan_waypoints
 from envs.mission import Mission
 
 
@@ -118,6 +120,31 @@ def make_plan(
     for a in (order, corners, patterns):
         a.setflags(write=False)
     return Plan(order, corners, patterns, cost, transit, coverage, cost_model, dict(info or {}))
+
+
+def plans_waypoints(missions: Sequence[Mission], plans: Sequence[Plan]) -> list[np.ndarray]:
+    """:meth:`Plan.waypoints` of many plans (the same points), computed for all their areas at once.
+
+    :param missions: the mission of each plan
+    :param plans: the plans
+    :return: one ``(W_b, 2)`` flight path per plan
+    """
+    if len(missions) != len(plans):
+        raise ValueError(f"{len(plans)} plans for {len(missions)} missions")
+    if not plans:
+        return []
+    polygons = np.concatenate([m.corners[np.asarray(p.order)] for m, p in zip(missions, plans)])
+    starts = np.concatenate([p.corners for p in plans])
+    patterns = np.concatenate([p.patterns for p in plans])
+    widths = np.concatenate(
+        [np.full(len(p.order), m.sweep_width, dtype=np.float64) for m, p in zip(missions, plans)]
+    )
+    flat, lengths = coverage_paths(polygons, starts, patterns, widths)
+    areas = np.array([len(p.order) for p in plans])
+    if np.any(areas == 0):
+        raise ValueError(f"plan {int(np.flatnonzero(areas == 0)[0])} visits no area")
+    bounds = np.concatenate([[0], np.cumsum(np.add.reduceat(lengths, np.cumsum(areas) - areas))])
+    return [np.concatenate([flat[a:b], flat[a : a + 1]], axis=0) for a, b in itertools.pairwise(bounds)]
 
 
 def plan_cost(mission: Mission, plan: Plan, cost_model: str = "transit") -> float:

@@ -33,7 +33,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from envs import COST_MODELS, Mission, Plan, make_plan, plan_cost
+from envs import COST_MODELS, Mission, Plan, make_plan, plan_cost, plans_waypoints
 from rf_sb3 import symmetry
 from rf_sb3.planner_memory import check_planner_memory
 from rf_sb3.policy_backend import PolicyBackend, SB3PolicyBackend, load_model
@@ -51,13 +51,15 @@ def best_solver(n_areas: int) -> str:
     return "exact" if n_areas <= AUTO_EXACT_MAX_N else "local_search"
 
 
-def _with_path(mission: Mission, plan: Plan, **info: object) -> Plan:
-    """A copy of ``plan`` (built by ``make_plan``) whose info also holds the waypoints."""
-    merged = {**plan.info, **info}
-    path = plan.waypoints(mission)
-    path.setflags(write=False)
-    merged["waypoints"] = path
-    return dataclasses.replace(plan, info=merged)  # decisions and cost already validated by make_plan
+def _with_paths(missions: Sequence[Mission], plans: Sequence[Plan], **info: object) -> list[Plan]:
+    """Copies of ``plans`` (built by ``make_plan``) whose info also holds their waypoints
+    (``Plan.waypoints``, computed for all plans of the call at once)."""
+    out = []
+    for plan, path in zip(plans, plans_waypoints(missions, plans)):
+        path.setflags(write=False)
+        merged = {**plan.info, **info, "waypoints": path}
+        out.append(dataclasses.replace(plan, info=merged))  # decisions and cost validated by make_plan
+    return out
 
 
 class Planner:
@@ -181,11 +183,9 @@ class Planner:
         else:
             self._check_fits(missions)
             plans = self._decode(missions, decode, int(samples), refine)
-        out = []
-        for m, p in zip(missions, plans):
-            if self.backend is None and refine is not None:
-                p = self._refine_all(m, [p], refine)[0]
-            out.append(_with_path(m, p, refine=refine))
+        if self.backend is None and refine is not None:
+            plans = [self._refine_all(m, [p], refine)[0] for m, p in zip(missions, plans)]
+        out = _with_paths(missions, plans, refine=refine)
         return out[0] if single else out
 
     def _solve(self, mission: Mission) -> Plan:

@@ -155,6 +155,7 @@ class SB3PolicyBackend:
         except TypeError as exc:
             raise ValueError(f"bad env_kwargs {sorted(self.env_kwargs)}: {exc}") from exc
         self.player = EpisodePlayer.for_env_config(policy, cfg, batch_size=batch_size)
+        policy.set_training_mode(False)  # planning is inference (SB3's predict does the same)
 
     def rollout(self, missions: Sequence[Mission], deterministic: bool) -> list[Decisions]:
         """One episode per mission, all missions decoded together (eval mode, no autograd).

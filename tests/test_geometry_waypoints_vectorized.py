@@ -79,3 +79,20 @@ def test_plan_waypoints_equal_per_area_paths(regime: str) -> None:
             ]
             expected = np.concatenate([*parts, parts[0][:1]], axis=0)
             np.testing.assert_array_equal(plan.waypoints(mission), expected)
+
+
+def test_plans_waypoints_equal_each_plans_waypoints() -> None:
+    from envs import make_missions, make_plan, plans_waypoints
+
+    rng = np.random.default_rng(11)
+    missions = make_missions("paper", 7, 2, seed=1) + make_missions("dense", 4, 2, seed=2)
+    plans = [
+        make_plan(m, rng.permutation(m.n_areas), rng.integers(0, 4, m.n_areas), rng.integers(0, 3, m.n_areas))
+        for m in missions
+    ]
+    got = plans_waypoints(missions, plans)
+    assert len(got) == len(plans)
+    for path, plan, mission in zip(got, plans, missions):
+        np.testing.assert_array_equal(path, plan.waypoints(mission))
+    with pytest.raises(ValueError, match="plans for"):
+        plans_waypoints(missions[:1], plans)
