@@ -169,7 +169,8 @@ class SB3PolicyBackend:
 
         policy = self.player.policy
         was_training = policy.training
-        policy.set_training_mode(False)
+        if was_training:  # a module walk: skipped in eval mode (the backend sets it once)
+            policy.set_training_mode(False)
         out = []
         try:
             with th.inference_mode():
@@ -186,5 +187,6 @@ class SB3PolicyBackend:
                         a = actions[b, : m.n_areas]
                         out.append(Decisions(a[:, 0].copy(), a[:, 1].copy(), a[:, 2].copy()))
         finally:
-            policy.set_training_mode(was_training)
+            if was_training:
+                policy.set_training_mode(True)
         return out

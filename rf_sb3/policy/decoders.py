@@ -139,7 +139,7 @@ def attention(q: th.Tensor, k: th.Tensor, v: th.Tensor, mask: th.Tensor) -> th.T
         they are unused)
     :return: ``(..., d)``
     """
-    attn = th.softmax(_dot(k, q).masked_fill(~mask, -1e9), dim=-1)
+    attn = th.softmax(th.where(mask, _dot(k, q), -1e9), dim=-1)
     return (attn.unsqueeze(-1) * v).sum(-2)
 
 

@@ -109,7 +109,7 @@ class RouteFormerDistribution(MaskableDistribution):
         if self.encoding.fixed.get(self.decoders[h].name, False):  # fixed head: not evaluated
             return th.log_softmax(th.where(mask, 0.0, _MASKED), dim=-1)
         logits = self.decoders[h].logits(self.encoding, self.state, prefix)
-        return th.log_softmax(logits.masked_fill(~mask, _MASKED), dim=-1)
+        return th.log_softmax(th.where(mask, logits, _MASKED), dim=-1)  # one op (masked_fill: 3)
 
     def _check_nonempty(self, h: int, mask: th.Tensor) -> None:
         """Raise (unless ``allow_empty``) if a row of ``mask`` ``(B, *S, n_h)`` has no valid choice."""

@@ -89,8 +89,12 @@ def decode(
     steps, lps, lives, ents = [], [], [], []
     live = ~state.done
     all_live = bool(live.all())  # equal-size missions: no per-step masking needed until the end
+    # equal-size missions choosing their own actions: every step visits one area of every row, so
+    # the episode length is known and the loop needs no per-step test of which rows are finished
+    left = state.area_valid.sum(-1)
+    fixed_steps = int(left[0]) if actions is None and all_live and bool((left == left[0]).all()) else None
     t = 0
-    while bool(live.any()):
+    while (t < fixed_steps) if fixed_steps is not None else bool(live.any()):
         if actions is not None and t >= actions.shape[1]:
             break
         dist = policy.decode_step(
@@ -113,9 +117,10 @@ def decode(
         if ent is not None:
             ents.append(ent)
         state = state.advance(encoding.mission, a, check=actions is not None, all_live=all_live)
-        live = ~state.done
-        all_live = all_live and bool(live.all())
         t += 1
+        if fixed_steps is None:
+            live = ~state.done
+            all_live = all_live and bool(live.all())
     if actions is not None and bool((~state.done).any()):
         raise ValueError(f"teacher-forced actions end after {t} steps but some missions are not finished")
     if not steps:
