@@ -5,8 +5,8 @@ does not depend on the weights) is planned with by ``Planner.load(zip)`` of this
 ``--old`` (a ``git archive`` of it run in a subprocess, in the same run), on the same 32
 paper-regime missions of 20 areas:
 
-* the episode player's own batched greedy decode (reset observation + encode + 20 decoder steps),
-  the reference the planner is compared with;
+* the episode player's own greedy decode (reset observation + encode + 20 decoder steps), batched
+  and one mission at a time, the references the planner is compared with;
 * ``Planner.plan(missions)`` greedy, 32 missions in one call, and one mission per call;
 * ``decode="symmetry", refine="mode_dp"``, batched and alone.
 
@@ -75,8 +75,15 @@ def measure(model: str, repeats: int, with_player: bool) -> dict:
         out["player_batch"] = best(lambda: player.greedy(missions), len(missions))
     out["greedy_batch"] = best(lambda: planner.plan(missions), len(missions))
     plans = planner.plan(missions)
-    out["waypoints"] = best(lambda: [p.waypoints(m) for p, m in zip(plans, missions)], len(missions))
+    try:  # one vectorized pass over every plan of the call, as Planner.plan does now
+        from envs import plans_waypoints
+    except ImportError:  # older commits: one plan at a time, as their Planner.plan did
+        out["waypoints"] = best(lambda: [p.waypoints(m) for p, m in zip(plans, missions)], len(missions))
+    else:
+        out["waypoints"] = best(lambda: plans_waypoints(missions, plans), len(missions))
     alone = missions[:16]
+    if with_player:
+        out["player_alone"] = best(lambda: [player.greedy([m]) for m in alone], len(alone))
     out["greedy_alone"] = best(lambda: [planner.plan(m) for m in alone], len(alone))
     out["sym_dp_batch"] = best(
         lambda: planner.plan(missions, decode="symmetry", refine="mode_dp"), len(missions)
@@ -144,6 +151,7 @@ def main() -> None:
             1.5 * player,
         ),
         ("of which the flight paths (`Plan.waypoints`, envs)", old["waypoints"], new["waypoints"], None),
+        ("player's greedy decode, one mission per call", None, new["player_alone"], None),
         ("`Planner.plan`, greedy, one mission per call", old["greedy_alone"], new["greedy_alone"], 10.0),
         (
             '`decode="symmetry", refine="mode_dp"`, 32 per call',
@@ -167,7 +175,9 @@ def main() -> None:
         f"{args.old} (one env per mission, `model.predict` — a full re-encoding — at every decoder step) "
         "run from a `git archive` in a subprocess of the same run; `new` is this checkout (the episode "
         "player: one batch, encode once). Every plan carries its whole flight path (`info['waypoints']`, "
-        "envs' geometry), computed the same way in both. 1-minute load average before, between and "
+        "envs' geometry; the same points in both: `old` builds it point by point, plan by plan, `new` "
+        "in one vectorized pass over all areas of all plans of the call, `envs.plans_waypoints`). "
+        "1-minute load average before, between and "
         f"after: {', '.join(f'{x:.2f}' for x in loads)} (2 cores shared with other jobs).",
         "",
         "| what | old ms | new ms | goal | speed-up |",
