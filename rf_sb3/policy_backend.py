@@ -214,6 +214,7 @@ class SB3PolicyBackend:
         except TypeError as exc:
             raise ValueError(f"bad env_kwargs {sorted(self.env_kwargs)}: {exc}") from exc
         self.player = EpisodePlayer.for_env_config(policy, cfg, batch_size=batch_size)
+        policy.set_training_mode(False)  # planning is inference (SB3's predict does the same)
 
     def rollout(self, missions: Sequence[Mission], deterministic: bool) -> list[Decisions]:
         """One episode per mission, all missions decoded together (eval mode, no autograd).
@@ -227,7 +228,8 @@ class SB3PolicyBackend:
 
         policy = self.player.policy
         was_training = policy.training
-        policy.set_training_mode(False)
+        if was_training:  # a module walk: skipped in eval mode (the backend sets it once)
+            policy.set_training_mode(False)
         out = []
         try:
             with th.inference_mode():
@@ -244,5 +246,6 @@ class SB3PolicyBackend:
                         a = actions[b, : m.n_areas]
                         out.append(Decisions(a[:, 0].copy(), a[:, 1].copy(), a[:, 2].copy()))
         finally:
-            policy.set_training_mode(was_training)
+            if was_training:
+                policy.set_training_mode(True)
         return out
