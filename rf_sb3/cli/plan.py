@@ -130,6 +130,7 @@ def _read_input(args: argparse.Namespace):
 
 def _make_planner(args: argparse.Namespace):
     from rf_sb3.planner import Planner
+
     common = {"cost_model": args.cost_model, "seed": args.seed}
     if args.model is not None and args.method not in ("auto", "policy"):
         raise ValueError(f"--model plans with the model; it cannot be combined with --method {args.method}")
