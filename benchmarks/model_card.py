@@ -146,12 +146,24 @@ def run_card(args: argparse.Namespace) -> str:
             specs = [x for x in specs if parse_spec(x)[0] != "lkh"]
             notes.append(f"{s.name}: lkh skipped (the elkai package is not installed)")
         methods = [make_method(x) for x in specs]
-        if s.n <= max_areas and missions[0].n_corners == n_corners:
+        if missions[0].n_corners != n_corners:
+            notes.append(f"{s.name}: no model rows (the model takes {n_corners}-corner areas)")
+        elif s.n <= max_areas:
             methods += model_methods
-        else:
-            notes.append(
-                f"{s.name}: no model rows (the model takes at most {max_areas} areas of {n_corners} corners)"
-            )
+        else:  # beyond the size it was built for: the same weights, rebuilt for N = n
+            methods += [
+                RouteFormerMethod(
+                    path,
+                    decode=d,
+                    refine=r,
+                    batch_size=args.batch_size,
+                    device=args.device,
+                    max_areas=s.n,
+                    label=lab,
+                )
+                for lab, d, r in MODEL_ROWS
+            ]
+            notes.append(f"{s.name}: model rows planned with max_areas = {s.n} (built for {max_areas})")
         result = run_benchmark(
             missions,
             methods,

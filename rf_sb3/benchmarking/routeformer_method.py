@@ -6,7 +6,9 @@ Spec options (``rf-sb3 benchmark --methods routeformer:model=paper:decode=symmet
 * ``decode``: ``greedy`` (default), ``sample`` or ``symmetry``; ``samples``: see ``Planner.plan``;
 * ``refine``: ``None`` (default), ``mode_dp`` or ``local_search``;
 * ``batch_size``: missions decoded together (default 64); ``device``: torch device (default
-  ``auto``: CUDA when present).
+  ``auto``: CUDA when present);
+* ``max_areas``: plan missions up to this size with the same weights (``Planner.load(...,
+  max_areas=)``; default: the size the model was built for).
 
 Time per mission is honest for a batched planner (the table label ends in ``[batch B]``): each batch of ``batch_size`` missions is timed
 as a whole (decoding and refinement) and every mission of it gets the batch time divided by the
@@ -36,6 +38,7 @@ class RouteFormerMethod(Method):
     :param batch_size: missions per batched decode
     :param device: torch device
     :param seed: seed of sampled decoding and of the local search
+    :param max_areas: rebuild the policy for missions of up to this many areas (same weights)
     :param label: table label
     :raises ValueError: naming the bad option; ``ModelNotFoundError`` for a missing model
     """
@@ -51,6 +54,7 @@ class RouteFormerMethod(Method):
         batch_size: int = DEFAULT_BATCH_SIZE,
         device: str = "auto",
         seed: int = 0,
+        max_areas: int | None = None,
         label: str | None = None,
     ) -> None:
         from rf_sb3.models.registry import resolve
@@ -74,6 +78,7 @@ class RouteFormerMethod(Method):
         self.batch_size = batch_size
         self.device = device
         self.seed = int(seed)
+        self.max_areas_override = max_areas
         self._planners: dict[str, object] = {}
         super().__init__(label)
 
@@ -85,6 +90,7 @@ class RouteFormerMethod(Method):
             "samples": self.samples,
             "batch_size": self.batch_size,
             "seed": self.seed,
+            "max_areas": self.max_areas_override,
         }
 
     def version(self) -> str:
@@ -99,7 +105,11 @@ class RouteFormerMethod(Method):
             from rf_sb3.planner import Planner
 
             self._planners[cost_model] = Planner.load(
-                self.model_path, device=self.device, cost_model=cost_model, seed=self.seed
+                self.model_path,
+                device=self.device,
+                cost_model=cost_model,
+                seed=self.seed,
+                max_areas=self.max_areas_override,
             )
         return self._planners[cost_model]
 
@@ -133,7 +143,7 @@ class RouteFormerMethod(Method):
 def factory(label: str | None = None, **options: object) -> RouteFormerMethod:
     """``make_method("routeformer:...")``: unknown options are named in the error. The table label
     is the spec followed by ``[batch B]``, so every table says its time is a batch's share."""
-    valid = {"model", "decode", "refine", "samples", "batch_size", "device", "seed"}
+    valid = {"model", "decode", "refine", "samples", "batch_size", "device", "seed", "max_areas"}
     unknown = sorted(set(options) - valid)
     if unknown:
         raise ValueError(f"unknown option(s) {unknown} for method 'routeformer'; valid: {sorted(valid)}")
