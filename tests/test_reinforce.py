@@ -380,3 +380,11 @@ def test_saved_missions_are_arrays_not_pickled_objects(tmp_path):
     loaded = REINFORCE.load(tmp_path / "m.zip", env=CoverageRoutingVecEnv(16, n_areas=6, seed=0))
     assert loaded.val_missions == val
     assert loaded.baseline.eval_missions == algo.baseline.eval_missions
+
+
+@pytest.mark.parametrize("algo", ["REINFORCE", "Imitation"])
+def test_another_env_id_is_a_clear_error(algo):
+    import rf_sb3
+
+    with pytest.raises(ValueError, match=f"{algo} builds its batched env only for 'RouteFormer/"):
+        getattr(rf_sb3, algo)("RouteFormerPolicy", "CartPole-v1")

@@ -15,8 +15,9 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from torch import nn
 
-from envs import ENV_ID, Mission, make_corners
+from envs import Mission, make_corners
 from envs.heads import DEFAULT_CYCLE
+from rf_sb3.algos.batched_env import env_from_id
 from rf_sb3.algos.labels import FileLabels, LabelBatch, LabelSource, SolverLabels, check_solver
 from rf_sb3.policy.player import EpisodePlayer
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
@@ -108,12 +109,7 @@ class Imitation(BaseAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
-        if isinstance(env, str):
-            if env != ENV_ID:
-                raise ValueError(f"Imitation builds its batched env only for {ENV_ID!r}, got {env!r}")
-            from envs.vec_env import CoverageRoutingVecEnv
-
-            env = CoverageRoutingVecEnv(batch_size, seed=seed, **(env_kwargs or {}))
+        env = env_from_id(env, "Imitation", batch_size, seed, env_kwargs)
         super().__init__(
             policy,
             env,

@@ -17,8 +17,9 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import safe_mean
 from torch import nn
 
-from envs import ENV_ID, Mission, make_corners
+from envs import Mission, make_corners
 from rf_sb3.algos.baselines import Baseline, make_baseline
+from rf_sb3.algos.batched_env import env_from_id
 from rf_sb3.algos.mission_arrays import arrays_for_missions, missions_for_arrays
 from rf_sb3.algos.rng_state import global_rng_states, set_global_rng_states
 from rf_sb3.callbacks import TimeBudgetCallback, call_update_end
@@ -110,12 +111,7 @@ class REINFORCE(BaseAlgorithm):
         self.baseline_kwargs = dict(baseline_kwargs or {})
         self.baseline: Baseline = make_baseline(baseline, **self.baseline_kwargs)
         n_rollouts = self.baseline.n_rollouts
-        if isinstance(env, str):
-            if env != ENV_ID:
-                raise ValueError(f"REINFORCE builds its batched env only for {ENV_ID!r}, got {env!r}")
-            from envs.vec_env import CoverageRoutingVecEnv
-
-            env = CoverageRoutingVecEnv((batch_size or 128) * n_rollouts, seed=seed, **(env_kwargs or {}))
+        env = env_from_id(env, "REINFORCE", (batch_size or 128) * n_rollouts, seed, env_kwargs)
         super().__init__(
             policy,
             env,
