@@ -19,6 +19,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from envs import ENV_ID
@@ -171,6 +172,33 @@ def split_config(algo_cls: type, config: Mapping[str, Any]) -> tuple[dict[str, A
     return meta, _resolve_classes(kwargs)
 
 
+def _legacy_masks(path: Path, env: Any) -> bool:
+    """Whether ``path`` was saved before the mask keys became ``MultiBinary``: every key the same
+    except 0/1 ``int8`` boxes where the env now has ``MultiBinary`` of the same shape. Such a
+    checkpoint loads onto today's env unchanged (same values, same dtype)."""
+    from gymnasium import spaces
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    try:
+        data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
+    except Exception:  # unreadable: the load below says why
+        return False
+    saved, now = (data or {}).get("observation_space"), env.observation_space
+    if not isinstance(saved, spaces.Dict) or not isinstance(now, spaces.Dict) or saved.keys() != now.keys():
+        return False
+    upgraded = False
+    for key, new in now.spaces.items():
+        old = saved[key]
+        if old == new:
+            continue
+        if not (isinstance(new, spaces.MultiBinary) and isinstance(old, spaces.Box)):
+            return False
+        if old.shape != new.shape or old.dtype != np.int8 or old.low.min() != 0 or old.high.max() != 1:
+            return False
+        upgraded = True
+    return upgraded
+
+
 def build_model(
     algo: str,
     config: Mapping[str, Any],
@@ -213,9 +241,15 @@ def build_model(
         load_path = Path(load_path)
         if not load_path.is_file():
             raise ValueError(f"model file {load_path} does not exist")
+        custom = {"observation_space": env.observation_space} if _legacy_masks(load_path, env) else None
         try:
             model = algo_cls.load(
-                load_path, env=env, device=device, verbose=verbose, tensorboard_log=tensorboard_log
+                load_path,
+                env=env,
+                device=device,
+                verbose=verbose,
+                tensorboard_log=tensorboard_log,
+                custom_objects=custom,
             )
         except (KeyError, TypeError, ValueError, RuntimeError, OSError, zipfile.BadZipFile) as exc:
             raise ValueError(

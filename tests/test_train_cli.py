@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 
+import numpy as np
 import pytest
 from sb3_contrib import MaskablePPO
 
@@ -549,3 +550,23 @@ def test_tensorboard_logs_when_installed(tmp_path):
         == 0
     )
     assert list(logs.glob("events.out.tfevents.*"))
+
+
+def test_a_checkpoint_saved_before_multibinary_masks_resumes(tmp_path):
+    """Checkpoints of the previous version declared the 0/1 keys as int8 boxes; they still resume."""
+    from gymnasium import spaces
+
+    config = {**load_config(None, algo="reinforce"), **parse_overrides(["n_envs:4", *TINY])}
+    model, _ = build_model("reinforce", config, env_kwargs={"n_areas": 5})
+    legacy = {
+        k: spaces.Box(0, 1, v.shape, np.int8) if isinstance(v, spaces.MultiBinary) else v
+        for k, v in model.observation_space.spaces.items()
+    }
+    assert any(isinstance(v, spaces.MultiBinary) for v in model.observation_space.spaces.values())
+    model.observation_space = spaces.Dict(legacy)
+    old = tmp_path / "old.zip"
+    model.save(old)
+    with pytest.raises(ValueError, match="Observation spaces do not match"):
+        REINFORCE.load(old, env=build_model("reinforce", config, env_kwargs={"n_areas": 5})[0].get_env())
+    resumed, _ = build_model("reinforce", config, env_kwargs={"n_areas": 5}, load_path=old)
+    assert isinstance(resumed.observation_space["area_mask"], spaces.MultiBinary)
