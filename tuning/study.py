@@ -16,6 +16,7 @@ found by its missing heartbeat and its trial is retried by a live worker.
 
 from __future__ import annotations
 
+import importlib
 import multiprocessing
 import os
 import re
@@ -388,6 +389,10 @@ def _work(study: optuna.Study, objective: Objective, job: _Job) -> None:
         if _done_in_run(study, job.run_id) >= job.n_trials:
             study.stop()
 
+    # A signal's KeyboardInterrupt that lands inside a first-time import leaves that module half
+    # initialised and the worker dies without its cleanup (seen once in CI: torch's optimizer
+    # imports torch._dynamo lazily at its first step). Import it before any trial starts.
+    importlib.import_module("torch._dynamo")
     with _interrupts_fail_the_trial() as signals:
         try:
             if _done_in_run(study, job.run_id) < job.n_trials:
