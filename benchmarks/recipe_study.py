@@ -245,25 +245,33 @@ def report(args: argparse.Namespace) -> str:
     missions = eval_set("paper_n20").missions(args.eval)
     ref = reference_costs(missions, "local_search")
     load0 = os.getloadavg()[0]
+    common = min((rows[-1]["cpu_min"] for rows in val["recipes"].values() if rows), default=0.0)
     lines = [
-        "| recipe | CPU-min | missions | chosen at (CPU-min) | val sym+dp | greedy | greedy + mode_dp "
-        "| symmetry + mode_dp | ms / mission (sym+dp) |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        f"| recipe | CPU-min | missions | val sym+dp at {common:.1f} CPU-min | chosen at (CPU-min) | val sym+dp "
+        "| greedy | greedy + mode_dp | symmetry + mode_dp | ms / mission (sym+dp) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for solver in ("nearest", "two_stage"):
         t0 = time.perf_counter()
         gap = reference_costs(missions, solver) / ref - 1.0
         ms = (time.perf_counter() - t0) / len(missions) * 1e3
-        lines.append(f"| `{solver}` (reference) | | | | | {pct(gap.mean())} | | | {ms:.1f} (one at a time) |")
+        lines.append(
+            f"| `{solver}` (reference) | | | | | | {pct(gap.mean())} | | | {ms:.1f} (one at a time) |"
+        )
     for name, rows in val["recipes"].items():
         if not rows:
-            lines.append(f"| {name} | | | no checkpoint | | | | | |")
+            lines.append(f"| {name} | | | | no checkpoint | | | | | |")
             continue
         best = min(rows, key=lambda r: r["val"][RULE]["mean"])
         ev = plan_gaps(best["path"], missions, ref)
         last = rows[-1]
+        at_common = (
+            min(r["val"][RULE]["mean"] for r in rows if r["cpu_min"] <= common + 1e-9)
+            if any(r["cpu_min"] <= common + 1e-9 for r in rows)
+            else float("nan")
+        )
         lines.append(
-            f"| {name} | {last['cpu_min']:.0f} | {last['missions']:,} | {best['cpu_min']:.0f} | "
+            f"| {name} | {last['cpu_min']:.1f} | {last['missions']:,} | {pct(at_common)} | {best['cpu_min']:.1f} | "
             f"{pct(best['val'][RULE]['mean'])} | {pct(ev['greedy']['mean'])} | {pct(ev['greedy+mode_dp']['mean'])} | "
             f"{pct(ev[RULE]['mean'])} | {ev[RULE]['ms']:.1f} |"
         )
@@ -275,7 +283,9 @@ def report(args: argparse.Namespace) -> str:
             "`python benchmarks/recipe_study.py report`. Gap = cost / `local_search` − 1, mean over the "
             f"first {args.eval} missions of the evaluation set `paper_n20`; each recipe's checkpoint chosen "
             f"by the lowest symmetry + mode_dp gap on {val['val']} validation missions (seed {val['seed']}). "
-            f"Model planning batched (64), 1 torch thread. Shared 2-core machine: load "
+            f"Model planning batched (64), 1 torch thread. The runs' CPU-minutes differ (the machine's load "
+            f"varied), so `val sym+dp at {common:.1f} CPU-min` compares them at the smallest budget any "
+            "recipe got: the best validation checkpoint within it. Shared 2-core machine: load "
             f"{min(val['load'] + [load0]):.1f}-{max(val['load'] + [load1]):.1f} while evaluating.",
             "",
             what,
