@@ -57,12 +57,14 @@ class Stage:
     :param params: ``--params`` overrides of the algorithm's zoo config
     :param share: fraction of the recipe's minutes
     :param init_from_previous: warm start from the previous stage's final model
+    :param conf: ``--conf`` (a YAML of ``zoo_configs/``; default the algorithm's own)
     """
 
     algo: str
     params: tuple[str, ...] = ()
     share: float = 1.0
     init_from_previous: bool = False
+    conf: str | None = None
 
 
 @dataclass(frozen=True)
@@ -83,7 +85,7 @@ RECIPES: dict[str, Recipe] = {
                (Stage("reinforce", ("learning_rate:0.0003", "epoch_size:12800",
                                     "baseline_kwargs:{warmup_epochs: 0, n_eval: 512}")),)),
         Recipe("pomo", "REINFORCE with POMO's shared baseline (8 first areas per mission, 16 missions x 8)",
-               (Stage("reinforce", ("learning_rate:0.0003", "baseline:shared", "baseline_kwargs:{n_rollouts: 8}")),)),
+               (Stage("reinforce", conf="zoo_configs/reinforce_pomo.yml"),)),
         Recipe("imitation", "behaviour cloning of two_stage plans (teacher forcing, random tour rotation)",
                (Stage("imitation", ("n_workers:0",)),)),
         Recipe("imitation_then_reinforce", "imitation for half the budget, then REINFORCE (lr 1e-4, rollout) from it",
@@ -111,7 +113,7 @@ def train_command(
         params.append(f"init_from:{stage_dir(out, recipe.name, k - 1) / 'final.zip'}")
     budget = minutes * stage.share
     return [
-        sys.executable, "-m", "rf_sb3", "train", "--algo", stage.algo,
+        sys.executable, "-m", "rf_sb3", "train", "--algo", stage.algo, *(["--conf", stage.conf] if stage.conf else []),
         "--env-kwargs", f"n_areas:{N_AREAS}", "--params", *params,
         "-n", str(10**10), "--max-minutes", f"{budget:.4f}",
         "--checkpoint-minutes", f"{budget / max(1, round(points * stage.share)):.4f}",
