@@ -4,7 +4,8 @@
 is a batch of one, the VecEnv a batch of ``num_envs``, the PettingZoo view a batch of one in
 sequential mode, so their dynamics are identical by construction. There is no Python loop over
 missions anywhere except where Python objects per finished episode are wanted (the ``Plan`` and
-``Mission`` of :meth:`CoverageBatch.finished`).
+``Mission`` of :meth:`CoverageBatch.finished`, in :mod:`envs.episodes`). The arrays live in
+:class:`envs.state.BatchState`; action parsing is :mod:`envs.actions`.
 
 Shapes: ``B`` missions, ``N = max_areas``, ``K`` corners, ``P`` patterns, ``H`` heads in the cycle.
 """
@@ -15,64 +16,15 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from envs.actions import as_actions, check_actions, describe_action
 from envs.config import EnvConfig, table_shape
+from envs.costs import PENALTY_KEY
+from envs.episodes import finished_plans, norm2, row_mission
 from envs.generators import make_corners
-from envs.geometry import N_PATTERNS, exits_and_lengths
+from envs.heads import head_position
 from envs.mission import Mission
 from envs.plan import Plan
-
-
-class BatchState:
-    """Arrays of a batch of missions: float64 geometry and the dynamic state.
-
-    Geometry (per mission, set at reset): ``corners (B, N, K, 2)``, ``centers (B, N, 2)``,
-    ``area_mask (B, N)``, ``n (B,)``, ``widths (B,)``, ``entry_points (B, N, K, 2)``,
-    ``exit_points (B, N, K, P, 2)``, ``lengths (B, N, K, P)`` (coverage lengths as
-    :func:`envs.mode_geometry` gives them for the cost model: zeros in ``"tsp"``), and
-    ``coverage_counts`` (whether the cost counts them: cost model ``"mission"``). ``entry_points``
-    is the ``corners`` array itself except in ``"tsp"`` (the centers).
-
-    Dynamic: ``visited (B, N)``, ``step (B,)`` areas visited, ``t (B,)`` env steps taken,
-    ``current (B, 2)``, ``first_entry (B, 2)``, ``first_area``/``last_area (B,)`` (``-1`` before
-    the first visit), ``pos (B,)`` the cycle position of the head to decide (sequential mode),
-    ``pending (B, H)`` the choices of the current cycle (``-1`` until made), ``decisions (B, N, H)``
-    the choices of every visit so far, and the pending visit ``visit_area (B,)``,
-    ``visit_entry (B, 2)``, ``visit_exit (B, 2)``, ``visit_cover (B,)`` that the heads fill.
-    """
-
-    def __init__(self, num: int, config: EnvConfig, cycle: Sequence[str]) -> None:
-        b, n, k, p, h = num, config.max_areas, config.n_corners, N_PATTERNS, len(cycle)
-        self.cycle: tuple[str, ...] = tuple(cycle)
-        self.n = np.zeros(b, dtype=np.int64)
-        self.widths = np.full(b, config.sweep_width)
-        self.corners = np.zeros((b, n, k, 2))
-        self.centers = np.zeros((b, n, 2))
-        self.area_mask = np.zeros((b, n), dtype=bool)
-        self.entry_points = np.zeros((b, n, k, 2)) if config.cost_model == "tsp" else self.corners
-        self.exit_points = np.zeros((b, n, k, p, 2))
-        self.lengths = np.zeros((b, n, k, p))
-        self.coverage_counts = config.cost_model == "mission"
-        self.missions = np.full(b, None, dtype=object)  # given Mission objects (None: generated)
-        self.visited = np.zeros((b, n), dtype=bool)
-        self.step = np.zeros(b, dtype=np.int64)
-        self.t = np.zeros(b, dtype=np.int64)
-        self.current = np.zeros((b, 2))
-        self.first_entry = np.zeros((b, 2))
-        self.first_area = np.full(b, -1, dtype=np.int64)
-        self.last_area = np.full(b, -1, dtype=np.int64)
-        self.pos = np.zeros(b, dtype=np.int64)
-        self.pending = np.full((b, h), -1, dtype=np.int64)
-        self.decisions = np.full((b, n, h), -1, dtype=np.int64)
-        self.visit_area = np.zeros(b, dtype=np.int64)
-        self.visit_entry = np.zeros((b, 2))
-        self.visit_exit = np.zeros((b, 2))
-        self.visit_cover = np.zeros(b)
-        self.tables: dict[str, np.ndarray] = {}
-
-
-def _norm2(d: np.ndarray) -> np.ndarray:
-    """``(..., 2) -> (...)`` Euclidean norm, the same arithmetic as ``np.linalg.norm(d, axis=-1)``."""
-    return np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
+from envs.state import BatchState
 
 
 def _any_middle(a: np.ndarray) -> np.ndarray:
@@ -106,7 +58,7 @@ class CoverageBatch:
         self.heads = config.make_heads()
         self.names = tuple(h.name for h in self.heads)
         self.sizes = np.array([h.n_actions() for h in self.heads], dtype=np.int64)
-        self.fixed = {self.names.index(k): v for k, v in config.fixed_heads.items()}
+        self.fixed = {head_position(k, self.names): v for k, v in config.fixed_heads.items()}
         self.free = [h for h in range(len(self.heads)) if h not in self.fixed]
         # next free cycle position after each position (len(heads): the cycle is complete)
         self._next_free = [
@@ -183,45 +135,9 @@ class CoverageBatch:
         :param widths: ``(R,)`` sweep widths
         :param missions: ``(R,)`` object array of the given Mission objects, or ``None`` (generated)
         """
-        s, cfg = self.state, self.config
-        big_n = cfg.max_areas
         whole = rows.size == self.num and np.array_equal(rows, self._rows)
         sel = slice(None) if whole else rows  # plain copies instead of scatters for the whole batch
-        area_mask = np.arange(big_n) < n[:, None]
-        centers = corners[..., 0, :].copy()  # = corners.mean(axis=-2), the same additions in order
-        for k in range(1, corners.shape[-2]):
-            centers += corners[..., k, :]
-        centers /= corners.shape[-2]
-        s.n[sel] = n
-        s.widths[sel] = widths
-        s.corners[sel] = corners
-        s.centers[sel] = centers
-        s.area_mask[sel] = area_mask
-        if cfg.cost_model == "tsp":  # areas as points
-            s.entry_points[sel] = centers[:, :, None, :]
-            s.exit_points[sel] = centers[:, :, None, None, :]
-            s.lengths[sel] = 0.0
-        else:  # entry_points is the corners array
-            if whole and area_mask.all():  # the hot path: straight into the state arrays
-                exits_and_lengths(corners, widths[:, None], out=(s.exit_points, s.lengths))
-            else:  # only the real areas: padded ones are not polygons
-                exits = np.zeros((*corners.shape[:-1], N_PATTERNS, 2))
-                lengths = np.zeros((*corners.shape[:-1], N_PATTERNS))
-                real_widths = np.broadcast_to(widths[:, None], area_mask.shape)[area_mask]
-                exits[area_mask], lengths[area_mask] = exits_and_lengths(corners[area_mask], real_widths)
-                s.exit_points[sel] = exits
-                s.lengths[sel] = lengths
-        s.missions[sel] = missions
-        s.visited[sel] = False
-        s.step[sel] = 0
-        s.t[sel] = 0
-        s.current[sel] = 0.0
-        s.first_entry[sel] = 0.0
-        s.first_area[sel] = -1
-        s.last_area[sel] = -1
-        s.pos[sel] = 0
-        s.pending[sel] = -1
-        s.decisions[sel] = -1
+        area_mask = self.state.load_geometry(sel, corners, n, widths, missions, whole)
         self._load_tables(rows, sel, area_mask)
         self._refresh_static(rows, whole)
 
@@ -260,6 +176,8 @@ class CoverageBatch:
             "lengths": s.lengths[sel].astype(np.float32),
             "area_mask": s.area_mask[sel].view(np.int8).copy(),
         }
+        if s.penalty is not None:
+            out[PENALTY_KEY] = s.penalty[sel].astype(np.float32)
         for head in self.heads:
             if head.mask_key is not None:
                 out[head.mask_key] = s.tables[head.name][sel].view(np.int8).copy()
@@ -280,7 +198,16 @@ class CoverageBatch:
         self._static = new
 
     # ================================================================== masks and observations
-    def _choices(self, rows: np.ndarray, upto: int) -> dict[str, np.ndarray]:
+    @property
+    def all_rows(self) -> np.ndarray:
+        """``(B,)`` every row index."""
+        return self._rows
+
+    def rows_at(self, h: int) -> np.ndarray:
+        """Rows whose head to decide is at cycle position ``h`` (sequential mode)."""
+        return self._rows if len(self.free) == 1 else np.flatnonzero(self.state.pos == h)
+
+    def choices(self, rows: np.ndarray, upto: int) -> dict[str, np.ndarray]:
         """Pending choices of the heads before cycle position ``upto`` (sequential mode)."""
         return {self.names[j]: self.state.pending[rows, j] for j in range(upto)}
 
@@ -298,9 +225,9 @@ class CoverageBatch:
             return np.concatenate(parts, axis=1)
         out = np.zeros((self.num, int(self.sizes.max())), dtype=bool)
         for h in self.free:
-            rows = self._rows if len(self.free) == 1 else np.flatnonzero(s.pos == h)
+            rows = self.rows_at(h)
             if rows.size:
-                out[rows, : self.sizes[h]] = self.heads[h].mask(s, rows, self._choices(rows, h))
+                out[rows, : self.sizes[h]] = self.heads[h].mask(s, rows, self.choices(rows, h))
         return out
 
     def observe(self) -> dict[str, np.ndarray]:
@@ -324,81 +251,18 @@ class CoverageBatch:
 
     # ================================================================== actions
     def as_actions(self, actions: np.ndarray) -> np.ndarray:
-        """Check and convert actions: ``(B, H)`` (joint) or ``(B,)`` (sequential) int64.
-
-        :raises ValueError: for a wrong shape or non-integer values
-        """
-        a = np.asarray(actions)
-        shape = (self.num, len(self.heads)) if self.joint else (self.num,)
-        if a.shape != shape:
-            if a.shape == (*shape, 1):  # e.g. a Discrete action predicted as shape (1,)
-                a = a[..., 0]
-            else:
-                what = f"({len(self.heads)},) [" + ", ".join(self.names) + "]" if self.joint else "a scalar"
-                raise ValueError(f"action must have shape {shape} ({what} per env), got {np.shape(actions)}")
-        if not np.issubdtype(a.dtype, np.integer):
-            if a.dtype == bool or not np.issubdtype(a.dtype, np.number):
-                raise ValueError(f"actions must be integers, got dtype {a.dtype}")
-            if not np.all(np.isfinite(a)) or np.any(np.mod(a, 1) != 0):
-                bad = np.argwhere(~np.isfinite(a) | (np.mod(np.nan_to_num(a), 1) != 0))[0]
-                raise ValueError(
-                    f"actions must be integers, got {a[tuple(bad)]!r} at {tuple(int(i) for i in bad)}"
-                )
-        return a.astype(np.int64, copy=False)
+        """:func:`envs.actions.as_actions`: ``(B, H)`` (joint) or ``(B,)`` (sequential) int64."""
+        return as_actions(self, actions)
 
     def check(self, act: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Which rows' actions are valid.
-
-        :param act: from :meth:`as_actions`
-        :return: ``ok (B,)`` bool and ``fail (B,)``, the cycle position of the first invalid head
-            (``-1``: valid)
-        """
-        s = self.state
-        ok = np.ones(self.num, dtype=bool)
-        fail = np.full(self.num, -1, dtype=np.int64)
-        if self.joint:
-            choices: dict[str, np.ndarray] = {}
-            for h, head in enumerate(self.heads):
-                v = act[:, h]
-                good = (v >= 0) & (v < self.sizes[h])
-                vc = np.where(good, v, 0)
-                choices[head.name] = vc
-                good &= head.allowed(s, self._rows, choices, vc)
-                fail[ok & ~good] = h
-                ok &= good
-            return ok, fail
-        for h in self.free:
-            rows = self._rows if len(self.free) == 1 else np.flatnonzero(s.pos == h)
-            if not rows.size:
-                continue
-            v = act[rows]
-            good = (v >= 0) & (v < self.sizes[h])
-            vc = np.where(good, v, 0)
-            choices = self._choices(rows, h)
-            choices[self.names[h]] = vc
-            good &= self.heads[h].allowed(s, rows, choices, vc)
-            ok[rows] = good
-            fail[rows[~good]] = h
-        return ok, fail
+        """:func:`envs.actions.check_actions`: ``ok (B,)`` and ``fail (B,)`` (first invalid head, ``-1``)."""
+        return check_actions(self, act)
 
     def describe(self, row: int, act: np.ndarray, h: int) -> str:
-        """Error message for head ``h`` of ``row``: ``"head 'area': index 7 is already visited"``."""
-        s = self.state
-        head = self.heads[h]
-        if self.joint:
-            choices = {self.names[j]: int(act[row, j]) for j in range(h)}
-            value = int(act[row, h])
-        else:
-            choices = {self.names[j]: int(s.pending[row, j]) for j in range(h)}
-            value = int(act[row])
-        if not 0 <= value < self.sizes[h]:
-            why = f"is out of range [0, {self.sizes[h]})"
-        elif h in self.fixed:
-            why = f"is masked (head {head.name!r} is fixed to {self.fixed[h]})"
-        else:
-            why = head.reason(s, row, choices, value)
-        return f"head {head.name!r}: index {value} {why}"
+        """:func:`envs.actions.describe_action`: ``"head 'area': index 7 is already visited"``."""
+        return describe_action(self, row, act, h)
 
+    # ================================================================== dynamics
     def step(self, act: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Advance every row by one action (checked first: an error changes nothing).
 
@@ -458,7 +322,7 @@ class CoverageBatch:
             for j in range(h, nxt):
                 if j in self.fixed:
                     s.pending[r, j] = self.fixed[j]
-                self._apply(j, r, self._choices(r, j + 1))
+                self._apply(j, r, self.choices(r, j + 1))
             if nxt == len(self.heads):
                 rewards[sel], done[sel] = self.commit(r, s.pending[r])
                 s.pos[r] = self.free[0]
@@ -481,10 +345,10 @@ class CoverageBatch:
         entry = s.visit_entry[sel]
         exit_ = s.visit_exit[sel].copy()
         st = s.step[sel].copy()
-        leg = _norm2(entry - s.current[sel])
+        leg = norm2(entry - s.current[sel])
         if not st.all():
             leg[st == 0] = 0.0  # the first area: no incoming leg until the tour closes
-        rewards = -(leg + s.visit_cover[sel])
+        rewards = -(leg + s.visit_mode_cost[sel])
         first = st == 0
         if first.any():
             s.first_entry[rows[first]] = entry[first]
@@ -498,87 +362,15 @@ class CoverageBatch:
             self._counts[h][sel] -= union[rows, a]
         done = st + 1 == s.n[sel]
         if done.any():
-            closing = _norm2(s.first_entry[sel] - exit_)
+            closing = norm2(s.first_entry[sel] - exit_)
             rewards = np.where(done, rewards - closing, rewards)
         return rewards, done
 
     # ================================================================== finished episodes
     def mission(self, row: int) -> Mission:
         """The mission loaded in ``row`` (the given object, or one built from the generated corners)."""
-        s = self.state
-        given = s.missions[row]
-        if given is not None:
-            return given
-        return Mission(s.corners[row, : s.n[row]], sweep_width=float(s.widths[row]), validate=False)
-
-    def _missions(self, rows: np.ndarray, sizes: list[int]) -> list[Mission]:
-        """The missions of ``rows``: the given objects, or ones made from the generated corners.
-
-        Generated corners were valid when drawn and their centers are already computed (with
-        ``polygon_centers``' additions, so equal bit for bit), so these missions are assembled
-        directly on read-only views of one copy of the rows: a ``Mission(corners, validate=False)``
-        per episode would cost several times more (``tests/test_env_vec.py`` checks that the two are
-        indistinguishable).
-        """
-        s = self.state
-        given = s.missions[rows]
-        corners = s.corners[rows]  # fresh copies (fancy indexing); nothing else refers to them
-        centers = s.centers[rows]
-        corners.setflags(write=False)
-        centers.setflags(write=False)
-        new = object.__new__
-        out = []
-        for i, (g, k, w) in enumerate(zip(given.tolist(), sizes, s.widths[rows].tolist())):
-            if g is None:
-                g = new(Mission)
-                g._corners = corners[i, :k]
-                g.sweep_width = w
-                g._centers = centers[i, :k]
-            out.append(g)
-        return out
+        return row_mission(self.state, row)
 
     def finished(self, rows: np.ndarray) -> list[tuple[Plan, Mission]]:
-        """Plans of the complete missions in ``rows``, costs recomputed from the geometry.
-
-        Costs follow :func:`envs.make_plan` (legs exit -> next entry, closing leg last; coverage the
-        sum of the chosen modes' lengths), computed for all rows at once.
-
-        :return: one ``(Plan, Mission)`` per row
-        """
-        s = self.state
-        rows = np.asarray(rows, dtype=np.int64)
-        if rows.size == 0:
-            return []
-        n = s.n[rows]
-        big_n = self.config.max_areas
-        t = np.arange(big_n)
-        real = t < n[:, None]
-        dec = s.decisions[rows]
-        order, corner, pattern = (
-            np.where(real, dec[..., self.names.index(k)], 0) for k in ("area", "start", "pattern")
-        )
-        r = rows[:, None]
-        entry = s.entry_points[r, order, corner]
-        exit_ = s.exit_points[r, order, corner, pattern]
-        nxt = np.where(t + 1 < n[:, None], t + 1, 0)
-        legs = _norm2(np.take_along_axis(entry, nxt[..., None], axis=1) - exit_)
-        transit = np.where(real, legs, 0.0).sum(axis=1)
-        coverage = np.where(real, s.lengths[r, order, corner, pattern], 0.0).sum(axis=1)
-        cost = transit + coverage if self.config.cost_model == "mission" else transit
-        fields = np.stack([order, corner, pattern])  # (3, E, N), read-only views per plan
-        fields.setflags(write=False)
-        model = self.config.cost_model
-        sizes = n.tolist()
-        if all(k == big_n for k in sizes):
-            orders, corners, patterns = fields[0], fields[1], fields[2]
-        else:
-            orders = [row[:k] for row, k in zip(fields[0], sizes)]
-            corners = [row[:k] for row, k in zip(fields[1], sizes)]
-            patterns = [row[:k] for row, k in zip(fields[2], sizes)]
-        missions = self._missions(rows, sizes)
-        out = []
-        for o, c, z, total, tr, cov, m in zip(
-            orders, corners, patterns, cost.tolist(), transit.tolist(), coverage.tolist(), missions
-        ):
-            out.append((Plan(o, c, z, total, tr, cov, model), m))
-        return out
+        """:func:`envs.episodes.finished_plans`: one ``(Plan, Mission)`` per complete row of ``rows``."""
+        return finished_plans(self.state, rows)

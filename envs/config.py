@@ -8,12 +8,13 @@ three take the same keyword arguments and agree on the spaces.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
-from envs.costs import check_cost_model
+from envs.costs import PENALTY_KEY, get_cost_model
 from envs.generators import REGIMES
 from envs.geometry import N_PATTERNS
 from envs.heads import DEFAULT_CYCLE, Head, Layout, resolve_cycle
@@ -23,136 +24,164 @@ INVALID_ACTIONS: tuple[str, ...] = ("raise", "penalize")
 N_CORNERS = 4  # every generator draws quadrilaterals; given missions must match
 
 
+def _positive_int(name: str, value: object, floor: int = 1, what: str = "a positive integer") -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be {what}, got {value!r}")
+    if not np.isfinite(value) or int(value) != value or value < floor:
+        raise ValueError(f"{name} must be {what}, got {value!r}")
+    return int(value)
+
+
+def _choice(name: str, value: object, choices: Sequence[str], message: str) -> str:
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(message.format(name=name, value=value, choices=list(choices)))
+    return value
+
+
+def _finite(name: str, value: object, floor: float, strict: bool, what: str) -> float:
+    try:
+        x = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be {what}, got {value!r}") from None
+    if isinstance(value, bool) or not np.isfinite(x) or x < floor or (strict and x == floor):
+        raise ValueError(f"{name} must be {what}, got {value!r}")
+    return x
+
+
 @dataclass(frozen=True)
 class EnvConfig:
-    """The keyword arguments shared by every coverage-routing env (see ``CoverageRoutingEnv``).
+    """The options of every coverage-routing env, validated (see ``CoverageRoutingEnv`` for each).
 
-    Build it with :meth:`make`, which validates every field.
+    ``CoverageRoutingEnv``, ``CoverageRoutingVecEnv`` and ``CoverageRoutingAEC`` take exactly these
+    keyword arguments (plus their own ``render_mode``, and ``num_envs``/``seed`` for the VecEnv) and
+    pass them here. Every field has one validator, ``_valid_<field>``, run in field order at
+    construction; it raises ``ValueError`` naming the argument and the accepted values, and returns
+    the value to store (defaults filled in: ``max_areas=None`` is ``n_areas``, ``cost_model=None``
+    is ``"tsp"`` with ``tsp_mode`` and ``"transit"`` otherwise, ``max_steps=None`` in
+    ``"penalize"`` mode is ``4 * max_areas`` per free decision, TSP mode fixes ``start`` and
+    ``pattern`` to 0).
     """
 
     n_areas: int = 20
-    max_areas: int = 20
+    max_areas: int | None = None
     regime: str = "paper"
     mode: str = "joint"
-    cost_model: str = "transit"
-    sweep_width: float = 0.01
     invalid_action: str = "raise"
+    sweep_width: float = 0.01
     invalid_penalty: float = 1.0
-    max_steps: int | None = None
-    fixed_heads: Mapping[str, int] = field(default_factory=dict)
     tsp_mode: bool = False
-    heads: tuple[str, ...] = DEFAULT_CYCLE
-    n_corners: int = N_CORNERS
+    cost_model: str | None = None
+    heads: Sequence[str] = DEFAULT_CYCLE
+    fixed_heads: Mapping[str, int] | None = field(default_factory=dict)
+    max_steps: int | None = None
+    n_corners: int = field(default=N_CORNERS, init=False)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            if f.init:
+                object.__setattr__(self, f.name, getattr(self, f"_valid_{f.name}")(getattr(self, f.name)))
 
     @classmethod
-    def make(
-        cls,
-        n_areas: int = 20,
-        max_areas: int | None = None,
-        regime: str = "paper",
-        mode: str = "joint",
-        cost_model: str | None = None,
-        sweep_width: float = 0.01,
-        invalid_action: str = "raise",
-        invalid_penalty: float = 1.0,
-        max_steps: int | None = None,
-        fixed_heads: Mapping[str, int] | None = None,
-        tsp_mode: bool = False,
-        heads: Sequence[str] = DEFAULT_CYCLE,
-    ) -> EnvConfig:
-        """Validate the env keyword arguments.
+    def make(cls, **options: Any) -> EnvConfig:
+        """Validate the env keyword arguments (the same as ``EnvConfig(**options)``).
 
+        :raises TypeError: naming an unknown keyword and listing the known ones
         :raises ValueError: naming the argument and the accepted values
         """
-        if isinstance(n_areas, bool) or int(n_areas) != n_areas or n_areas < 1:
-            raise ValueError(f"n_areas must be a positive integer, got {n_areas!r}")
-        n_areas = int(n_areas)
-        max_areas = n_areas if max_areas is None else max_areas
-        if isinstance(max_areas, bool) or int(max_areas) != max_areas or max_areas < n_areas:
-            raise ValueError(f"max_areas must be an integer >= n_areas ({n_areas}), got {max_areas!r}")
-        if regime not in REGIMES:
-            raise ValueError(f"unknown regime {regime!r}; choose one of {list(REGIMES)}")
-        if mode not in MODES:
-            raise ValueError(f"unknown mode {mode!r}; choose one of {list(MODES)}")
-        if invalid_action not in INVALID_ACTIONS:
-            raise ValueError(f"invalid_action must be one of {list(INVALID_ACTIONS)}, got {invalid_action!r}")
-        if not np.isfinite(sweep_width) or sweep_width <= 0:
-            raise ValueError(f"sweep_width must be a positive finite number, got {sweep_width!r}")
-        if not np.isfinite(invalid_penalty) or invalid_penalty < 0:
-            raise ValueError(f"invalid_penalty must be a finite number >= 0, got {invalid_penalty!r}")
-        if cost_model is None:
-            cost_model = "tsp" if tsp_mode else "transit"
-        check_cost_model(cost_model)
-        tsp_mode = bool(tsp_mode) or cost_model == "tsp"
-        if tsp_mode and cost_model != "tsp":
-            raise ValueError(f"tsp_mode=True uses cost_model 'tsp' (areas as points), got {cost_model!r}")
-        layout = Layout(int(max_areas), N_CORNERS, N_PATTERNS)
-        head_objs = resolve_cycle(tuple(heads), layout)
-        sizes = {h.name: h.n_actions() for h in head_objs}
-        fixed = dict(fixed_heads or {})
-        if tsp_mode:
+        unknown = [k for k in options if k not in OPTION_NAMES]
+        if unknown:
+            raise TypeError(f"unknown env option {unknown[0]!r}; the options are {list(OPTION_NAMES)}")
+        return cls(**options)
+
+    # ------------------------------------------------------------------ one validator per field
+    def _valid_n_areas(self, value: object) -> int:
+        return _positive_int("n_areas", value)
+
+    def _valid_max_areas(self, value: object) -> int:
+        if value is None:
+            return self.n_areas
+        return _positive_int("max_areas", value, self.n_areas, f"an integer >= n_areas ({self.n_areas})")
+
+    def _valid_regime(self, value: object) -> str:
+        return _choice("regime", value, list(REGIMES), "unknown {name} {value!r}; choose one of {choices}")
+
+    def _valid_mode(self, value: object) -> str:
+        return _choice("mode", value, MODES, "unknown {name} {value!r}; choose one of {choices}")
+
+    def _valid_invalid_action(self, value: object) -> str:
+        return _choice(
+            "invalid_action", value, INVALID_ACTIONS, "{name} must be one of {choices}, got {value!r}"
+        )
+
+    def _valid_sweep_width(self, value: object) -> float:
+        return _finite("sweep_width", value, 0.0, True, "a positive finite number")
+
+    def _valid_invalid_penalty(self, value: object) -> float:
+        return _finite("invalid_penalty", value, 0.0, False, "a finite number >= 0")
+
+    def _valid_tsp_mode(self, value: object) -> bool:
+        return bool(value)
+
+    def _valid_cost_model(self, value: object) -> str:
+        if value is None:
+            return "tsp" if self.tsp_mode else "transit"
+        model = get_cost_model(value)  # type: ignore[arg-type]
+        if self.tsp_mode and not model.points:
+            raise ValueError(f"tsp_mode=True uses cost_model 'tsp' (areas as points), got {value!r}")
+        object.__setattr__(self, "tsp_mode", model.points)  # areas as points: TSP mode
+        return model.name
+
+    def _valid_heads(self, value: object) -> tuple[str, ...]:
+        heads = tuple(value)  # type: ignore[call-overload]
+        resolve_cycle(heads, self.layout)
+        return heads
+
+    def _valid_fixed_heads(self, value: object) -> dict[str, int]:
+        sizes = {h.name: h.n_actions() for h in self.make_heads()}
+        fixed = dict(value or {})  # type: ignore[call-overload]
+        if self.tsp_mode:
             for name in ("start", "pattern"):
                 if fixed.get(name, 0) != 0:
                     raise ValueError(
                         f"tsp_mode fixes head {name!r} to 0, got fixed_heads[{name!r}]={fixed[name]}"
                     )
                 fixed[name] = 0
-        for name, value in fixed.items():
+        for name, v in fixed.items():
             if name not in sizes:
                 raise ValueError(f"fixed_heads: unknown head {name!r}; the cycle is {list(sizes)}")
-            if name == head_objs[0].name:
+            if name == self.heads[0]:
                 raise ValueError(f"fixed_heads: head {name!r} (the first of the cycle) cannot be fixed")
-            if isinstance(value, bool) or int(value) != value or not 0 <= value < sizes[name]:
-                raise ValueError(
-                    f"fixed_heads[{name!r}] must be an index in [0, {sizes[name]}), got {value!r}"
-                )
-            fixed[name] = int(value)
-        if max_steps is None and invalid_action == "penalize":
-            free = sum(1 for h in head_objs if h.name not in fixed) if mode == "sequential" else 1
-            max_steps = 4 * int(max_areas) * free
-        if max_steps is not None and (
-            isinstance(max_steps, bool) or int(max_steps) != max_steps or max_steps < 1
-        ):
-            raise ValueError(f"max_steps must be a positive integer or None, got {max_steps!r}")
-        return cls(
-            n_areas=n_areas,
-            max_areas=int(max_areas),
-            regime=regime,
-            mode=mode,
-            cost_model=cost_model,
-            sweep_width=float(sweep_width),
-            invalid_action=invalid_action,
-            invalid_penalty=float(invalid_penalty),
-            max_steps=None if max_steps is None else int(max_steps),
-            fixed_heads=fixed,
-            tsp_mode=tsp_mode,
-            heads=tuple(heads),
-        )
+            if isinstance(v, bool) or int(v) != v or not 0 <= v < sizes[name]:
+                raise ValueError(f"fixed_heads[{name!r}] must be an index in [0, {sizes[name]}), got {v!r}")
+            fixed[name] = int(v)
+        return fixed
 
+    def _valid_max_steps(self, value: object) -> int | None:
+        if value is None and self.invalid_action == "penalize":
+            free = sum(1 for h in self.heads if h not in self.fixed_heads) if self.mode == "sequential" else 1
+            return 4 * self.max_areas * free
+        if value is None:
+            return None
+        return _positive_int("max_steps", value, what="a positive integer or None")
+
+    # ------------------------------------------------------------------ derived
     @property
     def layout(self) -> Layout:
-        return Layout(self.max_areas, self.n_corners, N_PATTERNS)
+        return Layout(self.max_areas, self.n_corners, N_PATTERNS)  # type: ignore[arg-type]
 
     def make_heads(self) -> list[Head]:
         """Fresh head objects of the cycle."""
-        return resolve_cycle(self.heads, self.layout)
+        return resolve_cycle(self.heads, self.layout)  # type: ignore[arg-type]
 
     def kwargs(self) -> dict:
         """The keyword arguments that rebuild this configuration."""
-        return {
-            "n_areas": self.n_areas,
-            "max_areas": self.max_areas,
-            "regime": self.regime,
-            "mode": self.mode,
-            "cost_model": self.cost_model,
-            "sweep_width": self.sweep_width,
-            "invalid_action": self.invalid_action,
-            "invalid_penalty": self.invalid_penalty,
-            "max_steps": self.max_steps,
-            "fixed_heads": dict(self.fixed_heads),
-            "tsp_mode": self.tsp_mode,
-            "heads": self.heads,
-        }
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.init}
+        out["fixed_heads"] = dict(self.fixed_heads)  # type: ignore[arg-type]
+        return out
+
+
+#: the keyword arguments of :class:`EnvConfig` (the env options)
+OPTION_NAMES: tuple[str, ...] = tuple(f.name for f in fields(EnvConfig) if f.init)
 
 
 def _box(low: float, high: float, shape: tuple[int, ...], dtype: type = np.float32) -> spaces.Box:
@@ -208,6 +237,8 @@ def build_spaces(config: EnvConfig) -> tuple[spaces.Dict, spaces.Space]:
         "last_area": _box(-1.0, n - 1, (1,)),
         "step": _box(0.0, n, (1,)),
     }
+    if get_cost_model(config.cost_model).penalty is not None:
+        obs[PENALTY_KEY] = _box(-np.inf, np.inf, (n, k, p))
     for h, head in enumerate(heads):
         if head.mask_key is not None:
             obs[head.mask_key] = _binary(table_shape(heads, h))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import warnings
-from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -11,7 +10,6 @@ import numpy as np
 
 from envs.batch import CoverageBatch
 from envs.config import EnvConfig, build_spaces
-from envs.heads import DEFAULT_CYCLE
 from envs.mission import Mission
 
 RESET_OPTIONS: tuple[str, ...] = ("mission",)
@@ -72,12 +70,16 @@ class CoverageRoutingEnv(gym.Env):
 
     ## Arguments
 
+    The options are the fields of ``envs.config.EnvConfig`` (validated there, one validator each),
+    passed as keyword arguments:
+
     :param n_areas: areas of the generated missions
     :param max_areas: padded size ``N`` of the observation and action spaces (default ``n_areas``)
     :param regime: mission generator: ``"paper"``, ``"large"``, ``"dense"`` or ``"polygons"``
     :param mode: ``"joint"`` (one area per step) or ``"sequential"`` (one head per step)
-    :param cost_model: ``"transit"`` (default), ``"mission"`` (transit + coverage) or ``"tsp"``
-        (areas as points; implies ``tsp_mode``)
+    :param cost_model: ``"transit"`` (default), ``"mission"`` (transit + coverage), ``"tsp"``
+        (areas as points; implies ``tsp_mode``) or another cost model registered with
+        ``envs.costs.register_cost_model``
     :param sweep_width: sensor footprint ``w`` of the generated missions
     :param invalid_action: ``"raise"`` (a ``ValueError`` naming the head and the index; the state is
         unchanged) or ``"penalize"``
@@ -93,40 +95,12 @@ class CoverageRoutingEnv(gym.Env):
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 4}
 
-    def __init__(
-        self,
-        n_areas: int = 20,
-        max_areas: int | None = None,
-        regime: str = "paper",
-        mode: str = "joint",
-        cost_model: str | None = None,
-        sweep_width: float = 0.01,
-        invalid_action: str = "raise",
-        invalid_penalty: float = 1.0,
-        max_steps: int | None = None,
-        fixed_heads: Mapping[str, int] | None = None,
-        tsp_mode: bool = False,
-        heads: Sequence[str] = DEFAULT_CYCLE,
-        render_mode: str | None = None,
-    ) -> None:
+    def __init__(self, *, render_mode: str | None = None, **env_options: Any) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
             )
-        self.config = EnvConfig.make(
-            n_areas=n_areas,
-            max_areas=max_areas,
-            regime=regime,
-            mode=mode,
-            cost_model=cost_model,
-            sweep_width=sweep_width,
-            invalid_action=invalid_action,
-            invalid_penalty=invalid_penalty,
-            max_steps=max_steps,
-            fixed_heads=fixed_heads,
-            tsp_mode=tsp_mode,
-            heads=heads,
-        )
+        self.config = EnvConfig.make(**env_options)
         self.render_mode = render_mode
         self._window = None
         self.observation_space, self.action_space = build_spaces(self.config)

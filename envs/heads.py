@@ -8,8 +8,8 @@ batch of one) and the batched VecEnv run the same code.
 
 The effect of a head is on the *pending visit* of its rows (``BatchState.visit_*``): the area
 head picks the area, the start head sets the entry point, the pattern head the exit point and the
-coverage length. When the last head of the cycle has acted, the env commits the visit: the transit
-leg from the current position to the entry is paid, the area is marked visited and the current
+mode's own cost (``envs.costs``). When the last head of the cycle has acted, the env commits the
+visit: the transit leg from the current position to the entry and the mode's cost are paid, the area is marked visited and the current
 position becomes the exit (:meth:`envs.batch.CoverageBatch.commit`).
 
 Masks are precomputed as *tables*: the table of head ``h`` has shape ``(R, n_0, ..., n_h)``, the
@@ -19,19 +19,20 @@ at reset (they appear in the observation, e.g. ``corner_mask`` ``(N, K)`` and ``
 ``(N, K, P)``).
 
 A new head is one class registered with :func:`register_head` and named in the env's ``heads``
-argument; the env's action space, masks and observation follow.
+argument after the required ``area``, ``start``, ``pattern`` (whose cycle positions 0, 1, 2 are
+fixed: :func:`head_position`); the env's action space, masks and observation follow.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
-    from envs.batch import BatchState
+    from envs.state import BatchState
 
 
 @dataclass(frozen=True)
@@ -92,7 +93,7 @@ class Head:
         :return: ``(R, n_actions)`` bool
         """
         table = state.tables[self.name]
-        prefix = tuple(choices[h] for h in state.cycle[: state.cycle.index(self.name)])
+        prefix = tuple(choices[h] for h in state.cycle[: head_position(self.name, state.cycle)])
         return table[(rows, *prefix)]
 
     def allowed(
@@ -104,7 +105,7 @@ class Head:
         :return: ``(R,)`` bool
         """
         table = state.tables[self.name]
-        prefix = tuple(choices[h] for h in state.cycle[: state.cycle.index(self.name)])
+        prefix = tuple(choices[h] for h in state.cycle[: head_position(self.name, state.cycle)])
         return table[(rows, *prefix, values)]
 
     def apply(self, state: BatchState, rows: np.ndarray, choices: Mapping[str, np.ndarray]) -> None:
@@ -117,7 +118,7 @@ class Head:
 
     def reason(self, state: BatchState, row: int, choices: Mapping[str, int], value: int) -> str:
         """Why ``value`` is masked for ``row`` (completes "head 'x': index v ...")."""
-        given = ", ".join(f"{h}={choices[h]}" for h in state.cycle[: state.cycle.index(self.name)])
+        given = ", ".join(f"{h}={choices[h]}" for h in state.cycle[: head_position(self.name, state.cycle)])
         return f"is masked (given {given})" if given else "is masked"
 
 
@@ -174,7 +175,7 @@ class StartHead(Head):
 
 class PatternHead(Head):
     """Which coverage pattern to fly (``0 = lawnmower_v``, ``1 = lawnmower_h``, ``2 = spiral``).
-    ``P`` actions; sets the exit point and the coverage length of the mode ``(start, pattern)``."""
+    ``P`` actions; sets the exit point and the cost model's cost of the mode ``(start, pattern)``."""
 
     name = "pattern"
     mask_key = "pattern_mask"
@@ -187,7 +188,8 @@ class PatternHead(Head):
         _, n, k, p, _ = state.exit_points.shape
         flat = ((rows * n + choices["area"]) * k + choices["start"]) * p + choices[self.name]
         state.visit_exit[rows] = state.exit_points.reshape(-1, 2)[flat]
-        state.visit_cover[rows] = state.lengths.reshape(-1)[flat] if state.coverage_counts else 0.0
+        costs = state.mode_costs
+        state.visit_mode_cost[rows] = 0.0 if costs is None else costs.reshape(-1)[flat]
 
 
 HEADS: dict[str, type[Head]] = {}
@@ -216,6 +218,22 @@ for _cls in (AreaHead, StartHead, PatternHead):
     register_head(_cls)
 
 
+def head_position(name: str, cycle: Sequence[str] = DEFAULT_CYCLE) -> int:
+    """The cycle position of head ``name`` (the index of its action in a joint action).
+
+    The required heads have fixed positions (``area`` 0, ``start`` 1, ``pattern`` 2: every cycle
+    begins with them, :func:`resolve_cycle`); extra heads follow in the order of ``cycle``.
+
+    :param name: a head name
+    :param cycle: the cycle's head names (default: the default cycle)
+    :raises ValueError: naming the head when it is not in ``cycle``
+    """
+    try:
+        return tuple(cycle).index(name)
+    except ValueError:
+        raise ValueError(f"head {name!r} is not in the cycle {list(cycle)}") from None
+
+
 def resolve_cycle(names: tuple[str, ...] | list[str], layout: Layout) -> list[Head]:
     """Instantiate the heads of a cycle, checking the names.
 
@@ -234,6 +252,12 @@ def resolve_cycle(names: tuple[str, ...] | list[str], layout: Layout) -> list[He
         raise ValueError(f"the cycle needs the heads {list(REQUIRED_HEADS)}; missing {missing}")
     if [h for h in names if h in REQUIRED_HEADS] != list(REQUIRED_HEADS):
         raise ValueError(f"heads {list(REQUIRED_HEADS)} must come in that order, got {list(names)}")
+    for h, name in enumerate(names[: len(REQUIRED_HEADS)]):
+        if name != REQUIRED_HEADS[h]:
+            raise ValueError(
+                f"head {name!r} at cycle position {h}: the cycle must begin with {list(REQUIRED_HEADS)}; "
+                f"extra heads go after them, got {list(names)}"
+            )
     heads = [HEADS[name](layout) for name in names]
     for h in heads[1:]:
         if h.dynamic:

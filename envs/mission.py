@@ -78,11 +78,30 @@ class Mission:
         if validate:
             self._check(corners, sweep_width)
         corners.setflags(write=False)
-        self._corners = corners
-        self.sweep_width = float(sweep_width)
         centers = polygon_centers(corners)
         centers.setflags(write=False)
+        self._set(corners, centers, sweep_width)
+
+    def _set(self, corners: np.ndarray, centers: np.ndarray, sweep_width: float) -> None:
+        self._corners = corners
+        self.sweep_width = float(sweep_width)
         self._centers = centers
+
+    @classmethod
+    def _trusted(cls, corners: np.ndarray, centers: np.ndarray, sweep_width: float) -> Mission:
+        """A mission on arrays that are already valid, read-only and its own (no copy, no check).
+
+        For code of this package that made the arrays itself (the env's finished episodes): the
+        caller guarantees what :meth:`__init__` would check, and that ``centers`` are
+        :func:`~envs.geometry.polygon_centers` of ``corners`` bit for bit.
+
+        :param corners: ``(n, K, 2)`` read-only corners
+        :param centers: ``(n, 2)`` read-only centers
+        :param sweep_width: sensor footprint ``w``
+        """
+        mission = cls.__new__(cls)
+        mission._set(corners, centers, sweep_width)
+        return mission
 
     # ------------------------------------------------------------------ validation
     @staticmethod

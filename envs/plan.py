@@ -8,12 +8,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from envs.costs import check_cost_model, mode_geometry
+from envs.costs import check_cost_model, mode_costs, mode_geometry
 from envs.geometry import N_PATTERNS, coverage_paths, plan_waypoints
 from envs.mission import Mission
 
 
-@dataclass(frozen=True)
+def _key(values: object) -> tuple:
+    """A hashable, exact key of an integer field."""
+    return tuple(np.asarray(values).tolist())
+
+
+@dataclass(frozen=True, eq=False)
 class Plan:
     """A closed coverage mission: visit ``order[t]`` entering at corner ``corners[t]`` with pattern
     ``patterns[t]``, then return to the first area's entry.
@@ -21,10 +26,15 @@ class Plan:
     :param order: ``(n,)`` area indices in visiting order
     :param corners: ``(n,)`` entry corner of each visited area, in visiting order
     :param patterns: ``(n,)`` pattern of each visited area, in visiting order
-    :param cost: ``transit`` (cost model ``"transit"``/``"tsp"``) or ``transit + coverage`` (``"mission"``)
+    :param cost: ``transit`` plus the cost model's mode costs (``envs.costs``): ``transit`` in cost
+        models ``"transit"``/``"tsp"``, ``transit + coverage`` in ``"mission"``
     :param transit: length of the legs between areas, closing leg included
     :param coverage: summed coverage-path length of the chosen modes
     :param cost_model: the cost model ``cost`` refers to
+    :param info: free-form details of whoever made the plan (not part of its value)
+
+    Plans are values: two plans are equal (and hash equal) when their decisions, cost parts and cost
+    model are; ``info`` is ignored.
     """
 
     order: np.ndarray
@@ -35,6 +45,25 @@ class Plan:
     coverage: float
     cost_model: str = "transit"
     info: dict = field(default_factory=dict, compare=False)
+
+    def _value(self) -> tuple:
+        return (
+            _key(self.order),
+            _key(self.corners),
+            _key(self.patterns),
+            self.cost,
+            self.transit,
+            self.coverage,
+            self.cost_model,
+        )
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Plan):
+            return NotImplemented
+        return self is other or self._value() == other._value()
+
+    def __hash__(self) -> int:
+        return hash(self._value())
 
     @property
     def modes(self) -> np.ndarray:
@@ -98,7 +127,8 @@ def _cost_parts(
     # leg t: exit of area t -> entry of area t+1; the last leg closes the tour.
     transit = float(np.linalg.norm(np.roll(ent, -1, axis=0) - ext, axis=-1).sum())
     coverage = float(lengths[order, corners, patterns].sum())
-    cost = transit + coverage if cost_model == "mission" else transit
+    extra = mode_costs(mission, cost_model)
+    cost = transit if extra is None else transit + float(extra[order, corners, patterns].sum())
     return cost, transit, coverage
 
 
@@ -147,13 +177,17 @@ def plans_waypoints(missions: Sequence[Mission], plans: Sequence[Plan]) -> list[
     return [np.concatenate([flat[a:b], flat[a : a + 1]], axis=0) for a, b in itertools.pairwise(bounds)]
 
 
-def plan_cost(mission: Mission, plan: Plan, cost_model: str = "transit") -> float:
+def plan_cost(mission: Mission, plan: Plan, cost_model: str | None = None) -> float:
     """Recompute a plan's cost from the mission's geometry alone (ignores ``plan.cost``).
 
     :param mission: the mission the plan was made for
     :param plan: any object with ``order``, ``corners`` and ``patterns``
-    :param cost_model: ``"transit"`` (the paper's), ``"mission"`` (transit + coverage) or ``"tsp"``
+    :param cost_model: ``"transit"`` (the paper's), ``"mission"`` (transit + coverage), ``"tsp"``
+        or another registered one; ``None``: the plan's own ``cost_model`` (``"transit"`` for an
+        object without one)
     """
+    if cost_model is None:
+        cost_model = getattr(plan, "cost_model", "transit")
     check_cost_model(cost_model)
     order, corners, patterns = _check_decisions(mission, plan.order, plan.corners, plan.patterns)
     return _cost_parts(mission, order, corners, patterns, cost_model)[0]

@@ -15,7 +15,6 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvS
 
 from envs.batch import CoverageBatch
 from envs.config import EnvConfig, build_spaces
-from envs.heads import DEFAULT_CYCLE
 from envs.mission import Mission
 
 VEC_OPTIONS: tuple[str, ...] = ("mission", "missions")
@@ -54,30 +53,14 @@ class CoverageRoutingVecEnv(VecEnv):
 
     :param num_envs: number of missions in the batch
     :param seed: seed of the mission generator (``None``: fresh entropy); :meth:`seed` reseeds it
-    :param kwargs: the keyword arguments of ``CoverageRoutingEnv`` (``n_areas``, ``max_areas``,
-        ``regime``, ``mode``, ``cost_model``, ``sweep_width``, ``invalid_action``,
-        ``invalid_penalty``, ``max_steps``, ``fixed_heads``, ``tsp_mode``, ``heads``)
     :param render_mode: ``None`` or ``"rgb_array"`` (:meth:`get_images` / ``render()``: the plan so far
         of every env, tiled)
+    :param env_options: the env options of ``CoverageRoutingEnv``: the fields of ``envs.config.EnvConfig``
+        (``n_areas``, ``max_areas``, ``regime``, ``mode``, ``cost_model``, ...), validated there
     """
 
     def __init__(
-        self,
-        num_envs: int,
-        n_areas: int = 20,
-        max_areas: int | None = None,
-        regime: str = "paper",
-        mode: str = "joint",
-        cost_model: str | None = None,
-        sweep_width: float = 0.01,
-        invalid_action: str = "raise",
-        invalid_penalty: float = 1.0,
-        max_steps: int | None = None,
-        fixed_heads: Mapping[str, int] | None = None,
-        tsp_mode: bool = False,
-        heads: Sequence[str] = DEFAULT_CYCLE,
-        seed: int | None = None,
-        render_mode: str | None = None,
+        self, num_envs: int, *, seed: int | None = None, render_mode: str | None = None, **env_options: Any
     ) -> None:
         if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
@@ -85,20 +68,7 @@ class CoverageRoutingVecEnv(VecEnv):
             raise ValueError(
                 f"render_mode must be None or 'rgb_array' (one frame per env: get_images()), got {render_mode!r}"
             )
-        self.config = EnvConfig.make(
-            n_areas=n_areas,
-            max_areas=max_areas,
-            regime=regime,
-            mode=mode,
-            cost_model=cost_model,
-            sweep_width=sweep_width,
-            invalid_action=invalid_action,
-            invalid_penalty=invalid_penalty,
-            max_steps=max_steps,
-            fixed_heads=fixed_heads,
-            tsp_mode=tsp_mode,
-            heads=heads,
-        )
+        self.config = EnvConfig.make(**env_options)
         self.render_mode = render_mode
         self._batch = CoverageBatch(int(num_envs), self.config)
         self._rng = np.random.default_rng(seed)

@@ -32,6 +32,7 @@ import numpy as np
 import torch as th
 
 from envs import Mission
+from envs.costs import check_cost_model
 from rf_sb3.policy.observation import reset_observation, to_tensors
 from rf_sb3.policy.rollout import Rollout, tour_cost
 from rf_sb3.policy.state import DecodeState, Encoding
@@ -150,8 +151,7 @@ class EpisodePlayer:
         fixed_heads: Mapping[str, int] | None = None,
         batch_size: int = 1024,
     ) -> None:
-        if cost_model not in ("transit", "mission", "tsp"):
-            raise ValueError(f"unknown cost_model {cost_model!r}; choose 'transit', 'mission' or 'tsp'")
+        check_cost_model(cost_model)
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
         fixed = dict(fixed_heads or {})  # cost_model "tsp" fixes start and pattern itself (TSP mode)

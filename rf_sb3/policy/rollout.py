@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch as th
 
+from envs.costs import PENALTY_KEY, get_cost_model
 from rf_sb3.policy.state import Encoding, MissionTensors
 
 
@@ -53,21 +54,22 @@ def tour_cost(
 ) -> th.Tensor:
     """Closed-tour cost of decoded plans, computed from the observation's geometry.
 
-    Same definition as ``envs.plan_cost``: legs from each exit to the next entry, the last leg back
-    to the first entry; ``"mission"`` adds the coverage lengths; ``"tsp"`` treats areas as points.
+    The definition of ``envs.costs`` (as ``envs.plan_cost``): legs from each exit to the next
+    entry, the last leg back to the first entry, plus the cost model's per-mode cost (its
+    :meth:`~envs.costs.CostModel.mode_cost` of the observation's ``lengths`` and, for a model with
+    a penalty, its ``mode_penalty`` key); areas as points (``"tsp"``) enter and leave at the center.
 
     :param mission: static tensors of the missions
     :param actions: ``(B, T, 3)`` long ``(area, corner, pattern)`` per step
     :param live: ``(B, T)`` bool, real steps (a prefix of each row)
-    :param cost_model: ``"transit"``, ``"mission"`` or ``"tsp"``
+    :param cost_model: a registered cost model: ``"transit"``, ``"mission"``, ``"tsp"``, ...
     :return: ``(B,)``
     """
-    if cost_model not in ("transit", "mission", "tsp"):
-        raise ValueError(f"unknown cost_model {cost_model!r}; choose 'transit', 'mission' or 'tsp'")
+    model = get_cost_model(cost_model)
     bsz, steps = live.shape
     b = th.arange(bsz, device=actions.device)[:, None]
     j, k, z = actions[..., 0], actions[..., 1], actions[..., 2]
-    if cost_model == "tsp":
+    if model.points:
         entry = exit_point = mission.centers[b, j]
     else:
         entry, exit_point = mission.corners[b, j, k], mission.exits[b, j, k, z]
@@ -76,6 +78,7 @@ def tour_cost(
     nxt = th.where(t + 1 < n, t + 1, th.zeros_like(t))
     legs = (entry[b, nxt] - exit_point).norm(dim=-1) * live
     cost = legs.sum(dim=1)
-    if cost_model == "mission":
-        cost = cost + (mission.lengths[b, j, k, z] * live).sum(dim=1)
+    per_mode = model.mode_cost(mission.lengths, mission.extra.get(PENALTY_KEY))
+    if per_mode is not None:
+        cost = cost + (per_mode[b, j, k, z] * live).sum(dim=1)
     return cost

@@ -1,0 +1,104 @@
+"""Finished episodes of a batch: their ``Plan`` (cost from the geometry) and ``Mission``, all rows at once.
+
+Shapes: ``E`` finished rows, ``N = max_areas``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from envs.heads import head_position
+from envs.mission import Mission
+from envs.plan import Plan
+from envs.state import BatchState
+
+
+def norm2(d: np.ndarray) -> np.ndarray:
+    """``(..., 2) -> (...)`` Euclidean norm, the same arithmetic as ``np.linalg.norm(d, axis=-1)``."""
+    return np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
+
+
+def row_mission(state: BatchState, row: int) -> Mission:
+    """The mission loaded in ``row`` (the given object, or one built from the generated corners)."""
+    given = state.missions[row]
+    if given is not None:
+        return given
+    return Mission(state.corners[row, : state.n[row]], sweep_width=float(state.widths[row]), validate=False)
+
+
+def row_missions(state: BatchState, rows: np.ndarray, sizes: list[int]) -> list[Mission]:
+    """The missions of ``rows``: the given objects, or ones made from the generated corners.
+
+    Generated corners were valid when drawn and their centers are already computed (with
+    ``polygon_centers``' additions, so equal bit for bit), so these missions are made with
+    :meth:`Mission._trusted` on read-only views of one copy of the rows: a
+    ``Mission(corners, validate=False)`` per episode would cost several times more
+    (``tests/test_env_vec.py`` checks that the two are indistinguishable).
+    """
+    given = state.missions[rows]
+    corners = state.corners[rows]  # fresh copies (fancy indexing); nothing else refers to them
+    centers = state.centers[rows]
+    corners.setflags(write=False)
+    centers.setflags(write=False)
+    out = []
+    for i, (g, k, w) in enumerate(zip(given.tolist(), sizes, state.widths[rows].tolist())):
+        out.append(Mission._trusted(corners[i, :k], centers[i, :k], w) if g is None else g)
+    return out
+
+
+def _cost_parts(
+    state: BatchState, rows: np.ndarray, order: np.ndarray, corner: np.ndarray, pattern: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``cost, transit, coverage (E,)`` of the decided tours (the definition of :mod:`envs.costs`)."""
+    n = state.n[rows]
+    t = np.arange(order.shape[1])
+    real = t < n[:, None]
+    r = rows[:, None]
+    entry = state.entry_points[r, order, corner]
+    exit_ = state.exit_points[r, order, corner, pattern]
+    nxt = np.where(t + 1 < n[:, None], t + 1, 0)
+    legs = norm2(np.take_along_axis(entry, nxt[..., None], axis=1) - exit_)
+    transit = np.where(real, legs, 0.0).sum(axis=1)
+    coverage = np.where(real, state.lengths[r, order, corner, pattern], 0.0).sum(axis=1)
+    if state.mode_costs is None:
+        return transit, transit, coverage
+    paid = np.where(real, state.mode_costs[r, order, corner, pattern], 0.0).sum(axis=1)
+    return transit + paid, transit, coverage
+
+
+def finished_plans(state: BatchState, rows: np.ndarray) -> list[tuple[Plan, Mission]]:
+    """Plans of the complete missions in ``rows``, costs recomputed from the geometry.
+
+    Costs follow :func:`envs.make_plan` (legs exit -> next entry, closing leg last; plus the cost
+    model's mode costs), computed for all rows at once.
+
+    :return: one ``(Plan, Mission)`` per row
+    """
+    rows = np.asarray(rows, dtype=np.int64)
+    if rows.size == 0:
+        return []
+    n = state.n[rows]
+    big_n = state.decisions.shape[1]
+    real = np.arange(big_n) < n[:, None]
+    dec = state.decisions[rows]
+    order, corner, pattern = (
+        np.where(real, dec[..., head_position(k, state.cycle)], 0) for k in ("area", "start", "pattern")
+    )
+    cost, transit, coverage = _cost_parts(state, rows, order, corner, pattern)
+    fields = np.stack([order, corner, pattern])  # (3, E, N), read-only views per plan
+    fields.setflags(write=False)
+    sizes = n.tolist()
+    if all(k == big_n for k in sizes):
+        orders, corners, patterns = fields[0], fields[1], fields[2]
+    else:
+        orders = [row[:k] for row, k in zip(fields[0], sizes)]
+        corners = [row[:k] for row, k in zip(fields[1], sizes)]
+        patterns = [row[:k] for row, k in zip(fields[2], sizes)]
+    missions = row_missions(state, rows, sizes)
+    model = state.cost_model.name
+    out = []
+    for o, c, z, total, tr, cov, m in zip(
+        orders, corners, patterns, cost.tolist(), transit.tolist(), coverage.tolist(), missions
+    ):
+        out.append((Plan(o, c, z, total, tr, cov, model), m))
+    return out
