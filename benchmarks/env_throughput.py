@@ -11,16 +11,27 @@ Usage::
 
     python benchmarks/env_throughput.py                  # print the table
     python benchmarks/env_throughput.py --write          # also update docs/benchmarks.md
+    python benchmarks/env_throughput.py --old 4671114 --rounds 3 --write   # this checkout vs a commit
+
+``--old REV`` compares this checkout with an older commit in one run: the commit is extracted with
+``git archive`` into a temporary directory, this script is copied into it, and the two trees are
+measured alternately, round by round, each in a fresh interpreter importing its own ``envs`` (the
+same measurement code on both sides). It writes ``### Refactor check`` under the section.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import re
+import shutil
 import statistics
+import subprocess
 import sys
+import tarfile
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -151,14 +162,87 @@ def table(runs: list[list[dict]], load: list[tuple[float, float]]) -> str:
 
 
 def write_section(text: str, path: Path = DOC) -> None:
-    """Replace (or append) only this section of ``docs/benchmarks.md``."""
+    """Replace (or append) only this section of ``docs/benchmarks.md`` (its ``###`` subsections stay)."""
     doc = path.read_text() if path.exists() else "# Benchmarks\n"
-    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^## |\Z)", flags=re.M | re.S)
+    pattern = re.compile(rf"^{re.escape(SECTION)}\n.*?(?=^### |^## |\Z)", flags=re.M | re.S)
     if pattern.search(doc):
         doc = pattern.sub(lambda _: text + "\n", doc, count=1)
     else:
         doc = doc.rstrip("\n") + "\n\n" + text
     path.write_text(doc.rstrip("\n") + "\n")
+
+
+# ---------------------------------------------------------------------- this checkout vs an older commit
+COMPARE_TITLE = "Refactor check (issue 11)"
+
+
+def child_rates(sizes: list[int], n_areas: int, seed: int) -> dict[str, float]:
+    """Batched rates at ``sizes`` and the single env's rate (a ``DummyVecEnv`` of one), of whatever
+    ``envs`` this interpreter imports."""
+    out = {f"batched N={n}": batched(n, n_areas, n_areas * (10 if n >= 256 else 100), seed) for n in sizes}
+    out["single env"] = dummy(1, n_areas, n_areas * 100, seed)
+    return out
+
+
+def export_commit(commit: str, dest: Path) -> Path:
+    """Extract ``commit``'s tree into ``dest/src`` (``git archive``; the repository is not changed)
+    and put this script into its ``benchmarks/``, so both sides run the same measurement."""
+    archive = dest / "src.tar"
+    with archive.open("wb") as fh:
+        subprocess.run(["git", "archive", commit], cwd=DOC.parents[1], stdout=fh, check=True)
+    src = dest / "src"
+    src.mkdir()
+    with tarfile.open(archive) as tar:
+        tar.extractall(src, filter="data")
+    shutil.copy(Path(__file__), src / "benchmarks" / Path(__file__).name)
+    return src
+
+
+def run_child(src: Path, sizes: list[int], n_areas: int, seed: int) -> dict[str, float]:
+    """:func:`child_rates` in a fresh interpreter importing the code under ``src``."""
+    env = {**os.environ, "PYTHONPATH": str(src), "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, str(src / "benchmarks" / Path(__file__).name), "--child", "--seed", str(seed)]
+    cmd += ["--n-areas", str(n_areas), "--sizes", *map(str, sizes)]
+    out = subprocess.run(cmd, cwd=src, env=env, capture_output=True, text=True, check=False)
+    if out.returncode != 0:
+        raise RuntimeError(f"throughput run under {src} failed:\n{out.stderr[-3000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def compare(old: str, sizes: list[int], n_areas: int, rounds: int, seed: int) -> str:
+    """Alternate old and new rounds; the markdown of the best round of each, with the load averages."""
+    rates: dict[str, list[dict[str, float]]] = {"old": [], "new": []}
+    loads = [os.getloadavg()[0]]
+    with tempfile.TemporaryDirectory(prefix="rf_env_old_") as tmp:
+        old_src = export_commit(old, Path(tmp))
+        for r in range(rounds):
+            for which, src in (("old", old_src), ("new", DOC.parents[1])):
+                rates[which].append(run_child(src, sizes, n_areas, seed + r))
+                loads.append(os.getloadavg()[0])
+                print(f"round {r}: {which} {rates[which][-1]} (load {loads[-1]:.2f})", flush=True)
+    stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    lines = [
+        f"`python benchmarks/env_throughput.py --old {old} --rounds {rounds} --write` ({stamp}): env",
+        f"area-steps/s (joint mode, n = {n_areas}, paper regime, random valid actions, automatic resets",
+        f"included) of commit {old} (before the issue-11 refactor of `envs/`: one cost definition, the",
+        "split of `envs/batch.py`, `EnvConfig` validators) against this checkout; each side runs in a fresh",
+        "interpreter from its own tree with the same measurement code, alternating round by round, best",
+        "round kept. 1-minute load average during the run: "
+        + ", ".join(f"{x:.2f}" for x in loads)
+        + " (2 cores shared with other engineers' jobs and a training run: absolute rates are noisy; the",
+        "ratio is measured under the same load).",
+        "",
+        "| measurement | old, each round | new, each round | best old | best new | new / old |",
+        "|---|---|---|---:|---:|---:|",
+    ]
+    for key in rates["old"][0]:
+        o = [x[key] for x in rates["old"]]
+        n = [x[key] for x in rates["new"]]
+        lines.append(
+            f"| {key} | {', '.join(f'{v:,.0f}' for v in o)} | {', '.join(f'{v:,.0f}' for v in n)} "
+            f"| {max(o):,.0f} | {max(n):,.0f} | {max(n) / max(o):.2f}× |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def main() -> None:
@@ -169,7 +253,22 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="one episode per measurement (smoke test)")
     parser.add_argument("--write", action="store_true", help=f"write the table to {DOC}")
+    parser.add_argument("--old", default=None, help="compare this checkout with that commit (see above)")
+    parser.add_argument("--rounds", type=int, default=3, help="alternating old/new rounds of --old")
+    parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.child:
+        print(json.dumps(child_rates(args.sizes, args.n_areas, args.seed)))
+        return
+    if args.old:
+        text = compare(args.old, args.sizes, args.n_areas, args.rounds, args.seed)
+        print(text)
+        if args.write:
+            from policy_common import write_subsection
+
+            write_subsection(COMPARE_TITLE, text, section=SECTION)
+            print(f"wrote {DOC}")
+        return
     runs, load = [], []
     for r in range(args.runs):
         print(f"run {r + 1}/{args.runs}", flush=True)

@@ -8,11 +8,19 @@ from typing import Any
 import gymnasium
 
 from envs.config import normalizable_keys
-from envs.costs import COST_MODELS, mode_cost_tensor, mode_geometry
+from envs.costs import (
+    COST_MODELS,
+    CostModel,
+    mode_cost_tensor,
+    mode_costs,
+    mode_geometry,
+    register_cost_model,
+)
 from envs.generators import REGIMES, make_corners, make_missions
-from envs.geometry import N_PATTERNS, PATTERN_NAMES, coverage_waypoints, mode_points
+from envs.geometry import N_PATTERNS, PATTERN_NAMES, mode_points
 from envs.mission import Mission, load_missions, save_missions
 from envs.plan import Plan, make_plan, plan_cost, plans_waypoints
+from envs.waypoints import coverage_waypoints
 
 ENV_ID = "RouteFormer/CoverageRouting-v0"
 
@@ -41,6 +49,7 @@ __all__ = [
     "N_PATTERNS",
     "PATTERN_NAMES",
     "REGIMES",
+    "CostModel",
     "CoverageRoutingAEC",
     "CoverageRoutingEnv",
     "CoverageRoutingVecEnv",
@@ -52,11 +61,13 @@ __all__ = [
     "make_missions",
     "make_plan",
     "mode_cost_tensor",
+    "mode_costs",
     "mode_geometry",
     "mode_points",
     "normalizable_keys",
     "plan_cost",
     "plans_waypoints",
+    "register_cost_model",
     "register_head",
     "save_missions",
 ]

@@ -9,8 +9,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from envs.costs import check_cost_model, mode_costs, mode_geometry
-from envs.geometry import N_PATTERNS, coverage_paths, plan_waypoints
+from envs.geometry import N_PATTERNS
 from envs.mission import Mission
+from envs.waypoints import coverage_paths, plan_waypoints
 
 
 def _key(values: object) -> tuple:

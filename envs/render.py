@@ -20,8 +20,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
 from envs.costs import mode_geometry
-from envs.geometry import coverage_waypoints
 from envs.mission import Mission
+from envs.waypoints import coverage_waypoints
 
 PATTERN_COLORS: tuple[str, ...] = ("tab:blue", "tab:orange", "tab:purple")
 AREA_FACE = "#dde8d0"
