@@ -7,6 +7,9 @@ three take the same keyword arguments and agree on the spaces.
 
 from __future__ import annotations
 
+import os
+import sys
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -22,6 +25,17 @@ from envs.heads import DEFAULT_CYCLE, Head, Layout, resolve_cycle
 MODES: tuple[str, ...] = ("joint", "sequential")
 INVALID_ACTIONS: tuple[str, ...] = ("raise", "penalize")
 N_CORNERS = 4  # every generator draws quadrilaterals; given missions must match
+
+
+def _caller_level() -> int:
+    """The ``warnings`` stack level of the first caller outside this package (and dataclass code)."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    frame, level = sys._getframe(1), 1
+    while frame is not None and (
+        frame.f_code.co_filename.startswith(here) or frame.f_code.co_filename == "<string>"
+    ):
+        frame, level = frame.f_back, level + 1
+    return level
 
 
 def _positive_int(name: str, value: object, floor: int = 1, what: str = "a positive integer") -> int:
@@ -60,6 +74,10 @@ class EnvConfig:
     is ``"tsp"`` with ``tsp_mode`` and ``"transit"`` otherwise, ``max_steps=None`` in
     ``"penalize"`` mode is ``4 * max_areas`` per free decision, TSP mode fixes ``start`` and
     ``pattern`` to 0).
+
+    ``mode`` is the *action* mode (``"joint"``: one area per step, ``"sequential"``: one head per
+    step), not a coverage mode (an area's ``(corner, pattern)``). ``tsp_mode=True`` is deprecated
+    (a ``DeprecationWarning``; it still works): it is ``cost_model="tsp"``, which sets ``tsp_mode``.
     """
 
     n_areas: int = 20
@@ -120,6 +138,13 @@ class EnvConfig:
         return _finite("invalid_penalty", value, 0.0, False, "a finite number >= 0")
 
     def _valid_tsp_mode(self, value: object) -> bool:
+        if value:
+            warnings.warn(
+                "tsp_mode=True is deprecated: it is cost_model='tsp' (areas as points), which fixes "
+                "heads 'start' and 'pattern' to 0 by itself",
+                DeprecationWarning,
+                stacklevel=_caller_level(),
+            )
         return bool(value)
 
     def _valid_cost_model(self, value: object) -> str:
@@ -174,8 +199,8 @@ class EnvConfig:
         return resolve_cycle(self.heads, self.layout)  # type: ignore[arg-type]
 
     def kwargs(self) -> dict:
-        """The keyword arguments that rebuild this configuration."""
-        out = {f.name: getattr(self, f.name) for f in fields(self) if f.init}
+        """The keyword arguments that rebuild this configuration (``tsp_mode`` is in ``cost_model``)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.init and f.name != "tsp_mode"}
         out["fixed_heads"] = dict(self.fixed_heads)  # type: ignore[arg-type]
         return out
 

@@ -46,13 +46,14 @@ class CoverageRoutingEnv(gym.Env):
     ``action_mask`` int8 (the flat mask above), and the per-area conditional masks
     ``corner_mask (N, K)`` and ``pattern_mask (N, K, P)`` int8. Sequential mode adds ``head (H,)``
     int8 one-hot of the head to decide, ``pending_area (1,)`` and ``pending_corner (1,)``
-    (``-1`` until chosen).
+    (``-1`` until chosen). A registered cost model with a per-mode penalty adds
+    ``mode_penalty (N, K, P)`` (``envs.costs``).
 
     ## Rewards
 
     Minus the transit leg from the current position to the chosen entry corner (none at the first
-    area), minus the chosen mode's coverage length in cost model ``"mission"``, and at the last area
-    minus the closing leg back to the first entry: the episode return is ``-plan_cost``. In
+    area), minus the chosen mode's cost in the cost model (``envs.mode_costs``: its coverage length
+    in ``"mission"``, nothing in ``"transit"`` and ``"tsp"``), and at the last area minus the closing leg back to the first entry: the episode return is ``-plan_cost``. In
     sequential mode the visit is paid at the step that completes it (0 before). With
     ``invalid_action="penalize"``, an invalid action costs ``invalid_penalty`` and changes nothing.
 
@@ -86,7 +87,8 @@ class CoverageRoutingEnv(gym.Env):
     :param invalid_penalty: cost of an invalid action in ``"penalize"`` mode
     :param max_steps: truncation limit in env steps (``None``: the default above)
     :param fixed_heads: head name -> fixed action, e.g. ``{"pattern": 0}`` (the paper without Network III)
-    :param tsp_mode: fix ``start`` and ``pattern`` to 0 and use cost model ``"tsp"``
+    :param tsp_mode: deprecated (a ``DeprecationWarning``): ``cost_model="tsp"``, which fixes ``start``
+        and ``pattern`` to 0
     :param heads: the decision cycle (registered head names; must contain area, start, pattern in order)
     :param render_mode: ``None``, ``"rgb_array"`` (:meth:`render` returns an ``(H, W, 3)`` uint8 frame
         of the plan so far: the areas, the visits made, the drone's position) or ``"human"`` (the

@@ -20,6 +20,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
 from envs.costs import mode_geometry
+from envs.heads import head_position
 from envs.mission import Mission
 from envs.waypoints import coverage_waypoints
 
@@ -148,7 +149,9 @@ def batch_frame(batch, row: int, size: tuple[int, int] = (480, 480)) -> np.ndarr
     s = batch.state
     done = int(s.step[row])
     decided = s.decisions[row, :done]
-    order, corners, patterns = (decided[:, batch.names.index(k)] for k in ("area", "start", "pattern"))
+    order, corners, patterns = (
+        decided[:, head_position(k, batch.names)] for k in ("area", "start", "pattern")
+    )
     mission = batch.mission(row)
     title = f"{done}/{mission.n_areas} areas visited"
     return render_frame(mission, order, corners, patterns, current=s.current[row], title=title, size=size)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import ast
 import subprocess
 import sys
+import warnings
 from dataclasses import fields
 from pathlib import Path
 
@@ -154,3 +155,16 @@ def test_envs_has_no_import_cycle() -> None:
     assert (
         graph["heads"] == set() and "batch" not in graph["config"]
     )  # the cycle batch -> config -> heads -> batch
+
+
+def test_tsp_mode_is_a_deprecated_spelling_of_cost_model_tsp() -> None:
+    with pytest.warns(
+        DeprecationWarning, match="tsp_mode=True is deprecated: it is cost_model='tsp'"
+    ) as caught:
+        env = CoverageRoutingEnv(n_areas=3, tsp_mode=True)
+    assert caught[0].filename == __file__  # points at the caller, not at envs
+    assert env.config == EnvConfig(n_areas=3, cost_model="tsp") and env.config.tsp_mode
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        again = EnvConfig.make(**env.config.kwargs())  # the rebuild keywords name only cost_model
+    assert again == env.config and "tsp_mode" not in env.config.kwargs()
