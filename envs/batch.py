@@ -18,8 +18,8 @@ import numpy as np
 
 from envs.actions import as_actions, check_actions, describe_action
 from envs.config import EnvConfig, table_shape
-from envs.costs import PENALTY_KEY
-from envs.episodes import finished_plans, norm2, row_mission
+from envs.costs import PENALTY_KEY, norm2
+from envs.episodes import finished_plans, row_mission
 from envs.generators import make_corners
 from envs.heads import head_position
 from envs.mission import Mission
@@ -332,7 +332,7 @@ class CoverageBatch:
         return rewards, done
 
     def commit(self, rows: np.ndarray, decisions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Finish the pending visit of ``rows``: pay the leg and the coverage, move to the exit.
+        """Finish the pending visit of ``rows``: pay the leg and the mode cost, move to the exit.
 
         :param rows: ``(R,)`` rows whose cycle is complete
         :param decisions: ``(R, H)`` the cycle's choices

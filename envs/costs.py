@@ -173,6 +173,34 @@ def mode_costs(mission: Mission, cost_model: str = "transit") -> np.ndarray | No
     return model.mode_cost(mode_geometry(mission, cost_model)[2], mode_penalty(mission, cost_model))
 
 
+def norm2(d: np.ndarray) -> np.ndarray:
+    """``(..., 2) -> (...)`` Euclidean norm, the same arithmetic as ``np.linalg.norm(d, axis=-1)``."""
+    return np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
+
+
+def tour_cost_parts(
+    entry: np.ndarray, exit_: np.ndarray, lengths: np.ndarray, extra: np.ndarray | None, n: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cost, transit and coverage of ``E`` closed tours from their visits' points (the formula above).
+
+    :param entry: ``(E, T, 2)`` entry point of each visit, in visiting order (padding after ``n``)
+    :param exit_: ``(E, T, 2)`` exit point of each visit
+    :param lengths: ``(E, T)`` coverage length of each visit's mode
+    :param extra: ``(E, T)`` mode cost of each visit (:func:`mode_costs` at the modes), or ``None``
+    :param n: ``(E,)`` visits of each tour
+    :return: ``cost, transit, coverage``, each ``(E,)`` float64
+    """
+    t = np.arange(entry.shape[1])
+    real = t < n[:, None]
+    nxt = np.where(t + 1 < n[:, None], t + 1, 0)  # leg t: exit t -> entry t + 1; the last closes the tour
+    legs = norm2(np.take_along_axis(entry, nxt[..., None], axis=1) - exit_)
+    transit = np.where(real, legs, 0.0).sum(axis=1)
+    coverage = np.where(real, lengths, 0.0).sum(axis=1)
+    if extra is None:
+        return transit, transit, coverage
+    return transit + np.where(real, extra, 0.0).sum(axis=1), transit, coverage
+
+
 def mode_cost_tensor(mission: Mission, cost_model: str = "transit") -> np.ndarray:
     """The generalized-ATSP cost tensor over modes ``a = k * P + z``.
 

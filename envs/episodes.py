@@ -7,15 +7,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from envs.costs import tour_cost_parts
 from envs.heads import head_position
 from envs.mission import Mission
 from envs.plan import Plan
 from envs.state import BatchState
-
-
-def norm2(d: np.ndarray) -> np.ndarray:
-    """``(..., 2) -> (...)`` Euclidean norm, the same arithmetic as ``np.linalg.norm(d, axis=-1)``."""
-    return np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
 
 
 def row_mission(state: BatchState, row: int) -> Mission:
@@ -49,21 +45,16 @@ def row_missions(state: BatchState, rows: np.ndarray, sizes: list[int]) -> list[
 def _cost_parts(
     state: BatchState, rows: np.ndarray, order: np.ndarray, corner: np.ndarray, pattern: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``cost, transit, coverage (E,)`` of the decided tours (the definition of :mod:`envs.costs`)."""
-    n = state.n[rows]
-    t = np.arange(order.shape[1])
-    real = t < n[:, None]
+    """``cost, transit, coverage (E,)`` of the decided tours (:func:`envs.costs.tour_cost_parts`)."""
     r = rows[:, None]
-    entry = state.entry_points[r, order, corner]
-    exit_ = state.exit_points[r, order, corner, pattern]
-    nxt = np.where(t + 1 < n[:, None], t + 1, 0)
-    legs = norm2(np.take_along_axis(entry, nxt[..., None], axis=1) - exit_)
-    transit = np.where(real, legs, 0.0).sum(axis=1)
-    coverage = np.where(real, state.lengths[r, order, corner, pattern], 0.0).sum(axis=1)
-    if state.mode_costs is None:
-        return transit, transit, coverage
-    paid = np.where(real, state.mode_costs[r, order, corner, pattern], 0.0).sum(axis=1)
-    return transit + paid, transit, coverage
+    extra = None if state.mode_costs is None else state.mode_costs[r, order, corner, pattern]
+    return tour_cost_parts(
+        state.entry_points[r, order, corner],
+        state.exit_points[r, order, corner, pattern],
+        state.lengths[r, order, corner, pattern],
+        extra,
+        state.n[rows],
+    )
 
 
 def finished_plans(state: BatchState, rows: np.ndarray) -> list[tuple[Plan, Mission]]:

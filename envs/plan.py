@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from envs.costs import check_cost_model, mode_costs, mode_geometry
+from envs.costs import check_cost_model, mode_costs, mode_geometry, tour_cost_parts
 from envs.geometry import N_PATTERNS
 from envs.mission import Mission
 from envs.waypoints import coverage_paths, plan_waypoints
@@ -123,13 +123,16 @@ def _cost_parts(
     mission: Mission, order: np.ndarray, corners: np.ndarray, patterns: np.ndarray, cost_model: str
 ) -> tuple[float, float, float]:
     entries, exits, lengths = mode_geometry(mission, cost_model)
-    ent = entries[order, corners, patterns]
-    ext = exits[order, corners, patterns]
-    # leg t: exit of area t -> entry of area t+1; the last leg closes the tour.
-    transit = float(np.linalg.norm(np.roll(ent, -1, axis=0) - ext, axis=-1).sum())
-    coverage = float(lengths[order, corners, patterns].sum())
     extra = mode_costs(mission, cost_model)
-    cost = transit if extra is None else transit + float(extra[order, corners, patterns].sum())
+    mode = (order, corners, patterns)
+    parts = tour_cost_parts(
+        entries[mode][None],
+        exits[mode][None],
+        lengths[mode][None],
+        None if extra is None else extra[mode][None],
+        np.array([order.size]),
+    )
+    cost, transit, coverage = (float(x[0]) for x in parts)
     return cost, transit, coverage
 
 
