@@ -11,7 +11,7 @@ Usage::
 
     python benchmarks/env_throughput.py                  # print the table
     python benchmarks/env_throughput.py --write          # also update docs/benchmarks.md
-    python benchmarks/env_throughput.py --old 4671114 --rounds 3 --write   # this checkout vs a commit
+    python benchmarks/env_throughput.py --old 4671114 --rounds 5 --write   # this checkout vs a commit
 
 ``--old REV`` compares this checkout with an older commit in one run: the commit is extracted with
 ``git archive`` into a temporary directory, this script is copied into it, and the two trees are
@@ -62,17 +62,29 @@ def sample_actions(masks: np.ndarray, nvec: np.ndarray, rng: np.random.Generator
     return out
 
 
-def rate(step: Callable[[], None], n_envs: int, steps: int, warmup: int) -> float:
-    """Area-steps per second over ``steps`` calls of ``step`` (after ``warmup`` calls)."""
+def rate(
+    step: Callable[[], None],
+    n_envs: int,
+    steps: int,
+    warmup: int,
+    clock: Callable[[], float] = time.perf_counter,
+) -> float:
+    """Area-steps per second over ``steps`` calls of ``step`` (after ``warmup`` calls).
+
+    :param clock: ``time.perf_counter`` (wall time) or ``time.process_time`` (this process's CPU
+        time: on a loaded machine it leaves out the time spent waiting for a core)
+    """
     for _ in range(warmup):
         step()
-    t0 = time.perf_counter()
+    t0 = clock()
     for _ in range(steps):
         step()
-    return n_envs * steps / (time.perf_counter() - t0)
+    return n_envs * steps / (clock() - t0)
 
 
-def batched(n_envs: int, n_areas: int, steps: int, seed: int) -> float:
+def batched(
+    n_envs: int, n_areas: int, steps: int, seed: int, clock: Callable[[], float] = time.perf_counter
+) -> float:
     env = CoverageRoutingVecEnv(n_envs, n_areas=n_areas, seed=seed)
     env.reset()
     rng, nvec = np.random.default_rng(seed), env.action_space.nvec
@@ -80,10 +92,12 @@ def batched(n_envs: int, n_areas: int, steps: int, seed: int) -> float:
     def step() -> None:
         env.step(sample_actions(env.action_masks(), nvec, rng))
 
-    return rate(step, n_envs, steps, warmup=n_areas)
+    return rate(step, n_envs, steps, warmup=n_areas, clock=clock)
 
 
-def dummy(n_envs: int, n_areas: int, steps: int, seed: int) -> float:
+def dummy(
+    n_envs: int, n_areas: int, steps: int, seed: int, clock: Callable[[], float] = time.perf_counter
+) -> float:
     env = DummyVecEnv([lambda: CoverageRoutingEnv(n_areas=n_areas)] * n_envs)
     env.seed(seed)
     env.reset()
@@ -92,7 +106,7 @@ def dummy(n_envs: int, n_areas: int, steps: int, seed: int) -> float:
     def step() -> None:
         env.step(sample_actions(np.stack(env.env_method("action_masks")), nvec, rng))
 
-    return rate(step, n_envs, steps, warmup=2)
+    return rate(step, n_envs, steps, warmup=2, clock=clock)
 
 
 def measure(sizes: list[int], n_areas: int, seed: int, quick: bool) -> list[dict]:
@@ -178,9 +192,14 @@ COMPARE_TITLE = "Refactor check (issue 11)"
 
 def child_rates(sizes: list[int], n_areas: int, seed: int) -> dict[str, float]:
     """Batched rates at ``sizes`` and the single env's rate (a ``DummyVecEnv`` of one), of whatever
-    ``envs`` this interpreter imports."""
-    out = {f"batched N={n}": batched(n, n_areas, n_areas * (10 if n >= 256 else 100), seed) for n in sizes}
-    out["single env"] = dummy(1, n_areas, n_areas * 100, seed)
+    ``envs`` this interpreter imports, per wall second and per CPU second of the process."""
+    out = {}
+    for label, clock in (("wall", time.perf_counter), ("CPU", time.process_time)):
+        for n in sizes:
+            out[f"batched N={n}, {label}"] = batched(
+                n, n_areas, n_areas * (10 if n >= 256 else 100), seed, clock
+            )
+        out[f"single env, {label}"] = dummy(1, n_areas, n_areas * 100, seed, clock)
     return out
 
 
@@ -226,21 +245,24 @@ def compare(old: str, sizes: list[int], n_areas: int, rounds: int, seed: int) ->
         f"area-steps/s (joint mode, n = {n_areas}, paper regime, random valid actions, automatic resets",
         f"included) of commit {old} (before the issue-11 refactor of `envs/`: one cost definition, the",
         "split of `envs/batch.py`, `EnvConfig` validators) against this checkout; each side runs in a fresh",
-        "interpreter from its own tree with the same measurement code, alternating round by round, best",
-        "round kept. 1-minute load average during the run: "
+        "interpreter from its own tree with the same measurement code, alternating round by round; the",
+        "ratio is of the medians over rounds. `wall` rates are per wall-clock second, `CPU` rates per",
+        "second of the process's CPU time (`time.process_time`), which leaves out waiting for a core.",
+        "1-minute load average during the run: "
         + ", ".join(f"{x:.2f}" for x in loads)
         + " (2 cores shared with other engineers' jobs and a training run: absolute rates are noisy; the",
         "ratio is measured under the same load).",
         "",
-        "| measurement | old, each round | new, each round | best old | best new | new / old |",
+        "| area-steps/s | old, each round | new, each round | median old | median new | new / old |",
         "|---|---|---|---:|---:|---:|",
     ]
     for key in rates["old"][0]:
         o = [x[key] for x in rates["old"]]
         n = [x[key] for x in rates["new"]]
+        mo, mn = statistics.median(o), statistics.median(n)
         lines.append(
             f"| {key} | {', '.join(f'{v:,.0f}' for v in o)} | {', '.join(f'{v:,.0f}' for v in n)} "
-            f"| {max(o):,.0f} | {max(n):,.0f} | {max(n) / max(o):.2f}× |"
+            f"| {mo:,.0f} | {mn:,.0f} | {mn / mo:.2f}× |"
         )
     return "\n".join(lines) + "\n"
 
@@ -254,7 +276,7 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="one episode per measurement (smoke test)")
     parser.add_argument("--write", action="store_true", help=f"write the table to {DOC}")
     parser.add_argument("--old", default=None, help="compare this checkout with that commit (see above)")
-    parser.add_argument("--rounds", type=int, default=3, help="alternating old/new rounds of --old")
+    parser.add_argument("--rounds", type=int, default=5, help="alternating old/new rounds of --old")
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:

@@ -30,6 +30,7 @@ _LAZY = {
     "CoverageRoutingAEC": "envs.aec_env",
     "HEADS": "envs.heads",
     "register_head": "envs.heads",
+    "head_position": "envs.heads",
 }
 
 
@@ -56,6 +57,7 @@ __all__ = [
     "Mission",
     "Plan",
     "coverage_waypoints",
+    "head_position",
     "load_missions",
     "make_corners",
     "make_missions",

@@ -6,6 +6,7 @@ import gc
 from collections import deque
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
+from dataclasses import fields
 from typing import Any
 
 import gymnasium as gym
@@ -19,6 +20,7 @@ from envs.mission import Mission
 
 VEC_OPTIONS: tuple[str, ...] = ("mission", "missions")
 SETTABLE: tuple[str, ...] = ("regime", "n_areas", "sweep_width", "invalid_penalty")
+CONFIG_FIELDS: frozenset[str] = frozenset(f.name for f in fields(EnvConfig))
 
 
 @contextmanager
@@ -247,7 +249,7 @@ class CoverageRoutingVecEnv(VecEnv):
             if not self._started:
                 raise RuntimeError("call reset() before reading the missions")
             return [self._batch.mission(i) for i in idx]
-        if attr_name in SETTABLE or attr_name in ("max_areas", "mode", "cost_model", "tsp_mode"):
+        if attr_name in CONFIG_FIELDS:  # every env option (and tsp_mode, n_corners) of the config
             return [getattr(self.config, attr_name)] * len(idx)
         if attr_name.startswith("_") or not hasattr(self, attr_name):
             raise AttributeError(f"{type(self).__name__} has no per-env attribute {attr_name!r}")
