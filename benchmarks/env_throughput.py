@@ -235,7 +235,8 @@ def compare(old: str, sizes: list[int], n_areas: int, rounds: int, seed: int) ->
     with tempfile.TemporaryDirectory(prefix="rf_env_old_") as tmp:
         old_src = export_commit(old, Path(tmp))
         for r in range(rounds):
-            for which, src in (("old", old_src), ("new", DOC.parents[1])):
+            sides = (("old", old_src), ("new", DOC.parents[1]))
+            for which, src in sides if r % 2 == 0 else sides[::-1]:  # who goes first alternates too
                 rates[which].append(run_child(src, sizes, n_areas, seed + r))
                 loads.append(os.getloadavg()[0])
                 print(f"round {r}: {which} {rates[which][-1]} (load {loads[-1]:.2f})", flush=True)
@@ -245,8 +246,8 @@ def compare(old: str, sizes: list[int], n_areas: int, rounds: int, seed: int) ->
         f"area-steps/s (joint mode, n = {n_areas}, paper regime, random valid actions, automatic resets",
         f"included) of commit {old} (before the issue-11 refactor of `envs/`: one cost definition, the",
         "split of `envs/batch.py`, `EnvConfig` validators) against this checkout; each side runs in a fresh",
-        "interpreter from its own tree with the same measurement code, alternating round by round; the",
-        "ratio is of the medians over rounds. `wall` rates are per wall-clock second, `CPU` rates per",
+        "interpreter from its own tree with the same measurement code, alternating round by round (old",
+        "first in even rounds, new first in odd ones); the ratio is of the medians over rounds. `wall` rates are per wall-clock second, `CPU` rates per",
         "second of the process's CPU time (`time.process_time`), which leaves out waiting for a core.",
         "1-minute load average during the run: "
         + ", ".join(f"{x:.2f}" for x in loads)

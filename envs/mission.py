@@ -97,10 +97,12 @@ class Mission:
 
         :param corners: ``(n, K, 2)`` read-only corners
         :param centers: ``(n, 2)`` read-only centers
-        :param sweep_width: sensor footprint ``w``
+        :param sweep_width: sensor footprint ``w`` (a Python float)
         """
         mission = cls.__new__(cls)
-        mission._set(corners, centers, sweep_width)
+        mission._corners = corners  # the attributes of _set, written here: one call per episode less
+        mission.sweep_width = sweep_width
+        mission._centers = centers
         return mission
 
     # ------------------------------------------------------------------ validation
