@@ -237,7 +237,8 @@ def head_position(name: str, cycle: Sequence[str] = DEFAULT_CYCLE) -> int:
 def resolve_cycle(names: tuple[str, ...] | list[str], layout: Layout) -> list[Head]:
     """Instantiate the heads of a cycle, checking the names.
 
-    :raises ValueError: naming an unknown or repeated head, or a cycle without the required heads
+    :raises ValueError: naming an unknown or repeated head, a cycle without the required heads, or a
+        head at a position of a required one (extra heads go after ``area``, ``start``, ``pattern``)
     """
     names = tuple(names)
     for name in names:

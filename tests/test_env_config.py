@@ -113,18 +113,24 @@ def test_head_positions(direction_head) -> None:
         head_position("direction")
 
 
+_IMPORT_EACH = """
+import importlib, sys
+for name in sys.argv[1:]:
+    for key in [k for k in sys.modules if k == "envs" or k.startswith("envs.")]:
+        del sys.modules[key]  # every envs module imported again from scratch, as in a new interpreter
+    importlib.import_module("envs." + name)
+"""
+
+
 def test_every_envs_module_imports_alone() -> None:
+    """Each ``envs`` module imports first, with no ``envs`` module loaded before it (one interpreter
+    for all, third-party packages kept loaded: a fresh interpreter per module costs 1-2 s each)."""
     modules = sorted(p.stem for p in (ROOT / "envs").glob("*.py") if p.stem != "__init__")
     assert {"batch", "state", "episodes", "actions", "costs", "config", "heads", "plan"} <= set(modules)
-    for name in modules:
-        run = subprocess.run(
-            [sys.executable, "-c", f"import envs.{name}"],
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            check=False,
-        )
-        assert run.returncode == 0, f"import envs.{name} failed:\n{run.stderr}"
+    run = subprocess.run(
+        [sys.executable, "-c", _IMPORT_EACH, *modules], cwd=ROOT, capture_output=True, text=True, check=False
+    )
+    assert run.returncode == 0, f"importing the envs modules one by one failed:\n{run.stderr}"
 
 
 def _runtime_imports(path: Path) -> set[str]:
