@@ -61,7 +61,7 @@ def main() -> None:
     )
     assert np.all(check >= ref[:4] - 1e-9)
 
-    env = CoverageRoutingVecEnv(args.batch, n_areas=args.n, seed=0, tsp_mode=True)
+    env = CoverageRoutingVecEnv(args.batch, n_areas=args.n, seed=0, cost_model="tsp")
     algo = REINFORCE(
         "RouteFormerPolicy",
         env,
