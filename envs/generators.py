@@ -43,12 +43,51 @@ def _square_corners(c: np.ndarray, r: np.ndarray) -> np.ndarray:
     return np.stack([c[..., None, 0] + sx * r[..., None], c[..., None, 1] + sy * r[..., None]], axis=-1)
 
 
+def _draw_slot(
+    regime: str, rng: np.random.Generator, prev_centers: np.ndarray, prev_radii: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+    """One try of the next area of ``R`` missions: a candidate each and whether it fits.
+
+    :param prev_centers: ``(R, t, 2)`` the areas placed so far
+    :param prev_radii: ``(R, t)``
+    :return: centers ``(R, 2)``, radii ``(R,)``, corner angles ``(R, 4)`` (``"polygons"``; else
+        ``None``) and ``ok (R,)``: inside the unit square and clear of the placed areas
+    """
+    r_lo, r_hi = _RADIUS[regime]
+    size = prev_radii.shape[0]
+    c = rng.uniform(0.0, 1.0, size=(size, 2))
+    r = rng.uniform(r_lo, r_hi, size=size)
+    if regime == "polygons":
+        th = np.sort(rng.uniform(0.0, 2 * np.pi, size=(size, 4)), axis=-1)
+        gaps = np.diff(np.concatenate([th, th[:, :1] + 2 * np.pi], axis=-1), axis=-1)
+        ok = gaps.max(axis=-1) < np.pi
+        pts = c[:, None, :] + r[:, None, None] * np.stack([np.cos(th), np.sin(th)], axis=-1)
+        ok &= np.all((pts >= 0.0) & (pts <= 1.0), axis=(1, 2))
+        d = np.linalg.norm(prev_centers - c[:, None, :], axis=-1)
+        ok &= np.all(d >= prev_radii + r[:, None], axis=1)
+        return c, r, th, ok
+    # elementwise over the two axes (faster than reductions over a length-2 axis)
+    lo, hi = c - r[:, None], c + r[:, None]
+    ok = (lo[:, 0] >= 0.0) & (lo[:, 1] >= 0.0) & (hi[:, 0] <= 1.0) & (hi[:, 1] <= 1.0)
+    d = np.maximum(np.abs(prev_centers[..., 0] - c[:, None, 0]), np.abs(prev_centers[..., 1] - c[:, None, 1]))
+    ok &= (d >= prev_radii + r[:, None]).all(axis=1)
+    return c, r, None, ok
+
+
+def _polygon_corners(centers: np.ndarray, radii: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """``(..., 2), (...), (..., 4) -> (..., 4, 2)`` corners at sorted angles, corner 0 the bottom-left-most."""
+    pts = centers[..., None, :] + radii[..., None, None] * np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+    # angles are sorted: counter-clockwise; roll so corner 0 is the bottom-left-most.
+    first = np.lexsort((pts[..., 0], pts[..., 1]))[..., 0]
+    idx = (first[..., None] + np.arange(4)) % 4
+    return np.take_along_axis(pts, idx[..., None], axis=-2)
+
+
 def _rejection_sample(regime: str, n: int, count: int, rng: np.random.Generator) -> np.ndarray:
     """Sequential rejection sampling shared by the ``paper``, ``large`` and ``polygons`` regimes.
 
     :return: ``(count, n, 4, 2)`` corners
     """
-    r_lo, r_hi = _RADIUS[regime]
     polygons = regime == "polygons"
     out = np.zeros((count, n, 4, 2))
     todo = np.arange(count)
@@ -65,22 +104,7 @@ def _rejection_sample(regime: str, n: int, count: int, rng: np.random.Generator)
             for _try in range(_TRIES_PER_SLOT):
                 if pending.size == 0:
                     break
-                c = rng.uniform(0.0, 1.0, size=(pending.size, 2))
-                r = rng.uniform(r_lo, r_hi, size=pending.size)
-                if polygons:
-                    th = np.sort(rng.uniform(0.0, 2 * np.pi, size=(pending.size, 4)), axis=-1)
-                    gaps = np.diff(np.concatenate([th, th[:, :1] + 2 * np.pi], axis=-1), axis=-1)
-                    ok = gaps.max(axis=-1) < np.pi
-                    pts = c[:, None, :] + r[:, None, None] * np.stack([np.cos(th), np.sin(th)], axis=-1)
-                    ok &= np.all((pts >= 0.0) & (pts <= 1.0), axis=(1, 2))
-                    d = np.linalg.norm(centers[pending, :t] - c[:, None, :], axis=-1)
-                    ok &= np.all(d >= radii[pending, :t] + r[:, None], axis=1)
-                else:  # elementwise over the two axes (faster than reductions over a length-2 axis)
-                    lo, hi = c - r[:, None], c + r[:, None]
-                    ok = (lo[:, 0] >= 0.0) & (lo[:, 1] >= 0.0) & (hi[:, 0] <= 1.0) & (hi[:, 1] <= 1.0)
-                    prev = centers[pending, :t]
-                    d = np.maximum(np.abs(prev[..., 0] - c[:, None, 0]), np.abs(prev[..., 1] - c[:, None, 1]))
-                    ok &= (d >= radii[pending, :t] + r[:, None]).all(axis=1)
+                c, r, th, ok = _draw_slot(regime, rng, centers[pending, :t], radii[pending, :t])
                 acc = pending[ok]
                 centers[acc, t] = c[ok]
                 radii[acc, t] = r[ok]
@@ -89,16 +113,7 @@ def _rejection_sample(regime: str, n: int, count: int, rng: np.random.Generator)
                 pending = pending[~ok]
             failed[pending] = True
         done = ~failed
-        if polygons:
-            pts = centers[..., None, :] + radii[..., None, None] * np.stack(
-                [np.cos(angles), np.sin(angles)], axis=-1
-            )
-            # angles are sorted: counter-clockwise; roll so corner 0 is the bottom-left-most.
-            first = np.lexsort((pts[..., 0], pts[..., 1]))[..., 0]
-            idx = (first[..., None] + np.arange(4)) % 4
-            corners = np.take_along_axis(pts, idx[..., None], axis=-2)
-        else:
-            corners = _square_corners(centers, radii)
+        corners = _polygon_corners(centers, radii, angles) if polygons else _square_corners(centers, radii)
         out[todo[done]] = corners[done]
         todo = todo[failed]
     raise ValueError(
