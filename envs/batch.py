@@ -18,7 +18,7 @@ import numpy as np
 
 from envs.actions import as_actions, check_actions, describe_action
 from envs.config import EnvConfig, table_shape
-from envs.costs import PENALTY_KEY, norm2
+from envs.costs import PENALTY_KEY, norm2, remember_modes
 from envs.episodes import finished_plans, row_mission
 from envs.generators import make_corners
 from envs.heads import head_position
@@ -118,6 +118,10 @@ class CoverageBatch:
         given = np.empty(rows.size, dtype=object)
         given[:] = list(missions)
         self.load(rows, corners, n, widths, given)
+        if not self.state.cost_model.points:  # the geometry just computed serves plan_cost too
+            s = self.state
+            for row, m in zip(rows.tolist(), missions):
+                remember_modes(m, s.exit_points[row, : m.n_areas], s.lengths[row, : m.n_areas])
 
     def load(
         self,

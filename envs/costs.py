@@ -139,6 +139,19 @@ def mode_geometry(mission: Mission, cost_model: str = "transit") -> tuple[np.nda
     return _cached(mission, "modes", lambda: _read_only(*mode_points(mission.corners, mission.sweep_width)))
 
 
+def remember_modes(mission: Mission, exits: np.ndarray, lengths: np.ndarray) -> None:
+    """Cache mode geometry computed elsewhere (the env's batched load) on the mission, unless cached.
+
+    Batched and per-mission computations are equal bit for bit (``envs.geometry``), so a mission
+    played in the env and then priced by :func:`envs.plan_cost` computes its geometry once.
+
+    :param exits: ``(n, K, P, 2)`` the mission's exit points (copied)
+    :param lengths: ``(n, K, P)`` its coverage lengths (copied)
+    """
+    entries = np.broadcast_to(mission.corners[:, :, None, :], exits.shape).copy()
+    _cached(mission, "modes", lambda: _read_only(entries, exits.copy(), lengths.copy()))
+
+
 def mode_penalty(mission: Mission, cost_model: str) -> np.ndarray | None:
     """The cost model's per-mode penalty of every area, ``(n, K, P)`` (cached), or ``None``."""
     model = get_cost_model(cost_model)

@@ -133,3 +133,17 @@ def test_a_bad_penalty_is_named_and_changes_nothing() -> None:
         assert not env.batch.state.area_mask.any()  # nothing was loaded
     finally:
         COST_MODELS.pop("broken")
+
+
+def test_a_played_mission_keeps_its_geometry_for_plan_cost() -> None:
+    from envs.geometry import mode_points
+
+    m = make_missions("large", 6, 1, seed=7)[0]
+    assert "_mode_cache" not in vars(m)
+    CoverageRoutingVecEnv(2, n_areas=6, max_areas=8, seed=0).batch.load_missions(np.array([1]), [m])
+    assert "modes" in vars(m)["_mode_cache"]  # cached by the env's batched load
+    cached = mode_geometry(m)
+    assert cached is vars(m)["_mode_cache"]["modes"]  # not recomputed
+    for got, want in zip(cached, mode_points(m.corners, m.sweep_width)):
+        np.testing.assert_array_equal(got, want)  # bit for bit
+        assert not got.flags.writeable
