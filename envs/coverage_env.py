@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import warnings
-from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -11,7 +10,6 @@ import numpy as np
 
 from envs.batch import CoverageBatch
 from envs.config import EnvConfig, build_spaces
-from envs.heads import DEFAULT_CYCLE
 from envs.mission import Mission
 
 RESET_OPTIONS: tuple[str, ...] = ("mission",)
@@ -48,13 +46,14 @@ class CoverageRoutingEnv(gym.Env):
     ``action_mask`` int8 (the flat mask above), and the per-area conditional masks
     ``corner_mask (N, K)`` and ``pattern_mask (N, K, P)`` int8. Sequential mode adds ``head (H,)``
     int8 one-hot of the head to decide, ``pending_area (1,)`` and ``pending_corner (1,)``
-    (``-1`` until chosen).
+    (``-1`` until chosen). A registered cost model with a per-mode penalty adds
+    ``mode_penalty (N, K, P)`` (``envs.costs``).
 
     ## Rewards
 
     Minus the transit leg from the current position to the chosen entry corner (none at the first
-    area), minus the chosen mode's coverage length in cost model ``"mission"``, and at the last area
-    minus the closing leg back to the first entry: the episode return is ``-plan_cost``. In
+    area), minus the chosen mode's cost in the cost model (``envs.mode_costs``: its coverage length
+    in ``"mission"``, nothing in ``"transit"`` and ``"tsp"``), and at the last area minus the closing leg back to the first entry: the episode return is ``-plan_cost``. In
     sequential mode the visit is paid at the step that completes it (0 before). With
     ``invalid_action="penalize"``, an invalid action costs ``invalid_penalty`` and changes nothing.
 
@@ -72,19 +71,24 @@ class CoverageRoutingEnv(gym.Env):
 
     ## Arguments
 
+    The options are the fields of ``envs.config.EnvConfig`` (validated there, one validator each),
+    passed as keyword arguments:
+
     :param n_areas: areas of the generated missions
     :param max_areas: padded size ``N`` of the observation and action spaces (default ``n_areas``)
     :param regime: mission generator: ``"paper"``, ``"large"``, ``"dense"`` or ``"polygons"``
     :param mode: ``"joint"`` (one area per step) or ``"sequential"`` (one head per step)
-    :param cost_model: ``"transit"`` (default), ``"mission"`` (transit + coverage) or ``"tsp"``
-        (areas as points; implies ``tsp_mode``)
+    :param cost_model: ``"transit"`` (default), ``"mission"`` (transit + coverage), ``"tsp"``
+        (areas as points; implies ``tsp_mode``) or another cost model registered with
+        ``envs.costs.register_cost_model``
     :param sweep_width: sensor footprint ``w`` of the generated missions
     :param invalid_action: ``"raise"`` (a ``ValueError`` naming the head and the index; the state is
         unchanged) or ``"penalize"``
     :param invalid_penalty: cost of an invalid action in ``"penalize"`` mode
     :param max_steps: truncation limit in env steps (``None``: the default above)
     :param fixed_heads: head name -> fixed action, e.g. ``{"pattern": 0}`` (the paper without Network III)
-    :param tsp_mode: fix ``start`` and ``pattern`` to 0 and use cost model ``"tsp"``
+    :param tsp_mode: deprecated (a ``DeprecationWarning``): ``cost_model="tsp"``, which fixes ``start``
+        and ``pattern`` to 0
     :param heads: the decision cycle (registered head names; must contain area, start, pattern in order)
     :param render_mode: ``None``, ``"rgb_array"`` (:meth:`render` returns an ``(H, W, 3)`` uint8 frame
         of the plan so far: the areas, the visits made, the drone's position) or ``"human"`` (the
@@ -93,40 +97,12 @@ class CoverageRoutingEnv(gym.Env):
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 4}
 
-    def __init__(
-        self,
-        n_areas: int = 20,
-        max_areas: int | None = None,
-        regime: str = "paper",
-        mode: str = "joint",
-        cost_model: str | None = None,
-        sweep_width: float = 0.01,
-        invalid_action: str = "raise",
-        invalid_penalty: float = 1.0,
-        max_steps: int | None = None,
-        fixed_heads: Mapping[str, int] | None = None,
-        tsp_mode: bool = False,
-        heads: Sequence[str] = DEFAULT_CYCLE,
-        render_mode: str | None = None,
-    ) -> None:
+    def __init__(self, *, render_mode: str | None = None, **env_options: Any) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}"
             )
-        self.config = EnvConfig.make(
-            n_areas=n_areas,
-            max_areas=max_areas,
-            regime=regime,
-            mode=mode,
-            cost_model=cost_model,
-            sweep_width=sweep_width,
-            invalid_action=invalid_action,
-            invalid_penalty=invalid_penalty,
-            max_steps=max_steps,
-            fixed_heads=fixed_heads,
-            tsp_mode=tsp_mode,
-            heads=heads,
-        )
+        self.config = EnvConfig.make(**env_options)
         self.render_mode = render_mode
         self._window = None
         self.observation_space, self.action_space = build_spaces(self.config)
