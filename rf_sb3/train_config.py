@@ -110,7 +110,17 @@ def load_config(path: str | Path | None, env_id: str = ENV_ID, algo: str | None 
     entry = data[env_id]
     if not isinstance(entry, Mapping):
         raise ValueError(f"{what}: entry {env_id!r} must be a mapping of hyper-parameters")
-    return dict(entry)
+    return _renamed_policy_kwargs(dict(entry))
+
+
+def _renamed_policy_kwargs(config: dict[str, Any]) -> dict[str, Any]:
+    """``config`` with old ``policy_kwargs`` names (``n_heads``) translated, silently (configs
+    written before the rename keep working; ``rf_sb3.policy.legacy_names``)."""
+    if isinstance(config.get("policy_kwargs"), Mapping):
+        from rf_sb3.policy.legacy_names import translate_policy_kwargs
+
+        config["policy_kwargs"] = translate_policy_kwargs(config["policy_kwargs"])
+    return config
 
 
 def deep_merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
@@ -134,7 +144,7 @@ def parse_overrides(items: list[str] | None) -> dict[str, Any]:
     """``["learning_rate:1e-3", "policy_kwargs:{embed_dim: 64}", "baseline_kwargs.alpha:0.1"]`` → dict.
 
     Values are parsed as YAML. A dotted key ``a.b:v`` means ``a:{b: v}``; items are merged in
-    order with :func:`deep_merge`, so ``policy_kwargs.n_heads:4 policy_kwargs.embed_dim:64``
+    order with :func:`deep_merge`, so ``policy_kwargs.n_attention_heads:4 policy_kwargs.embed_dim:64``
     sets both.
 
     :raises ValueError: naming an item that is not ``key:value``
@@ -152,7 +162,7 @@ def parse_overrides(items: list[str] | None) -> dict[str, Any]:
         for part in reversed(key.split(".")[1:]):
             parsed = {part: parsed}
         out = deep_merge(out, {key.split(".")[0]: parsed})
-    return out
+    return _renamed_policy_kwargs(out)
 
 
 def split_config(algo_cls: type, config: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -242,15 +252,18 @@ def build_model(
         if not load_path.is_file():
             raise ValueError(f"model file {load_path} does not exist")
         custom = {"observation_space": env.observation_space} if _legacy_masks(load_path, env) else None
+        from rf_sb3.policy.legacy_names import saved_policy_kwargs
+
         try:
-            model = algo_cls.load(
-                load_path,
-                env=env,
-                device=device,
-                verbose=verbose,
-                tensorboard_log=tensorboard_log,
-                custom_objects=custom,
-            )
+            with saved_policy_kwargs():  # a checkpoint saved before a policy keyword was renamed
+                model = algo_cls.load(
+                    load_path,
+                    env=env,
+                    device=device,
+                    verbose=verbose,
+                    tensorboard_log=tensorboard_log,
+                    custom_objects=custom,
+                )
         except (KeyError, TypeError, ValueError, RuntimeError, OSError, zipfile.BadZipFile) as exc:
             raise ValueError(
                 f"cannot load {load_path} as a {algo_cls.__name__} model for this env ({type(exc).__name__}: {exc})"

@@ -11,7 +11,7 @@ from rf_sb3.policy import GatedGCNEncoder, RouteFormerPolicy, reset_observation,
 from rf_sb3.policy.observation import action_space, observation_space
 
 th.set_num_threads(1)
-SMALL = {"embed_dim": 32, "n_layers": 3, "n_heads": 4, "mode_dim": 16}
+SMALL = {"embed_dim": 32, "n_layers": 3, "n_attention_heads": 4, "mode_dim": 16}
 
 
 def make_policy(n: int, norm: str, seed: int = 0, **kwargs) -> RouteFormerPolicy:
@@ -159,5 +159,5 @@ def test_bad_options_raise() -> None:
         GatedGCNEncoder(4, aggregation="median")
     with pytest.raises(ValueError, match="knn"):
         GatedGCNEncoder(4, knn=0)
-    with pytest.raises(ValueError, match="divisible by n_heads"):
-        make_policy(6, "layer", embed_dim=30, n_heads=4)
+    with pytest.raises(ValueError, match="divisible by n_attention_heads"):
+        make_policy(6, "layer", embed_dim=30, n_attention_heads=4)

@@ -12,7 +12,7 @@ from rf_sb3.policy.observation import action_space, observation_space
 from rf_sb3.policy.state import DecodeState
 
 th.set_num_threads(1)
-SMALL = {"embed_dim": 32, "n_layers": 2, "n_heads": 4, "mode_dim": 16}
+SMALL = {"embed_dim": 32, "n_layers": 2, "n_attention_heads": 4, "mode_dim": 16}
 
 
 def test_attention_equals_masked_fill_reference_with_gradients() -> None:

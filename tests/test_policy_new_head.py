@@ -15,7 +15,7 @@ from rf_sb3.policy.decoders import gather_rows
 
 th.set_num_threads(1)
 CYCLE = ("area", "start", "pattern", "direction")
-SMALL = {"embed_dim": 16, "n_layers": 1, "n_heads": 2, "mode_dim": 8}
+SMALL = {"embed_dim": 16, "n_layers": 1, "n_attention_heads": 2, "mode_dim": 8}
 
 
 class _DirectionDecoder(HeadDecoder):

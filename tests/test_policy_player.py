@@ -11,7 +11,7 @@ from rf_sb3.policy import DecodeState, EpisodePlayer, RouteFormerPolicy, to_tens
 from rf_sb3.policy.observation import action_space, observation_space
 
 th.set_num_threads(1)
-SMALL = {"embed_dim": 32, "n_layers": 2, "n_heads": 4, "mode_dim": 16}
+SMALL = {"embed_dim": 32, "n_layers": 2, "n_attention_heads": 4, "mode_dim": 16}
 N_MAX = 7
 
 #: (env keyword arguments, player keyword arguments): learned heads under each cost model, a

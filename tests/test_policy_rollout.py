@@ -11,7 +11,7 @@ from rf_sb3.policy import DecodeState, RouteFormerPolicy, reset_observation, to_
 from rf_sb3.policy.observation import action_space, observation_space
 
 th.set_num_threads(1)
-SMALL = {"embed_dim": 32, "n_layers": 2, "n_heads": 4, "mode_dim": 16}
+SMALL = {"embed_dim": 32, "n_layers": 2, "n_attention_heads": 4, "mode_dim": 16}
 
 
 def make_policy(n: int, seed: int = 0, **kwargs) -> RouteFormerPolicy:

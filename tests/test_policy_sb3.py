@@ -15,7 +15,7 @@ from rf_sb3.policy import RouteFormerPolicy, reset_observation, to_tensors, tour
 from rf_sb3.policy.observation import action_space, observation_space
 
 th.set_num_threads(1)
-SMALL = {"embed_dim": 32, "n_layers": 2, "n_heads": 4, "mode_dim": 16}
+SMALL = {"embed_dim": 32, "n_layers": 2, "n_attention_heads": 4, "mode_dim": 16}
 
 
 def test_batch_size_one_in_eval_mode() -> None:

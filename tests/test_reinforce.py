@@ -14,7 +14,7 @@ from rf_sb3.algos.baseline_stats import ExponentialMean, rollout_should_replace
 from rf_sb3.algos.baselines import RolloutBaseline
 from rf_sb3.policy import EpisodePlayer
 
-TINY = dict(embed_dim=32, n_heads=4, n_layers=2)
+TINY = dict(embed_dim=32, n_attention_heads=4, n_layers=2)
 
 
 def make_algo(baseline: str = "rollout", num_envs: int = 16, n_areas: int = 6, **kwargs) -> REINFORCE:

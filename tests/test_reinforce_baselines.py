@@ -12,7 +12,7 @@ from rf_sb3.policy import EpisodePlayer, RouteFormerPolicy
 from rf_sb3.policy.observation import action_space, observation_space
 
 th.set_num_threads(1)
-SMALL = {"embed_dim": 16, "n_layers": 1, "n_heads": 2, "mode_dim": 8}
+SMALL = {"embed_dim": 16, "n_layers": 1, "n_attention_heads": 2, "mode_dim": 8}
 
 
 def make_context(n: int = 6, seed: int = 0) -> SimpleContext:

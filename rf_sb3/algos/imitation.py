@@ -19,6 +19,7 @@ from envs import Mission, make_corners
 from envs.heads import DEFAULT_CYCLE
 from rf_sb3.algos.batched_env import env_from_id
 from rf_sb3.algos.labels import FileLabels, LabelBatch, LabelSource, SolverLabels, check_solver
+from rf_sb3.policy.legacy_names import translate_policy_kwargs
 from rf_sb3.policy.player import EpisodePlayer
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 
@@ -109,6 +110,7 @@ class Imitation(BaseAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
+        policy_kwargs = translate_policy_kwargs(policy_kwargs, warn=True)  # n_heads: deprecated
         env = env_from_id(env, "Imitation", batch_size, seed, env_kwargs)
         super().__init__(
             policy,
@@ -159,6 +161,8 @@ class Imitation(BaseAlgorithm):
     def _setup_model(self) -> None:
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
+        # a model saved before a policy keyword was renamed: translated silently (and saved renamed)
+        self.policy_kwargs = translate_policy_kwargs(self.policy_kwargs)
         self.policy = self.policy_class(  # type: ignore[assignment]
             self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
         )

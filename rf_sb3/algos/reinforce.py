@@ -23,6 +23,7 @@ from rf_sb3.algos.batched_env import env_from_id
 from rf_sb3.algos.mission_arrays import arrays_for_missions, missions_for_arrays
 from rf_sb3.algos.rng_state import global_rng_states, set_global_rng_states
 from rf_sb3.callbacks import TimeBudgetCallback, call_update_end
+from rf_sb3.policy.legacy_names import translate_policy_kwargs
 from rf_sb3.policy.player import EpisodePlayer
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 
@@ -107,6 +108,7 @@ class REINFORCE(BaseAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
+        policy_kwargs = translate_policy_kwargs(policy_kwargs, warn=True)  # n_heads: deprecated
         self.baseline_name = baseline
         self.baseline_kwargs = dict(baseline_kwargs or {})
         self.baseline: Baseline = make_baseline(baseline, **self.baseline_kwargs)
@@ -171,6 +173,8 @@ class REINFORCE(BaseAlgorithm):
     def _setup_model(self) -> None:
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
+        # a model saved before a policy keyword was renamed: translated silently (and saved renamed)
+        self.policy_kwargs = translate_policy_kwargs(self.policy_kwargs)
         self.policy = self.policy_class(  # type: ignore[assignment]
             self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
         )

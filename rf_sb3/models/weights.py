@@ -105,6 +105,7 @@ def save_weights(model: Any, path: str | os.PathLike, info: ModelInfo) -> Path:
     from stable_baselines3.common.save_util import save_to_zip_file
 
     from rf_sb3.io.atomic import atomic_path
+    from rf_sb3.policy.legacy_names import translate_policy_kwargs
 
     path = Path(path)
     if path.suffix != ".zip":
@@ -115,7 +116,7 @@ def save_weights(model: Any, path: str | os.PathLike, info: ModelInfo) -> Path:
     kwargs = dict(getattr(model, "policy_kwargs", None) or {})
     if isinstance(model, WeightsOnlyModel):
         kwargs = dict(model.info.policy_kwargs)
-    kwargs = {k: v for k, v in kwargs.items() if k not in TRAINING_ONLY_KWARGS}
+    kwargs = {k: v for k, v in translate_policy_kwargs(kwargs).items() if k not in TRAINING_ONLY_KWARGS}
     clash = sorted(set(info.env_kwargs) & set(PLANNER_ENV_KWARGS))
     if clash:
         raise ValueError(
@@ -156,6 +157,8 @@ def load_weights(path: str | os.PathLike, device: str = "cpu") -> WeightsOnlyMod
     from stable_baselines3.common.save_util import load_from_zip_file
     from stable_baselines3.common.utils import get_device
 
+    from rf_sb3.policy.legacy_names import translate_policy_kwargs
+
     info = read_info(path)
     if info is None:
         raise ValueError(f"{path}: not a weights-only model zip (no {METADATA_KEY!r} metadata)")
@@ -166,9 +169,8 @@ def load_weights(path: str | os.PathLike, device: str = "cpu") -> WeightsOnlyMod
         if key not in data:
             raise ValueError(f"{path}: model zip lacks {key!r}")
     cls = _policy_class(data["policy_class"])
-    policy = cls(
-        data["observation_space"], data["action_space"], _constant_lr, **data.get("policy_kwargs", {})
-    )
+    kwargs = translate_policy_kwargs(data.get("policy_kwargs"))  # saved before a rename: silently
+    policy = cls(data["observation_space"], data["action_space"], _constant_lr, **kwargs)
     try:
         policy.load_state_dict(params["policy"], strict=True)
     except RuntimeError as exc:

@@ -4,7 +4,7 @@ Every decoder maps (encoding, decoding state, the actions of the heads before it
 logits ``M · tanh(·)`` over its choices, plus the mask of valid choices read from the observation:
 
 * ``"area"`` — Network I: context ``ĥ^C = W_F[h_G, h_first, h_last]`` (learned placeholders
-  before the first step), ``h^C = MHA_1(W_C1 ĥ^C, W_A1 h, W_A2 h)`` with ``n_heads`` heads over the
+  before the first step), ``h^C = MHA_1(W_C1 ĥ^C, W_A1 h, W_A2 h)`` with ``n_attention_heads`` heads over the
   areas still valid, logits ``M · tanh((W_Q1 h^C)ᵀ (W_K1 h_j) / √d)``;
 * ``"start"`` — Network II: the current location as query, 1-head attention over the chosen
   area's corner embeddings, logits over the ``K`` corners;
@@ -44,7 +44,7 @@ class DecoderConfig:
     """Sizes and options shared by the decoder modules.
 
     :param embed_dim: encoder embedding ``d`` (``d1``)
-    :param n_heads: attention heads of Network I
+    :param n_attention_heads: attention heads of Network I
     :param mode_dim: embedding ``d2 = d3`` of Networks II and III
     :param tanh_clip: ``M`` in ``M · tanh(·)``
     :param head_context: add ``h_j^L`` to the queries of Networks II/III
@@ -54,7 +54,7 @@ class DecoderConfig:
     """
 
     embed_dim: int
-    n_heads: int
+    n_attention_heads: int
     mode_dim: int
     tanh_clip: float
     head_context: bool
@@ -227,8 +227,8 @@ class AreaDecoder(HeadDecoder):
     def __init__(self, cfg: DecoderConfig):
         super().__init__(cfg)
         d = cfg.embed_dim
-        if d % cfg.n_heads:
-            raise ValueError(f"embed_dim {d} must be divisible by n_heads {cfg.n_heads}")
+        if d % cfg.n_attention_heads:
+            raise ValueError(f"embed_dim {d} must be divisible by n_attention_heads {cfg.n_attention_heads}")
         self.W_F = nn.Linear(3 * d, d, bias=False)
         self.first_placeholder = nn.Parameter(th.empty(d).uniform_(-1, 1))
         self.last_placeholder = nn.Parameter(th.empty(d).uniform_(-1, 1))
@@ -256,7 +256,7 @@ class AreaDecoder(HeadDecoder):
         """Static parts: ``Q_1 = W_C1 W_F [h_G, h_first, h_last]`` is linear, so ``W_C1 W_F`` is applied
         to each third ahead (to ``h_G``, to every ``h_j`` and to the placeholders)."""
         bsz, n, d = enc.nodes.shape
-        h = self.cfg.n_heads
+        h = self.cfg.n_attention_heads
         wg, wf, wl, start_rows = self.folded(
             "context",
             self._context_maps,
@@ -283,7 +283,7 @@ class AreaDecoder(HeadDecoder):
 
     def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
         c, rows = enc.cache[self.name], enc.rows
-        bsz, d, h = enc.batch_size, self.cfg.embed_dim, self.cfg.n_heads
+        bsz, d, h = enc.batch_size, self.cfg.embed_dim, self.cfg.n_attention_heads
         started = (state.first >= 0)[:, None]
         first, last = state.first.clamp_min(0), state.last.clamp_min(0)
         tour = c["q_first"][rows, first] + c["q_last"][rows, last]

@@ -22,6 +22,7 @@ from torch import nn
 from rf_sb3.policy.decoders import DecoderConfig, make_decoder
 from rf_sb3.policy.distribution import RouteFormerDistribution
 from rf_sb3.policy.encoder import GatedGCNEncoder
+from rf_sb3.policy.legacy_names import translate_policy_kwargs, warn_renamed
 from rf_sb3.policy.rollout import Rollout
 from rf_sb3.policy.state import DecodeState, Encoding, MissionTensors, check_observation_space
 
@@ -73,7 +74,7 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
     :param lr_schedule: learning-rate schedule
     :param n_layers: encoder layers ``L``
     :param embed_dim: encoder embedding ``d1`` (and Network I's)
-    :param n_heads: attention heads of Network I (Networks II and III use 1)
+    :param n_attention_heads: attention heads of Network I (Networks II and III use 1)
     :param norm: encoder normalization: ``"batch"`` (default: masked BatchNorm, running statistics in
         eval mode, so batch-independent at inference; chosen by the measurement in ``docs/benchmarks.md``
         ``### Normalization``), ``"batch_stats"`` (batch statistics always), ``"layer"``, ``"none"``
@@ -86,6 +87,8 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
     :param optimizer_class: optimizer
     :param optimizer_kwargs: optimizer keyword arguments (Adam default: ``eps=1e-5``, as SB3)
     :param normalize_images: unused (no images); kept for SB3's constructor contract
+    :param n_heads: deprecated name of ``n_attention_heads`` (translated with a ``DeprecationWarning``;
+        silently when a saved model is loaded, see :mod:`rf_sb3.policy.legacy_names`)
     """
 
     def __init__(
@@ -95,7 +98,7 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         lr_schedule: Schedule,
         n_layers: int = 3,
         embed_dim: int = 128,
-        n_heads: int = 8,
+        n_attention_heads: int = 8,
         norm: str = DEFAULT_NORM,
         aggregation: str = "mean",
         knn: int | None = None,
@@ -106,7 +109,16 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = False,
+        n_heads: int | None = None,
     ):
+        if n_heads is not None:  # the old name: an explicit non-default new name must agree with it
+            given = (
+                {"n_heads": n_heads}
+                if n_attention_heads == 8
+                else {"n_heads": n_heads, "n_attention_heads": n_attention_heads}
+            )
+            n_attention_heads = translate_policy_kwargs(given)["n_attention_heads"]
+            warn_renamed("n_heads")
         n, k, p = check_observation_space(observation_space)
         if not isinstance(action_space, spaces.MultiDiscrete):
             raise ValueError(
@@ -123,7 +135,7 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
             raise ValueError(
                 f"action space has {len(nvec)} dimensions but {len(heads)} heads {heads} were given"
             )
-        self.n_layers, self.embed_dim, self.n_heads = n_layers, embed_dim, n_heads
+        self.n_layers, self.embed_dim, self.n_attention_heads = n_layers, embed_dim, n_attention_heads
         self.norm, self.aggregation, self.knn, self.tanh_clip = norm, aggregation, knn, tanh_clip
         self.mode_dim, self.head_context, self.heads = mode_dim, head_context, heads
         self._sizes = (n, k, p)
@@ -143,6 +155,12 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
             optimizer_kwargs=optimizer_kwargs,
         )
 
+    @property
+    def n_heads(self) -> int:
+        """Deprecated name of :attr:`n_attention_heads`."""
+        warn_renamed("n_heads", stacklevel=3)
+        return self.n_attention_heads
+
     # ------------------------------------------------------------- building
     def _build(self, lr_schedule: Schedule) -> None:
         n, k, p = self._sizes
@@ -156,7 +174,7 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         )
         cfg = DecoderConfig(
             embed_dim=self.embed_dim,
-            n_heads=self.n_heads,
+            n_attention_heads=self.n_attention_heads,
             mode_dim=self.mode_dim,
             tanh_clip=self.tanh_clip,
             head_context=self.head_context,
@@ -178,7 +196,7 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
                 lr_schedule=self._dummy_schedule,
                 n_layers=self.n_layers,
                 embed_dim=self.embed_dim,
-                n_heads=self.n_heads,
+                n_attention_heads=self.n_attention_heads,
                 norm=self.norm,
                 aggregation=self.aggregation,
                 knn=self.knn,
