@@ -129,6 +129,27 @@ def clipped_compatibility(q: th.Tensor, k: th.Tensor, clip: float) -> th.Tensor:
     return clip * th.tanh(_dot(k, q))
 
 
+MASKED_LOGIT = -1e9
+_MASKED_VALUES: dict[tuple[th.dtype, th.device], th.Tensor] = {}
+
+
+def masked(mask: th.Tensor, x: th.Tensor) -> th.Tensor:
+    """``where(mask, x, -1e9)``, the ``-1e9`` a cached 0-dim tensor of ``x``'s dtype and device.
+
+    The same values as with the python scalar, but a scalar makes ``where`` build and convert a
+    tensor at every call (two more operations, about 40 % of its time for a decoder step's sizes).
+
+    :param mask: bool, broadcastable to ``x``
+    :param x: values kept where ``mask`` is true
+    """
+    key = (x.dtype, x.device)
+    value = _MASKED_VALUES.get(key)
+    if value is None:
+        with th.inference_mode(False):  # a normal tensor: usable with and without autograd
+            value = _MASKED_VALUES[key] = th.tensor(MASKED_LOGIT, dtype=x.dtype, device=x.device)
+    return th.where(mask, x, value)
+
+
 def attention(q: th.Tensor, k: th.Tensor, v: th.Tensor, mask: th.Tensor) -> th.Tensor:
     """Scaled dot-product attention of one query over ``C`` keys (keys already scaled by ``1 / √d``).
 
@@ -139,7 +160,7 @@ def attention(q: th.Tensor, k: th.Tensor, v: th.Tensor, mask: th.Tensor) -> th.T
         they are unused)
     :return: ``(..., d)``
     """
-    attn = th.softmax(th.where(mask, _dot(k, q), -1e9), dim=-1)
+    attn = th.softmax(masked(mask, _dot(k, q)), dim=-1)
     return (attn.unsqueeze(-1) * v).sum(-2)
 
 
@@ -281,17 +302,42 @@ class AreaDecoder(HeadDecoder):
     def mask(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
         return state.area_valid
 
-    def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
+    def query(
+        self,
+        enc: Encoding,
+        state: DecodeState,
+        started: bool | None = None,
+        first_part: th.Tensor | None = None,
+    ) -> th.Tensor:
+        """The context query ``Q_1 = W_C1 W_F [h_G, h_first, h_last]`` ``(B, d)``.
+
+        :param started: ``True``/``False`` when the caller knows that every row has (not) made its
+            first step (the same values, fewer operations); ``None``: read it from ``state``
+        :param first_part: with ``started``, the first area's part ``(B, d)`` if the caller kept it
+            (:meth:`first_part`; it does not change after the first step)
+        """
         c, rows = enc.cache[self.name], enc.rows
-        bsz, d, h = enc.batch_size, self.cfg.embed_dim, self.cfg.n_attention_heads
-        started = (state.first >= 0)[:, None]
+        if started is False:
+            return c["q_graph"] + c["q_start"]
+        if started:
+            first = self.first_part(enc, state.first) if first_part is None else first_part
+            return c["q_graph"] + (first + c["q_last"][rows, state.last])
         first, last = state.first.clamp_min(0), state.last.clamp_min(0)
         tour = c["q_first"][rows, first] + c["q_last"][rows, last]
-        q = c["q_graph"] + th.where(started, tour, c["q_start"])
-        glimpse = attention(
-            q.view(bsz, h, d // h), c["glimpse_k"], c["glimpse_v"], state.area_valid[:, None, :]
-        )
+        return c["q_graph"] + th.where((state.first >= 0)[:, None], tour, c["q_start"])
+
+    def first_part(self, enc: Encoding, first: th.Tensor) -> th.Tensor:
+        """The first area's part of the context query, ``(B, d)``; ``first`` ``(B,)`` must be ``>= 0``."""
+        return enc.cache[self.name]["q_first"][enc.rows, first]
+
+    def logits_for_query(self, enc: Encoding, q: th.Tensor, valid: th.Tensor) -> th.Tensor:
+        """Clipped logits ``(B, N)`` of the context query ``q`` ``(B, d)`` over the ``valid`` ``(B, N)`` areas."""
+        c, bsz, d, h = enc.cache[self.name], enc.batch_size, self.cfg.embed_dim, self.cfg.n_attention_heads
+        glimpse = attention(q.view(bsz, h, d // h), c["glimpse_k"], c["glimpse_v"], valid[:, None, :])
         return clipped_compatibility(glimpse.reshape(bsz, d), c["logit_k"], self.cfg.tanh_clip)
+
+    def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
+        return self.logits_for_query(enc, self.query(enc, state), state.area_valid)
 
 
 @register_decoder("start")
@@ -342,20 +388,42 @@ class StartDecoder(HeadDecoder):
     def mask(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
         return gather_rows(enc.mission.corner_mask, prefix[0], enc.rows)
 
-    def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
+    def query(
+        self, enc: Encoding, state: DecodeState, area: th.Tensor, started: bool | None = None
+    ) -> th.Tensor:
         """``q = W_C2 [dir · s, dist · s, 1 - s] + W_H2 h_j`` (``s``: started), computed as
-        ``where(s, W_dir dir + w_dist dist, w_flag) + b + W_H2 h_j`` (the same map, fewer ops)."""
-        c, area, rows = enc.cache[self.name], prefix[0], enc.rows
+        ``where(s, W_dir dir + w_dist dist, w_flag) + b + W_H2 h_j`` (the same map, fewer ops).
+
+        :param area: ``(B, *S)`` the chosen areas ``j``
+        :param started: ``True``/``False`` when the caller knows that every row has (not) made its
+            first step (the same values, fewer operations); ``None``: read it from ``state``
+        :return: ``(B, *S, m)``
+        """
+        c, rows = enc.cache[self.name], enc.rows
+        w = self.W_C2.weight
+        bias = gather_rows(c["query_bias"], area, rows)
+        if started is False:
+            return w[:, 3] + bias
         shape = (-1, *([1] * (area.dim() - 1)), 2)
         rel = state.current.view(shape) - gather_rows(c["center"], area, rows)
         dist = rel.norm(dim=-1, keepdim=True)
-        w = self.W_C2.weight
         moved = th.addcmul(nn.functional.linear(rel, w[:, :2]) / dist.clamp_min(1e-6), dist, w[:, 2])
-        started = (state.first >= 0).view((*shape[:-1], 1))
-        q = th.where(started, moved, w[:, 3]) + gather_rows(c["query_bias"], area, rows)
-        k, v, logit_k = gather_rows(c["kvl"], area, rows).unbind(dim=-3)
-        mask = gather_rows(enc.mission.corner_mask, area, rows)
+        if started:
+            return moved + bias
+        return th.where((state.first >= 0).view((*shape[:-1], 1)), moved, w[:, 3]) + bias
+
+    def logits_for_query(self, enc: Encoding, q: th.Tensor, area: th.Tensor, mask: th.Tensor) -> th.Tensor:
+        """Clipped logits ``(B, *S, K)`` of the query ``q`` ``(B, *S, m)`` over area ``j``'s corners.
+
+        :param mask: ``(B, *S, K)`` the valid corners of the chosen areas (:meth:`mask`)
+        """
+        k, v, logit_k = gather_rows(enc.cache[self.name]["kvl"], area, enc.rows).unbind(dim=-3)
         return clipped_compatibility(attention(q, k, v, mask), logit_k, self.cfg.tanh_clip)
+
+    def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
+        area = prefix[0]
+        mask = gather_rows(enc.mission.corner_mask, area, enc.rows)
+        return self.logits_for_query(enc, self.query(enc, state, area), area, mask)
 
 
 @register_decoder("pattern")

@@ -24,10 +24,10 @@ import numpy as np
 import torch as th
 from sb3_contrib.common.maskable.distributions import MaskableDistribution
 
-from rf_sb3.policy.decoders import HeadDecoder
+from rf_sb3.policy.decoders import MASKED_LOGIT, HeadDecoder, masked
 from rf_sb3.policy.state import DecodeState, Encoding
 
-_MASKED = -1e9
+_MASKED = MASKED_LOGIT
 
 
 class RouteFormerDistribution(MaskableDistribution):
@@ -109,7 +109,7 @@ class RouteFormerDistribution(MaskableDistribution):
         if self.encoding.fixed.get(self.decoders[h].name, False):  # fixed head: not evaluated
             return th.log_softmax(th.where(mask, 0.0, _MASKED), dim=-1)
         logits = self.decoders[h].logits(self.encoding, self.state, prefix)
-        return th.log_softmax(th.where(mask, logits, _MASKED), dim=-1)  # one op (masked_fill: 3)
+        return th.log_softmax(masked(mask, logits), dim=-1)  # one op (masked_fill: 3)
 
     def _check_nonempty(self, h: int, mask: th.Tensor) -> None:
         """Raise (unless ``allow_empty``) if a row of ``mask`` ``(B, *S, n_h)`` has no valid choice."""

@@ -32,6 +32,7 @@ import numpy as np
 import torch as th
 
 from envs import Mission
+from rf_sb3.policy.greedy import fast_greedy_applies, greedy_decode
 from rf_sb3.policy.observation import reset_observation, to_tensors
 from rf_sb3.policy.rollout import Rollout, tour_cost
 from rf_sb3.policy.state import DecodeState, Encoding
@@ -63,6 +64,11 @@ def decode(
     :return: actions ``(B, T, H)``, step log-probabilities ``(B, T)``, live ``(B, T)``, entropies
         ``(B, T)`` or ``None``
     """
+    if deterministic and actions is None and first_areas is None and not with_entropy:
+        steps = fast_greedy_applies(policy, encoding, state)
+        if steps is not None:  # the same values in fewer operations (planning, baselines, validation)
+            acts, lps, live = greedy_decode(policy, encoding, state, steps)
+            return acts, lps, live, None
     bsz = encoding.batch_size
     n_max = state.visited.shape[1]
     forced_mask = None

@@ -1,0 +1,127 @@
+"""The fast greedy path (``rf_sb3.policy.greedy``) is bit-identical to the general decoding loop."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch as th
+
+import rf_sb3.policy.player as player_module
+from envs import make_missions
+from rf_sb3.policy import DecodeState, EpisodePlayer, RouteFormerPolicy
+from rf_sb3.policy.decoders import MASKED_LOGIT, masked
+from rf_sb3.policy.greedy import fast_greedy_applies
+from rf_sb3.policy.observation import action_space, observation_space
+from rf_sb3.policy.player import decode
+from rf_sb3.policy_backend import load_model
+
+ROOT = Path(__file__).resolve().parents[1]
+SMALL = {"embed_dim": 32, "n_layers": 2, "n_attention_heads": 4, "mode_dim": 16}
+
+
+def make_policy(n: int, seed: int = 0, **kwargs) -> RouteFormerPolicy:
+    th.manual_seed(seed)
+    policy = RouteFormerPolicy(observation_space(n), action_space(n), lambda _: 1e-3, **{**SMALL, **kwargs})
+    policy.set_training_mode(False)
+    return policy
+
+
+def general(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Make :func:`decode` take the general loop."""
+    monkeypatch.setattr(player_module, "fast_greedy_applies", lambda *args: None)
+
+
+def assert_same(fast, slow) -> None:
+    assert th.equal(fast.actions, slow.actions)
+    assert th.equal(fast.step_log_probs, slow.step_log_probs)  # bit for bit, not within a tolerance
+    assert th.equal(fast.live, slow.live)
+    assert th.equal(fast.costs, slow.costs)
+
+
+@pytest.mark.parametrize("cost_model", ["transit", "mission"])
+@pytest.mark.parametrize("batch", [1, 6])
+def test_fast_greedy_equals_the_general_loop(
+    monkeypatch: pytest.MonkeyPatch, cost_model: str, batch: int
+) -> None:
+    policy = make_policy(8, seed=batch)
+    player = EpisodePlayer(policy, cost_model=cost_model)
+    missions = (
+        make_missions("paper", 8, batch, seed=3) if batch == 1 else make_missions("large", 8, batch, seed=3)
+    )
+    obs = player.observe(missions)
+    with th.inference_mode():
+        enc = policy.encode(obs)
+        assert fast_greedy_applies(policy, enc, DecodeState.from_obs(obs)) == 8
+        fast = player.play(obs, deterministic=True)
+        general(monkeypatch)
+        slow = player.play(obs, deterministic=True)
+    assert_same(fast, slow)
+
+
+def test_fast_greedy_from_a_mid_episode_state_equals_the_general_loop(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    policy = make_policy(6)
+    missions = make_missions("paper", 6, 4, seed=5)
+    obs = EpisodePlayer(policy).observe(missions)
+    with th.inference_mode():
+        enc = policy.encode(obs)
+        state = DecodeState.from_obs(obs)
+        first = policy.decode_step(enc, state).get_actions(deterministic=True)
+        state = state.advance(enc.mission, first)  # every row has started: 5 areas left
+        assert fast_greedy_applies(policy, enc, state) == 5
+        fast = decode(policy, enc, state, deterministic=True)
+        general(monkeypatch)
+        slow = decode(policy, enc, state, deterministic=True)
+    for a, b in zip(fast[:3], slow[:3]):
+        assert th.equal(a, b)
+
+
+def test_shipped_model_plans_identically_on_both_paths(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The paper configuration (8 attention heads, d = 128) on seeded 20-area missions, alone and batched."""
+    model = load_model(ROOT / "rf_sb3" / "models" / "paper.zip")
+    player = EpisodePlayer(model.policy)
+    missions = make_missions("paper", 20, 4, seed=11)
+    with th.inference_mode():
+        fast = [player.play([m], deterministic=True) for m in missions] + [
+            player.play(missions, deterministic=True)
+        ]
+        general(monkeypatch)
+        slow = [player.play([m], deterministic=True) for m in missions] + [
+            player.play(missions, deterministic=True)
+        ]
+    for a, b in zip(fast, slow):
+        assert_same(a, b)
+    for row, alone in enumerate(fast[:4]):  # a mission's plan does not depend on its batch
+        assert th.equal(alone.actions[0], fast[4].actions[row])
+
+
+def test_the_general_loop_is_used_where_the_fast_path_does_not_apply() -> None:
+    policy = make_policy(7)
+    mixed = make_missions("paper", 5, 2, seed=2) + make_missions("paper", 7, 1, seed=2)
+    with th.inference_mode():
+        obs = EpisodePlayer(policy).observe(mixed)
+        assert (
+            fast_greedy_applies(policy, policy.encode(obs), DecodeState.from_obs(obs)) is None
+        )  # sizes differ
+        tsp = EpisodePlayer(policy, cost_model="tsp").observe(make_missions("paper", 7, 2, seed=2))
+        assert (
+            fast_greedy_applies(policy, policy.encode(tsp), DecodeState.from_obs(tsp)) is None
+        )  # fixed heads
+    obs = EpisodePlayer(policy).observe(make_missions("paper", 7, 2, seed=2))
+    enc = policy.encode(obs)
+    assert fast_greedy_applies(policy, enc, DecodeState.from_obs(obs)) is None  # autograd on
+
+
+def test_masked_equals_where_with_the_scalar_values_and_gradients() -> None:
+    x = th.randn(3, 5, requires_grad=True)
+    mask = th.rand(3, 5) > 0.4
+    out = masked(mask, x)
+    ref = th.where(mask, x, MASKED_LOGIT)
+    assert out.dtype == x.dtype and th.equal(out, ref)
+    (g,) = th.autograd.grad(out.exp().sum(), x)
+    (g_ref,) = th.autograd.grad(ref.exp().sum(), x)
+    assert th.equal(g, g_ref)
+    with th.inference_mode():
+        assert th.equal(masked(mask, x.detach().double()), th.where(mask, x.detach().double(), MASKED_LOGIT))
