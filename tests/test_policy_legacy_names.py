@@ -47,7 +47,7 @@ def test_old_keyword_warns_and_builds_the_same_policy() -> None:
 
 
 def test_conflicting_old_and_new_keyword_is_rejected() -> None:
-    with pytest.raises(ValueError, match="both 'n_heads'=2 .* and 'n_attention_heads'=4"):
+    with pytest.raises(ValueError, match=r"both 'n_heads'=2 .* and 'n_attention_heads'=4"):
         translate_policy_kwargs({"n_heads": 2, "n_attention_heads": 4})
     with pytest.raises(ValueError, match="give 'n_attention_heads' only"):
         _policy(n_heads=2, n_attention_heads=4)

@@ -323,18 +323,29 @@ class AreaDecoder(HeadDecoder):
             first = self.first_part(enc, state.first) if first_part is None else first_part
             return c["q_graph"] + (first + c["q_last"][rows, state.last])
         first, last = state.first.clamp_min(0), state.last.clamp_min(0)
-        tour = c["q_first"][rows, first] + c["q_last"][rows, last]
-        return c["q_graph"] + th.where((state.first >= 0)[:, None], tour, c["q_start"])
+        tour = gather_rows(c["q_first"], first, rows) + gather_rows(c["q_last"], last, rows)
+        q_graph, q_start = c["q_graph"], c["q_start"]
+        if first.dim() > 1:  # a state per step (B, T): the static parts broadcast over the steps
+            lead = (enc.batch_size, *([1] * (first.dim() - 1)), q_graph.shape[-1])
+            q_graph, q_start = q_graph.view(lead), q_start.reshape(lead)
+        return q_graph + th.where((state.first >= 0).unsqueeze(-1), tour, q_start)
 
     def first_part(self, enc: Encoding, first: th.Tensor) -> th.Tensor:
         """The first area's part of the context query, ``(B, d)``; ``first`` ``(B,)`` must be ``>= 0``."""
         return enc.cache[self.name]["q_first"][enc.rows, first]
 
     def logits_for_query(self, enc: Encoding, q: th.Tensor, valid: th.Tensor) -> th.Tensor:
-        """Clipped logits ``(B, N)`` of the context query ``q`` ``(B, d)`` over the ``valid`` ``(B, N)`` areas."""
+        """Clipped logits ``(B, *S, N)`` of context queries ``q`` ``(B, *S, d)`` over the ``valid``
+        ``(B, *S, N)`` areas (``S``: e.g. the steps of an episode, all at once)."""
         c, bsz, d, h = enc.cache[self.name], enc.batch_size, self.cfg.embed_dim, self.cfg.n_attention_heads
-        glimpse = attention(q.view(bsz, h, d // h), c["glimpse_k"], c["glimpse_v"], valid[:, None, :])
-        return clipped_compatibility(glimpse.reshape(bsz, d), c["logit_k"], self.cfg.tanh_clip)
+        lead = tuple(q.shape[1:-1])
+        keys, values, logit_k = c["glimpse_k"], c["glimpse_v"], c["logit_k"]
+        if lead:  # broadcast the per-mission keys over the extra dimensions
+            ones = [1] * len(lead)
+            keys, values = keys.view(bsz, *ones, *keys.shape[1:]), values.view(bsz, *ones, *values.shape[1:])
+            logit_k = logit_k.view(bsz, *ones, *logit_k.shape[1:])
+        glimpse = attention(q.view(bsz, *lead, h, d // h), keys, values, valid.unsqueeze(-2))
+        return clipped_compatibility(glimpse.reshape(bsz, *lead, d), logit_k, self.cfg.tanh_clip)
 
     def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
         return self.logits_for_query(enc, self.query(enc, state), state.area_valid)
@@ -404,13 +415,18 @@ class StartDecoder(HeadDecoder):
         bias = gather_rows(c["query_bias"], area, rows)
         if started is False:
             return w[:, 3] + bias
+        per_step = state.first.dim() == area.dim() > 1  # a state per step (B, T) and its areas
         shape = (-1, *([1] * (area.dim() - 1)), 2)
-        rel = state.current.view(shape) - gather_rows(c["center"], area, rows)
+        current = state.current if per_step else state.current.view(shape)
+        rel = current - gather_rows(c["center"], area, rows)
         dist = rel.norm(dim=-1, keepdim=True)
         moved = th.addcmul(nn.functional.linear(rel, w[:, :2]) / dist.clamp_min(1e-6), dist, w[:, 2])
         if started:
             return moved + bias
-        return th.where((state.first >= 0).view((*shape[:-1], 1)), moved, w[:, 3]) + bias
+        started_t = (
+            (state.first >= 0).unsqueeze(-1) if per_step else (state.first >= 0).view((*shape[:-1], 1))
+        )
+        return th.where(started_t, moved, w[:, 3]) + bias
 
     def logits_for_query(self, enc: Encoding, q: th.Tensor, area: th.Tensor, mask: th.Tensor) -> th.Tensor:
         """Clipped logits ``(B, *S, K)`` of the query ``q`` ``(B, *S, m)`` over area ``j``'s corners.

@@ -32,10 +32,11 @@ import numpy as np
 import torch as th
 
 from envs import Mission
-from rf_sb3.policy.greedy import fast_greedy_applies, greedy_decode
+from rf_sb3.policy.fast_decode import fast_decode, fast_decode_applies
 from rf_sb3.policy.observation import reset_observation, to_tensors
 from rf_sb3.policy.rollout import Rollout, tour_cost
 from rf_sb3.policy.state import DecodeState, Encoding
+from rf_sb3.policy.teacher import batched_log_probs_apply, episode_log_probs
 
 if TYPE_CHECKING:
     from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
@@ -64,10 +65,10 @@ def decode(
     :return: actions ``(B, T, H)``, step log-probabilities ``(B, T)``, live ``(B, T)``, entropies
         ``(B, T)`` or ``None``
     """
-    if deterministic and actions is None and first_areas is None and not with_entropy:
-        steps = fast_greedy_applies(policy, encoding, state)
-        if steps is not None:  # the same values in fewer operations (planning, baselines, validation)
-            acts, lps, live = greedy_decode(policy, encoding, state, steps)
+    if actions is None and first_areas is None and not with_entropy:
+        steps = fast_decode_applies(policy, encoding, state)
+        if steps is not None:  # the same values in fewer operations (planning, baselines, sampling)
+            acts, lps, live = fast_decode(policy, encoding, state, steps, deterministic)
             return acts, lps, live, None
     bsz = encoding.batch_size
     n_max = state.visited.shape[1]
@@ -226,10 +227,22 @@ class EpisodePlayer:
         if not isinstance(obs, dict):
             obs = self.observe(list(obs))
         enc = self.policy.encode(obs) if encoding is None else encoding
+        state = DecodeState.from_obs(obs)
+        sampled_with_grad = (
+            not deterministic and actions is None and not with_entropy and th.is_grad_enabled()
+        )
+        if sampled_with_grad and batched_log_probs_apply(self.policy):
+            # a training episode: sample without autograd, then log p of all steps in one pass
+            with th.no_grad():
+                acts, _, live, _ = decode(self.policy, enc, state, first_areas=first_areas)
+            forced = None if first_areas is None else th.as_tensor(first_areas, device=acts.device)
+            lps = episode_log_probs(self.policy, enc, state, acts, live, forced)
+            costs = tour_cost(enc.mission, acts, live, self.cost_model)
+            return Rollout(acts, lps, live, None, enc, costs)
         acts, lps, live, ents = decode(
             self.policy,
             enc,
-            DecodeState.from_obs(obs),
+            state,
             deterministic=deterministic,
             actions=actions,
             first_areas=first_areas,

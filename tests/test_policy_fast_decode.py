@@ -1,4 +1,4 @@
-"""The fast greedy path (``rf_sb3.policy.greedy``) is bit-identical to the general decoding loop."""
+"""The fast greedy path (``rf_sb3.policy.fast_decode``) is bit-identical to the general decoding loop."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import rf_sb3.policy.player as player_module
 from envs import make_missions
 from rf_sb3.policy import DecodeState, EpisodePlayer, RouteFormerPolicy
 from rf_sb3.policy.decoders import MASKED_LOGIT, masked
-from rf_sb3.policy.greedy import fast_greedy_applies
+from rf_sb3.policy.fast_decode import fast_decode_applies
 from rf_sb3.policy.observation import action_space, observation_space
 from rf_sb3.policy.player import decode
 from rf_sb3.policy_backend import load_model
@@ -29,7 +29,7 @@ def make_policy(n: int, seed: int = 0, **kwargs) -> RouteFormerPolicy:
 
 def general(monkeypatch: pytest.MonkeyPatch) -> None:
     """Make :func:`decode` take the general loop."""
-    monkeypatch.setattr(player_module, "fast_greedy_applies", lambda *args: None)
+    monkeypatch.setattr(player_module, "fast_decode_applies", lambda *args: None)
 
 
 def assert_same(fast, slow) -> None:
@@ -52,7 +52,7 @@ def test_fast_greedy_equals_the_general_loop(
     obs = player.observe(missions)
     with th.inference_mode():
         enc = policy.encode(obs)
-        assert fast_greedy_applies(policy, enc, DecodeState.from_obs(obs)) == 8
+        assert fast_decode_applies(policy, enc, DecodeState.from_obs(obs)) == 8
         fast = player.play(obs, deterministic=True)
         general(monkeypatch)
         slow = player.play(obs, deterministic=True)
@@ -70,7 +70,7 @@ def test_fast_greedy_from_a_mid_episode_state_equals_the_general_loop(
         state = DecodeState.from_obs(obs)
         first = policy.decode_step(enc, state).get_actions(deterministic=True)
         state = state.advance(enc.mission, first)  # every row has started: 5 areas left
-        assert fast_greedy_applies(policy, enc, state) == 5
+        assert fast_decode_applies(policy, enc, state) == 5
         fast = decode(policy, enc, state, deterministic=True)
         general(monkeypatch)
         slow = decode(policy, enc, state, deterministic=True)
@@ -103,15 +103,15 @@ def test_the_general_loop_is_used_where_the_fast_path_does_not_apply() -> None:
     with th.inference_mode():
         obs = EpisodePlayer(policy).observe(mixed)
         assert (
-            fast_greedy_applies(policy, policy.encode(obs), DecodeState.from_obs(obs)) is None
+            fast_decode_applies(policy, policy.encode(obs), DecodeState.from_obs(obs)) is None
         )  # sizes differ
         tsp = EpisodePlayer(policy, cost_model="tsp").observe(make_missions("paper", 7, 2, seed=2))
         assert (
-            fast_greedy_applies(policy, policy.encode(tsp), DecodeState.from_obs(tsp)) is None
+            fast_decode_applies(policy, policy.encode(tsp), DecodeState.from_obs(tsp)) is None
         )  # fixed heads
     obs = EpisodePlayer(policy).observe(make_missions("paper", 7, 2, seed=2))
     enc = policy.encode(obs)
-    assert fast_greedy_applies(policy, enc, DecodeState.from_obs(obs)) is None  # autograd on
+    assert fast_decode_applies(policy, enc, DecodeState.from_obs(obs)) is None  # autograd on
 
 
 def test_masked_equals_where_with_the_scalar_values_and_gradients() -> None:
@@ -125,3 +125,22 @@ def test_masked_equals_where_with_the_scalar_values_and_gradients() -> None:
     assert th.equal(g, g_ref)
     with th.inference_mode():
         assert th.equal(masked(mask, x.detach().double()), th.where(mask, x.detach().double(), MASKED_LOGIT))
+
+
+@pytest.mark.parametrize("batch", [1, 5])
+def test_fast_sampling_equals_the_general_loop_for_the_same_rng_state(
+    monkeypatch: pytest.MonkeyPatch, batch: int
+) -> None:
+    policy = make_policy(8, seed=4)
+    player = EpisodePlayer(policy)
+    obs = player.observe(make_missions("paper", 8, batch, seed=9))
+    with th.no_grad():
+        th.manual_seed(123)
+        fast = player.play(obs)
+        after_fast = th.rand(1)
+        general(monkeypatch)
+        th.manual_seed(123)
+        slow = player.play(obs)
+        after_slow = th.rand(1)
+    assert_same(fast, slow)
+    assert th.equal(after_fast, after_slow)  # the same number of draws from the global RNG

@@ -1,11 +1,13 @@
-"""Greedy decoding without autograd in fewer operations: the planner's and the baselines' fast path.
+"""Decoding without autograd in fewer operations: the fast path of planning, baselines and sampling.
 
-:func:`rf_sb3.policy.player.decode` uses :func:`greedy_decode` when it applies
-(:func:`fast_greedy_applies`): greedy, no gradients, no teacher forcing, no forced first area, no
-entropy, the default heads ``area → start → pattern`` with their own decoders, no fixed head, and
-every row live with the same number of areas. It computes **the same operations on the same
-tensors** as the general path (``RouteFormerDistribution`` step by step), so actions and
-log-probabilities are bit-identical (``tests/test_policy_greedy.py``); what it leaves out:
+:func:`rf_sb3.policy.player.decode` uses :func:`fast_decode` when it applies
+(:func:`fast_decode_applies`): greedy or sampled, no gradients, no teacher forcing, no forced first
+area, no entropy, the default heads ``area → start → pattern`` with their own decoders, no fixed
+head, and every row live with the same number of areas. (REINFORCE samples its training episodes
+this way and scores them with gradients afterwards, :mod:`rf_sb3.policy.teacher`.) It computes **the same operations on the same
+tensors** as the general path (``RouteFormerDistribution`` step by step), and samples with the
+same calls in the same order, so actions and log-probabilities are bit-identical, sampled ones
+for the same RNG state (``tests/test_policy_fast_decode.py``); what it leaves out:
 
 * the per-step distribution object, its mask checks and its ``DecodeState`` copies;
 * the ``started`` tests of the area and start queries (known: step 0 or not) and the re-gather of
@@ -39,8 +41,8 @@ if TYPE_CHECKING:
 _HEADS = (("area", AreaDecoder), ("start", StartDecoder), ("pattern", PatternDecoder))
 
 
-def fast_greedy_applies(policy: RouteFormerPolicy, encoding: Encoding, state: DecodeState) -> int | None:
-    """The number of steps every row takes if :func:`greedy_decode` applies, else ``None``.
+def fast_decode_applies(policy: RouteFormerPolicy, encoding: Encoding, state: DecodeState) -> int | None:
+    """The number of steps every row takes if :func:`fast_decode` applies, else ``None``.
 
     Needs: no autograd, the default heads with their own decoder classes, no fixed head, no row
     finished and the same number of areas left in every row.
@@ -57,15 +59,16 @@ def fast_greedy_applies(policy: RouteFormerPolicy, encoding: Encoding, state: De
     return int(left[0])
 
 
-def greedy_decode(
-    policy: RouteFormerPolicy, encoding: Encoding, state: DecodeState, steps: int
+def fast_decode(
+    policy: RouteFormerPolicy, encoding: Encoding, state: DecodeState, steps: int, deterministic: bool = True
 ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-    """Greedy episodes of ``steps`` decisions per row (see :func:`fast_greedy_applies`).
+    """Episodes of ``steps`` decisions per row (see :func:`fast_decode_applies`).
 
     :param policy: the policy whose decoders are used
     :param encoding: :meth:`RouteFormerPolicy.encode` of the missions
     :param state: the start state (every row live, ``steps`` areas left in each)
     :param steps: decisions per row
+    :param deterministic: greedy (each head's argmax) instead of sampling (torch's global RNG)
     :return: actions ``(B, T, 3)``, step log-probabilities ``(B, T)``, live ``(B, T)`` (all true)
     """
     area_dec, start_dec = policy.decoders["area"], policy.decoders["start"]
@@ -77,6 +80,10 @@ def greedy_decode(
         started_arg: bool | None = None
     else:
         started_arg = started
+
+    def choose(lp: th.Tensor) -> th.Tensor:  # as RouteFormerDistribution's choice of one head
+        return lp.argmax(dim=-1) if deterministic else th.multinomial(lp.exp(), 1)[:, 0]
+
     acts: list[th.Tensor] = []
     lps: list[tuple[th.Tensor, th.Tensor, th.Tensor]] = []
     first_part = area_dec.first_part(enc, first) if started_arg else None
@@ -84,14 +91,14 @@ def greedy_decode(
         view = DecodeState(state.visited, first, last, current, state.step, valid)
         q = area_dec.query(enc, view, started_arg, first_part)
         lp_area = th.log_softmax(masked(valid, area_dec.logits_for_query(enc, q, valid)), dim=-1)
-        j = lp_area.argmax(dim=-1)
+        j = choose(lp_area)
         corner_mask = gather_rows(ms.corner_mask, j, rows)
         q = start_dec.query(enc, view, j, started_arg)
         lp_start = th.log_softmax(masked(corner_mask, start_dec.logits_for_query(enc, q, j, corner_mask)), -1)
-        k = lp_start.argmax(dim=-1)
+        k = choose(lp_start)
         pattern_mask = gather_rows2(ms.pattern_mask, j, k, rows)
         lp_pattern = th.log_softmax(masked(pattern_mask, gather_rows2(pattern_logits, j, k, rows)), dim=-1)
-        z = lp_pattern.argmax(dim=-1)
+        z = choose(lp_pattern)
         acts.append(th.stack([j, k, z], dim=1))
         lps.append((lp_area, lp_start, lp_pattern))
         valid = valid.scatter(1, j[:, None], False)
