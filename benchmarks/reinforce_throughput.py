@@ -145,6 +145,93 @@ def profile_update(n: int, batch: int, repeats: int = 3) -> list[tuple[str, floa
     ]
 
 
+def encoder_bound(n: int, batch: int, repeats: int = 3) -> dict[str, float]:
+    """A roofline-style bound of the encoder's forward + backward (paper configuration, training mode).
+
+    Counts, with a dispatch mode over every aten operation of one forward + backward, the matrix
+    FLOPs (``mm``/``addmm``/``bmm``) and how many times a tensor of the dense edge size
+    ``B · N · N · d`` is read or written (memory passes), then measures what this core does on the
+    same sizes: the edge-sized matrix product's GFLOP/s and an edge-sized elementwise product's
+    GB/s. ``ideal_ms`` is the time if the FLOPs ran at the measured matrix rate and only the
+    passes a fully fused kernel needs (read ``e`` and write ``e'`` per edge layer, read ``e`` for
+    the last layer's messages, the same again for the gradients) moved memory;
+    ``unfused_ms`` the same with the counted passes.
+    """
+    import torch as th
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    from envs import make_missions
+    from rf_sb3.policy import EpisodePlayer, RouteFormerPolicy
+    from rf_sb3.policy.observation import action_space, observation_space
+    from rf_sb3.policy.state import MissionTensors
+
+    th.set_num_threads(1)
+    th.manual_seed(0)
+    policy = RouteFormerPolicy(observation_space(n), action_space(n), lambda _: 1e-4)
+    policy.set_training_mode(True)
+    obs = EpisodePlayer(policy).observe(make_missions("paper", n, batch, seed=0))
+    d = policy.embed_dim
+    edge = batch * n * n * d
+    tally = {"flops": 0.0, "passes": 0}
+
+    class Count(TorchDispatchMode):
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            out = func(*args, **(kwargs or {}))
+            if func.is_view:  # no memory moved
+                return out
+            name = func.__name__
+            tensors = [a for a in args if isinstance(a, th.Tensor)]
+            if name.startswith(("mm", "addmm", "bmm")):
+                a, b = tensors[-2], tensors[-1]
+                tally["flops"] += 2.0 * a.numel() * b.shape[-1]
+            outs = out if isinstance(out, (tuple, list)) else [out]
+            tally["passes"] += sum(
+                1 for t in [*tensors, *outs] if isinstance(t, th.Tensor) and t.numel() == edge
+            )
+            return out
+
+    m = MissionTensors.from_obs(obs)
+
+    def fwd_bwd() -> None:
+        policy.encoder(m.corners, m.centers, m.area_mask).sum().backward()
+
+    with Count():
+        fwd_bwd()
+
+    def best(fn) -> float:
+        fn()
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        return min(times)
+
+    x = th.randn(edge // d, d)
+    w = th.randn(d, d)
+    gemm_s = best(lambda: x @ w)
+    gflops = 2.0 * x.shape[0] * d * d / gemm_s / 1e9
+    y = th.randn(edge // d, d)
+    mul_s = best(lambda: x * y)
+    gbps = 3 * edge * 4 / mul_s / 1e9  # two reads and one write
+    layers = len(policy.encoder.layers)
+    min_passes = 2 * (2 * (layers - 1) + 1)  # forward: e in, e' out per edge layer, e in for the last; backward alike
+    compute_ms = tally["flops"] / (gflops * 1e9) * 1e3
+    measured_ms = best(fwd_bwd) * 1e3
+    return {
+        "measured_ms": measured_ms,
+        "gflop": tally["flops"] / 1e9,
+        "gemm_gflops": gflops,
+        "edge_mb": edge * 4 / 1e6,
+        "passes": float(tally["passes"]),
+        "min_passes": float(min_passes),
+        "bandwidth_gbps": gbps,
+        "compute_ms": compute_ms,
+        "ideal_ms": compute_ms + min_passes * edge * 4 / (gbps * 1e9) * 1e3,
+        "unfused_ms": compute_ms + tally["passes"] * edge * 4 / (gbps * 1e9) * 1e3,
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter

@@ -9,6 +9,7 @@ import torch as th
 from envs import Mission, make_missions
 from rf_sb3.policy import GatedGCNEncoder, RouteFormerPolicy, reset_observation, to_tensors
 from rf_sb3.policy.observation import action_space, observation_space
+from rf_sb3.policy.state import MissionTensors
 
 th.set_num_threads(1)
 SMALL = {"embed_dim": 32, "n_layers": 3, "n_attention_heads": 4, "mode_dim": 16}
@@ -161,3 +162,52 @@ def test_bad_options_raise() -> None:
         GatedGCNEncoder(4, knn=0)
     with pytest.raises(ValueError, match="divisible by n_attention_heads"):
         make_policy(6, "layer", embed_dim=30, n_attention_heads=4)
+
+
+@pytest.mark.parametrize("chunk", [1, 2, 5])
+def test_gated_sum_equals_autograd_values_and_gradients(chunk: int) -> None:
+    """The hand-written backward of the gated message sum against autograd's, chunk sizes that do
+    and do not divide the batch; inputs that do not need a gradient get none."""
+    from rf_sb3.policy.gated_sum import GatedSum
+
+    th.manual_seed(0)
+    e = th.randn(5, 4, 4, 8, dtype=th.float64, requires_grad=True)
+    v = th.randn(5, 1, 4, 8, dtype=th.float64, requires_grad=True)
+    w = th.randn(5, 4, 8, dtype=th.float64)
+    out = GatedSum.apply(e, v, chunk)
+    ref = (th.sigmoid(e) * v).sum(dim=2)
+    assert th.allclose(out, ref, rtol=1e-12, atol=1e-12)
+    got = th.autograd.grad((out * w).sum(), (e, v))
+    want = th.autograd.grad((ref * w).sum(), (e, v))
+    for g, r in zip(got, want):
+        assert th.allclose(g, r, rtol=1e-10, atol=1e-12)
+    assert th.autograd.gradcheck(lambda a, b: GatedSum.apply(a, b, chunk), (e, v))
+    (g_e,) = th.autograd.grad(GatedSum.apply(e, v.detach(), chunk).sum(), (e,))
+    assert th.allclose(g_e, th.autograd.grad((th.sigmoid(e) * v.detach()).sum(), (e,))[0])
+
+
+def test_encoder_gradients_with_the_gated_sum_equal_plain_autograd(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The whole encoder, padded batch, training mode: forward identical, gradients to rounding
+    (LayerNorm: with BatchNorm the biases before it have a true gradient of 0, rounding noise)."""
+    import rf_sb3.policy.encoder as encoder_module
+
+    def plain(e: th.Tensor, v: th.Tensor) -> th.Tensor:
+        return (th.sigmoid(e) * v).sum(dim=2)
+
+    policy = make_policy(6, "layer")
+    policy.set_training_mode(True)
+    ms = make_missions("paper", 4, 2, seed=1) + make_missions("paper", 6, 2, seed=1)
+    obs = to_tensors(reset_observation(ms, 6))
+    m = MissionTensors.from_obs(obs)
+    results = []
+    for fn in (None, plain):
+        if fn is not None:
+            monkeypatch.setattr(encoder_module, "gated_sum", fn)
+        policy.zero_grad()
+        out = policy.encoder(m.corners, m.centers, m.area_mask)
+        (out * th.linspace(-1, 1, out.numel()).view(out.shape)).sum().backward()
+        results.append((out.detach(), {n: p.grad.clone() for n, p in policy.encoder.named_parameters()}))
+    (out, g), (ref, g_ref) = results
+    assert th.equal(out, ref)
+    for name, grad in g_ref.items():
+        assert float((g[name] - grad).norm()) <= 1e-4 * float(grad.norm()) + 1e-7, name

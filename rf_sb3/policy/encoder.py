@@ -25,6 +25,7 @@ from __future__ import annotations
 import torch as th
 from torch import nn
 
+from rf_sb3.policy.gated_sum import gated_sum
 from rf_sb3.policy.norm import MaskedNorm, check_norm
 
 AGGREGATIONS: tuple[str, ...] = ("mean", "max", "sum")
@@ -96,15 +97,19 @@ class GatedGCNLayer(nn.Module):
         vj = self._neighbours(vh, nbr)
         if edge_mask is not None and nbr is not None:
             vj = vj * edge_mask[..., None].to(vj.dtype)
-        gate = th.sigmoid(e)
-        msg = gate.mul_(vj) if not th.is_grad_enabled() else gate * vj
         if self.aggregation == "max":
+            gate = th.sigmoid(e)
+            msg = gate.mul_(vj) if not th.is_grad_enabled() else gate * vj
             if edge_mask is not None:
                 msg = msg.masked_fill_(~edge_mask[..., None], float("-inf"))
             agg = msg.amax(dim=2)
             agg = th.where(graph["count"] > 0, agg, th.zeros_like(agg))
         else:
-            agg = msg.sum(dim=2)
+            if nbr is None:  # dense: one pass over e forward, one backward (padded j are zero in vj)
+                agg = gated_sum(e, vj)
+            else:
+                gate = th.sigmoid(e)
+                agg = (gate.mul_(vj) if not th.is_grad_enabled() else gate * vj).sum(dim=2)
             if self.aggregation == "mean":
                 agg = agg / graph["count"].clamp_min(1.0)
         h_new = h + th.relu(self.norm_h(self.U(h) + agg, node_mask))
