@@ -30,9 +30,11 @@ ROOT = Path(__file__).resolve().parents[1]
 TITLE = "Training throughput (n = 20, paper configuration)"
 
 
-def reinforce_rate(n: int, batch: int, updates: int) -> float:
+def reinforce_rate(n: int, batch: int, updates: int) -> tuple[float, float]:
     """Missions per second of ``updates`` REINFORCE updates after one warm-up update (whatever
-    ``rf_sb3`` is importable: this checkout, or the old commit in the subprocess)."""
+    ``rf_sb3`` is importable: this checkout, or the old commit in the subprocess): per second of
+    wall-clock time and per second of this process's CPU time (less sensitive to the other jobs
+    on the shared cores, which take turns on them)."""
     import torch as th
 
     from envs.vec_env import CoverageRoutingVecEnv
@@ -49,12 +51,13 @@ def reinforce_rate(n: int, batch: int, updates: int) -> float:
         seed=0,
     )
     algo.learn(n * batch)  # warm-up update (allocations, first-call overheads)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     algo.learn(n * batch * updates, reset_num_timesteps=False)
-    return batch * updates / (time.perf_counter() - t0)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return batch * updates / wall, batch * updates / cpu
 
 
-def run_rate(src: Path, n: int, batch: int, updates: int) -> float:
+def run_rate(src: Path, n: int, batch: int, updates: int) -> tuple[float, float]:
     """:func:`reinforce_rate` in a fresh interpreter importing the code under ``src``."""
     env = {**os.environ, "PYTHONPATH": str(src), "OMP_NUM_THREADS": "1"}
     code = (
@@ -67,7 +70,8 @@ def run_rate(src: Path, n: int, batch: int, updates: int) -> float:
     )
     if out.returncode != 0:
         raise RuntimeError(f"throughput run under {src} failed:\n{out.stderr[-3000:]}")
-    return float(json.loads(out.stdout.strip().splitlines()[-1]))
+    wall, cpu = json.loads(out.stdout.strip().splitlines()[-1])
+    return float(wall), float(cpu)
 
 
 def export_commit(commit: str, dest: Path) -> Path:
@@ -185,6 +189,9 @@ def encoder_bound(n: int, batch: int, repeats: int = 3) -> dict[str, float]:
                 a, b = tensors[-2], tensors[-1]
                 tally["flops"] += 2.0 * a.numel() * b.shape[-1]
             outs = out if isinstance(out, (tuple, list)) else [out]
+            if name.startswith("new_") or name.endswith("_like"):  # allocations: only zero fills write
+                tensors = []
+                outs = outs if "zeros" in name else []
             tally["passes"] += sum(
                 1 for t in [*tensors, *outs] if isinstance(t, th.Tensor) and t.numel() == edge
             )
@@ -215,7 +222,9 @@ def encoder_bound(n: int, batch: int, repeats: int = 3) -> dict[str, float]:
     mul_s = best(lambda: x * y)
     gbps = 3 * edge * 4 / mul_s / 1e9  # two reads and one write
     layers = len(policy.encoder.layers)
-    min_passes = 2 * (2 * (layers - 1) + 1)  # forward: e in, e' out per edge layer, e in for the last; backward alike
+    min_passes = 2 * (
+        2 * (layers - 1) + 1
+    )  # forward: e in, e' out per edge layer, e in for the last; backward alike
     compute_ms = tally["flops"] / (gflops * 1e9) * 1e3
     measured_ms = best(fwd_bwd) * 1e3
     return {
@@ -247,36 +256,50 @@ def main() -> None:
 
     loads = [os.getloadavg()[0]]
     rates: dict[str, list[float]] = {"old": [], "new": []}
+    cpu_rates: dict[str, list[float]] = {"old": [], "new": []}
     with tempfile.TemporaryDirectory(prefix="rf_old_") as tmp:
         old_src = export_commit(args.old, Path(tmp))
         for r in range(args.rounds):
             for which, src in (("old", old_src), ("new", ROOT)):
-                rates[which].append(run_rate(src, args.n, args.batch, args.updates))
+                wall, cpu = run_rate(src, args.n, args.batch, args.updates)
+                rates[which].append(wall)
+                cpu_rates[which].append(cpu)
                 loads.append(os.getloadavg()[0])
                 print(
-                    f"round {r}: {which} {rates[which][-1]:.1f} missions/s (load {loads[-1]:.2f})", flush=True
+                    f"round {r}: {which} {wall:.1f} missions/s, {cpu:.1f} per CPU-second "
+                    f"(load {loads[-1]:.2f})",
+                    flush=True,
                 )
     parts = profile_update(args.n, args.batch)
     loads.append(os.getloadavg()[0])
+    bound = encoder_bound(args.n, args.batch)
+    loads.append(os.getloadavg()[0])
     old, new = max(rates["old"]), max(rates["new"])
+    old_cpu, new_cpu = max(cpu_rates["old"]), max(cpu_rates["new"])
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     fmt = ", ".join
     lines = [
         f"`python benchmarks/reinforce_throughput.py --n {args.n} --batch {args.batch} --updates "
         f"{args.updates} --rounds {args.rounds} --old {args.old}` ({stamp}): REINFORCE with the rollout "
-        f"baseline, paper configuration (L = 3, d = 128, 8 heads), {args.batch} paper-regime missions of "
-        f"{args.n} areas per update, 1 torch thread. `old` is commit {args.old} (each decoder step went "
-        "through the numpy VecEnv) run from a `git archive` in a subprocess, `new` this checkout (the "
-        "episode player: encode once, torch-side state, no env stepping); the two alternate round by "
-        f"round, {args.updates} timed updates per round after a warm-up update, best round kept. "
+        f"baseline, paper configuration (L = 3, d = 128, 8 attention heads), {args.batch} paper-regime "
+        f"missions of {args.n} areas per update, 1 torch thread. `old` is commit {args.old} (each decoder "
+        "step went through the numpy VecEnv) run from a `git archive` in a subprocess, `new` this checkout "
+        "(the episode player: encode once, torch-side state, no env stepping; the training episode sampled "
+        "without autograd and scored in one pass over its steps; the encoder's gated message sum with a "
+        "hand-written backward); the two alternate round by round, "
+        f"{args.updates} timed updates per round after a warm-up update, best round kept. Missions per "
+        "second of wall-clock time and per second of the process's own CPU time (the other jobs on the "
+        "two shared cores take turns with it: CPU time is the steadier measure of the work). "
         f"1-minute load average during the run: {fmt(f'{x:.2f}' for x in loads)} (2 cores shared with "
         "other engineers' jobs: absolute figures are inflated and noisy, the ratio is measured under the "
         "same load).",
         "",
-        "| engine | missions/s, each round | best | ratio |",
-        "|---|---|---:|---:|",
-        f"| old ({args.old}) | {fmt(f'{x:.1f}' for x in rates['old'])} | {old:.1f} | 1.00 |",
-        f"| new (this checkout) | {fmt(f'{x:.1f}' for x in rates['new'])} | {new:.1f} | **{new / old:.2f}×** |",
+        "| engine | missions/s (wall), each round | best | ratio | missions per CPU-second, each round | best | ratio |",
+        "|---|---|---:|---:|---|---:|---:|",
+        f"| old ({args.old}) | {fmt(f'{x:.1f}' for x in rates['old'])} | {old:.1f} | 1.00 "
+        f"| {fmt(f'{x:.1f}' for x in cpu_rates['old'])} | {old_cpu:.1f} | 1.00 |",
+        f"| new (this checkout) | {fmt(f'{x:.1f}' for x in rates['new'])} | {new:.1f} | **{new / old:.2f}×** "
+        f"| {fmt(f'{x:.1f}' for x in cpu_rates['new'])} | {new_cpu:.1f} | **{new_cpu / old_cpu:.2f}×** |",
         "",
         f"Where the time of one update goes in the new engine (best of 3, ms, same run; {args.batch} missions):",
         "",
@@ -284,6 +307,25 @@ def main() -> None:
         "|---|---:|---:|",
     ]
     lines += [f"| {name} | {ms:.0f} | {args.batch / ms * 1e3:,.0f} |" for name, ms in parts]
+    lines += [
+        "",
+        "A bound for the encoder's forward + backward (the largest part; same run, `encoder_bound`): "
+        "the matrix FLOPs and the passes over dense edge-sized tensors "
+        f"(B · N · N · d floats = {bound['edge_mb']:.1f} MB) counted over every aten operation, and "
+        "what this core does on those sizes.",
+        "",
+        "| quantity | value |",
+        "|---|---:|",
+        f"| matrix FLOPs (forward + backward) | {bound['gflop']:.2f} GFLOP |",
+        f"| this core's rate on the edge-sized matrix product | {bound['gemm_gflops']:.0f} GFLOP/s |",
+        f"| → matrix products alone | {bound['compute_ms']:.0f} ms |",
+        f"| edge-sized tensors read or written (counted) | {bound['passes']:.0f} passes |",
+        f"| fewest passes a fully fused kernel needs | {bound['min_passes']:.0f} passes |",
+        f"| this core's bandwidth on an edge-sized elementwise product | {bound['bandwidth_gbps']:.1f} GB/s |",
+        f"| bound with the counted passes (matrix time + passes × size / bandwidth) | {bound['unfused_ms']:.0f} ms |",
+        f"| bound with the fewest passes | {bound['ideal_ms']:.0f} ms |",
+        f"| measured | {bound['measured_ms']:.0f} ms |",
+    ]
     text = "\n".join(lines) + "\n"
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text)

@@ -115,15 +115,25 @@ class GatedGCNLayer(nn.Module):
         h_new = h + th.relu(self.norm_h(self.U(h) + agg, node_mask))
         if not self.update_edges:
             return h_new, None
+        if not th.is_grad_enabled():  # in place: no new edge tensors
+            if rank1 is not None:
+                dist, w, b = rank1
+                pre = outer(dist, self.A.weight @ w).add_(self.A(b))
+            else:
+                pre = self.A(e)
+            pre = pre.add_(self.B(h)[:, :, None]).add_(self._neighbours(self.C(h), nbr))
+            return h_new, th.relu_(self.norm_e(pre, edge_mask)).add_(e)
+        # With autograd, no in-place operation on a view of an edge tensor (``outer``'s and the
+        # norm's outputs are views): autograd would record each as a CopySlices, whose backward
+        # clones and copies the whole edge-sized gradient (about 80 of the encoder's ~180 passes
+        # over edge-sized memory). The node parts are summed first (small), then added once.
+        node_parts = self._neighbours(self.C(h), nbr) + self.B(h)[:, :, None]
         if rank1 is not None:
             dist, w, b = rank1
-            pre = outer(dist, self.A.weight @ w).add_(self.A(b))
+            pre = outer(dist, self.A.weight @ w) + (node_parts + self.A(b))
         else:
-            pre = self.A(e)
-        pre = pre.add_(self.B(h)[:, :, None]).add_(self._neighbours(self.C(h), nbr))
-        update = th.relu_(self.norm_e(pre, edge_mask))
-        e_new = update.add_(e) if not th.is_grad_enabled() else e + update  # in place: no new edge tensor
-        return h_new, e_new
+            pre = self.A(e) + node_parts
+        return h_new, e + th.relu(self.norm_e(pre, edge_mask))
 
 
 class GatedGCNEncoder(nn.Module):
@@ -201,7 +211,7 @@ class GatedGCNEncoder(nn.Module):
         graph, dist = self._graph(centers, area_mask)
         h = self.node_embed(corners.flatten(2))
         w, b = self.edge_embed.weight[:, 0], self.edge_embed.bias
-        e = outer(dist, w).add_(b)
+        e = outer(dist, w).add_(b) if not th.is_grad_enabled() else outer(dist, w) + b  # see the layer
         rank1: tuple | None = (dist, w, b)
         for layer in self.layers:
             h, e = layer(h, e, graph, rank1)
