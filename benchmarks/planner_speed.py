@@ -60,20 +60,25 @@ def measure(model: str, repeats: int, with_player: bool) -> dict:
     missions = make_missions("paper", N, 32, seed=2024)
     planner = Planner.load(model)
 
-    def best(fn, per: int) -> float:
+    out: dict = {"cpu": {}}
+
+    def best(fn, per: int, key: str | None = None) -> float:
+        """Best wall-clock ms per mission; with ``key`` also the best CPU-time ms in ``out["cpu"]``."""
         fn()  # warm-up
-        times = []
+        times, cpu = [], []
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             fn()
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
+        if key is not None:
+            out["cpu"][key] = min(cpu) / per * 1e3
         return min(times) / per * 1e3
 
-    out: dict = {}
     if with_player:
         player = planner.backend.player
-        out["player_batch"] = best(lambda: player.greedy(missions), len(missions))
-    out["greedy_batch"] = best(lambda: planner.plan(missions), len(missions))
+        out["player_batch"] = best(lambda: player.greedy(missions), len(missions), "player_batch")
+    out["greedy_batch"] = best(lambda: planner.plan(missions), len(missions), "greedy_batch")
     plans = planner.plan(missions)
     try:  # one vectorized pass over every plan of the call, as Planner.plan does now
         from envs import plans_waypoints
@@ -83,14 +88,14 @@ def measure(model: str, repeats: int, with_player: bool) -> dict:
         out["waypoints"] = best(lambda: plans_waypoints(missions, plans), len(missions))
     alone = missions[:16]
     if with_player:
-        out["player_alone"] = best(lambda: [player.greedy([m]) for m in alone], len(alone))
-    out["greedy_alone"] = best(lambda: [planner.plan(m) for m in alone], len(alone))
+        out["player_alone"] = best(lambda: [player.greedy([m]) for m in alone], len(alone), "player_alone")
+    out["greedy_alone"] = best(lambda: [planner.plan(m) for m in alone], len(alone), "greedy_alone")
     out["sym_dp_batch"] = best(
-        lambda: planner.plan(missions, decode="symmetry", refine="mode_dp"), len(missions)
+        lambda: planner.plan(missions, decode="symmetry", refine="mode_dp"), len(missions), "sym_dp_batch"
     )
     few = missions[:8]
     out["sym_dp_alone"] = best(
-        lambda: [planner.plan(m, decode="symmetry", refine="mode_dp") for m in few], len(few)
+        lambda: [planner.plan(m, decode="symmetry", refine="mode_dp") for m in few], len(few), "sym_dp_alone"
     )
 
     def decisions(plans: list) -> list:
@@ -112,6 +117,10 @@ def run_old(src: Path, model: Path, repeats: int) -> dict:
     if res.returncode != 0:
         raise RuntimeError(f"old planner run failed:\n{res.stderr[-3000:]}")
     return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def _verdict(value: float, goal: float) -> str:
+    return "met" if value <= goal else "**not met**"
 
 
 def main() -> None:
@@ -142,35 +151,21 @@ def main() -> None:
 
     cheaper = sum(b[3] <= a[3] + 1e-9 for a, b in zip(old["plans_sym_dp"], new["plans_sym_dp"]))
     player = new["player_batch"]
+    cpu = new["cpu"]
     rows = [
-        ("player's batched greedy decode (32 missions)", None, player, None),
-        (
-            "`Planner.plan`, greedy, 32 missions per call",
-            old["greedy_batch"],
-            new["greedy_batch"],
-            1.5 * player,
-        ),
-        ("of which the flight paths (`Plan.waypoints`, envs)", old["waypoints"], new["waypoints"], None),
-        ("player's greedy decode, one mission per call", None, new["player_alone"], None),
-        ("`Planner.plan`, greedy, one mission per call", old["greedy_alone"], new["greedy_alone"], 10.0),
-        (
-            '`decode="symmetry", refine="mode_dp"`, 32 per call',
-            old["sym_dp_batch"],
-            new["sym_dp_batch"],
-            25.0,
-        ),
-        (
-            '`decode="symmetry", refine="mode_dp"`, one per call',
-            old["sym_dp_alone"],
-            new["sym_dp_alone"],
-            40.0,
-        ),
+        ("player's batched greedy decode (32 missions)", None, "player_batch", None),
+        ("`Planner.plan`, greedy, 32 missions per call", old["greedy_batch"], "greedy_batch", 1.5 * player),
+        ("of which the flight paths (`Plan.waypoints`, envs)", old["waypoints"], "waypoints", None),
+        ("player's greedy decode, one mission per call", None, "player_alone", None),
+        ("`Planner.plan`, greedy, one mission per call", old["greedy_alone"], "greedy_alone", 10.0),
+        ('`decode="symmetry", refine="mode_dp"`, 32 per call', old["sym_dp_batch"], "sym_dp_batch", 25.0),
+        ('`decode="symmetry", refine="mode_dp"`, one per call', old["sym_dp_alone"], "sym_dp_alone", 40.0),
     ]
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     what = "an untrained" if args.model is None else f"the trained `{args.model.name}`"
     lines = [
         f"`python benchmarks/planner_speed.py --old {args.old} --repeats {args.repeats}` ({stamp}): {what} "
-        "REINFORCE model zip, paper configuration (L = 3, d = 128, 8 heads), 32 paper-regime missions of "
+        "REINFORCE model zip, paper configuration (L = 3, d = 128, 8 attention heads), 32 paper-regime missions of "
         f"20 areas, 1 torch thread, ms per mission (best of {args.repeats} passes). `old` is commit "
         f"{args.old} (one env per mission, `model.predict` — a full re-encoding — at every decoder step) "
         "run from a `git archive` in a subprocess of the same run; `new` is this checkout (the episode "
@@ -180,14 +175,23 @@ def main() -> None:
         "1-minute load average before, between and "
         f"after: {', '.join(f'{x:.2f}' for x in loads)} (2 cores shared with other jobs).",
         "",
-        "| what | old ms | new ms | goal | speed-up |",
-        "|---|---:|---:|---:|---:|",
+        "",
+        "`new CPU ms` is the same pass timed by the process's own CPU time: with one torch thread it is "
+        "what the wall clock shows on a machine nobody else uses, while the wall-clock columns include "
+        "the time the other jobs held the cores; goals are judged on both.",
+        "",
+        "| what | old ms | new ms | new CPU ms | goal (wall / CPU) | speed-up |",
+        "|---|---:|---:|---:|---:|---:|",
     ]
-    for name, o, n_, goal in rows:
+    for name, o, key, goal in rows:
+        n_, c_ = new[key], cpu.get(key)
         o_s = "" if o is None else f"{o:.1f}"
-        goal_s = "" if goal is None else f"≤ {goal:.1f} {'met' if n_ <= goal else '**not met**'}"
+        c_s = "" if c_ is None else f"{c_:.1f}"
+        goal_s = ""
+        if goal is not None:
+            goal_s = f"≤ {goal:.1f}: {_verdict(n_, goal)}" + (f" / {_verdict(c_, goal)}" if c_ else "")
         speed = "" if o is None else f"{o / n_:.1f}×"
-        lines.append(f"| {name} | {o_s} | {n_:.1f} | {goal_s} | {speed} |")
+        lines.append(f"| {name} | {o_s} | {n_:.1f} | {c_s} | {goal_s} | {speed} |")
     lines += [
         "",
         f"Same plans: greedy {same('plans_greedy')}/32 identical to the old commit's, symmetry (no "

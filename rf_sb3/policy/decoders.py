@@ -27,7 +27,7 @@ A new head is one class registered with :func:`register_decoder` under the env h
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -516,3 +516,19 @@ class PatternDecoder(HeadDecoder):
 
     def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
         return gather_rows2(enc.cache[self.name]["logits"], prefix[0], prefix[1], enc.rows)
+
+
+#: the default decision heads in action order and the decoder class each must have for the
+#: fast paths (``rf_sb3.policy.fast_decode``, ``rf_sb3.policy.teacher``), which call their forms
+DEFAULT_DECODERS: tuple[tuple[str, type[HeadDecoder]], ...] = (
+    ("area", AreaDecoder),
+    ("start", StartDecoder),
+    ("pattern", PatternDecoder),
+)
+
+
+def are_default_decoders(decoders: Mapping[str, HeadDecoder]) -> bool:
+    """Whether ``decoders`` (name → module, in action order) are exactly :data:`DEFAULT_DECODERS`."""
+    if tuple(decoders) != tuple(name for name, _ in DEFAULT_DECODERS):
+        return False
+    return all(type(decoders[name]) is cls for name, cls in DEFAULT_DECODERS)

@@ -25,20 +25,11 @@ from typing import TYPE_CHECKING
 
 import torch as th
 
-from rf_sb3.policy.decoders import (
-    AreaDecoder,
-    PatternDecoder,
-    StartDecoder,
-    gather_rows,
-    gather_rows2,
-    masked,
-)
+from rf_sb3.policy.decoders import are_default_decoders, gather_rows, gather_rows2, masked
 from rf_sb3.policy.state import DecodeState, Encoding
 
 if TYPE_CHECKING:
     from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
-
-_HEADS = (("area", AreaDecoder), ("start", StartDecoder), ("pattern", PatternDecoder))
 
 
 def fast_decode_applies(policy: RouteFormerPolicy, encoding: Encoding, state: DecodeState) -> int | None:
@@ -47,11 +38,9 @@ def fast_decode_applies(policy: RouteFormerPolicy, encoding: Encoding, state: De
     Needs: no autograd, the default heads with their own decoder classes, no fixed head, no row
     finished and the same number of areas left in every row.
     """
-    if th.is_grad_enabled() or tuple(policy.decoders) != tuple(name for name, _ in _HEADS):
+    if th.is_grad_enabled() or not are_default_decoders(policy.decoders):
         return None
-    if any(type(policy.decoders[name]) is not cls for name, cls in _HEADS):
-        return None
-    if any(encoding.fixed.get(name, False) for name, _ in _HEADS):
+    if any(encoding.fixed.get(name, False) for name in policy.decoders):
         return None
     left = state.area_valid.sum(-1)
     if not bool((left > 0).all()) or not bool((left == left[0]).all()):

@@ -17,28 +17,17 @@ from typing import TYPE_CHECKING
 
 import torch as th
 
-from rf_sb3.policy.decoders import (
-    AreaDecoder,
-    PatternDecoder,
-    StartDecoder,
-    gather_rows,
-    gather_rows2,
-    masked,
-)
+from rf_sb3.policy.decoders import AreaDecoder, are_default_decoders, gather_rows, gather_rows2, masked
 from rf_sb3.policy.state import DecodeState, Encoding
 
 if TYPE_CHECKING:
     from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 
-_HEADS = (("area", AreaDecoder), ("start", StartDecoder), ("pattern", PatternDecoder))
-
 
 def batched_log_probs_apply(policy: RouteFormerPolicy) -> bool:
     """Whether :func:`episode_log_probs` can score ``policy``'s episodes: the default heads
     ``area → start → pattern`` with their own decoder classes."""
-    if tuple(policy.decoders) != tuple(name for name, _ in _HEADS):
-        return False
-    return all(type(policy.decoders[name]) is cls for name, cls in _HEADS)
+    return are_default_decoders(policy.decoders)
 
 
 def step_states(encoding: Encoding, state: DecodeState, actions: th.Tensor, live: th.Tensor) -> DecodeState:
