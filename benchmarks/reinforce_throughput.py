@@ -87,7 +87,7 @@ def export_commit(commit: str, dest: Path) -> Path:
 
 
 def profile_update(n: int, batch: int, repeats: int = 3) -> list[tuple[str, float]]:
-    """Best-of-``repeats`` milliseconds of the parts of one update of this checkout."""
+    """Best-of-``repeats`` milliseconds of CPU time of the parts of one update of this checkout."""
     import torch as th
 
     from envs import make_missions
@@ -109,12 +109,12 @@ def profile_update(n: int, batch: int, repeats: int = 3) -> list[tuple[str, floa
     frozen = algo.baseline.player
     missions = make_missions("paper", n, batch, seed=0)
 
-    def best(fn) -> float:
+    def best(fn) -> float:  # CPU time of this process: the other jobs' turns on the cores left out
         times = []
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             fn()
-            times.append(time.perf_counter() - t0)
+            times.append(time.process_time() - t0)
         return min(times) * 1e3
 
     obs = player.observe(missions)
@@ -205,13 +205,13 @@ def encoder_bound(n: int, batch: int, repeats: int = 3) -> dict[str, float]:
     with Count():
         fwd_bwd()
 
-    def best(fn) -> float:
+    def best(fn) -> float:  # CPU time of this process, as the profile
         fn()
         times = []
         for _ in range(repeats):
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             fn()
-            times.append(time.perf_counter() - t0)
+            times.append(time.process_time() - t0)
         return min(times)
 
     x = th.randn(edge // d, d)
@@ -301,7 +301,8 @@ def main() -> None:
         f"| new (this checkout) | {fmt(f'{x:.1f}' for x in rates['new'])} | {new:.1f} | **{new / old:.2f}×** "
         f"| {fmt(f'{x:.1f}' for x in cpu_rates['new'])} | {new_cpu:.1f} | **{new_cpu / old_cpu:.2f}×** |",
         "",
-        f"Where the time of one update goes in the new engine (best of 3, ms, same run; {args.batch} missions):",
+        f"Where the time of one update goes in the new engine (best of 3, ms of CPU time, same run; "
+        f"{args.batch} missions):",
         "",
         "| part | ms | missions/s if it were alone |",
         "|---|---:|---:|",
@@ -312,7 +313,7 @@ def main() -> None:
         "A bound for the encoder's forward + backward (the largest part; same run, `encoder_bound`): "
         "the matrix FLOPs and the passes over dense edge-sized tensors "
         f"(B · N · N · d floats = {bound['edge_mb']:.1f} MB) counted over every aten operation, and "
-        "what this core does on those sizes.",
+        "what this core does on those sizes (CPU time, as the profile).",
         "",
         "| quantity | value |",
         "|---|---:|",

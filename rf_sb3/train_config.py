@@ -126,9 +126,13 @@ def _renamed_policy_kwargs(config: dict[str, Any]) -> dict[str, Any]:
 def deep_merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
     """``base`` with ``update`` merged in; nested mappings merge key by key, other values replace.
 
+    Old ``policy_kwargs`` names (``n_heads``) are translated on both sides first, so an override
+    with the old name replaces the config's value under the new one.
+
     :param base: the starting mapping (not modified)
     :param update: the values that win
     """
+    base, update = _renamed_policy_kwargs(dict(base)), _renamed_policy_kwargs(dict(update))
     out: dict[str, Any] = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in base.items()}
     for key, value in update.items():
         if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):

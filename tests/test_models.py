@@ -20,7 +20,7 @@ from rf_sb3.planner import Planner
 
 REPO = Path(__file__).resolve().parent.parent
 MAX_AREAS = 10
-TINY = dict(embed_dim=16, n_heads=2, n_layers=1, mode_dim=8)
+TINY = dict(embed_dim=16, n_attention_heads=2, n_layers=1, mode_dim=8)
 
 
 def _script(name: str):

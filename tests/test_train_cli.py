@@ -412,7 +412,7 @@ def test_train_params_keep_the_other_policy_kwargs(tmp_path):
         == 0
     )
     kwargs = REINFORCE.load(out).policy_kwargs
-    assert kwargs["embed_dim"] == 8 and kwargs["n_heads"] == 2 and kwargs["n_layers"] == 1
+    assert kwargs["embed_dim"] == 8 and kwargs["n_attention_heads"] == 2 and kwargs["n_layers"] == 1
     assert kwargs["tanh_clip"] == 10.0  # from the YAML, not dropped by the override
 
 

@@ -179,7 +179,7 @@ def test_fixed_values_pin_their_dimensions():
     trial = optuna.create_study().ask()
     config, notes = objective.trial_config(trial)
     assert config["learning_rate"] == 3e-4 and config["baseline"] == "critic"
-    assert config["policy_kwargs"]["embed_dim"] == 16 and config["policy_kwargs"]["n_heads"] == 8
+    assert config["policy_kwargs"]["embed_dim"] == 16 and config["policy_kwargs"]["n_attention_heads"] == 8
     assert set(config["baseline_kwargs"]) == {"learning_rate"}  # the YAML's rollout options dropped
     assert any("dropped" in n for n in notes)
     assert {"learning_rate", "baseline", "policy_kwargs.embed_dim"}.isdisjoint(trial.params)
