@@ -89,6 +89,16 @@ def measure(model: str, repeats: int, with_player: bool) -> dict:
     alone = missions[:16]
     if with_player:
         out["player_alone"] = best(lambda: [player.greedy([m]) for m in alone], len(alone), "player_alone")
+        import rf_sb3.policy.player as player_module  # the same decode through the general step loop
+
+        fast = player_module.fast_decode_applies
+        player_module.fast_decode_applies = lambda *args: None
+        try:
+            out["player_alone_general"] = best(
+                lambda: [player.greedy([m]) for m in alone], len(alone), "player_alone_general"
+            )
+        finally:
+            player_module.fast_decode_applies = fast
     out["greedy_alone"] = best(lambda: [planner.plan(m) for m in alone], len(alone), "greedy_alone")
     out["sym_dp_batch"] = best(
         lambda: planner.plan(missions, decode="symmetry", refine="mode_dp"), len(missions), "sym_dp_batch"
@@ -157,6 +167,7 @@ def main() -> None:
         ("`Planner.plan`, greedy, 32 missions per call", old["greedy_batch"], "greedy_batch", 1.5 * player),
         ("of which the flight paths (`Plan.waypoints`, envs)", old["waypoints"], "waypoints", None),
         ("player's greedy decode, one mission per call", None, "player_alone", None),
+        ("the same through the general step loop (no fast path)", None, "player_alone_general", None),
         ("`Planner.plan`, greedy, one mission per call", old["greedy_alone"], "greedy_alone", 10.0),
         ('`decode="symmetry", refine="mode_dp"`, 32 per call', old["sym_dp_batch"], "sym_dp_batch", 25.0),
         ('`decode="symmetry", refine="mode_dp"`, one per call', old["sym_dp_alone"], "sym_dp_alone", 40.0),
@@ -174,7 +185,6 @@ def main() -> None:
         "in one vectorized pass over all areas of all plans of the call, `envs.plans_waypoints`). "
         "1-minute load average before, between and "
         f"after: {', '.join(f'{x:.2f}' for x in loads)} (2 cores shared with other jobs).",
-        "",
         "",
         "`new CPU ms` is the same pass timed by the process's own CPU time: with one torch thread it is "
         "what the wall clock shows on a machine nobody else uses, while the wall-clock columns include "

@@ -65,6 +65,7 @@ def gated_sum(e: th.Tensor, v: th.Tensor) -> th.Tensor:
     :return: ``(B, N, d)``
     """
     if th.is_grad_enabled() and (e.requires_grad or v.requires_grad):
-        chunk = max(1, CHUNK_ELEMS // max(1, e[0].numel()))
+        # CPU: chunks that stay in cache; CUDA: one chunk (no cache to fit, fewer kernel launches)
+        chunk = e.shape[0] if e.is_cuda else max(1, CHUNK_ELEMS // max(1, e[0].numel()))
         return GatedSum.apply(e, v, chunk)
     return th.sigmoid(e).mul_(v).sum(dim=2)
