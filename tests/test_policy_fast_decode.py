@@ -144,3 +144,22 @@ def test_fast_sampling_equals_the_general_loop_for_the_same_rng_state(
         after_slow = th.rand(1)
     assert_same(fast, slow)
     assert th.equal(after_fast, after_slow)  # the same number of draws from the global RNG
+
+
+def test_shipped_model_and_its_checkpoint_plan_as_before() -> None:
+    """Greedy plans of the shipped weights and of its training checkpoint on seeded missions equal
+    those computed before the fast path and the keyword rename (stored by commit 4671114)."""
+    import json
+
+    from rf_sb3.algos.imitation import Imitation
+
+    ref = json.loads((ROOT / "tests" / "data" / "paper_model_greedy_plans.json").read_text())
+    missions = make_missions("paper", 20, 6, seed=2027)
+    shipped = load_model(ROOT / "rf_sb3" / "models" / "paper.zip").policy
+    checkpoint = Imitation.load(ROOT / "training_checkpoints" / "paper.zip", device="cpu").policy
+    for policy in (shipped, checkpoint):
+        policy.set_training_mode(False)
+        with th.inference_mode():
+            ep = EpisodePlayer(policy).play(missions, deterministic=True)
+        assert ep.actions.tolist() == ref["actions"]
+        assert th.allclose(ep.log_prob.double(), th.tensor(ref["log_prob"], dtype=th.float64), atol=1e-5)
