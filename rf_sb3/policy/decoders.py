@@ -4,7 +4,7 @@ Every decoder maps (encoding, decoding state, the actions of the heads before it
 logits ``M · tanh(·)`` over its choices, plus the mask of valid choices read from the observation:
 
 * ``"area"`` — Network I: context ``ĥ^C = W_F[h_G, h_first, h_last]`` (learned placeholders
-  before the first step), ``h^C = MHA_1(W_C1 ĥ^C, W_A1 h, W_A2 h)`` with ``n_heads`` heads over the
+  before the first step), ``h^C = MHA_1(W_C1 ĥ^C, W_A1 h, W_A2 h)`` with ``n_attention_heads`` heads over the
   areas still valid, logits ``M · tanh((W_Q1 h^C)ᵀ (W_K1 h_j) / √d)``;
 * ``"start"`` — Network II: the current location as query, 1-head attention over the chosen
   area's corner embeddings, logits over the ``K`` corners;
@@ -27,7 +27,7 @@ A new head is one class registered with :func:`register_decoder` under the env h
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -44,7 +44,7 @@ class DecoderConfig:
     """Sizes and options shared by the decoder modules.
 
     :param embed_dim: encoder embedding ``d`` (``d1``)
-    :param n_heads: attention heads of Network I
+    :param n_attention_heads: attention heads of Network I
     :param mode_dim: embedding ``d2 = d3`` of Networks II and III
     :param tanh_clip: ``M`` in ``M · tanh(·)``
     :param head_context: add ``h_j^L`` to the queries of Networks II/III
@@ -54,7 +54,7 @@ class DecoderConfig:
     """
 
     embed_dim: int
-    n_heads: int
+    n_attention_heads: int
     mode_dim: int
     tanh_clip: float
     head_context: bool
@@ -129,6 +129,27 @@ def clipped_compatibility(q: th.Tensor, k: th.Tensor, clip: float) -> th.Tensor:
     return clip * th.tanh(_dot(k, q))
 
 
+MASKED_LOGIT = -1e9
+_MASKED_VALUES: dict[tuple[th.dtype, th.device], th.Tensor] = {}
+
+
+def masked(mask: th.Tensor, x: th.Tensor) -> th.Tensor:
+    """``where(mask, x, -1e9)``, the ``-1e9`` a cached 0-dim tensor of ``x``'s dtype and device.
+
+    The same values as with the python scalar, but a scalar makes ``where`` build and convert a
+    tensor at every call (two more operations, about 40 % of its time for a decoder step's sizes).
+
+    :param mask: bool, broadcastable to ``x``
+    :param x: values kept where ``mask`` is true
+    """
+    key = (x.dtype, x.device)
+    value = _MASKED_VALUES.get(key)
+    if value is None:
+        with th.inference_mode(False):  # a normal tensor: usable with and without autograd
+            value = _MASKED_VALUES[key] = th.tensor(MASKED_LOGIT, dtype=x.dtype, device=x.device)
+    return th.where(mask, x, value)
+
+
 def attention(q: th.Tensor, k: th.Tensor, v: th.Tensor, mask: th.Tensor) -> th.Tensor:
     """Scaled dot-product attention of one query over ``C`` keys (keys already scaled by ``1 / √d``).
 
@@ -139,7 +160,7 @@ def attention(q: th.Tensor, k: th.Tensor, v: th.Tensor, mask: th.Tensor) -> th.T
         they are unused)
     :return: ``(..., d)``
     """
-    attn = th.softmax(th.where(mask, _dot(k, q), -1e9), dim=-1)
+    attn = th.softmax(masked(mask, _dot(k, q)), dim=-1)
     return (attn.unsqueeze(-1) * v).sum(-2)
 
 
@@ -227,8 +248,8 @@ class AreaDecoder(HeadDecoder):
     def __init__(self, cfg: DecoderConfig):
         super().__init__(cfg)
         d = cfg.embed_dim
-        if d % cfg.n_heads:
-            raise ValueError(f"embed_dim {d} must be divisible by n_heads {cfg.n_heads}")
+        if d % cfg.n_attention_heads:
+            raise ValueError(f"embed_dim {d} must be divisible by n_attention_heads {cfg.n_attention_heads}")
         self.W_F = nn.Linear(3 * d, d, bias=False)
         self.first_placeholder = nn.Parameter(th.empty(d).uniform_(-1, 1))
         self.last_placeholder = nn.Parameter(th.empty(d).uniform_(-1, 1))
@@ -256,7 +277,7 @@ class AreaDecoder(HeadDecoder):
         """Static parts: ``Q_1 = W_C1 W_F [h_G, h_first, h_last]`` is linear, so ``W_C1 W_F`` is applied
         to each third ahead (to ``h_G``, to every ``h_j`` and to the placeholders)."""
         bsz, n, d = enc.nodes.shape
-        h = self.cfg.n_heads
+        h = self.cfg.n_attention_heads
         wg, wf, wl, start_rows = self.folded(
             "context",
             self._context_maps,
@@ -281,17 +302,53 @@ class AreaDecoder(HeadDecoder):
     def mask(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
         return state.area_valid
 
-    def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
+    def query(
+        self,
+        enc: Encoding,
+        state: DecodeState,
+        started: bool | None = None,
+        first_part: th.Tensor | None = None,
+    ) -> th.Tensor:
+        """The context query ``Q_1 = W_C1 W_F [h_G, h_first, h_last]`` ``(B, d)``.
+
+        :param started: ``True``/``False`` when the caller knows that every row has (not) made its
+            first step (the same values, fewer operations); ``None``: read it from ``state``
+        :param first_part: with ``started``, the first area's part ``(B, d)`` if the caller kept it
+            (:meth:`first_part`; it does not change after the first step)
+        """
         c, rows = enc.cache[self.name], enc.rows
-        bsz, d, h = enc.batch_size, self.cfg.embed_dim, self.cfg.n_heads
-        started = (state.first >= 0)[:, None]
+        if started is False:
+            return c["q_graph"] + c["q_start"]
+        if started:
+            first = self.first_part(enc, state.first) if first_part is None else first_part
+            return c["q_graph"] + (first + c["q_last"][rows, state.last])
         first, last = state.first.clamp_min(0), state.last.clamp_min(0)
-        tour = c["q_first"][rows, first] + c["q_last"][rows, last]
-        q = c["q_graph"] + th.where(started, tour, c["q_start"])
-        glimpse = attention(
-            q.view(bsz, h, d // h), c["glimpse_k"], c["glimpse_v"], state.area_valid[:, None, :]
-        )
-        return clipped_compatibility(glimpse.reshape(bsz, d), c["logit_k"], self.cfg.tanh_clip)
+        tour = gather_rows(c["q_first"], first, rows) + gather_rows(c["q_last"], last, rows)
+        q_graph, q_start = c["q_graph"], c["q_start"]
+        if first.dim() > 1:  # a state per step (B, T): the static parts broadcast over the steps
+            lead = (enc.batch_size, *([1] * (first.dim() - 1)), q_graph.shape[-1])
+            q_graph, q_start = q_graph.view(lead), q_start.reshape(lead)
+        return q_graph + th.where((state.first >= 0).unsqueeze(-1), tour, q_start)
+
+    def first_part(self, enc: Encoding, first: th.Tensor) -> th.Tensor:
+        """The first area's part of the context query, ``(B, d)``; ``first`` ``(B,)`` must be ``>= 0``."""
+        return enc.cache[self.name]["q_first"][enc.rows, first]
+
+    def logits_for_query(self, enc: Encoding, q: th.Tensor, valid: th.Tensor) -> th.Tensor:
+        """Clipped logits ``(B, *S, N)`` of context queries ``q`` ``(B, *S, d)`` over the ``valid``
+        ``(B, *S, N)`` areas (``S``: e.g. the steps of an episode, all at once)."""
+        c, bsz, d, h = enc.cache[self.name], enc.batch_size, self.cfg.embed_dim, self.cfg.n_attention_heads
+        lead = tuple(q.shape[1:-1])
+        keys, values, logit_k = c["glimpse_k"], c["glimpse_v"], c["logit_k"]
+        if lead:  # broadcast the per-mission keys over the extra dimensions
+            ones = [1] * len(lead)
+            keys, values = keys.view(bsz, *ones, *keys.shape[1:]), values.view(bsz, *ones, *values.shape[1:])
+            logit_k = logit_k.view(bsz, *ones, *logit_k.shape[1:])
+        glimpse = attention(q.view(bsz, *lead, h, d // h), keys, values, valid.unsqueeze(-2))
+        return clipped_compatibility(glimpse.reshape(bsz, *lead, d), logit_k, self.cfg.tanh_clip)
+
+    def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
+        return self.logits_for_query(enc, self.query(enc, state), state.area_valid)
 
 
 @register_decoder("start")
@@ -342,20 +399,47 @@ class StartDecoder(HeadDecoder):
     def mask(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
         return gather_rows(enc.mission.corner_mask, prefix[0], enc.rows)
 
-    def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
+    def query(
+        self, enc: Encoding, state: DecodeState, area: th.Tensor, started: bool | None = None
+    ) -> th.Tensor:
         """``q = W_C2 [dir · s, dist · s, 1 - s] + W_H2 h_j`` (``s``: started), computed as
-        ``where(s, W_dir dir + w_dist dist, w_flag) + b + W_H2 h_j`` (the same map, fewer ops)."""
-        c, area, rows = enc.cache[self.name], prefix[0], enc.rows
-        shape = (-1, *([1] * (area.dim() - 1)), 2)
-        rel = state.current.view(shape) - gather_rows(c["center"], area, rows)
-        dist = rel.norm(dim=-1, keepdim=True)
+        ``where(s, W_dir dir + w_dist dist, w_flag) + b + W_H2 h_j`` (the same map, fewer ops).
+
+        :param area: ``(B, *S)`` the chosen areas ``j``
+        :param started: ``True``/``False`` when the caller knows that every row has (not) made its
+            first step (the same values, fewer operations); ``None``: read it from ``state``
+        :return: ``(B, *S, m)``
+        """
+        c, rows = enc.cache[self.name], enc.rows
         w = self.W_C2.weight
+        bias = gather_rows(c["query_bias"], area, rows)
+        if started is False:
+            return w[:, 3] + bias
+        per_step = state.first.dim() == area.dim() > 1  # a state per step (B, T) and its areas
+        shape = (-1, *([1] * (area.dim() - 1)), 2)
+        current = state.current if per_step else state.current.view(shape)
+        rel = current - gather_rows(c["center"], area, rows)
+        dist = rel.norm(dim=-1, keepdim=True)
         moved = th.addcmul(nn.functional.linear(rel, w[:, :2]) / dist.clamp_min(1e-6), dist, w[:, 2])
-        started = (state.first >= 0).view((*shape[:-1], 1))
-        q = th.where(started, moved, w[:, 3]) + gather_rows(c["query_bias"], area, rows)
-        k, v, logit_k = gather_rows(c["kvl"], area, rows).unbind(dim=-3)
-        mask = gather_rows(enc.mission.corner_mask, area, rows)
+        if started:
+            return moved + bias
+        started_t = (
+            (state.first >= 0).unsqueeze(-1) if per_step else (state.first >= 0).view((*shape[:-1], 1))
+        )
+        return th.where(started_t, moved, w[:, 3]) + bias
+
+    def logits_for_query(self, enc: Encoding, q: th.Tensor, area: th.Tensor, mask: th.Tensor) -> th.Tensor:
+        """Clipped logits ``(B, *S, K)`` of the query ``q`` ``(B, *S, m)`` over area ``j``'s corners.
+
+        :param mask: ``(B, *S, K)`` the valid corners of the chosen areas (:meth:`mask`)
+        """
+        k, v, logit_k = gather_rows(enc.cache[self.name]["kvl"], area, enc.rows).unbind(dim=-3)
         return clipped_compatibility(attention(q, k, v, mask), logit_k, self.cfg.tanh_clip)
+
+    def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
+        area = prefix[0]
+        mask = gather_rows(enc.mission.corner_mask, area, enc.rows)
+        return self.logits_for_query(enc, self.query(enc, state, area), area, mask)
 
 
 @register_decoder("pattern")
@@ -432,3 +516,19 @@ class PatternDecoder(HeadDecoder):
 
     def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
         return gather_rows2(enc.cache[self.name]["logits"], prefix[0], prefix[1], enc.rows)
+
+
+#: the default decision heads in action order and the decoder class each must have for the
+#: fast paths (``rf_sb3.policy.fast_decode``, ``rf_sb3.policy.teacher``), which call their forms
+DEFAULT_DECODERS: tuple[tuple[str, type[HeadDecoder]], ...] = (
+    ("area", AreaDecoder),
+    ("start", StartDecoder),
+    ("pattern", PatternDecoder),
+)
+
+
+def are_default_decoders(decoders: Mapping[str, HeadDecoder]) -> bool:
+    """Whether ``decoders`` (name → module, in action order) are exactly :data:`DEFAULT_DECODERS`."""
+    if tuple(decoders) != tuple(name for name, _ in DEFAULT_DECODERS):
+        return False
+    return all(type(decoders[name]) is cls for name, cls in DEFAULT_DECODERS)
