@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -232,6 +232,15 @@ def head_position(name: str, cycle: Sequence[str] = DEFAULT_CYCLE) -> int:
         return tuple(cycle).index(name)
     except ValueError:
         raise ValueError(f"head {name!r} is not in the cycle {list(cycle)}") from None
+
+
+def required_choices(actions: Any) -> tuple[Any, Any, Any]:
+    """The ``(area, start, pattern)`` columns of joint actions, found by head name.
+
+    :param actions: ``(..., n_heads)`` numpy array or torch tensor, one joint action per row
+    :return: three ``(...)`` views: the area, start-corner and pattern choices
+    """
+    return tuple(actions[..., head_position(h)] for h in REQUIRED_HEADS)  # type: ignore[return-value]
 
 
 def resolve_cycle(names: tuple[str, ...] | list[str], layout: Layout) -> list[Head]:

@@ -21,6 +21,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from envs import Mission
+from envs.heads import required_choices
 from rf_sb3.models.registry import DEFAULT_MODEL, MODELS_DIR, ModelNotFoundError, read_info, resolve
 
 #: the default shipped model's weights (``rf_sb3.models``; ``pyproject.toml`` packages ``rf_sb3/models/*.zip``)
@@ -247,7 +248,7 @@ class SB3PolicyBackend:
                                 f"mission {s + b}: episode ended after {n_steps[b]} steps, expected {m.n_areas}"
                             )
                         a = actions[b, : m.n_areas]
-                        out.append(Decisions(a[:, 0].copy(), a[:, 1].copy(), a[:, 2].copy()))
+                        out.append(Decisions(*(c.copy() for c in required_choices(a))))
         finally:
             if was_training:
                 policy.set_training_mode(True)

@@ -15,5 +15,5 @@ RouteFormer/CoverageRouting-v0:
   policy_kwargs:
     n_layers: 3
     embed_dim: 128
-    n_heads: 8
+    n_attention_heads: 8
     tanh_clip: 10.0

@@ -34,9 +34,12 @@ from typing import ClassVar
 import torch as th
 from torch import nn
 
+from envs.heads import head_position
 from rf_sb3.policy.state import DecodeState, Encoding
 
 Prefix = tuple[th.Tensor, ...]
+#: where the earlier heads' choices sit in a decoder's ``prefix`` (the cycle's order, by head name)
+AREA, START = head_position("area"), head_position("start")
 
 
 @dataclass(frozen=True)
@@ -397,7 +400,7 @@ class StartDecoder(HeadDecoder):
         return bool((enc.mission.corner_mask.sum(-1) <= 1).all())
 
     def mask(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
-        return gather_rows(enc.mission.corner_mask, prefix[0], enc.rows)
+        return gather_rows(enc.mission.corner_mask, prefix[AREA], enc.rows)
 
     def query(
         self, enc: Encoding, state: DecodeState, area: th.Tensor, started: bool | None = None
@@ -437,7 +440,7 @@ class StartDecoder(HeadDecoder):
         return clipped_compatibility(attention(q, k, v, mask), logit_k, self.cfg.tanh_clip)
 
     def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
-        area = prefix[0]
+        area = prefix[AREA]
         mask = gather_rows(enc.mission.corner_mask, area, enc.rows)
         return self.logits_for_query(enc, self.query(enc, state, area), area, mask)
 
@@ -512,10 +515,10 @@ class PatternDecoder(HeadDecoder):
         return bool((enc.mission.pattern_mask.sum(-1) <= 1).all())
 
     def mask(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
-        return gather_rows2(enc.mission.pattern_mask, prefix[0], prefix[1], enc.rows)
+        return gather_rows2(enc.mission.pattern_mask, prefix[AREA], prefix[START], enc.rows)
 
     def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
-        return gather_rows2(enc.cache[self.name]["logits"], prefix[0], prefix[1], enc.rows)
+        return gather_rows2(enc.cache[self.name]["logits"], prefix[AREA], prefix[START], enc.rows)
 
 
 #: the default decision heads in action order and the decoder class each must have for the

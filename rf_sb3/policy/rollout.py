@@ -8,6 +8,7 @@ import numpy as np
 import torch as th
 
 from envs.costs import PENALTY_KEY, get_cost_model
+from envs.heads import required_choices
 from rf_sb3.policy.state import Encoding, MissionTensors
 
 
@@ -46,7 +47,7 @@ class Rollout:
         """``(order, corners, patterns)`` of one row as ``int64`` arrays of its mission's length."""
         n = int(self.live[row].sum())
         a = self.actions[row, :n].cpu().numpy().astype(np.int64)
-        return a[:, 0].copy(), a[:, 1].copy(), a[:, 2].copy()
+        return tuple(c.copy() for c in required_choices(a))  # type: ignore[return-value]
 
 
 def tour_cost(
@@ -68,7 +69,7 @@ def tour_cost(
     model = get_cost_model(cost_model)
     bsz, steps = live.shape
     b = th.arange(bsz, device=actions.device)[:, None]
-    j, k, z = actions[..., 0], actions[..., 1], actions[..., 2]
+    j, k, z = required_choices(actions)
     if model.points:
         entry = exit_point = mission.centers[b, j]
     else:

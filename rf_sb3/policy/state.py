@@ -14,6 +14,8 @@ from dataclasses import dataclass, field, fields, replace
 import torch as th
 from gymnasium import spaces
 
+from envs.heads import required_choices
+
 OBS_KEYS: tuple[str, ...] = (
     "corners",
     "centers",
@@ -189,7 +191,7 @@ class DecodeState:
         :param all_live: the caller knows no row is done (skips the per-row masking)
         """
         b = th.arange(actions.shape[0], device=actions.device)
-        j, k, z = actions[:, 0], actions[:, 1], actions[:, 2]
+        j, k, z = required_choices(actions)
         if all_live and not check:
             hit = th.zeros_like(self.visited).scatter_(1, j[:, None], True)
             return replace(

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 
 import torch as th
 
+from envs.heads import required_choices
 from rf_sb3.policy.decoders import AreaDecoder, are_default_decoders, gather_rows, gather_rows2, masked
 from rf_sb3.policy.state import DecodeState, Encoding
 
@@ -41,7 +42,7 @@ def step_states(encoding: Encoding, state: DecodeState, actions: th.Tensor, live
         ``(B, T, N)``, ``first``/``last``/``step`` ``(B, T)``, ``current`` ``(B, T, 2)``
     """
     bsz, steps = live.shape
-    j, k, z = actions[..., 0], actions[..., 1], actions[..., 2]
+    j, k, z = required_choices(actions)
     taken = th.zeros((bsz, steps, state.visited.shape[1]), dtype=th.bool, device=live.device)
     taken.scatter_(2, j[..., None], live[..., None])
     before = (taken.cumsum(dim=1) - taken.long()) > 0  # visited by an earlier step of the episode
@@ -101,7 +102,7 @@ def episode_log_probs(
     if first_areas is not None:  # only the forced area at step 0, as the sequential loop's first-step mask
         forced = th.zeros_like(valid[:, 0]).scatter_(1, first_areas.long().view(-1, 1), True)
         choosable = th.cat([(valid[:, 0] & forced)[:, None], valid[:, 1:]], dim=1)
-    j, k, z = actions[..., 0], actions[..., 1], actions[..., 2]
+    j, k, z = required_choices(actions)
     total = None
     for name, a in (("area", j), ("start", k), ("pattern", z)):
         if enc.fixed.get(name, False):  # a single valid choice: log-probability 0, not evaluated
