@@ -42,7 +42,7 @@ def status(field):
             return int(line.split()[1]) * 1024
 
 n, b, knn = json.loads(sys.argv[1])
-env = CoverageRoutingEnv(n_areas=n, max_areas=n, mode="joint")
+env = CoverageRoutingEnv(n_areas=n, max_areas=n, action_mode="joint")
 policy = RouteFormerPolicy(env.observation_space, env.action_space, lambda _: 1e-4, knn=knn)
 policy.set_training_mode(False)
 obs = to_tensors(reset_observation(envs.make_missions("paper", n, b, seed=0), max_areas=n))

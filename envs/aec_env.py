@@ -21,7 +21,7 @@ class CoverageRoutingAEC(AECEnv):
     ``(n_actions,)`` int8 is the agent's own mask (all zeros when it is not its turn). The reward is
     shared: when a visit completes, every agent gets minus its cost, so each agent's return is
     ``-plan_cost``. The episode ends for every agent at once; ``infos[agent]["plan"]`` then holds the
-    plan. Dynamics are those of ``CoverageRoutingEnv(mode="sequential")`` (the same batch code).
+    plan. Dynamics are those of ``CoverageRoutingEnv(action_mode="sequential")`` (the same batch code).
 
     :param kwargs: the keyword arguments of ``CoverageRoutingEnv`` (``mode`` must be ``"sequential"``;
         ``render_mode`` as there)
@@ -34,11 +34,14 @@ class CoverageRoutingAEC(AECEnv):
         "render_fps": 4,
     }
 
-    def __init__(self, mode: str = "sequential", **kwargs: Any) -> None:
+    def __init__(self, action_mode: str = "sequential", **kwargs: Any) -> None:
         super().__init__()
-        if mode != "sequential":
-            raise ValueError(f"the AEC view takes one head per turn: mode must be 'sequential', got {mode!r}")
-        self.env = CoverageRoutingEnv(mode="sequential", **kwargs)
+        for name, value in (("action_mode", action_mode), ("mode", kwargs.get("mode", "sequential"))):
+            if value != "sequential":
+                raise ValueError(
+                    f"the AEC view takes one head per turn: {name} must be 'sequential', got {value!r}"
+                )
+        self.env = CoverageRoutingEnv(action_mode="sequential", **kwargs)
         batch = self.env.batch
         self._heads = {batch.names[h]: h for h in batch.free}
         self.possible_agents = list(self._heads)

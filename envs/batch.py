@@ -64,7 +64,7 @@ class CoverageBatch:
         self._next_free = [
             next((j for j in self.free if j > h), len(self.heads)) for h in range(len(self.heads))
         ]
-        self.joint = config.mode == "joint"
+        self.joint = config.action_mode == "joint"
         self.state = BatchState(self.num, config, self.names)
         self._rows = np.arange(self.num)
         self._union: dict[int, np.ndarray] = {}  # head -> (B, N, n_h) valid actions per area

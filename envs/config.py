@@ -75,15 +75,16 @@ class EnvConfig:
     ``"penalize"`` mode is ``4 * max_areas`` per free decision, TSP mode fixes ``start`` and
     ``pattern`` to 0).
 
-    ``mode`` is the *action* mode (``"joint"``: one area per step, ``"sequential"``: one head per
-    step), not a coverage mode (an area's ``(corner, pattern)``). ``tsp_mode=True`` is deprecated
+    ``action_mode`` is how an action is taken (``"joint"``: one area per step, ``"sequential"``: one
+    head per step), not a coverage mode (an area's ``(corner, pattern)``); its old name ``mode`` is
+    deprecated (a ``DeprecationWarning``; it still works, in :meth:`make` and so in every env). ``tsp_mode=True`` is deprecated
     (a ``DeprecationWarning``; it still works): it is ``cost_model="tsp"``, which sets ``tsp_mode``.
     """
 
     n_areas: int = 20
     max_areas: int | None = None
     regime: str = "paper"
-    mode: str = "joint"
+    action_mode: str = "joint"
     invalid_action: str = "raise"
     sweep_width: float = 0.01
     invalid_penalty: float = 1.0
@@ -106,6 +107,8 @@ class EnvConfig:
         :raises TypeError: naming an unknown keyword and listing the known ones
         :raises ValueError: naming the argument and the accepted values
         """
+        if "mode" in options:
+            options = _renamed_mode(options)
         unknown = [k for k in options if k not in OPTION_NAMES]
         if unknown:
             raise TypeError(f"unknown env option {unknown[0]!r}; the options are {list(OPTION_NAMES)}")
@@ -123,8 +126,8 @@ class EnvConfig:
     def _valid_regime(self, value: object) -> str:
         return _choice("regime", value, list(REGIMES), "unknown {name} {value!r}; choose one of {choices}")
 
-    def _valid_mode(self, value: object) -> str:
-        return _choice("mode", value, MODES, "unknown {name} {value!r}; choose one of {choices}")
+    def _valid_action_mode(self, value: object) -> str:
+        return _choice("action_mode", value, MODES, "unknown {name} {value!r}; choose one of {choices}")
 
     def _valid_invalid_action(self, value: object) -> str:
         return _choice(
@@ -183,7 +186,11 @@ class EnvConfig:
 
     def _valid_max_steps(self, value: object) -> int | None:
         if value is None and self.invalid_action == "penalize":
-            free = sum(1 for h in self.heads if h not in self.fixed_heads) if self.mode == "sequential" else 1
+            free = (
+                sum(1 for h in self.heads if h not in self.fixed_heads)
+                if self.action_mode == "sequential"
+                else 1
+            )
             return 4 * self.max_areas * free
         if value is None:
             return None
@@ -194,6 +201,11 @@ class EnvConfig:
     def layout(self) -> Layout:
         return Layout(self.max_areas, self.n_corners, N_PATTERNS)  # type: ignore[arg-type]
 
+    @property
+    def mode(self) -> str:
+        """The old name of :attr:`action_mode` (read-only alias)."""
+        return self.action_mode
+
     def make_heads(self) -> list[Head]:
         """Fresh head objects of the cycle."""
         return resolve_cycle(self.heads, self.layout)  # type: ignore[arg-type]
@@ -203,6 +215,24 @@ class EnvConfig:
         out = {f.name: getattr(self, f.name) for f in fields(self) if f.init and f.name != "tsp_mode"}
         out["fixed_heads"] = dict(self.fixed_heads)  # type: ignore[arg-type]
         return out
+
+
+def _renamed_mode(options: dict[str, Any]) -> dict[str, Any]:
+    """``options`` with the deprecated ``mode`` renamed ``action_mode`` (warning the caller)."""
+    options = dict(options)
+    old = options.pop("mode")
+    if "action_mode" in options and options["action_mode"] != old:
+        raise ValueError(
+            f"mode={old!r} (the deprecated name of action_mode) conflicts with action_mode={options['action_mode']!r}"
+        )
+    warnings.warn(
+        "the env option mode= is deprecated: it is action_mode= ('joint' or 'sequential', how an action "
+        "is taken; not a coverage mode)",
+        DeprecationWarning,
+        stacklevel=_caller_level(),
+    )
+    options.setdefault("action_mode", old)
+    return options
 
 
 #: the keyword arguments of :class:`EnvConfig` (the env options)
@@ -267,7 +297,7 @@ def build_spaces(config: EnvConfig) -> tuple[spaces.Dict, spaces.Space]:
     for h, head in enumerate(heads):
         if head.mask_key is not None:
             obs[head.mask_key] = _binary(table_shape(heads, h))
-    if config.mode == "joint":
+    if config.action_mode == "joint":
         obs["action_mask"] = _binary((sum(sizes),))
         action_space: spaces.Space = spaces.MultiDiscrete(np.array(sizes, dtype=np.int64))
     else:

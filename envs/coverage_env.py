@@ -77,7 +77,8 @@ class CoverageRoutingEnv(gym.Env):
     :param n_areas: areas of the generated missions
     :param max_areas: padded size ``N`` of the observation and action spaces (default ``n_areas``)
     :param regime: mission generator: ``"paper"``, ``"large"``, ``"dense"`` or ``"polygons"``
-    :param mode: ``"joint"`` (one area per step) or ``"sequential"`` (one head per step)
+    :param action_mode: ``"joint"`` (one area per step) or ``"sequential"`` (one head per step); the
+        old name ``mode`` still works, with a ``DeprecationWarning``
     :param cost_model: ``"transit"`` (default), ``"mission"`` (transit + coverage), ``"tsp"``
         (areas as points; implies ``tsp_mode``) or another cost model registered with
         ``envs.costs.register_cost_model``

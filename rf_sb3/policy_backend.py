@@ -214,7 +214,9 @@ class SB3PolicyBackend:
         self.env_kwargs = dict(env_kwargs or {})
         keep = {k: v for k, v in self.env_kwargs.items() if k in ("cost_model", "tsp_mode", "fixed_heads")}
         try:
-            cfg = EnvConfig.make(n_areas=self.max_areas, max_areas=self.max_areas, mode="joint", **keep)
+            cfg = EnvConfig.make(
+                n_areas=self.max_areas, max_areas=self.max_areas, action_mode="joint", **keep
+            )
         except TypeError as exc:
             raise ValueError(f"bad env_kwargs {sorted(self.env_kwargs)}: {exc}") from exc
         self.player = EpisodePlayer.for_env_config(policy, cfg, batch_size=batch_size)

@@ -31,13 +31,13 @@ def test_agents_follow_the_heads() -> None:
     assert CoverageRoutingAEC(n_areas=3, tsp_mode=True).possible_agents == ["area"]
     assert CoverageRoutingAEC(n_areas=3, fixed_heads={"start": 1}).possible_agents == ["area", "pattern"]
     with pytest.raises(ValueError, match="mode must be 'sequential'"):
-        CoverageRoutingAEC(n_areas=3, mode="joint")
+        CoverageRoutingAEC(n_areas=3, action_mode="joint")
 
 
 def test_same_dynamics_as_sequential_env_and_shared_reward() -> None:
     m = make_missions("paper", 4, 1, seed=5)[0]
     aec = CoverageRoutingAEC(n_areas=4, max_areas=5, cost_model="mission")
-    env = CoverageRoutingEnv(n_areas=4, max_areas=5, mode="sequential", cost_model="mission")
+    env = CoverageRoutingEnv(n_areas=4, max_areas=5, action_mode="sequential", cost_model="mission")
     aec.reset(options={"mission": m})
     obs, _ = env.reset(options={"mission": m})
     rng = np.random.default_rng(2)

@@ -31,7 +31,7 @@ def test_every_option_has_one_validator() -> None:
         ({"n_areas": 0}, "n_areas must be a positive integer, got 0"),
         ({"n_areas": 4, "max_areas": 3}, r"max_areas must be an integer >= n_areas \(4\), got 3"),
         ({"regime": "moon"}, "unknown regime 'moon'; choose one of"),
-        ({"mode": "both"}, r"unknown mode 'both'; choose one of \['joint', 'sequential'\]"),
+        ({"action_mode": "both"}, r"unknown action_mode 'both'; choose one of \['joint', 'sequential'\]"),
         ({"invalid_action": "ignore"}, "invalid_action must be one of"),
         ({"sweep_width": 0.0}, "sweep_width must be a positive finite number, got 0.0"),
         ({"invalid_penalty": -1.0}, "invalid_penalty must be a finite number >= 0, got -1.0"),
@@ -63,7 +63,7 @@ def test_defaults_and_derived_values() -> None:
         "joint",
         None,
     )
-    tsp = EnvConfig(n_areas=5, tsp_mode=True, invalid_action="penalize", mode="sequential")
+    tsp = EnvConfig(n_areas=5, tsp_mode=True, invalid_action="penalize", action_mode="sequential")
     assert tsp.cost_model == "tsp" and tsp.fixed_heads == {"start": 0, "pattern": 0}
     assert tsp.max_steps == 4 * 5 * 1  # one free head: area
     assert EnvConfig(cost_model="tsp").tsp_mode
@@ -74,7 +74,7 @@ def test_the_envs_read_one_config() -> None:
     options = {
         "n_areas": 4,
         "max_areas": 6,
-        "mode": "sequential",
+        "action_mode": "sequential",
         "cost_model": "mission",
         "fixed_heads": {"start": 1},
     }
@@ -174,3 +174,18 @@ def test_tsp_mode_is_a_deprecated_spelling_of_cost_model_tsp() -> None:
         warnings.simplefilter("error")
         again = EnvConfig.make(**env.config.kwargs())  # the rebuild keywords name only cost_model
     assert again == env.config and "tsp_mode" not in env.config.kwargs()
+
+
+def test_mode_is_a_deprecated_spelling_of_action_mode() -> None:
+    with pytest.warns(DeprecationWarning, match="mode= is deprecated: it is action_mode=") as record:
+        env = CoverageRoutingEnv(n_areas=4, mode="sequential")
+    assert record[0].filename == __file__  # points at the caller
+    assert env.config == EnvConfig(n_areas=4, action_mode="sequential")
+    assert env.config.mode == "sequential"  # the old attribute reads the new field
+    with pytest.warns(DeprecationWarning):
+        vec = CoverageRoutingVecEnv(2, n_areas=4, mode="sequential")
+    assert vec.config.action_mode == "sequential"
+    with pytest.raises(ValueError, match=r"mode='joint' .* conflicts with action_mode='sequential'"):
+        EnvConfig.make(mode="joint", action_mode="sequential")
+    with pytest.raises(ValueError, match="the AEC view takes one head per turn: mode must be 'sequential'"):
+        CoverageRoutingAEC(mode="joint")

@@ -26,11 +26,11 @@ def test_gymnasium_check_env(mode: str) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         if mode == "joint":  # every action is valid at the first step without padding
-            gym_check_env(CoverageRoutingEnv(n_areas=6, mode=mode), skip_render_check=True)
+            gym_check_env(CoverageRoutingEnv(n_areas=6, action_mode=mode), skip_render_check=True)
         # the checker steps with unmasked random actions (padding, a corner index >= K in
         # sequential mode): penalize them
         for kwargs in ({"n_areas": 6}, {"n_areas": 3, "max_areas": 6}):
-            env = CoverageRoutingEnv(mode=mode, invalid_action="penalize", **kwargs)
+            env = CoverageRoutingEnv(action_mode=mode, invalid_action="penalize", **kwargs)
             gym_check_env(env, skip_render_check=True)
 
 
@@ -40,7 +40,7 @@ def test_sb3_check_env(mode: str) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sb3_check_env(
-            CoverageRoutingEnv(n_areas=6, max_areas=8, mode=mode, invalid_action="penalize"), warn=True
+            CoverageRoutingEnv(n_areas=6, max_areas=8, action_mode=mode, invalid_action="penalize"), warn=True
         )
 
 
@@ -74,7 +74,7 @@ def test_observation_matches_doc() -> None:
         assert obs[key].shape == dims, key
         assert obs[key].dtype == np.dtype(dtype), key
         assert env.observation_space[key].contains(obs[key]), key
-    seq, _ = CoverageRoutingEnv(n_areas=5, max_areas=n, mode="sequential").reset(seed=1)
+    seq, _ = CoverageRoutingEnv(n_areas=5, max_areas=n, action_mode="sequential").reset(seed=1)
     assert set(seq) == set(documented) | {"head", "pending_area", "pending_corner"}
     assert seq["action_mask"].shape == (max(n, k, p),)
 
@@ -125,7 +125,7 @@ def test_transit_and_tsp_geometry_in_observation() -> None:
 @pytest.mark.parametrize("mode", ["joint", "sequential"])
 @pytest.mark.parametrize("cost_model", ["transit", "mission", "tsp"])
 def test_episode_plan_and_return(mode: str, cost_model: str) -> None:
-    env = CoverageRoutingEnv(n_areas=6, max_areas=9, mode=mode, cost_model=cost_model)
+    env = CoverageRoutingEnv(n_areas=6, max_areas=9, action_mode=mode, cost_model=cost_model)
     observations, ret, info = rollout(env, np.random.default_rng(5), seed=5)
     plan, mission = info["plan"], info["mission"]
     assert sorted(plan.order.tolist()) == list(range(6))
@@ -152,7 +152,7 @@ def test_fixed_pattern_head() -> None:
         env.step([0, 0, 0])
     _, _, info = rollout(env, np.random.default_rng(1), seed=0)
     assert (info["plan"].patterns == 2).all()
-    seq = CoverageRoutingEnv(n_areas=5, mode="sequential", fixed_heads={"pattern": 2})
+    seq = CoverageRoutingEnv(n_areas=5, action_mode="sequential", fixed_heads={"pattern": 2})
     obs, _ = seq.reset(seed=0)
     obs, *_ = seq.step(1)
     np.testing.assert_array_equal(obs["head"], [0, 1, 0])
@@ -220,7 +220,7 @@ def test_invalid_actions_joint_raise() -> None:
 
 
 def test_invalid_actions_sequential_raise() -> None:
-    env = CoverageRoutingEnv(n_areas=4, max_areas=6, mode="sequential")
+    env = CoverageRoutingEnv(n_areas=4, max_areas=6, action_mode="sequential")
     obs, _ = env.reset(seed=0)
     with pytest.raises(ValueError, match="action must be one integer"):
         env.step([1, 2])
@@ -243,7 +243,7 @@ def test_invalid_actions_sequential_raise() -> None:
 @pytest.mark.parametrize("mode", ["joint", "sequential"])
 def test_penalize_mode(mode: str) -> None:
     env = CoverageRoutingEnv(
-        n_areas=3, max_areas=5, mode=mode, invalid_action="penalize", invalid_penalty=2.5
+        n_areas=3, max_areas=5, action_mode=mode, invalid_action="penalize", invalid_penalty=2.5
     )
     obs, _ = env.reset(seed=1)
     bad = [4, 0, 0] if mode == "joint" else 4
@@ -273,7 +273,7 @@ def test_step_before_reset_and_after_end() -> None:
     ("kwargs", "message"),
     [
         ({"regime": "nope"}, "unknown regime"),
-        ({"mode": "parallel"}, "unknown mode"),
+        ({"action_mode": "parallel"}, "unknown action_mode"),
         ({"cost_model": "time"}, "unknown cost_model"),
         ({"invalid_action": "ignore"}, "invalid_action"),
         ({"max_areas": 3}, "max_areas"),
@@ -315,7 +315,9 @@ def test_new_head(direction_head) -> None:
     ):
         env.step([0, 0, 0, 1])
     env.step([0, 0, 2, 1])
-    seq = CoverageRoutingEnv(n_areas=3, mode="sequential", heads=("area", "start", "pattern", "direction"))
+    seq = CoverageRoutingEnv(
+        n_areas=3, action_mode="sequential", heads=("area", "start", "pattern", "direction")
+    )
     obs, _ = seq.reset(seed=0)
     for a in (0, 0, 1):
         obs, *_ = seq.step(a)
@@ -325,7 +327,7 @@ def test_new_head(direction_head) -> None:
 
 
 def test_heads_cycle_without_fixed_pattern() -> None:
-    env = CoverageRoutingEnv(n_areas=2, mode="sequential", tsp_mode=True)
+    env = CoverageRoutingEnv(n_areas=2, action_mode="sequential", tsp_mode=True)
     obs, _ = env.reset(seed=0)
     assert env.batch.free == [0]
     obs, *_ = env.step(int(np.flatnonzero(obs["action_mask"])[0]))

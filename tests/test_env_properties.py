@@ -47,7 +47,7 @@ def _env(cfg: dict) -> CoverageRoutingEnv:
         n_areas=cfg["n_areas"],
         max_areas=cfg["n_areas"] + cfg["pad"],
         regime=cfg["regime"] if cfg["n_areas"] <= 5 or cfg["regime"] != "large" else "paper",
-        mode=cfg["mode"],
+        action_mode=cfg["mode"],
         cost_model=cfg["cost_model"],
         fixed_heads=fixed,
     )

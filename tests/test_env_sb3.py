@@ -46,7 +46,7 @@ def test_unmasked_joint_algorithms(algo) -> None:
 
 
 def test_dqn_sequential() -> None:
-    env = CoverageRoutingEnv(n_areas=4, mode="sequential", invalid_action="penalize")
+    env = CoverageRoutingEnv(n_areas=4, action_mode="sequential", invalid_action="penalize")
     model = DQN(
         "MultiInputPolicy",
         env,

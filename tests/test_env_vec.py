@@ -100,7 +100,7 @@ def test_masks_api_for_sb3_contrib() -> None:
     assert masks.shape == (5, 4 + 4 + 3) and masks.dtype == bool
     np.testing.assert_array_equal(masks, vec.action_masks())
     np.testing.assert_array_equal(vec.env_method("action_masks", indices=[1, 3])[1], masks[3])
-    seq = CoverageRoutingVecEnv(2, n_areas=3, mode="sequential", seed=0)
+    seq = CoverageRoutingVecEnv(2, n_areas=3, action_mode="sequential", seed=0)
     seq.reset()
     assert seq.action_masks().shape == (2, 4)
 
@@ -122,7 +122,7 @@ def test_attributes() -> None:
     half = np.ptp(corners[:, :3, :, 0], axis=-1) / 2
     assert half.min() >= 0.04 - 1e-12  # large areas now
     with pytest.raises(AttributeError, match="cannot be set"):
-        vec.set_attr("mode", "sequential")
+        vec.set_attr("action_mode", "sequential")
     with pytest.raises(ValueError, match="every env at once"):
         vec.set_attr("regime", "paper", indices=[0])
     with pytest.raises(ValueError, match="unknown regime"):
@@ -227,8 +227,8 @@ def test_queue_plays_a_dataset() -> None:
 def test_bad_construction() -> None:
     with pytest.raises(ValueError, match="num_envs"):
         CoverageRoutingVecEnv(0)
-    with pytest.raises(ValueError, match="unknown mode"):
-        CoverageRoutingVecEnv(2, mode="x")
+    with pytest.raises(ValueError, match="unknown action_mode"):
+        CoverageRoutingVecEnv(2, action_mode="x")
     vec = CoverageRoutingVecEnv(2, n_areas=3)
     with pytest.raises(RuntimeError, match="reset"):
         vec.step(np.zeros((2, 3), dtype=int))

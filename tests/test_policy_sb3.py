@@ -89,7 +89,7 @@ def test_maskable_ppo_learns_end_to_end_batched_vec_env() -> None:
 def test_bad_spaces_raise_clear_errors() -> None:
     with pytest.raises(ValueError, match="Dict observation"):
         RouteFormerPolicy(spaces.Box(0, 1, (3,)), action_space(5), lambda _: 1e-3)
-    seq = CoverageRoutingEnv(n_areas=5, mode="sequential")
+    seq = CoverageRoutingEnv(n_areas=5, action_mode="sequential")
     with pytest.raises(ValueError, match="sequential mode"):
         RouteFormerPolicy(seq.observation_space, seq.action_space, lambda _: 1e-3)
     with pytest.raises(ValueError, match="MultiDiscrete"):

@@ -28,7 +28,7 @@ MAX_BYTES = 5 * 1024 * 1024
 #: policy classes a weights-only zip may name (no import of arbitrary names from a file)
 POLICY_CLASSES = ("RouteFormerPolicy",)
 #: env keyword arguments the planner sets per mission (not storable in ``ModelInfo.env_kwargs``)
-PLANNER_ENV_KWARGS = ("n_areas", "max_areas", "mode", "sweep_width", "invalid_action")
+PLANNER_ENV_KWARGS = ("n_areas", "max_areas", "action_mode", "mode", "sweep_width", "invalid_action")
 #: policy keyword arguments that only matter for training (dropped on export)
 TRAINING_ONLY_KWARGS = ("optimizer_class", "optimizer_kwargs")
 

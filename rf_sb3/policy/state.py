@@ -45,7 +45,7 @@ def check_observation_space(observation_space: spaces.Space) -> tuple[int, int, 
     if "head" in observation_space.spaces:
         raise ValueError(
             "observation space is the env's sequential mode (key 'head'); RouteFormerPolicy decodes the "
-            "joint action: use mode='joint'"
+            "joint action: use action_mode='joint'"
         )
     missing = [k for k in OBS_KEYS if k not in observation_space.spaces]
     if missing:
