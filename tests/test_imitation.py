@@ -323,3 +323,11 @@ def test_planner_loads_an_imitation_checkpoint(tmp_path):
     plan = Planner.load(tmp_path / "bc.zip").plan(mission)
     assert sorted(plan.order) == list(range(N))
     assert abs(plan_cost(mission, plan) - plan.cost) < 1e-9
+
+
+def test_a_resumed_run_does_not_inherit_the_first_calls_time_budget(tmp_path):
+    algo = make_algo(max_minutes=1.0)
+    algo.learn(8 * N)
+    algo.save(tmp_path / "bc.zip")
+    resumed = Imitation.load(tmp_path / "bc.zip", env=CoverageRoutingVecEnv(8, n_areas=N, seed=0))
+    assert resumed.max_minutes is None  # the resuming call sets its own (rf-sb3 train --max-minutes)

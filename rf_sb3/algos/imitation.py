@@ -398,7 +398,9 @@ class Imitation(BaseAlgorithm):
             del self._torch_rng_state
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "label_source", "_train_logs"]
+        # max_minutes is the budget of one call, not a property of the run: a resumed model must
+        # not stop after the first call's minutes (the resuming call sets its own budget)
+        return [*super()._excluded_save_params(), "label_source", "_train_logs", "max_minutes"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], []
