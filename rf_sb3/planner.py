@@ -14,7 +14,7 @@ for ``decode="symmetry"``, ``"transform"`` (the winning symmetry of the square).
 Decoding (model planners):
 
 * ``"greedy"``: one deterministic rollout;
-* ``"sample"``: ``samples`` stochastic rollouts (default 16), the cheapest kept (by ``plan_cost``);
+* ``"sample"``: ``samples`` stochastic rollouts (default 16), the cheapest kept (by ``plan.cost``);
 * ``"symmetry"``: one greedy rollout on each of the 8 symmetries of the unit square
   (:mod:`rf_sb3.symmetry`: the mission is transformed, decisions are mapped back by geometry),
   the cheapest kept; ``samples=k`` adds ``k`` sampled rollouts per symmetry.
@@ -33,7 +33,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from envs import COST_MODELS, Mission, Plan, make_plan, plan_cost, plans_waypoints
+from envs import COST_MODELS, Mission, Plan, make_plan, plans_waypoints
 from rf_sb3 import symmetry
 from rf_sb3.planner_memory import check_planner_memory
 from rf_sb3.policy_backend import PolicyBackend, SB3PolicyBackend, load_model
@@ -88,10 +88,10 @@ class Planner:
         if cost_model not in COST_MODELS:
             raise ValueError(f"unknown cost_model {cost_model!r}; choose one of {list(COST_MODELS)}")
         if method is not None and method != "auto":
-            from rf_sb3.solvers import SOLVERS
+            from rf_sb3.solvers import SOLVERS, solver_names
 
             if method not in SOLVERS:
-                raise ValueError(f"unknown method {method!r}; choose 'auto' or one of {sorted(SOLVERS)}")
+                raise ValueError(f"unknown method {method!r}; choose 'auto' or one of {solver_names()}")
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
         self.method = method
@@ -198,9 +198,9 @@ class Planner:
 
         method = best_solver(mission.n_areas) if self.method == "auto" else self.method
         options = {"cost_model": self.cost_model, "seed": self.seed, **self.solver_options}
-        plan = solve(mission, method, **options)
+        plan = solve(mission, method, **options)  # priced by the geometry in self.cost_model
         info = {"solver": dict(plan.info), "method": method, "decode": "greedy", "candidates": 1}
-        return make_plan(mission, plan.order, plan.corners, plan.patterns, self.cost_model, info=info)
+        return dataclasses.replace(plan, info=info)
 
     def _check_fits(self, missions: Sequence[Mission]) -> None:
         assert self.backend is not None
@@ -275,9 +275,9 @@ class Planner:
         order with the exact dynamic program; ``"local_search"`` starts one search per plan.
         """
         if refine != "mode_dp":
-            return [self._refine(mission, p, refine) for p in plans]
-        from rf_sb3.solvers import _kernels
+            return [self._local_search_from(mission, p) for p in plans]
         from rf_sb3.solvers._common import make_problem, to_plan
+        from rf_sb3.solvers._mode_dp_kernels import mode_dp
 
         problem = make_problem(mission, self.cost_model)
         solved: dict[bytes, Plan] = {}
@@ -286,41 +286,23 @@ class Planner:
             order = np.ascontiguousarray(p.order, dtype=np.int64)
             key = order.tobytes()
             if key not in solved:
-                _, modes = _kernels.mode_dp(problem.D, order)
+                _, modes = mode_dp(problem.D, order)
                 solved[key] = to_plan(mission, problem, order, modes)
             better = solved[key]
             if better.cost > p.cost:
                 out.append(p)
                 continue
-            info = {**p.info, "unrefined_cost": p.cost}
-            out.append(
-                make_plan(mission, better.order, better.corners, better.patterns, self.cost_model, info=info)
-            )
+            out.append(dataclasses.replace(better, info={**p.info, "unrefined_cost": p.cost}))
         return out
 
-    def _refine(self, mission: Mission, plan: Plan, refine: str) -> Plan:
-        from rf_sb3.solvers import solve, solver_options
+    def _local_search_from(self, mission: Mission, plan: Plan) -> Plan:
+        """The solvers' local search started from a plan's order (the plan itself if that is worse).
 
-        if refine == "mode_dp":
-            better = solve(mission, "mode_dp", order=plan.order, cost_model=self.cost_model)
-        elif "start" in solver_options("local_search"):
-            better = solve(
-                mission, "local_search", start=plan.order, cost_model=self.cost_model, seed=self.seed
-            )
-        else:
-            better = _local_search_from(mission, plan.order, self.cost_model, self.seed)
-        before = plan_cost(mission, plan, self.cost_model)
-        if better.cost > before:
+        Every plan of this planner is priced in its cost model, so ``plan.cost`` is compared as it is.
+        """
+        from rf_sb3.solvers import solve
+
+        better = solve(mission, "local_search", start=plan.order, cost_model=self.cost_model, seed=self.seed)
+        if better.cost > plan.cost:
             return plan
-        info = {**plan.info, "unrefined_cost": before}
-        return make_plan(mission, better.order, better.corners, better.patterns, self.cost_model, info=info)
-
-
-def _local_search_from(mission: Mission, order: np.ndarray, cost_model: str, seed: int) -> Plan:
-    """The solvers' local search started from a given order (``solve`` has no ``start`` option yet)."""
-    from rf_sb3.solvers._common import make_problem, to_plan
-    from rf_sb3.solvers.local_search import local_search
-
-    problem = make_problem(mission, cost_model)
-    _, best_order, modes, _ = local_search(problem, seed=seed, start=np.asarray(order, dtype=np.int64))
-    return to_plan(mission, problem, best_order, modes)
+        return dataclasses.replace(better, info={**plan.info, "unrefined_cost": plan.cost})

@@ -211,3 +211,31 @@ def test_backend_rejects_a_foreign_model() -> None:
 
     with pytest.raises(ValueError, match="not the coverage-routing Dict observation"):
         SB3PolicyBackend(Foreign())
+
+
+@pytest.mark.parametrize(("refine", "pricings"), [(None, 1), ("mode_dp", 2), ("local_search", 2)])
+def test_solver_planner_prices_each_plan_once(
+    missions, monkeypatch, refine: str | None, pricings: int
+) -> None:
+    # one geometric pricing per plan a solver makes (the solver's, and the refinement's); the
+    # Planner's own bookkeeping (info, waypoints, comparisons) reuses plan.cost
+    import envs
+    import rf_sb3.planner
+
+    calls: list[str] = []
+
+    def counted(name: str, fn):
+        def wrapper(*args, **kwargs):
+            calls.append(name)
+            return fn(*args, **kwargs)
+
+        return wrapper
+
+    monkeypatch.setattr(envs, "make_plan", counted("make_plan", envs.make_plan))
+    monkeypatch.setattr(envs, "plan_cost", counted("plan_cost", envs.plan_cost))
+    monkeypatch.setattr(rf_sb3.planner, "make_plan", counted("make_plan", rf_sb3.planner.make_plan))
+    plan = Planner(method="two_stage", cost_model="mission").plan(missions[1], refine=refine)
+    assert calls == ["make_plan"] * pricings
+    assert plan.cost == pytest.approx(plan_cost(missions[1], plan, "mission"), rel=1e-12)
+    if refine is not None:
+        assert plan.info["unrefined_cost"] >= plan.cost

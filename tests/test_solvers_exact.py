@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import envs
-from rf_sb3.solvers import _kernels, solve_with_info
+from rf_sb3.solvers import _mode_dp_kernels as mdk
+from rf_sb3.solvers import solve_with_info
 from rf_sb3.solvers._common import Problem, make_problem
 from rf_sb3.solvers.exact import held_karp, root_mode_classes
 
@@ -50,9 +51,9 @@ def test_mode_dp_equals_brute_force_over_modes(regime: str, cost_model: str) -> 
     mission = envs.make_missions(regime, 5, 1, seed=7)[0]
     D = make_problem(mission, cost_model).D
     order = np.array([3, 0, 4, 1, 2])
-    cost, modes = _kernels.mode_dp(D, order)
+    cost, modes = mdk.mode_dp(D, order)
     assert cost == pytest.approx(brute_modes(D, order), rel=1e-12)
-    assert _kernels.tour_cost(D, order, modes) == pytest.approx(cost, rel=1e-12)
+    assert mdk.tour_cost(D, order, modes) == pytest.approx(cost, rel=1e-12)
     plan, _ = solve_with_info(mission, "mode_dp", order=order, cost_model=cost_model)
     assert plan.cost == pytest.approx(cost, rel=1e-12)
     assert envs.plan_cost(mission, plan, cost_model) == pytest.approx(cost, rel=1e-12)
@@ -62,7 +63,7 @@ def test_mode_dp_equals_brute_force_over_modes(regime: str, cost_model: str) -> 
 def test_mode_dp_random_tensor(n: int) -> None:
     p = random_problem(n, 3, seed=n)
     order = np.random.default_rng(n).permutation(n)
-    cost, _ = _kernels.mode_dp(p.D, order)
+    cost, _ = mdk.mode_dp(p.D, order)
     assert cost == pytest.approx(brute_modes(p.D, order), rel=1e-12)
 
 
@@ -89,7 +90,7 @@ def test_exact_equals_brute_force_geometric(regime: str, n: int, seed: int, cost
 def test_exact_held_karp_n6_equals_brute_force_over_orders_with_mode_dp() -> None:
     mission = envs.make_missions("dense", 6, 1, seed=4)[0]
     D = make_problem(mission).D
-    best = min(_kernels.mode_dp(D, np.array((0, *p)))[0] for p in itertools.permutations(range(1, 6)))
+    best = min(mdk.mode_dp(D, np.array((0, *p)))[0] for p in itertools.permutations(range(1, 6)))
     plan, info = solve_with_info(mission, "exact", backend="held_karp")
     assert info["backend"] == "held_karp" and info["optimal"]
     assert plan.cost == pytest.approx(best, rel=1e-12)
@@ -103,7 +104,7 @@ def test_held_karp_random_tensor_equals_brute_force(n: int) -> None:
     cost, order, modes = held_karp(p)
     assert cost == pytest.approx(brute_force(p.D), rel=1e-12)
     assert sorted(order.tolist()) == list(range(n))
-    assert _kernels.tour_cost(p.D, order, modes) == pytest.approx(cost, rel=1e-12)
+    assert mdk.tour_cost(p.D, order, modes) == pytest.approx(cost, rel=1e-12)
 
 
 def test_root_mode_classes_geometric() -> None:

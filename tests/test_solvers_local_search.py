@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 
 import envs
-from rf_sb3.solvers import SOLVERS, _kernels, solve, solve_with_info
-from rf_sb3.solvers import _local_search_kernels as lsk
+from rf_sb3.solvers import SOLVERS, solve, solve_with_info
+from rf_sb3.solvers import _fast_descent_kernels as fdk
+from rf_sb3.solvers import _mode_dp_kernels as mdk
+from rf_sb3.solvers import _move_eval_kernels as mek
 from rf_sb3.solvers._common import make_problem
 from rf_sb3.solvers.local_search import neighbour_lists, reverse_modes
 
@@ -16,7 +18,7 @@ def _tour_state(D: np.ndarray, order: np.ndarray, modes: np.ndarray, rev: np.nda
     n = order.shape[0]
     pos, rmode = np.empty(n, np.int64), np.empty(n, np.int64)
     F, G = np.empty(n + 1), np.empty(n + 1)
-    cost = lsk.prepare(D, order, modes, rev, pos, rmode, F, G)
+    cost = mek.prepare(D, order, modes, rev, pos, rmode, F, G)
     return cost, rmode, F, G
 
 
@@ -35,37 +37,37 @@ def test_move_cost_is_the_exact_cost_of_the_chosen_modes(win: int) -> None:
         order = rng.permutation(n).astype(np.int64)
         modes = rng.integers(0, m, n).astype(np.int64)
         cost, rmode, F, G = _tour_state(D, order, modes, rev)
-        assert cost == pytest.approx(_kernels.tour_cost(D, order, modes), rel=1e-12)
+        assert cost == pytest.approx(mdk.tour_cost(D, order, modes), rel=1e-12)
         ss, ll, rr = np.zeros(3, np.int64), np.zeros(3, np.int64), np.zeros(3, np.bool_)
         if trial % 3 == 0:
             K = 2
-            lsk._set_two_opt(int(rng.integers(n)), int(rng.integers(2, n - 1)), n, ss, ll, rr)
+            fdk._set_two_opt(int(rng.integers(n)), int(rng.integers(2, n - 1)), n, ss, ll, rr)
         else:
             K, L, s = 3, int(rng.integers(1, 4)), int(rng.integers(n))
             g = next(g for g in rng.permutation(n) if (g - s + 1) % n > L)
-            lsk._set_or_opt(s, L, int(g), bool(trial % 2), n, ss, ll, rr)
+            fdk._set_or_opt(s, L, int(g), bool(trial % 2), n, ss, ll, rr)
         out = np.empty(n, np.int64)
-        x = lsk.evaluate(
+        x = mek.evaluate(
             D, order, modes, rmode, F, G, ss, ll, rr, K, win, np.inf, np.empty(m), np.empty(m), True,
-            np.zeros((lsk._MAX_VISITS, m), np.int64), out, np.zeros((5, lsk._MAX_VISITS), np.int64),
+            np.zeros((mek._MAX_VISITS, m), np.int64), out, np.zeros((5, mek._MAX_VISITS), np.int64),
             D.min(axis=(1, 3)),
         )  # fmt: skip
         new = np.empty(n, np.int64)
-        lsk._build(order, ss, ll, rr, K, new)
+        mek._build(order, ss, ll, rr, K, new)
         assert sorted(new.tolist()) == list(range(n))
         if x == -1.0:  # no area keeps its mode: the caller uses the full mode DP
             continue
         allowed = np.ones((n, m), dtype=bool)
         for k in range(K):
             for j in range(win, ll[k] - win):
-                p = lsk._node_pos(ss[k], ll[k], rr[k], j, n)
+                p = mek._node_pos(ss[k], ll[k], rr[k], j, n)
                 allowed[order[p]] = False
                 allowed[order[p], rmode[p] if rr[k] else modes[p]] = True
         masked = D.copy()
         for a in range(n):
             masked[:, :, a, ~allowed[a]] = np.inf
-        assert x == pytest.approx(_kernels.mode_dp(masked, new)[0], rel=1e-12)
-        assert x == pytest.approx(_kernels.tour_cost(D, new, out), rel=1e-12)
+        assert x == pytest.approx(mdk.mode_dp(masked, new)[0], rel=1e-12)
+        assert x == pytest.approx(mdk.tour_cost(D, new, out), rel=1e-12)
         checked += 1
     assert checked >= 20
 
@@ -79,14 +81,14 @@ def test_descent_never_increases_cost_and_ends_with_exact_modes() -> None:
     for _ in range(3):
         order = rng.permutation(40).astype(np.int64)
         modes = rng.integers(0, problem.m, 40).astype(np.int64)
-        start = _kernels.tour_cost(D, order, modes)
-        cost, new, new_modes, moves = lsk.descend(
+        start = mdk.tour_cost(D, order, modes)
+        cost, new, new_modes, moves = fdk.descend(
             D, order, modes, rev, neigh, dmin, np.ones(40, bool), 3, True, 100_000, True, 2
         )
         assert moves > 0 and cost < start
         assert sorted(new.tolist()) == list(range(40))
-        assert cost == pytest.approx(_kernels.tour_cost(D, new, new_modes), rel=1e-12)
-        assert cost == pytest.approx(_kernels.mode_dp(D, new)[0], rel=1e-12)
+        assert cost == pytest.approx(mdk.tour_cost(D, new, new_modes), rel=1e-12)
+        assert cost == pytest.approx(mdk.mode_dp(D, new)[0], rel=1e-12)
 
 
 @pytest.mark.parametrize(("regime", "n"), [("paper", 30), ("large", 25), ("dense", 25), ("paper", 80)])

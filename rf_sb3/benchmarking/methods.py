@@ -1,10 +1,15 @@
 """Benchmark methods: a plug-in interface and a registry (name → factory), no if-chains.
 
-A method turns missions into plans. Solvers are registered here, and so is the learned planner
+A method turns missions into plans. Every solver of the solver registry
+(``rf_sb3.solvers.SOLVERS``) is a method under its own name, and so is the learned planner
 (``routeformer``, :mod:`rf_sb3.benchmarking.routeformer_method`); anything else plugs in with
-:func:`register_method`, either with a factory or with a lazy ``"module:attribute"`` string so that heavy imports happen only when the method is used::
+:func:`register_method`, either with a factory or with a lazy ``"module:attribute"`` string so
+that heavy imports happen only when the method is used (as ``routeformer`` is registered)::
 
-    register_method("my_planner", "my_package.bench:MyMethod")
+    register_method("routeformer", "rf_sb3.benchmarking.routeformer_method:factory")
+
+A solver added later with ``rf_sb3.solvers.register_solver`` is found too (:func:`make_method`
+falls back to the solver registry).
 
 A factory is called with the method's options as keyword arguments and returns a :class:`Method`.
 """
@@ -155,8 +160,16 @@ def _solver_factory(solver: str) -> MethodFactory:
     return factory
 
 
-for _name in ("exact", "mode_dp", "nearest", "two_stage", "local_search", "lkh", "ortools", "fixed_entry"):
-    register_method(_name, _solver_factory(_name))
+def _register_solvers() -> None:
+    """Register every solver of the solver registry (not yet here) as a method of the same name."""
+    from rf_sb3.solvers import SOLVERS
+
+    for name in SOLVERS:
+        if name not in METHODS:
+            register_method(name, _solver_factory(name))
+
+
+_register_solvers()
 #: the learned planner (imported only when used: it needs torch and a model)
 register_method("routeformer", "rf_sb3.benchmarking.routeformer_method:factory")
 
@@ -189,6 +202,7 @@ def make_method(spec: str) -> Method:
     :raises ValueError: naming an unknown method (and the known ones) or a bad option
     """
     name, options = parse_spec(spec)
+    _register_solvers()  # solvers registered since this module was imported
     if name not in METHODS:
         raise ValueError(f"unknown benchmark method {name!r}; registered: {sorted(METHODS)}")
     factory = METHODS[name]

@@ -9,10 +9,13 @@ from pathlib import Path
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the ``benchmark`` options."""
     parser.add_argument("--data", required=True, help="dataset .npz (rf-sb3 data make / data eval)")
+    from rf_sb3.benchmarking.methods import METHODS
+
     parser.add_argument(
         "--methods",
         required=True,
-        help="comma-separated specs name[:key=value...], e.g. exact,local_search:restarts=40,lkh:runs=5",
+        help="comma-separated specs name[:key=value...], e.g. exact,local_search:restarts=40,lkh:runs=5; "
+        "names: " + ", ".join(sorted(METHODS)),
     )
     parser.add_argument("--out", required=True, help="output directory for summary.md/.csv")
     parser.add_argument("--cost-model", default="transit", help="transit (default), mission or tsp")

@@ -68,12 +68,12 @@ def _model_row(args: argparse.Namespace, mission: Mission) -> tuple[str, Plan, f
 
 
 def run(args: argparse.Namespace) -> int:
-    from rf_sb3.solvers import SOLVERS, solve
+    from rf_sb3.solvers import SOLVERS, solve, solver_names
 
     solvers = [s.strip() for s in args.solvers.split(",") if s.strip()]
     for s in solvers:
         if s not in SOLVERS:
-            raise ValueError(f"--solvers: unknown solver {s!r}; choose from {sorted(SOLVERS)}")
+            raise ValueError(f"--solvers: unknown solver {s!r}; choose from {solver_names()}")
     if args.png is not None:
         from rf_sb3.viz import picture_format
 

@@ -35,11 +35,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--png", help="picture of the plan (.png or .svg)")
     parser.add_argument("--geojson", help="also write the plan as GeoJSON here")
     parser.add_argument("--json", dest="json_out", help="also write the project plan JSON here")
+    from rf_sb3.solvers import solver_names
+
     parser.add_argument(
         "--method",
         default="auto",
         help="'auto' (default: the best solver for the size), 'policy' (the shipped model), or a solver: "
-        "exact, local_search, lkh, ortools, two_stage, nearest, mode_dp, fixed_entry",
+        + ", ".join(solver_names()),
     )
     parser.add_argument(
         "--model", help="trained model .zip (MaskablePPO or REINFORCE); implies --method policy"

@@ -1,8 +1,9 @@
 """Learning-free solvers of the coverage-routing problem, on the full mode cost tensor.
 
-``solve(mission, method, **options) -> Plan`` dispatches through :data:`SOLVERS` (name → function);
-``solve_with_info`` also returns the solver's report (``optimal``, ``lower_bound``, ``time_s``, ...).
-Every plan is built by ``envs.make_plan``, so its cost comes from the geometry.
+``solve(mission, method, **options) -> Plan`` dispatches through :data:`SOLVERS` (name →
+:class:`SolverSpec`, the one registry of :mod:`rf_sb3.solvers.registry`); ``solve_with_info`` also
+returns the solver's report (``optimal``, ``lower_bound``, ``time_s``, ...). Every plan is built by
+``envs.make_plan``, so its cost comes from the geometry.
 
 Common options: ``cost_model`` (``"transit"``, ``"mission"``, ``"tsp"``), ``seed``, ``time_limit``;
 ``fixed_modes`` (every area's mode fixed in advance) for all but ``fixed_entry``; method-specific ones
@@ -12,40 +13,9 @@ own kernels — never the policy or the algorithms.
 
 from __future__ import annotations
 
-import inspect
-from collections.abc import Callable
-
 from envs import Mission, Plan
 from rf_sb3.solvers._common import check_positive, check_seed
-from rf_sb3.solvers.exact import solve_exact
-from rf_sb3.solvers.fixed_entry import solve_fixed_entry
-from rf_sb3.solvers.lkh import solve_lkh
-from rf_sb3.solvers.local_search import solve_local_search
-from rf_sb3.solvers.mode_dp import solve_mode_dp
-from rf_sb3.solvers.nearest import solve_nearest
-from rf_sb3.solvers.ortools_routing import solve_ortools
-from rf_sb3.solvers.two_stage import solve_two_stage
-
-SolverFn = Callable[..., tuple[Plan, dict]]
-
-#: method name → ``fn(mission, **options) -> (plan, info)``
-SOLVERS: dict[str, SolverFn] = {
-    "exact": solve_exact,
-    "mode_dp": solve_mode_dp,
-    "nearest": solve_nearest,
-    "two_stage": solve_two_stage,
-    "local_search": solve_local_search,
-    "lkh": solve_lkh,
-    "ortools": solve_ortools,
-    "fixed_entry": solve_fixed_entry,
-}
-
-
-def register_solver(name: str, fn: SolverFn) -> None:
-    """Add a solver to :data:`SOLVERS` (``fn(mission, **options) -> (plan, info)``)."""
-    if name in SOLVERS:
-        raise ValueError(f"solver {name!r} is already registered")
-    SOLVERS[name] = fn
+from rf_sb3.solvers.registry import SOLVERS, SolverFn, SolverSpec, get_solver, register_solver, solver_names
 
 
 def solver_options(method: str) -> dict[str, object]:
@@ -53,15 +23,7 @@ def solver_options(method: str) -> dict[str, object]:
 
     :raises ValueError: for an unknown method
     """
-    fn = _lookup(method)
-    params = list(inspect.signature(fn).parameters.values())[1:]
-    return {p.name: p.default for p in params}
-
-
-def _lookup(method: str) -> SolverFn:
-    if method not in SOLVERS:
-        raise ValueError(f"unknown solver method {method!r}; choose one of {sorted(SOLVERS)}")
-    return SOLVERS[method]
+    return get_solver(method).options()
 
 
 def solve_with_info(mission: Mission, method: str, **options: object) -> tuple[Plan, dict]:
@@ -73,10 +35,11 @@ def solve_with_info(mission: Mission, method: str, **options: object) -> tuple[P
     :return: ``(plan, info)``; ``info`` has at least ``optimal`` (proven), ``lower_bound``
         (``None`` if unknown) and ``time_s``
     :raises ValueError: naming an unknown method or option, or a bad option value (``time_limit``
-        must be positive or ``None`` and ``seed`` a non-negative integer, for every method)
+        must be positive or ``None`` and ``seed`` a non-negative integer, for every method), or a
+        cost model or mission size the method does not take
     """
-    fn = _lookup(method)
-    valid = solver_options(method)
+    spec = get_solver(method)
+    valid = spec.options()
     unknown = sorted(set(options) - set(valid))
     if unknown:
         raise ValueError(f"unknown option(s) {unknown} for solver {method!r}; valid: {sorted(valid)}")
@@ -84,19 +47,37 @@ def solve_with_info(mission: Mission, method: str, **options: object) -> tuple[P
         check_positive("time_limit", options["time_limit"], allow_none=True)
     if "seed" in options:
         check_seed(options["seed"])
-    return fn(mission, **options)
+    cost_model = options.get("cost_model", valid.get("cost_model", "transit"))
+    if cost_model not in spec.cost_models:
+        raise ValueError(
+            f"solver {method!r} does not take cost_model={cost_model!r}; it takes {list(spec.cost_models)}"
+        )
+    if spec.max_n is not None and isinstance(mission, Mission) and mission.n_areas > spec.max_n:
+        raise ValueError(f"solver {method!r} takes at most {spec.max_n} areas, got {mission.n_areas}")
+    return spec(mission, **options)
 
 
 def solve(mission: Mission, method: str, **options: object) -> Plan:
     """Solve a mission with a learning-free method; the plan's cost comes from the geometry.
 
     :param mission: the mission
-    :param method: ``"exact"``, ``"mode_dp"``, ``"nearest"``, ``"two_stage"``, ``"local_search"``,
-        ``"lkh"``, ``"ortools"`` or ``"fixed_entry"``
+    :param method: a name in :data:`SOLVERS` (:func:`solver_names`): ``"exact"``, ``"mode_dp"``,
+        ``"nearest"``, ``"two_stage"``, ``"local_search"``, ``"lkh"``, ``"ortools"``,
+        ``"fixed_entry"`` and any registered with :func:`register_solver`
     :param options: the method's options (see :func:`solver_options`)
     :return: the plan (``plan.info`` holds the solver's report)
     """
     return solve_with_info(mission, method, **options)[0]
 
 
-__all__ = ["SOLVERS", "register_solver", "solve", "solve_with_info", "solver_options"]
+__all__ = [
+    "SOLVERS",
+    "SolverFn",
+    "SolverSpec",
+    "get_solver",
+    "register_solver",
+    "solve",
+    "solve_with_info",
+    "solver_names",
+    "solver_options",
+]

@@ -1,15 +1,17 @@
-"""Shared plumbing of the solvers: the (optionally mode-restricted) cost tensor and building the Plan."""
+"""Shared plumbing of the solvers: the (optionally mode-restricted) cost tensor, option checks, and
+:class:`SolverRun`, the prologue and epilogue every ``solve_*`` function shares."""
 
 from __future__ import annotations
 
 import itertools
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
 import envs
 from envs import Mission, Plan
-from rf_sb3.solvers import _kernels
+from rf_sb3.solvers._mode_dp_kernels import mode_dp, tour_cost
 
 #: relative tolerance between a solver's own tour arithmetic and the geometry's ``make_plan`` cost
 COST_RTOL = 1e-9
@@ -93,10 +95,62 @@ def to_plan(
     real = problem.mode_map[order, modes]
     p = envs.N_PATTERNS
     plan = envs.make_plan(mission, order, real // p, real % p, cost_model=problem.cost_model, info=info)
-    own = float(_kernels.tour_cost(problem.D, order, modes))
+    own = float(tour_cost(problem.D, order, modes))
     if abs(own - plan.cost) > COST_RTOL * max(1.0, abs(plan.cost)):
         raise RuntimeError(f"solver tour cost {own!r} disagrees with the geometry's {plan.cost!r}")
     return plan
+
+
+@dataclass(frozen=True)
+class SolverRun:
+    """One call of a ``solve_*`` function: the shared prologue (:meth:`start`: clock, seed check,
+    cost tensor) and epilogue (:meth:`finish`: report and validated plan).
+
+    :param mission: the mission
+    :param problem: its problem (:func:`make_problem`)
+    :param seed: the checked seed
+    :param t0: ``time.perf_counter()`` at the start of the call
+    """
+
+    mission: Mission
+    problem: Problem
+    seed: int
+    t0: float
+
+    @classmethod
+    def start(
+        cls,
+        mission: Mission,
+        cost_model: str,
+        seed: object,
+        fixed_modes: object = None,
+        t0: float | None = None,
+    ) -> SolverRun:
+        """Start the clock (unless ``t0`` is given), check the seed and build the problem.
+
+        :raises ValueError: for a bad seed, cost model or ``fixed_modes``
+        :raises TypeError: unless ``mission`` is an :class:`envs.Mission`
+        """
+        t0 = time.perf_counter() if t0 is None else t0
+        seed = check_seed(seed)
+        return cls(mission, make_problem(mission, cost_model, fixed_modes), seed, t0)
+
+    def elapsed(self) -> float:
+        """Seconds since the call started."""
+        return time.perf_counter() - self.t0
+
+    def finish(self, order: np.ndarray, modes: np.ndarray, info: dict | None = None) -> tuple[Plan, dict]:
+        """The plan of a solver tour and the solver's report.
+
+        :param order: ``(n,)`` areas in visiting order
+        :param modes: ``(n,)`` solver mode indices in visiting order
+        :param info: the solver's report; ``optimal`` defaults to ``False`` and ``lower_bound`` to
+            ``None``, ``time_s`` is set here
+        :return: ``(plan, info)``
+        """
+        info = {"optimal": False, "lower_bound": None, **(info or {})}
+        info["time_s"] = self.elapsed()
+        return to_plan(self.mission, self.problem, order, modes, info), info
 
 
 def enumerate_small(problem: Problem) -> tuple[float, np.ndarray, np.ndarray]:
@@ -108,7 +162,7 @@ def enumerate_small(problem: Problem) -> tuple[float, np.ndarray, np.ndarray]:
     best = (np.inf, np.arange(n, dtype=np.int64), np.zeros(n, dtype=np.int64))
     for rest in itertools.permutations(range(1, n)):
         order = np.array((0, *rest), dtype=np.int64)
-        cost, modes = _kernels.mode_dp(problem.D, order)
+        cost, modes = mode_dp(problem.D, order)
         if cost < best[0]:
             best = (cost, order, modes)
     return best
@@ -126,6 +180,17 @@ def check_positive(
     if not ok:
         kind = ("a non-negative" if allow_zero else "a positive") + (" integer" if integer else " number")
         raise ValueError(f"option {name!r} must be {kind}, got {value!r}")
+
+
+def check_order(name: str, value: object, n: int) -> np.ndarray:
+    """Return ``value`` as an int64 order, or raise ``ValueError`` naming option ``name``, unless it
+    is a permutation of the ``n`` areas."""
+    order = np.asarray(value)
+    if order.shape != (n,) or not np.issubdtype(order.dtype, np.integer):
+        raise ValueError(f"option {name!r} must be an integer array of shape ({n},), got {order.shape}")
+    if not np.array_equal(np.sort(order), np.arange(n)):
+        raise ValueError(f"option {name!r} must be a permutation of the {n} areas")
+    return order.astype(np.int64)
 
 
 def check_seed(seed: object) -> int:

@@ -7,15 +7,9 @@ import time
 import numpy as np
 
 from envs import Mission, Plan
-from rf_sb3.solvers import _kernels
-from rf_sb3.solvers._common import (
-    Problem,
-    check_positive,
-    check_seed,
-    enumerate_small,
-    make_problem,
-    to_plan,
-)
+from rf_sb3.solvers._common import Problem, SolverRun, check_positive, enumerate_small
+from rf_sb3.solvers._held_karp_kernels import held_karp_class
+from rf_sb3.solvers._mode_dp_kernels import mode_dp
 
 #: default largest ``n`` for Held-Karp (memory ``2^(n-1) · (n-1) · M · 8`` bytes: 214 MB at n = 18)
 DEFAULT_MAX_N = 18
@@ -70,7 +64,7 @@ def held_karp(problem: Problem, upper: float = np.inf) -> tuple[float, np.ndarra
         arg = np.argmin(first, axis=0)
         init = np.ascontiguousarray(np.take_along_axis(first, arg[None], axis=0)[0])
         init_arg = np.ascontiguousarray(members[arg])
-        cost, order, modes = _kernels.held_karp_class(D, init, init_arg, int(rep), float(upper), f)
+        cost, order, modes = held_karp_class(D, init, init_arg, int(rep), float(upper), f)
         if cost < best[0]:
             best = (cost, order, modes)
     return best
@@ -153,7 +147,7 @@ def _cpsat(
         u = succ[u]
     order_a = np.array(order, dtype=np.int64)
     # the circuit's modes are optimal for its order up to rounding; re-solve them exactly
-    cost, modes_a = _kernels.mode_dp(D, order_a)
+    cost, modes_a = mode_dp(D, order_a)
     bound = (solver.BestObjectiveBound() - 0.5 * n) / scale
     return cost, order_a, modes_a, status == cp_model.OPTIMAL, min(bound, cost)
 
@@ -190,8 +184,8 @@ def solve_exact(
     check_positive("max_n", max_n, integer=True)
     check_positive("time_limit", time_limit, allow_none=True)
     check_positive("workers", workers, integer=True)
-    seed = check_seed(seed)
-    problem = make_problem(mission, cost_model, fixed_modes)
+    run = SolverRun.start(mission, cost_model, seed, fixed_modes, t0=t0)
+    problem, seed = run.problem, run.seed
     n = problem.n
     if backend == "auto":
         backend = "held_karp" if n <= max_n else "cpsat"
@@ -221,5 +215,5 @@ def solve_exact(
         )
         if ub_cost < cost:
             cost, order, modes = ub_cost, ub_order, ub_modes
-    info.update(optimal=bool(optimal), lower_bound=float(bound), time_s=time.perf_counter() - t0)
-    return to_plan(mission, problem, order, modes, info), info
+    info.update(optimal=bool(optimal), lower_bound=float(bound))
+    return run.finish(order, modes, info)

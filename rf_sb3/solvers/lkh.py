@@ -12,14 +12,13 @@ LKH is for research use only (see its licence).
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from envs import Mission, Plan
-from rf_sb3.solvers import _kernels
-from rf_sb3.solvers._common import check_seed, enumerate_small, make_problem, to_plan
+from rf_sb3.solvers._common import SolverRun, enumerate_small
 from rf_sb3.solvers._lkh_backend import run_lkh
+from rf_sb3.solvers._mode_dp_kernels import mode_dp
+from rf_sb3.solvers._nearest_kernels import nearest_neighbour
 
 
 def noon_bean(D: np.ndarray, beta: float) -> np.ndarray:
@@ -100,11 +99,10 @@ def solve_lkh(
     :param fixed_modes: fix every area's mode in advance: then a plain ATSP (see ``make_problem``)
     :return: ``(plan, info)``; ``info["consistent"]`` says whether LKH's tour was a valid transform tour
     """
-    t0 = time.perf_counter()
-    seed = check_seed(seed)
-    problem = make_problem(mission, cost_model, fixed_modes)
+    run = SolverRun.start(mission, cost_model, seed, fixed_modes)
+    problem = run.problem
     n, m = problem.n, problem.m
-    info: dict = {"optimal": False, "lower_bound": None}
+    info: dict = {}
     if n <= 3 or n * m < 3:
         cost, order, modes = enumerate_small(problem)
         info.update(optimal=True, lower_bound=float(cost), consistent=True)
@@ -114,7 +112,7 @@ def solve_lkh(
             np.fill_diagonal(W, 0.0)
         else:
             # β: the cost of a feasible plan (nearest neighbour + mode DP) plus one leg
-            beta = float(_kernels.mode_dp(problem.D, _kernels.nearest_neighbour(problem.D, 0, 0))[0])
+            beta = float(mode_dp(problem.D, nearest_neighbour(problem.D, 0, 0))[0])
             beta += float(problem.D.max()) + 1e-9
             W = noon_bean(problem.D, beta)
         tour = run_lkh(
@@ -123,12 +121,11 @@ def solve_lkh(
             max_candidates=max_candidates,
             max_trials=max_trials,
             time_limit=time_limit,
-            seed=seed,
+            seed=run.seed,
         )
         order, modes, consistent = noon_bean_decode(tour, n, m)
         if order.shape[0] != n:
             raise RuntimeError(f"LKH tour decoded to {order.shape[0]} of {n} areas")
-        cost, modes = _kernels.mode_dp(problem.D, order)
+        cost, modes = mode_dp(problem.D, order)
         info["consistent"] = consistent
-    info["time_s"] = time.perf_counter() - t0
-    return to_plan(mission, problem, order, modes, info), info
+    return run.finish(order, modes, info)

@@ -7,14 +7,14 @@ Every step only accepts improvements, so the result is never worse than its star
    ``solve(m, "two_stage", seed=seed)`` returns) and a nearest-neighbour tour over modes. So by
    default the result is never worse than ``two_stage``. ``start`` replaces the construction by a
    given order (the result is then never worse than that order with exact modes).
-2. **Fast descent** (:func:`rf_sb3.solvers._local_search_kernels.descend`) from the start and from
+2. **Fast descent** (:func:`rf_sb3.solvers._fast_descent_kernels.descend`) from the start and from
    its reverse (``both_directions``; the mode problem is asymmetric): 2-opt and or-opt of 1 to
    ``max_seg`` areas (1 = relocate; forward or reversed), generated from neighbour lists (the
    ``neighbours`` nearest areas) with don't-look bits. A move is scored by an exact incremental
    cost in which the ``window`` areas at each end of every moved segment re-choose their modes by
    a small DP (the GTSP-aware part) and the rest keep theirs; when no move improves, the modes of
    the whole order are re-solved by the exact mode DP. One pass is about linear in ``n``.
-3. **Exact polish** (:func:`rf_sb3.solvers._kernels.descent`), only up to ``exact_max_n`` areas:
+3. **Exact polish** (:func:`rf_sb3.solvers._exact_polish_kernels.descent`), only up to ``exact_max_n`` areas:
    or-opt and 2-opt scored with every mode re-optimised (one anchor held); stronger, ``O(n²)`` per
    pass.
 4. **Perturbation rounds** (``restarts``; ``None``: :func:`default_rounds`, ``max(20, min(5 n,
@@ -32,14 +32,30 @@ far is returned (anytime); the start and the first descent always run.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
-import envs
 from envs import Mission, Plan
-from rf_sb3.solvers import _kernels
-from rf_sb3.solvers import _local_search_kernels as lsk
-from rf_sb3.solvers._common import Problem, check_positive, check_seed, enumerate_small, make_problem, to_plan
+from rf_sb3.solvers._common import Problem, SolverRun, check_order, check_positive, enumerate_small
+from rf_sb3.solvers._exact_polish_kernels import descent
+from rf_sb3.solvers._fast_descent_kernels import descend, kick
+from rf_sb3.solvers._local_search_inputs import candidate_matrix, neighbour_lists, reverse_modes
+from rf_sb3.solvers._mode_dp_kernels import mode_dp
+from rf_sb3.solvers._move_eval_kernels import _MAX_WIN
+from rf_sb3.solvers._nearest_kernels import nearest_neighbour
+
+__all__ = [
+    "EXACT_MAX_N",
+    "INITS",
+    "KICK_SPAN",
+    "candidate_matrix",
+    "default_rounds",
+    "local_search",
+    "neighbour_lists",
+    "reverse_modes",
+    "solve_local_search",
+]
 
 INITS = ("best", "two_stage", "nearest", "random")
 #: ``exact_max_n`` default: the exact-DP polish runs up to this many areas
@@ -53,45 +69,6 @@ def default_rounds(n: int) -> int:
     return max(20, min(5 * n, 400))
 
 
-def neighbour_lists(D: np.ndarray, k: int | None) -> np.ndarray:
-    """``(n, k')`` the ``k`` areas nearest to each area (cheapest leg over all modes, either
-    direction), nearest first; ``k' = min(k, n - 1)``, every other area for ``k=None``."""
-    n = D.shape[0]
-    kk = n - 1 if k is None else min(int(k), n - 1)
-    d = D.min(axis=(1, 3))
-    d = np.minimum(d, d.T)
-    np.fill_diagonal(d, np.inf)
-    return np.ascontiguousarray(np.argsort(d, axis=1, kind="stable")[:, :kk], dtype=np.int64)
-
-
-def candidate_matrix(D: np.ndarray, k: int | None) -> np.ndarray:
-    """``(n, n)`` bool: ``near[i, j]`` if ``j`` is among the ``k`` areas nearest to ``i`` or the other
-    way round (see :func:`neighbour_lists`); all ``True`` for ``k=None`` or ``k ≥ n - 1``."""
-    n = D.shape[0]
-    if k is None or k >= n - 1:
-        return np.ones((n, n), dtype=np.bool_)
-    idx = neighbour_lists(D, k)
-    near = np.zeros((n, n), dtype=np.bool_)
-    near[np.arange(n)[:, None], idx] = True
-    return near | near.T
-
-
-def reverse_modes(mission: Mission, problem: Problem) -> np.ndarray:
-    """``(n, M')`` for every area and solver mode, the mode whose entry and exit points are closest
-    to that mode's exit and entry (the same path flown backwards, where the geometry has one).
-
-    Only a heuristic for the modes of a reversed segment: a move's cost is exact whatever it says.
-    """
-    entries, exits, _ = envs.mode_geometry(mission, problem.cost_model)
-    n = problem.n
-    rows = np.arange(n)[:, None]
-    ent = entries.reshape(n, -1, 2)[rows, problem.mode_map]  # (n, M', 2)
-    ext = exits.reshape(n, -1, 2)[rows, problem.mode_map]
-    mis = np.linalg.norm(ent[:, None, :, :] - ext[:, :, None, :], axis=-1)  # [i, a, b]: entry b vs exit a
-    mis = mis + np.linalg.norm(ext[:, None, :, :] - ent[:, :, None, :], axis=-1)
-    return np.ascontiguousarray(np.argmin(mis, axis=2), dtype=np.int64)
-
-
 def _start(problem: Problem, init: str, rng: np.random.Generator, seed: int) -> tuple[float, np.ndarray]:
     """Cost and order of the construction named by ``init``."""
     n = problem.n
@@ -102,10 +79,10 @@ def _start(problem: Problem, init: str, rng: np.random.Generator, seed: int) -> 
         order = center_tour(problem.centers, seed=seed)
         cands += [order, order[::-1].copy()]
     if init in ("best", "nearest"):
-        cands.append(_kernels.nearest_neighbour(problem.D, int(rng.integers(n)), 0))
+        cands.append(nearest_neighbour(problem.D, int(rng.integers(n)), 0))
     if init == "random":
         cands.append(rng.permutation(n).astype(np.int64))
-    costs = [_kernels.mode_dp(problem.D, o)[0] for o in cands]
+    costs = [mode_dp(problem.D, o)[0] for o in cands]
     b = int(np.argmin(costs))  # first of equal costs: two_stage's forward tour wins ties, as there
     return float(costs[b]), cands[b]
 
@@ -168,47 +145,121 @@ def local_search(
     rng = np.random.default_rng(seed)
     if start is not None:
         order0 = np.asarray(start, dtype=np.int64)
-        start_cost = float(_kernels.mode_dp(D, order0)[0])
+        start_cost = float(mode_dp(D, order0)[0])
     else:
         start_cost, order0 = _start(problem, init, rng, seed)
     if rev is None:
         rev = np.tile(np.arange(problem.m, dtype=np.int64), (n, 1))
+    near = candidate_matrix(D, neighbours) if n <= exact_max_n else None
     dmin = np.ascontiguousarray(D.min(axis=(1, 3)))
-    neigh = neighbour_lists(D, neighbours)
-    exact = n <= exact_max_n
-    near = candidate_matrix(D, neighbours) if exact else None
-    all_active = np.ones(n, dtype=np.bool_)
+    desc = _Descents(
+        D, rev, neighbour_lists(D, neighbours), dmin, near, max_seg, use_2opt, anchors, max_moves, window
+    )
+    _, modes0 = mode_dp(D, order0)
+    best = desc.polish(order0, modes0, desc.all_active())
+    if both_directions:  # the mode problem is asymmetric: the other direction can be another basin
+        rev_order = order0[::-1].copy()
+        other = desc.polish(rev_order, mode_dp(D, rev_order)[1], desc.all_active())
+        if other[0] < best[0]:
+            best = other
+    if best[0] > start_cost:  # cannot happen (every step only improves); guard the promise anyway
+        best = (start_cost, order0, modes0)
+    total_rounds = default_rounds(n) if restarts is None else restarts
+    span = max(1, min(kick_span, (n - 1) // 2))
+    best, rounds, hit, improved = _perturbation_rounds(
+        desc, best, rng, total_rounds, span, accept, both_directions, t0, time_limit
+    )
+    info = {"rounds": rounds, "time_limit_hit": hit, "start_cost": start_cost, "improved_rounds": improved}
+    return (*best, info)
 
-    def polish(
-        order: np.ndarray, modes: np.ndarray, active: np.ndarray
-    ) -> tuple[float, np.ndarray, np.ndarray]:
-        cost, order, modes, _ = lsk.descend(
-            D, order, modes, rev, neigh, dmin, active, max_seg, use_2opt, max_moves, True, window
+
+Tour = tuple[float, np.ndarray, np.ndarray]
+
+
+@dataclass(frozen=True)
+class _Descents:
+    """The two descents of one search, with the problem's fixed arrays and the options.
+
+    :param D: ``(n, M, n, M)`` cost tensor
+    :param rev: ``(n, M)`` reverse mode of each (area, mode)
+    :param neigh: ``(n, k)`` neighbour lists (:func:`neighbour_lists`)
+    :param dmin: ``(n, n)`` cheapest leg between two areas over all modes
+    :param near: ``(n, n)`` candidate matrix of the exact polish (``None``: no exact polish)
+    """
+
+    D: np.ndarray
+    rev: np.ndarray
+    neigh: np.ndarray
+    dmin: np.ndarray
+    near: np.ndarray | None
+    max_seg: int = 3
+    use_2opt: bool = True
+    anchors: int = 3
+    max_moves: int = 100_000
+    window: int = 2
+
+    def all_active(self) -> np.ndarray:
+        return np.ones(self.D.shape[0], dtype=np.bool_)
+
+    def fast(self, order: np.ndarray, modes: np.ndarray, active: np.ndarray, final_dp: bool) -> Tour:
+        """The fast descent (:func:`descend`) from a tour, from the areas marked in ``active``."""
+        cost, order, modes, _ = descend(
+            self.D,
+            order,
+            modes,
+            self.rev,
+            self.neigh,
+            self.dmin,
+            active,
+            self.max_seg,
+            self.use_2opt,
+            self.max_moves,
+            final_dp,
+            self.window,
         )
-        if exact:
-            c2, o2, m2, _ = _kernels.descent(
-                D, order, max_seg, use_2opt, anchors, max_moves, all_active, near
+        return cost, order, modes
+
+    def polish(self, order: np.ndarray, modes: np.ndarray, active: np.ndarray) -> Tour:
+        """The fast descent with exact modes at its end, then (up to ``exact_max_n``) the exact one."""
+        cost, order, modes = self.fast(order, modes, active, True)
+        if self.near is not None:
+            c2, o2, m2, _ = descent(
+                self.D,
+                order,
+                self.max_seg,
+                self.use_2opt,
+                self.anchors,
+                self.max_moves,
+                self.all_active(),
+                self.near,
             )
             if c2 < cost:
                 cost, order, modes = c2, o2, m2
         return float(cost), order, modes
 
-    _, modes0 = _kernels.mode_dp(D, order0)
-    best_cost, best_order, best_modes = polish(order0, modes0, all_active)
-    if both_directions:  # the mode problem is asymmetric: the other direction can be another basin
-        rev_order = order0[::-1].copy()
-        cost, order, modes = polish(rev_order, _kernels.mode_dp(D, rev_order)[1], all_active)
-        if cost < best_cost:
-            best_cost, best_order, best_modes = cost, order, modes
-    if best_cost > start_cost:  # cannot happen (every step only improves); guard the promise anyway
-        best_cost, best_order, best_modes = start_cost, order0, modes0
+
+def _perturbation_rounds(
+    desc: _Descents,
+    best: Tour,
+    rng: np.random.Generator,
+    total_rounds: int,
+    span: int,
+    accept: float,
+    both_directions: bool,
+    t0: float,
+    time_limit: float | None,
+) -> tuple[Tour, int, bool, int]:
+    """Step 4 of the module docstring: kicks, each followed by a fast descent from the areas it touched.
+
+    :return: ``(best tour, rounds run, whether the time limit stopped them, rounds that improved)``
+    """
+    D = desc.D
+    n = D.shape[0]
+    best_cost = best[0]
     eps = 1e-10 * max(1.0, best_cost)
-    rounds = 0
-    improved = 0
+    rounds = improved = 0
     hit = False
-    total_rounds = default_rounds(n) if restarts is None else restarts
-    span = max(1, min(kick_span, (n - 1) // 2))
-    cur_cost, cur_order, cur_modes = best_cost, best_order, best_modes
+    cur_cost, cur_order, cur_modes = best
     for _ in range(total_rounds):
         if time_limit is not None and time.perf_counter() - t0 >= time_limit:
             hit = True
@@ -217,25 +268,23 @@ def local_search(
         p = int(rng.integers(n))
         a = int(rng.integers(1, span + 1))
         b = a + int(rng.integers(1, span + 1))
-        _, cand, cmodes = lsk.kick(D, cur_order, cur_modes, rev, dmin, p, a, b, window)
+        _, cand, cmodes = kick(D, cur_order, cur_modes, desc.rev, desc.dmin, p, a, b, desc.window)
         active = np.zeros(n, dtype=np.bool_)
         active[cand[[n - 1, 0, b - a - 1, b - a, b - 1, b]]] = True
-        cost, order, modes, _ = lsk.descend(
-            D, cand, cmodes, rev, neigh, dmin, active, max_seg, use_2opt, max_moves, False, window
-        )
+        cost, order, modes = desc.fast(cand, cmodes, active, False)
         if cost < best_cost - eps:
-            cost, order, modes = polish(order, modes, active)
+            cost, order, modes = desc.polish(order, modes, active)
             if both_directions:
                 rev_order = order[::-1].copy()
-                cost_r, modes_r = _kernels.mode_dp(D, rev_order)
+                cost_r, modes_r = mode_dp(D, rev_order)
                 if cost_r < cost:
-                    cost, order, modes = polish(rev_order, modes_r, all_active)
-            best_cost, best_order, best_modes = float(cost), order, modes
+                    cost, order, modes = desc.polish(rev_order, modes_r, desc.all_active())
+            best = (float(cost), order, modes)
+            best_cost = best[0]
             improved += 1
         if cost < cur_cost * (1.0 + accept):
             cur_cost, cur_order, cur_modes = float(cost), order, modes
-    info = {"rounds": rounds, "time_limit_hit": hit, "start_cost": start_cost, "improved_rounds": improved}
-    return best_cost, best_order, best_modes, info
+    return best, rounds, hit, improved
 
 
 def solve_local_search(
@@ -282,6 +331,43 @@ def solve_local_search(
     :return: ``(plan, info)``
     """
     t0 = time.perf_counter()
+    _check_options(
+        restarts, max_seg, anchors, time_limit, exact_max_n, kick_span, accept, window, init, neighbours
+    )
+    run = SolverRun.start(mission, cost_model, seed, fixed_modes, t0=t0)
+    _, order, modes, info = local_search(
+        run.problem,
+        restarts=restarts,
+        seed=run.seed,
+        time_limit=None if time_limit is None else time_limit - run.elapsed(),
+        max_seg=max_seg,
+        use_2opt=bool(use_2opt),
+        anchors=anchors,
+        init=init,
+        start=None if start is None else check_order("start", start, run.problem.n),
+        neighbours=neighbours,
+        rev=reverse_modes(mission, run.problem),
+        exact_max_n=exact_max_n,
+        kick_span=kick_span,
+        accept=accept,
+        window=window,
+    )
+    return run.finish(order, modes, info)
+
+
+def _check_options(
+    restarts: object,
+    max_seg: object,
+    anchors: object,
+    time_limit: object,
+    exact_max_n: object,
+    kick_span: object,
+    accept: object,
+    window: object,
+    init: object,
+    neighbours: object,
+) -> None:
+    """Raise ``ValueError`` naming the first bad option of :func:`solve_local_search`."""
     check_positive("restarts", restarts, integer=True, allow_zero=True, allow_none=True)
     check_positive("max_seg", max_seg, integer=True)
     check_positive("anchors", anchors, integer=True)
@@ -290,36 +376,8 @@ def solve_local_search(
     check_positive("kick_span", kick_span, integer=True)
     check_positive("accept", accept, allow_zero=True)
     check_positive("window", window, integer=True)
-    if window > lsk._MAX_WIN:
-        raise ValueError(f"option 'window' must be at most {lsk._MAX_WIN}, got {window!r}")
+    if window > _MAX_WIN:
+        raise ValueError(f"option 'window' must be at most {_MAX_WIN}, got {window!r}")
     if init not in INITS:
         raise ValueError(f"option 'init' must be one of {list(INITS)}, got {init!r}")
     check_positive("neighbours", neighbours, integer=True, allow_none=True)
-    seed = check_seed(seed)
-    problem = make_problem(mission, cost_model, fixed_modes)
-    if start is not None:
-        start = np.asarray(start)
-        n = problem.n
-        if start.shape != (n,) or not np.issubdtype(start.dtype, np.integer):
-            raise ValueError(f"option 'start' must be an integer array of shape ({n},), got {start.shape}")
-        if not np.array_equal(np.sort(start), np.arange(n)):
-            raise ValueError(f"option 'start' must be a permutation of the {n} areas")
-    _, order, modes, info = local_search(
-        problem,
-        restarts=restarts,
-        seed=seed,
-        time_limit=None if time_limit is None else time_limit - (time.perf_counter() - t0),
-        max_seg=max_seg,
-        use_2opt=bool(use_2opt),
-        anchors=anchors,
-        init=init,
-        start=start,
-        neighbours=neighbours,
-        rev=reverse_modes(mission, problem),
-        exact_max_n=exact_max_n,
-        kick_span=kick_span,
-        accept=accept,
-        window=window,
-    )
-    info.update(optimal=False, lower_bound=None, time_s=time.perf_counter() - t0)
-    return to_plan(mission, problem, order, modes, info), info

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from envs import Mission, Plan
-from rf_sb3.solvers import _kernels
-from rf_sb3.solvers._common import check_positive, check_seed, make_problem, to_plan
+from rf_sb3.solvers._common import SolverRun, check_positive
+from rf_sb3.solvers._mode_dp_kernels import mode_dp
+from rf_sb3.solvers._nearest_kernels import nearest_neighbour
 
 
 def solve_nearest(
@@ -31,18 +30,17 @@ def solve_nearest(
     :param fixed_modes: fix every area's mode in advance (see ``make_problem``)
     :return: ``(plan, info)``
     """
-    t0 = time.perf_counter()
     check_positive("starts", starts, integer=True)
-    rng = np.random.default_rng(check_seed(seed))
-    problem = make_problem(mission, cost_model, fixed_modes)
+    run = SolverRun.start(mission, cost_model, seed, fixed_modes)
+    rng = np.random.default_rng(run.seed)
+    problem = run.problem
     n, m = problem.n, problem.m
     pairs = np.arange(n * m)
     chosen = np.concatenate([[0], rng.permutation(pairs[1:])[: starts - 1]])
     best = (np.inf, None, None)
     for p in chosen:
-        order = _kernels.nearest_neighbour(problem.D, int(p) // m, int(p) % m)
-        cost, modes = _kernels.mode_dp(problem.D, order)
+        order = nearest_neighbour(problem.D, int(p) // m, int(p) % m)
+        cost, modes = mode_dp(problem.D, order)
         if cost < best[0]:
             best = (cost, order, modes)
-    info = {"optimal": False, "lower_bound": None, "starts": len(chosen), "time_s": time.perf_counter() - t0}
-    return to_plan(mission, problem, best[1], best[2], info), info
+    return run.finish(best[1], best[2], {"starts": len(chosen)})

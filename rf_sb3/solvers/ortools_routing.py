@@ -14,8 +14,8 @@ import time
 import numpy as np
 
 from envs import Mission, Plan
-from rf_sb3.solvers import _kernels
-from rf_sb3.solvers._common import check_positive, check_seed, enumerate_small, make_problem, to_plan
+from rf_sb3.solvers._common import SolverRun, check_positive, enumerate_small
+from rf_sb3.solvers._mode_dp_kernels import mode_dp
 
 _INT_SCALE = 1_000_000
 
@@ -45,21 +45,19 @@ def solve_ortools(
     from ortools.constraint_solver import pywrapcp, routing_enums_pb2
 
     t0 = time.perf_counter()
-    check_seed(seed)
     check_positive("time_limit", time_limit, allow_none=True)
     check_positive("solution_limit", solution_limit, allow_none=True, integer=True)
     if time_limit is None and solution_limit is None:
         raise ValueError(
             "ortools needs option 'time_limit' or 'solution_limit' (guided local search never stops)"
         )
-    problem = make_problem(mission, cost_model, fixed_modes)
+    run = SolverRun.start(mission, cost_model, seed, fixed_modes, t0=t0)
+    problem = run.problem
     D = problem.D
     n, m = problem.n, problem.m
-    info: dict = {"optimal": False, "lower_bound": None}
     if n <= 3:
         cost, order, modes = enumerate_small(problem)
-        info.update(optimal=True, lower_bound=float(cost), time_s=time.perf_counter() - t0)
-        return to_plan(mission, problem, order, modes, info), info
+        return run.finish(order, modes, {"optimal": True, "lower_bound": float(cost)})
     # nodes: 0 depot | 1..m start copies of area 0 | areas 1..n-1 | end copies of area 0
     n_nodes = 1 + (n + 1) * m
     area = np.empty(n_nodes, dtype=np.int64)
@@ -125,6 +123,5 @@ def solve_ortools(
             f"OR-Tools route decoded to {order_a.tolist()}, expected all {n} areas from area 0"
         )
     if polish:
-        _, modes_a = _kernels.mode_dp(D, order_a)
-    info["time_s"] = time.perf_counter() - t0
-    return to_plan(mission, problem, order_a, modes_a, info), info
+        _, modes_a = mode_dp(D, order_a)
+    return run.finish(order_a, modes_a)

@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from envs import Mission, Plan
-from rf_sb3.solvers import _kernels
-from rf_sb3.solvers._common import check_seed, make_problem, to_plan
+from rf_sb3.solvers._common import SolverRun
 from rf_sb3.solvers._lkh_backend import run_lkh
+from rf_sb3.solvers._mode_dp_kernels import mode_dp
 
 
 def center_tour(centers: np.ndarray, *, seed: int = 0, runs: int = 1, max_candidates: int = 5) -> np.ndarray:
@@ -49,14 +47,13 @@ def solve_two_stage(
     :param fixed_modes: fix every area's mode in advance (see ``make_problem``)
     :return: ``(plan, info)``
     """
-    t0 = time.perf_counter()
-    problem = make_problem(mission, cost_model, fixed_modes)
-    order = center_tour(mission.centers, seed=check_seed(seed), runs=runs)
-    cost, modes = _kernels.mode_dp(problem.D, order)
-    if both_directions and problem.n > 2:
+    run = SolverRun.start(mission, cost_model, seed, fixed_modes)
+    D = run.problem.D
+    order = center_tour(mission.centers, seed=run.seed, runs=runs)
+    cost, modes = mode_dp(D, order)
+    if both_directions and run.problem.n > 2:
         rev = order[::-1].copy()
-        cost_r, modes_r = _kernels.mode_dp(problem.D, rev)
+        cost_r, modes_r = mode_dp(D, rev)
         if cost_r < cost:
             order, modes = rev, modes_r
-    info = {"optimal": False, "lower_bound": None, "time_s": time.perf_counter() - t0}
-    return to_plan(mission, problem, order, modes, info), info
+    return run.finish(order, modes)
