@@ -66,52 +66,6 @@ def _activate(active: np.ndarray, order: np.ndarray, positions: np.ndarray) -> N
 
 
 @njit(cache=True)
-def _apply_reverse(order: np.ndarray, i: int, j: int) -> None:
-    while i < j:
-        tmp = order[i]
-        order[i] = order[j]
-        order[j] = tmp
-        i += 1
-        j -= 1
-
-
-@njit(cache=True)
-def _apply_move_segment(order: np.ndarray, s: int, seg_len: int, p: int, rev: bool) -> None:
-    """Move ``order[s : s + seg_len]`` (reversed if ``rev``) to just after the element at ``p``."""
-    n = order.shape[0]
-    seg = order[s : s + seg_len].copy()
-    if rev:
-        seg = seg[::-1].copy()
-    rest = np.empty(n - seg_len, dtype=order.dtype)
-    r = 0
-    for t in range(n):
-        if t < s or t >= s + seg_len:
-            rest[r] = order[t]
-            r += 1
-    # position of element order[p] in rest
-    pos = p if p < s else p - seg_len
-    out = np.empty(n, dtype=order.dtype)
-    o = 0
-    for t in range(pos + 1):
-        out[o] = rest[t]
-        o += 1
-    for t in range(seg_len):
-        out[o] = seg[t]
-        o += 1
-    for t in range(pos + 1, n - seg_len):
-        out[o] = rest[t]
-        o += 1
-    order[:] = out
-
-
-@njit(cache=True)
-def _activate(active: np.ndarray, order: np.ndarray, positions: np.ndarray) -> None:
-    n = order.shape[0]
-    for t in positions:
-        active[order[t % n]] = True
-
-
-@njit(cache=True)
 def _or_opt_from(
     D: np.ndarray,
     order: np.ndarray,

@@ -66,11 +66,27 @@ def held_karp_class(
                 best = x
                 bj = j
                 bb = b
+    if bj < 0 or best == INF:
+        return INF, np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64)
+    order, modes = _backtrack(D, f, init_arg, bj, bb)
+    return best, order, modes
+
+
+@njit(cache=True)
+def _backtrack(
+    D: np.ndarray, f: np.ndarray, init_arg: np.ndarray, bj: int, bb: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The tour of :func:`held_karp_class`'s table ``f``, walked back from its last area ``bj + 1``
+    in mode ``bb`` (each step: the predecessor state whose cost plus the leg matches best).
+
+    :return: ``(order, modes)``
+    """
+    n = D.shape[0]
+    m = D.shape[1]
+    k = n - 1
     order = np.zeros(n, dtype=np.int64)
     modes = np.zeros(n, dtype=np.int64)
-    if bj < 0 or best == INF:
-        return INF, order, modes
-    s = full
+    s = (1 << k) - 1
     j = bj
     b = bb
     for t in range(n - 1, 0, -1):
@@ -97,4 +113,4 @@ def held_karp_class(
         b = pb
     order[0] = 0
     modes[0] = init_arg[j, b]
-    return best, order, modes
+    return order, modes

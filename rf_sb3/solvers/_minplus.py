@@ -42,6 +42,24 @@ def vec_leg(v: np.ndarray, D: np.ndarray, p: int, q: int, out: np.ndarray) -> No
 
 
 @njit(cache=True)
+def vec_leg_back(v: np.ndarray, D: np.ndarray, p: int, q: int, out: np.ndarray, back: np.ndarray) -> None:
+    """:func:`vec_leg` that also records the argmin: ``back[b]`` = the ``c`` attaining ``out[b]``
+    (the first one; left as it is where ``out[b]`` stays ``inf``)."""
+    m = v.shape[0]
+    for b in range(m):
+        out[b] = INF
+    for c in range(m):
+        vc = v[c]
+        if vc == INF:
+            continue
+        for b in range(m):
+            x = vc + D[p, c, q, b]
+            if x < out[b]:
+                out[b] = x
+                back[b] = c
+
+
+@njit(cache=True)
 def leg_vec(D: np.ndarray, p: int, q: int, w: np.ndarray, out: np.ndarray) -> None:
     """``out[c] = min_b D[p, c, q, b] + w[b]`` (leg matrix ``E(p, q)`` ⊗ column vector ``(M,)``)."""
     m = w.shape[0]

@@ -14,6 +14,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from rf_sb3.solvers._minplus import vec_leg_back
+
 INF = np.inf
 
 
@@ -67,19 +69,8 @@ def mode_dp(D: np.ndarray, order: np.ndarray) -> tuple[float, np.ndarray]:
         for b in range(m):
             v[b] = D[o0, a0, o1, b]
         for t in range(2, n):
-            p = order[t - 1]
-            q = order[t]
-            for b in range(m):
-                w[b] = INF
-            for c in range(m):
-                vc = v[c]
-                for b in range(m):
-                    x = vc + D[p, c, q, b]
-                    if x < w[b]:
-                        w[b] = x
-                        back[t, b] = c
-            for b in range(m):
-                v[b] = w[b]
+            vec_leg_back(v, D, order[t - 1], order[t], w, back[t])
+            v[:] = w
         last = order[n - 1]
         close = INF
         arg = 0

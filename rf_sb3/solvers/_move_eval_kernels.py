@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from rf_sb3.solvers._minplus import vec_leg, vec_leg_back
 from rf_sb3.solvers._mode_dp_kernels import mode_dp
 
 INF = np.inf
@@ -277,18 +278,10 @@ def _chain_dp(
                     if x < lo:
                         lo = x
             else:
-                for b in range(m):
-                    w[b] = INF
-                for c in range(m):
-                    vc = v[c]
-                    if vc == INF:
-                        continue
-                    for b in range(m):
-                        x = vc + D[xa, c, y, b]
-                        if x < w[b]:
-                            w[b] = x
-                            if record:
-                                back[t, b] = c
+                if record:
+                    vec_leg_back(v, D, xa, y, w, back[t])
+                else:
+                    vec_leg(v, D, xa, y, w)
                 for b in range(m):
                     if w[b] < lo:
                         lo = w[b]

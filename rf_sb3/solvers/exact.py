@@ -70,24 +70,19 @@ def held_karp(problem: Problem, upper: float = np.inf) -> tuple[float, np.ndarra
     return best
 
 
-def _cpsat(
-    problem: Problem, time_limit: float, seed: int, workers: int, hint: tuple[np.ndarray, np.ndarray] | None
-) -> tuple[float, np.ndarray, np.ndarray, bool, float]:
-    """CP-SAT: ``AddCircuit`` over mode nodes (self-loop = mode not used), one mode per area, and
-    an area-level circuit linked to the mode arcs. Costs are scaled to integers.
+def _cpsat_model(D: np.ndarray, scale: float):
+    """The CP-SAT model of a problem: ``AddCircuit`` over mode nodes (self-loop = mode not used),
+    one mode per area, and an area-level circuit linked to the mode arcs; leg costs ``round(D · scale)``.
 
-    :return: ``(cost, order, modes, optimal, lower_bound)``; ``lower_bound`` accounts for rounding
+    :return: ``(model, used, x)``: ``used[u]`` whether mode node ``u = i·M + a`` is visited,
+        ``x[u, v]`` the literal of the arc ``u → v``
     """
     from ortools.sat.python import cp_model
 
-    D = problem.D
-    n, m = problem.n, problem.m
-    nodes = n * m
-    finite = D.transpose(0, 2, 1, 3)[~np.eye(n, dtype=bool)]
-    scale = 1e7 / max(1e-12, float(finite.max()))
+    n, m = D.shape[0], D.shape[1]
     model = cp_model.CpModel()
     arcs = []
-    used = [model.NewBoolVar(f"use{u}") for u in range(nodes)]
+    used = [model.NewBoolVar(f"use{u}") for u in range(n * m)]
     area_arcs: dict[tuple[int, int], list] = {}
     x = {}
     obj = []
@@ -115,16 +110,38 @@ def _cpsat(
         y_arcs.append((i, j, y))
     model.AddCircuit(y_arcs)
     model.Minimize(sum(obj))
+    return model, used, x
+
+
+def _cpsat_hint(model, used: list, x: dict, order: np.ndarray, modes: np.ndarray, m: int) -> None:
+    """Hint a tour (its mode nodes and arcs) to the model."""
+    n = len(order)
+    succ = {
+        int(order[t]) * m + int(modes[t]): int(order[(t + 1) % n]) * m + int(modes[(t + 1) % n])
+        for t in range(n)
+    }
+    for u in range(len(used)):
+        model.AddHint(used[u], u in succ)
+    for (u, v), lit in x.items():
+        model.AddHint(lit, succ.get(u) == v)
+
+
+def _cpsat(
+    problem: Problem, time_limit: float, seed: int, workers: int, hint: tuple[np.ndarray, np.ndarray] | None
+) -> tuple[float, np.ndarray, np.ndarray, bool, float]:
+    """CP-SAT on the problem (:func:`_cpsat_model`); costs are scaled to integers.
+
+    :return: ``(cost, order, modes, optimal, lower_bound)``; ``lower_bound`` accounts for rounding
+    """
+    from ortools.sat.python import cp_model
+
+    D = problem.D
+    n, m = problem.n, problem.m
+    finite = D.transpose(0, 2, 1, 3)[~np.eye(n, dtype=bool)]
+    scale = 1e7 / max(1e-12, float(finite.max()))
+    model, used, x = _cpsat_model(D, scale)
     if hint is not None:
-        order, modes = hint
-        succ = {
-            int(order[t]) * m + int(modes[t]): int(order[(t + 1) % n]) * m + int(modes[(t + 1) % n])
-            for t in range(n)
-        }
-        for u in range(nodes):
-            model.AddHint(used[u], u in succ)
-        for (u, v), lit in x.items():
-            model.AddHint(lit, succ.get(u) == v)
+        _cpsat_hint(model, used, x, hint[0], hint[1], m)
     solver = cp_model.CpSolver()
     solver.parameters.max_time_in_seconds = float(time_limit)
     solver.parameters.num_workers = int(workers)
@@ -134,16 +151,10 @@ def _cpsat(
         raise RuntimeError(
             f"CP-SAT found no plan within time_limit={time_limit} s (status {solver.StatusName(status)})"
         )
-    succ = {}
-    for (u, v), lit in x.items():
-        if solver.Value(lit):
-            succ[u] = v
-    start = next(iter(succ))
-    order, modes = [], []
-    u = start
+    succ = {u: v for (u, v), lit in x.items() if solver.Value(lit)}
+    order, u = [], next(iter(succ))
     for _ in range(n):
         order.append(u // m)
-        modes.append(u % m)
         u = succ[u]
     order_a = np.array(order, dtype=np.int64)
     # the circuit's modes are optimal for its order up to rounding; re-solve them exactly

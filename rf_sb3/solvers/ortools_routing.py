@@ -42,8 +42,6 @@ def solve_ortools(
     :param fixed_modes: fix every area's mode in advance (see ``make_problem``)
     :return: ``(plan, info)``
     """
-    from ortools.constraint_solver import pywrapcp, routing_enums_pb2
-
     t0 = time.perf_counter()
     check_positive("time_limit", time_limit, allow_none=True)
     check_positive("solution_limit", solution_limit, allow_none=True, integer=True)
@@ -58,7 +56,29 @@ def solve_ortools(
     if n <= 3:
         cost, order, modes = enumerate_small(problem)
         return run.finish(order, modes, {"optimal": True, "lower_bound": float(cost)})
-    # nodes: 0 depot | 1..m start copies of area 0 | areas 1..n-1 | end copies of area 0
+    C, area, mode = _node_costs(D)
+    order, modes = _route(C, area, mode, n, m, time_limit, solution_limit)
+    order_a = np.array(order, dtype=np.int64)
+    modes_a = np.array(modes, dtype=np.int64)
+    if order_a.shape[0] != n or order_a[0] != 0:
+        raise RuntimeError(
+            f"OR-Tools route decoded to {order_a.tolist()}, expected all {n} areas from area 0"
+        )
+    if polish:
+        _, modes_a = mode_dp(D, order_a)
+    return run.finish(order_a, modes_a)
+
+
+def _node_costs(D: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The routing graph of a problem and its integer arc costs.
+
+    Nodes: 0 the depot, ``1 .. M`` start copies of area 0's modes, then the modes of areas
+    ``1 .. n-1``, then end copies of area 0's modes; forbidden arcs cost ``1000 x`` the scale.
+
+    :return: ``(C, area, mode)``: ``(N, N)`` int64 costs, and each node's area and mode (``-1``
+        for the depot; ``n`` for an end copy)
+    """
+    n, m = D.shape[0], D.shape[1]
     n_nodes = 1 + (n + 1) * m
     area = np.empty(n_nodes, dtype=np.int64)
     mode = np.empty(n_nodes, dtype=np.int64)
@@ -80,7 +100,28 @@ def solve_ortools(
     C[np.ix_(inner, end_nodes)] = Di[ai[:, None], mi[:, None], 0, np.arange(m)[None, :]]
     C[0, start_nodes] = 0
     C[end_nodes, 0] = 0
-    manager = pywrapcp.RoutingIndexManager(n_nodes, 1, 0)
+    return C, area, mode
+
+
+def _route(
+    C: np.ndarray,
+    area: np.ndarray,
+    mode: np.ndarray,
+    n: int,
+    m: int,
+    time_limit: float | None,
+    solution_limit: int | None,
+) -> tuple[list[int], list[int]]:
+    """OR-Tools routing on the graph of :func:`_node_costs`: one vehicle, one disjunction per area,
+    area 0's start and end copies tied by pickup-and-delivery pairs.
+
+    :return: ``(order, modes)`` of the route, start copy of area 0 first
+    """
+    from ortools.constraint_solver import pywrapcp, routing_enums_pb2
+
+    start_nodes = np.arange(1, 1 + m)
+    end_nodes = np.arange(1 + n * m, 1 + (n + 1) * m)
+    manager = pywrapcp.RoutingIndexManager(C.shape[0], 1, 0)
     routing = pywrapcp.RoutingModel(manager)
     Cl = C.tolist()
 
@@ -116,12 +157,4 @@ def solve_ortools(
             order.append(int(area[node]))
             modes.append(int(mode[node]))
         idx = sol.Value(routing.NextVar(idx))
-    order_a = np.array(order, dtype=np.int64)
-    modes_a = np.array(modes, dtype=np.int64)
-    if order_a.shape[0] != n or order_a[0] != 0:
-        raise RuntimeError(
-            f"OR-Tools route decoded to {order_a.tolist()}, expected all {n} areas from area 0"
-        )
-    if polish:
-        _, modes_a = mode_dp(D, order_a)
-    return run.finish(order_a, modes_a)
+    return order, modes
