@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from rf_sb3.solvers._insertion_scoring import insert_earlier, insert_later, prefix_suffix
+from rf_sb3.solvers._insertion_scoring import first_insertion, prefix_suffix
 from rf_sb3.solvers._minplus import leg_mat, leg_vec, mat_leg, set_identity, vec_leg, vec_mat_vec
 from rf_sb3.solvers._mode_dp_kernels import mode_dp
 
@@ -71,23 +71,21 @@ def _or_opt_from(
     order: np.ndarray,
     s: int,
     max_seg: int,
-    P: np.ndarray,
-    Q: np.ndarray,
     limit: float,
     active: np.ndarray,
     near: np.ndarray,
-    vecs: np.ndarray,
-    mats: np.ndarray,
+    work: tuple,
 ) -> float:
     """Or-opt of ``order[s : s + L]``, ``L = 1 .. max_seg`` (``L = 1`` is relocate), forward or
     reversed, to any other place; applies the first move costing below ``limit``.
 
-    :param vecs: ``(7, M)`` work vectors
-    :param mats: ``(4, M, M)`` work matrices (rows 0 to 2: forward, reversed and scratch transfer
-        matrices of the segment)
+    :param work: ``(P, Q, vecs, mats)``: the anchor's forward and backward vectors, ``(7, M)`` work
+        vectors and ``(4, M, M)`` work matrices (rows 0 to 2: forward, reversed and scratch
+        transfer matrices of the segment)
     :return: the new cost if a move was applied, else ``inf``
     """
     n = order.shape[0]
+    P, Q, vecs, mats = work
     Tf, Tr, Tn = mats[0], mats[1], mats[2]
     for L in range(1, max_seg + 1):
         e = s + L - 1
@@ -106,11 +104,7 @@ def _or_opt_from(
             first = order[s] if orient == 0 else order[e]
             last = order[e] if orient == 0 else order[s]
             T = Tf if orient == 0 else Tr
-            total, p = INF, -1
-            if e + 1 <= n - 1:
-                total, p = insert_later(D, order, s, e, first, last, T, P, Q, near, limit, vecs)
-            if p < 0 and s - 2 >= 0:
-                total, p = insert_earlier(D, order, s, e, first, last, T, P, Q, near, limit, vecs)
+            total, p = first_insertion(D, order, s, e, first, last, T, P, Q, near, limit, vecs)
             if p >= 0:
                 _activate(active, order, np.array([s - 1, s, e, e + 1, p, p + 1]))
                 _apply_move_segment(order, s, L, p, orient == 1)
@@ -120,16 +114,7 @@ def _or_opt_from(
 
 @njit(cache=True)
 def _two_opt_from(
-    D: np.ndarray,
-    order: np.ndarray,
-    i: int,
-    P: np.ndarray,
-    Q: np.ndarray,
-    limit: float,
-    active: np.ndarray,
-    near: np.ndarray,
-    vecs: np.ndarray,
-    mats: np.ndarray,
+    D: np.ndarray, order: np.ndarray, i: int, limit: float, active: np.ndarray, near: np.ndarray, work: tuple
 ) -> float:
     """2-opt moves reversing ``order[i .. j]`` for ``j = i+1 .. n-1``; applies the first one
     costing below ``limit``.
@@ -137,11 +122,11 @@ def _two_opt_from(
     Only reversals creating a leg to a candidate neighbour are scored, and the scan ends at the
     last such ``j`` (the reversed-segment matrix is built incrementally up to it).
 
-    :param vecs: ``(7, M)`` work vectors (rows 5 and 6 used)
-    :param mats: ``(4, M, M)`` work matrices (rows 2 and 3 used)
+    :param work: as for :func:`_or_opt_from` (vector rows 5 and 6, matrix rows 2 and 3 used)
     :return: the new cost if a move was applied, else ``inf``
     """
     n = order.shape[0]
+    P, Q, vecs, mats = work
     Tn, R = mats[2], mats[3]
     u, w = vecs[5], vecs[6]
     last_j = -1
@@ -194,16 +179,15 @@ def _improve_once(
     Q = np.empty((n + 1, m))
     prefix_suffix(D, order, a0, P, Q)
     limit = cost - eps
-    vecs = np.empty((7, m))
-    mats = np.empty((4, m, m))
+    work = (P, Q, np.empty((7, m)), np.empty((4, m, m)))
     for s in range(1, n):
         if not active[order[s]]:
             continue
-        total = _or_opt_from(D, order, s, max_seg, P, Q, limit, active, near, vecs, mats)
+        total = _or_opt_from(D, order, s, max_seg, limit, active, near, work)
         if total < INF:
             return total
         if use_2opt and s < n - 1:
-            total = _two_opt_from(D, order, s, P, Q, limit, active, near, vecs, mats)
+            total = _two_opt_from(D, order, s, limit, active, near, work)
             if total < INF:
                 return total
         active[order[s]] = False

@@ -83,83 +83,6 @@ def _score(
 
 
 @njit(cache=True)
-def _two_opt_move(
-    D: np.ndarray,
-    tour: tuple,
-    pos: np.ndarray,
-    a: int,
-    c: int,
-    segs: tuple,
-    win: int,
-    limit: float,
-    dmin: np.ndarray,
-    work: tuple,
-) -> bool:
-    """Whether one of the two 2-opt moves creating a leg between ``a`` and ``c`` costs below
-    ``limit`` (the first such is left in ``segs``)."""
-    n = D.shape[0]
-    ss, ll, rr = segs
-    p = pos[a]
-    q = pos[c]
-    for kind in range(2):
-        if kind == 0:  # new leg a -> c: reverse p+1 .. q
-            i = (p + 1) % n
-            L = (q - p) % n
-        else:  # new leg c -> a: reverse q .. p-1
-            i = q
-            L = (p - q) % n
-        if L < 2 or L > n - 2:
-            continue
-        _set_two_opt(i, L, n, ss, ll, rr)
-        if _score(D, tour, segs, 2, win, limit, dmin, work) < limit:
-            return True
-    return False
-
-
-@njit(cache=True)
-def _or_opt_move(
-    D: np.ndarray,
-    tour: tuple,
-    pos: np.ndarray,
-    a: int,
-    c: int,
-    max_seg: int,
-    segs: tuple,
-    win: int,
-    limit: float,
-    dmin: np.ndarray,
-    work: tuple,
-) -> bool:
-    """Whether an or-opt move of 1 to ``max_seg`` areas starting or ending at ``a``, put next to
-    ``c``, costs below ``limit`` (the first such is left in ``segs``)."""
-    n = D.shape[0]
-    ss, ll, rr = segs
-    p = pos[a]
-    q = pos[c]
-    for L in range(1, max_seg + 1):
-        if L > n - 3:
-            break
-        for kind in range(4):
-            if L == 1 and kind >= 2:
-                break
-            # 0: [a ..] after c (c -> a); 1: [.. a] before c (a -> c)
-            # 2: [a ..] reversed before c (a -> c); 3: [.. a] reversed after c (c -> a)
-            if kind == 0 or kind == 2:
-                s = p
-            else:
-                s = (p - L + 1) % n
-            g = q if kind == 0 or kind == 3 else (q - 1) % n
-            if (q - s) % n < L:  # c inside the segment
-                continue
-            if (g - s + 1) % n <= L:  # gap next to or inside the segment
-                continue
-            _set_or_opt(s, L, g, kind >= 2, n, ss, ll, rr)
-            if _score(D, tour, segs, 3, win, limit, dmin, work) < limit:
-                return True
-    return False
-
-
-@njit(cache=True)
 def _find_move(
     D: np.ndarray,
     tour: tuple,
@@ -174,17 +97,43 @@ def _find_move(
     dmin: np.ndarray,
     work: tuple,
 ) -> int:
-    """The first move from area ``a`` costing below ``limit``, candidate by candidate (2-opt, then
-    or-opt); its segments are left in ``segs``.
+    """The first move from area ``a`` costing below ``limit``, candidate ``c`` by candidate: the two
+    2-opt moves creating a leg between ``a`` and ``c``, then the or-opt moves of 1 to ``max_seg``
+    areas starting or ending at ``a`` put next to ``c``; its segments are left in ``segs``.
 
     :return: its number of segments (2 or 3), or 0 if no move from ``a`` improves
     """
+    n = D.shape[0]
+    ss, ll, rr = segs
     for ci in range(neigh.shape[1]):
         c = neigh[a, ci]
-        if use_2opt and _two_opt_move(D, tour, pos, a, c, segs, win, limit, dmin, work):
-            return 2
-        if _or_opt_move(D, tour, pos, a, c, max_seg, segs, win, limit, dmin, work):
-            return 3
+        p = pos[a]
+        q = pos[c]
+        for kind in range(2 if use_2opt else 0):
+            if kind == 0:  # new leg a -> c: reverse p+1 .. q
+                i = (p + 1) % n
+                L = (q - p) % n
+            else:  # new leg c -> a: reverse q .. p-1
+                i = q
+                L = (p - q) % n
+            if L < 2 or L > n - 2:
+                continue
+            _set_two_opt(i, L, n, ss, ll, rr)
+            if _score(D, tour, segs, 2, win, limit, dmin, work) < limit:
+                return 2
+        for L in range(1, min(max_seg, n - 3) + 1):
+            for kind in range(2 if L == 1 else 4):  # a single area has no reversed copy
+                # 0: [a ..] after c (c -> a); 1: [.. a] before c (a -> c)
+                # 2: [a ..] reversed before c (a -> c); 3: [.. a] reversed after c (c -> a)
+                s = p if kind == 0 or kind == 2 else (p - L + 1) % n
+                g = q if kind == 0 or kind == 3 else (q - 1) % n
+                if (q - s) % n < L:  # c inside the segment
+                    continue
+                if (g - s + 1) % n <= L:  # gap next to or inside the segment
+                    continue
+                _set_or_opt(s, L, g, kind >= 2, n, ss, ll, rr)
+                if _score(D, tour, segs, 3, win, limit, dmin, work) < limit:
+                    return 3
     return 0
 
 
@@ -282,7 +231,7 @@ def descend(
             continue
         qtail = _wake_segment_ends(cur, ss, ll, K, queue, queued, qtail)
         qtail = _push(a, queue, queued, qtail, n)
-        apply_move(D, cur, md, rmode, F, G, ss, ll, rr, K, win, new, new_modes, dmin)
+        apply_move(D, tour, segs, K, win, new, new_modes, dmin)
         cur[:] = new
         md[:] = new_modes
         cost = prepare(D, cur, md, rev, pos, rmode, F, G)
@@ -323,5 +272,5 @@ def kick(
     ss[2], ll[2] = (p + b + 1) % n, n - b
     new = np.empty(n, dtype=np.int64)
     new_modes = np.empty(n, dtype=np.int64)
-    cost = apply_move(D, order, modes, rmode, F, G, ss, ll, rr, 3, win, new, new_modes, dmin)
+    cost = apply_move(D, (order, modes, rmode, F, G), (ss, ll, rr), 3, win, new, new_modes, dmin)
     return cost, new, new_modes

@@ -66,7 +66,7 @@ def insertion_cost(
 
 
 @njit(cache=True)
-def insert_later(
+def first_insertion(
     D: np.ndarray,
     order: np.ndarray,
     s: int,
@@ -80,58 +80,38 @@ def insert_later(
     limit: float,
     vecs: np.ndarray,
 ) -> tuple[float, int]:
-    """First insertion of ``order[s .. e]`` after a position ``p`` in ``e + 1 .. n - 1`` costing
-    below ``limit`` (the path from ``order[s - 1]`` to ``order[p]`` grows with ``p``).
+    """The first insertion of the segment ``order[s .. e]`` (ends ``first``, ``last``, transfer
+    matrix ``T``) after another position ``p`` costing below ``limit``: ``p = e + 1 .. n - 1``
+    first (the path from ``order[s - 1]`` to ``order[p]`` grows with ``p``), then
+    ``p = s - 2 .. 0`` (scanned backwards; the path from ``order[p + 1]`` back to the anchor grows
+    as ``p`` falls). Only insertions creating a leg to a candidate neighbour are scored.
 
+    :param vecs: ``(7, M)`` work vectors (rows 0 to 4 are overwritten)
     :return: ``(cost, p)``, or ``(inf, -1)`` if none
     """
     n = order.shape[0]
     v, vn = vecs[3], vecs[4]
-    vec_leg(P[s - 1], D, order[s - 1], order[(e + 1) % n], v)
-    for p in range(e + 1, n):
-        if p > e + 1:
-            vec_leg(v, D, order[p - 1], order[p], vn)
-            v[:] = vn
-        nxt = order[(p + 1) % n]
-        if not (near[order[p], first] or near[last, nxt]):
-            continue
-        total = insertion_cost(v, D, order[p], first, T, last, nxt, Q[p + 1], vecs)
-        if total < limit:
-            return total, p
-    return INF, -1
-
-
-@njit(cache=True)
-def insert_earlier(
-    D: np.ndarray,
-    order: np.ndarray,
-    s: int,
-    e: int,
-    first: int,
-    last: int,
-    T: np.ndarray,
-    P: np.ndarray,
-    Q: np.ndarray,
-    near: np.ndarray,
-    limit: float,
-    vecs: np.ndarray,
-) -> tuple[float, int]:
-    """First insertion of ``order[s .. e]`` after a position ``p`` in ``s - 2 .. 0`` (scanned
-    backwards; the path from ``order[p + 1]`` back to the anchor grows as ``p`` falls) costing
-    below ``limit``.
-
-    :return: ``(cost, p)``, or ``(inf, -1)`` if none
-    """
-    n = order.shape[0]
-    v, vn = vecs[3], vecs[4]
-    leg_vec(D, order[s - 1], order[(e + 1) % n], Q[e + 1], v)
-    for p in range(s - 2, -1, -1):
-        if p < s - 2:
-            leg_vec(D, order[p + 1], order[p + 2], v, vn)
-            v[:] = vn
-        if not (near[order[p], first] or near[last, order[p + 1]]):
-            continue
-        total = insertion_cost(P[p], D, order[p], first, T, last, order[p + 1], v, vecs)
-        if total < limit:
-            return total, p
+    if e + 1 <= n - 1:
+        vec_leg(P[s - 1], D, order[s - 1], order[e + 1], v)
+        for p in range(e + 1, n):
+            if p > e + 1:
+                vec_leg(v, D, order[p - 1], order[p], vn)
+                v[:] = vn
+            nxt = order[(p + 1) % n]
+            if not (near[order[p], first] or near[last, nxt]):
+                continue
+            total = insertion_cost(v, D, order[p], first, T, last, nxt, Q[p + 1], vecs)
+            if total < limit:
+                return total, p
+    if s - 2 >= 0:
+        leg_vec(D, order[s - 1], order[(e + 1) % n], Q[e + 1], v)
+        for p in range(s - 2, -1, -1):
+            if p < s - 2:
+                leg_vec(D, order[p + 1], order[p + 2], v, vn)
+                v[:] = vn
+            if not (near[order[p], first] or near[last, order[p + 1]]):
+                continue
+            total = insertion_cost(P[p], D, order[p], first, T, last, order[p + 1], v, vecs)
+            if total < limit:
+                return total, p
     return INF, -1

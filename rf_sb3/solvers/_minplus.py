@@ -26,8 +26,14 @@ def set_identity(T: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def vec_leg(v: np.ndarray, D: np.ndarray, p: int, q: int, out: np.ndarray) -> None:
-    """``out[b] = min_c v[c] + D[p, c, q, b]`` (row vector ``(M,)`` ⊗ leg matrix ``E(p, q)``)."""
+def vec_leg(
+    v: np.ndarray, D: np.ndarray, p: int, q: int, out: np.ndarray, back: np.ndarray | None = None
+) -> None:
+    """``out[b] = min_c v[c] + D[p, c, q, b]`` (row vector ``(M,)`` ⊗ leg matrix ``E(p, q)``).
+
+    :param back: ``(M,)``, if given: ``back[b]`` ← the first ``c`` attaining ``out[b]`` (left as
+        it is where ``out[b]`` stays ``inf``); numba compiles the ``None`` case without the branch
+    """
     m = v.shape[0]
     for b in range(m):
         out[b] = INF
@@ -39,24 +45,21 @@ def vec_leg(v: np.ndarray, D: np.ndarray, p: int, q: int, out: np.ndarray) -> No
             x = vc + D[p, c, q, b]
             if x < out[b]:
                 out[b] = x
+                if back is not None:
+                    back[b] = c
 
 
 @njit(cache=True)
-def vec_leg_back(v: np.ndarray, D: np.ndarray, p: int, q: int, out: np.ndarray, back: np.ndarray) -> None:
-    """:func:`vec_leg` that also records the argmin: ``back[b]`` = the ``c`` attaining ``out[b]``
-    (the first one; left as it is where ``out[b]`` stays ``inf``)."""
-    m = v.shape[0]
-    for b in range(m):
-        out[b] = INF
-    for c in range(m):
-        vc = v[c]
-        if vc == INF:
-            continue
-        for b in range(m):
-            x = vc + D[p, c, q, b]
-            if x < out[b]:
-                out[b] = x
-                back[b] = c
+def vec_leg_at(v: np.ndarray, D: np.ndarray, p: int, q: int, b: int) -> tuple[float, int]:
+    """``min_c v[c] + D[p, c, q, b]`` and the first ``c`` attaining it (one entry of :func:`vec_leg`)."""
+    best = INF
+    arg = 0
+    for c in range(v.shape[0]):
+        x = v[c] + D[p, c, q, b]
+        if x < best:
+            best = x
+            arg = c
+    return best, arg
 
 
 @njit(cache=True)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from rf_sb3.solvers._minplus import vec_leg_back
+from rf_sb3.solvers._minplus import vec_leg, vec_leg_at
 
 INF = np.inf
 
@@ -69,16 +69,9 @@ def mode_dp(D: np.ndarray, order: np.ndarray) -> tuple[float, np.ndarray]:
         for b in range(m):
             v[b] = D[o0, a0, o1, b]
         for t in range(2, n):
-            vec_leg_back(v, D, order[t - 1], order[t], w, back[t])
+            vec_leg(v, D, order[t - 1], order[t], w, back[t])
             v[:] = w
-        last = order[n - 1]
-        close = INF
-        arg = 0
-        for c in range(m):
-            x = v[c] + D[last, c, o0, a0]
-            if x < close:
-                close = x
-                arg = c
+        close, arg = vec_leg_at(v, D, order[n - 1], o0, a0)
         if close < best:
             best = close
             best_back[:, :] = back

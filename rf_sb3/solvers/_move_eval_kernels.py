@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from rf_sb3.solvers._minplus import vec_leg, vec_leg_back
+from rf_sb3.solvers._minplus import vec_leg, vec_leg_at
 from rf_sb3.solvers._mode_dp_kernels import mode_dp
 
 INF = np.inf
@@ -139,7 +139,7 @@ def evaluate(
         return -1.0
     if total >= limit:
         return INF
-    nv = _chain(order, modes, rmode, ss, ll, rr, K, k0, win, vis)
+    nv = _chain(order, modes, rmode, (ss, ll, rr), K, k0, win, vis)
     s, L, r = ss[k0], ll[k0], rr[k0]
     p = _node_pos(s, L, r, L - win - 1, n)
     if not record and _chain_lower_bound(order[p], vis, nv, dmin, total) >= limit:
@@ -149,7 +149,7 @@ def evaluate(
     if acc == INF:
         return INF
     if record:
-        _record_modes(modes, rmode, ss, ll, rr, K, vis, nv, back, out_modes)
+        _record_modes(modes, rmode, (ss, ll, rr), K, vis, nv, back, out_modes)
     return acc + total
 
 
@@ -174,9 +174,7 @@ def _chain(
     order: np.ndarray,
     modes: np.ndarray,
     rmode: np.ndarray,
-    ss: np.ndarray,
-    ll: np.ndarray,
-    rr: np.ndarray,
+    segs: tuple,
     K: int,
     k0: int,
     win: int,
@@ -189,6 +187,7 @@ def _chain(
     :return: the number of visits
     """
     n = order.shape[0]
+    ss, ll, rr = segs
     va = vis[0]  # area
     vm = vis[1]  # fixed mode, or -1 for a free area
     vj = vis[2]  # 1: a jump over a segment interior (no leg added)
@@ -279,7 +278,7 @@ def _chain_dp(
                         lo = x
             else:
                 if record:
-                    vec_leg_back(v, D, xa, y, w, back[t])
+                    vec_leg(v, D, xa, y, w, back[t])
                 else:
                     vec_leg(v, D, xa, y, w)
                 for b in range(m):
@@ -295,14 +294,7 @@ def _chain_dp(
             if fixed:
                 acc += D[pa, pm, y, my]
             else:
-                best = INF
-                arg = 0
-                for c in range(m):
-                    x = v[c] + D[xa, c, y, my]
-                    if x < best:
-                        best = x
-                        arg = c
-                acc = best
+                acc, arg = vec_leg_at(v, D, xa, y, my)
                 if record:
                     back[t, 0] = arg
             if acc + total >= limit:
@@ -317,9 +309,7 @@ def _chain_dp(
 def _record_modes(
     modes: np.ndarray,
     rmode: np.ndarray,
-    ss: np.ndarray,
-    ll: np.ndarray,
-    rr: np.ndarray,
+    segs: tuple,
     K: int,
     vis: np.ndarray,
     nv: int,
@@ -329,6 +319,7 @@ def _record_modes(
     """Write the new order's modes: interior areas keep their (reverse) modes, the chain's free
     areas take the modes of the DP's back pointers (walked backwards)."""
     n = modes.shape[0]
+    ss, ll, rr = segs
     vm, vj, vp, offset = vis[1], vis[2], vis[3], vis[4]
     for k in range(K):  # interior areas keep their (reverse) modes
         for j in range(ll[k]):
@@ -364,22 +355,20 @@ def _build(
 @njit(cache=True)
 def apply_move(
     D: np.ndarray,
-    cur: np.ndarray,
-    md: np.ndarray,
-    rmode: np.ndarray,
-    F: np.ndarray,
-    G: np.ndarray,
-    ss: np.ndarray,
-    ll: np.ndarray,
-    rr: np.ndarray,
+    tour: tuple,
+    segs: tuple,
     K: int,
     win: int,
     new: np.ndarray,
     new_modes: np.ndarray,
     dmin: np.ndarray,
 ) -> float:
-    """Write the order made of the segments and the modes :func:`evaluate` chose into ``new`` and
-    ``new_modes`` (the full mode DP when no segment has 3 areas); return its cost."""
+    """Write the order made of the segments ``segs = (ss, ll, rr)`` of the tour
+    ``tour = (order, modes, rmode, F, G)`` (see :func:`prepare`) and the modes :func:`evaluate`
+    chose into ``new`` and ``new_modes`` (the full mode DP when no segment has 3 areas); return its
+    cost."""
+    cur, md, rmode, F, G = tour
+    ss, ll, rr = segs
     m = D.shape[1]
     _build(cur, ss, ll, rr, K, new)
     v = np.empty(m)
