@@ -6,7 +6,7 @@
 The old revision is extracted with ``git archive`` into ``<out>/tree-<rev>`` (kept, so its numba
 cache is reused by the next run). Each round runs one timing worker per tree — old, new, old,
 new, ... — in a subprocess whose ``PYTHONPATH`` is that tree; a worker warms every solver up
-(numba cache load), then times it on fixed evaluation-set missions, and reports process CPU time,
+(numba cache load or compilation), then times it on fixed evaluation-set missions, and reports process CPU time,
 wall time and a digest of the plans (equal digests: bit-identical plans and costs). The ratio is
 the median new time over the median old time. ``--tests`` also times the solver tests
 (``tests/test_solvers_*.py`` of each tree) the same way. The table goes to ``<out>/refactor.md``
@@ -37,10 +37,10 @@ WORKLOAD: list[tuple[str, str, int]] = [
     ("two_stage", "paper_n20", 32),
     ("local_search", "paper_n20", 16),
     ("local_search", "polygons_n20", 8),
-    ("local_search", "paper_n50", 4),
-    ("lkh:max_trials=100", "paper_n20", 4),
+    ("local_search", "paper_n50", 2),
+    ("lkh:max_trials=100", "paper_n20", 3),
     ("fixed_entry", "paper_n20", 16),
-    ("ortools:time_limit=None:solution_limit=100", "paper_n10", 4),
+    ("ortools:time_limit=None:solution_limit=100", "paper_n10", 2),
 ]
 HEADING = "### Refactor check (issue 11)"
 
@@ -188,9 +188,7 @@ def write_docs(section: str) -> None:
 def refactor_check(rev: str, out: Path, rounds: int = 3, tests: bool = False, docs: bool = False) -> str:
     """Run the check (see the module docstring); return the markdown subsection."""
     out.mkdir(parents=True, exist_ok=True)
-    trees = {"old": old_tree(rev, out), "new": ROOT}
-    for tree in trees.values():  # fill each tree's numba cache before anything is timed
-        run_worker(tree)
+    trees = {"old": old_tree(rev, out), "new": ROOT}  # a worker warms each solver up before timing it
     runs: dict[str, list[dict]] = {"old": [], "new": []}
     for r in range(rounds):
         for name in ("old", "new") if r % 2 == 0 else ("new", "old"):
