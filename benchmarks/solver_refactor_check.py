@@ -115,7 +115,7 @@ def run_tests(tree: Path) -> dict:
     load = os.getloadavg()[0]
     t0 = time.perf_counter()
     res = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *files],
+        [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", *files],  # "-q" from pyproject
         cwd=tree,
         env=_env(tree),
         capture_output=True,
@@ -194,6 +194,7 @@ def refactor_check(rev: str, out: Path, rounds: int = 3, tests: bool = False, do
         for name in ("old", "new") if r % 2 == 0 else ("new", "old"):
             runs[name].append(run_worker(trees[name]))
             print(f"round {r + 1} {name}: load {runs[name][-1]['load']:.1f}", flush=True)
+    (out / "refactor.md").write_text(table(rev, runs["old"], runs["new"], None))  # before the tests
     test_runs = None
     if tests:
         test_runs = {f"old ({rev})": [], "new": []}

@@ -67,90 +67,6 @@ def _wake_segment_ends(
 
 
 @njit(cache=True)
-def _score(
-    D: np.ndarray, tour: tuple, segs: tuple, K: int, win: int, limit: float, dmin: np.ndarray, work: tuple
-) -> float:
-    """:func:`evaluate` of the move ``segs`` (``K`` segments), or the full mode DP of the new order
-    where no area keeps a fixed mode; ``inf`` when not below ``limit``."""
-    cur, md, rmode, F, G = tour
-    ss, ll, rr = segs
-    v, w, back, new_modes, vis, new = work
-    x = evaluate(D, cur, md, rmode, F, G, ss, ll, rr, K, win, limit, v, w, False, back, new_modes, vis, dmin)
-    if x == -1.0:
-        _build(cur, ss, ll, rr, K, new)
-        x = mode_dp(D, new)[0]
-    return x
-
-
-@njit(cache=True)
-def _find_move(
-    D: np.ndarray,
-    tour: tuple,
-    pos: np.ndarray,
-    neigh: np.ndarray,
-    a: int,
-    max_seg: int,
-    use_2opt: bool,
-    segs: tuple,
-    win: int,
-    limit: float,
-    dmin: np.ndarray,
-    work: tuple,
-) -> int:
-    """The first move from area ``a`` costing below ``limit``, candidate ``c`` by candidate: the two
-    2-opt moves creating a leg between ``a`` and ``c``, then the or-opt moves of 1 to ``max_seg``
-    areas starting or ending at ``a`` put next to ``c``; its segments are left in ``segs``.
-
-    :return: its number of segments (2 or 3), or 0 if no move from ``a`` improves
-    """
-    n = D.shape[0]
-    ss, ll, rr = segs
-    for ci in range(neigh.shape[1]):
-        c = neigh[a, ci]
-        p = pos[a]
-        q = pos[c]
-        for kind in range(2 if use_2opt else 0):
-            if kind == 0:  # new leg a -> c: reverse p+1 .. q
-                i = (p + 1) % n
-                L = (q - p) % n
-            else:  # new leg c -> a: reverse q .. p-1
-                i = q
-                L = (p - q) % n
-            if L < 2 or L > n - 2:
-                continue
-            _set_two_opt(i, L, n, ss, ll, rr)
-            if _score(D, tour, segs, 2, win, limit, dmin, work) < limit:
-                return 2
-        for L in range(1, min(max_seg, n - 3) + 1):
-            for kind in range(2 if L == 1 else 4):  # a single area has no reversed copy
-                # 0: [a ..] after c (c -> a); 1: [.. a] before c (a -> c)
-                # 2: [a ..] reversed before c (a -> c); 3: [.. a] reversed after c (c -> a)
-                s = p if kind == 0 or kind == 2 else (p - L + 1) % n
-                g = q if kind == 0 or kind == 3 else (q - 1) % n
-                if (q - s) % n < L:  # c inside the segment
-                    continue
-                if (g - s + 1) % n <= L:  # gap next to or inside the segment
-                    continue
-                _set_or_opt(s, L, g, kind >= 2, n, ss, ll, rr)
-                if _score(D, tour, segs, 3, win, limit, dmin, work) < limit:
-                    return 3
-    return 0
-
-
-@njit(cache=True)
-def _wake_changed_modes(
-    cur: np.ndarray, md: np.ndarray, new_modes: np.ndarray, queue: np.ndarray, queued: np.ndarray, qtail: int
-) -> int:
-    """Queue every area whose mode changes, and its two neighbours."""
-    n = cur.shape[0]
-    for t in range(n):
-        if new_modes[t] != md[t]:
-            for d in range(-1, 2):
-                qtail = _push(cur[(t + d) % n], queue, queued, qtail, n)
-    return qtail
-
-
-@njit(cache=True)
 def descend(
     D: np.ndarray,
     order: np.ndarray,
@@ -194,15 +110,15 @@ def descend(
     F = np.empty(n + 1)
     G = np.empty(n + 1)
     cost = prepare(D, cur, md, rev, pos, rmode, F, G)
-    tour = (cur, md, rmode, F, G)
     ss = np.empty(_MAX_SEGS, dtype=np.int64)
     ll = np.empty(_MAX_SEGS, dtype=np.int64)
     rr = np.empty(_MAX_SEGS, dtype=np.bool_)
-    segs = (ss, ll, rr)
+    v = np.empty(m)
+    w = np.empty(m)
+    back = np.empty((_MAX_VISITS, m), dtype=np.int64)
+    vis = np.zeros((5, _MAX_VISITS), dtype=np.int64)
     new = np.empty(n, dtype=np.int64)
     new_modes = np.empty(n, dtype=np.int64)
-    back = np.empty((_MAX_VISITS, m), dtype=np.int64)
-    work = (np.empty(m), np.empty(m), back, new_modes, np.zeros((5, _MAX_VISITS), dtype=np.int64), new)
     queue = np.empty(n, dtype=np.int64)
     queued = np.zeros(n, dtype=np.bool_)
     qhead = 0
@@ -211,6 +127,7 @@ def descend(
         if active[cur[t]]:
             qtail = _push(cur[t], queue, queued, qtail, n)
     moves = 0
+    kk = neigh.shape[1]
     while moves < max_moves:
         if qhead == qtail:  # local optimum of the moves: re-solve the modes exactly
             if not final_dp:
@@ -218,7 +135,10 @@ def descend(
             dp_cost, dp_modes = mode_dp(D, cur)
             if not dp_cost < cost - 1e-10 * max(1.0, cost):
                 break
-            qtail = _wake_changed_modes(cur, md, dp_modes, queue, queued, qtail)
+            for t in range(n):
+                if dp_modes[t] != md[t]:
+                    for d in range(-1, 2):
+                        qtail = _push(cur[(t + d) % n], queue, queued, qtail, n)
             md[:] = dp_modes
             cost = prepare(D, cur, md, rev, pos, rmode, F, G)
             continue
@@ -226,12 +146,108 @@ def descend(
         qhead += 1
         queued[a] = False
         limit = cost - 1e-10 * max(1.0, cost)
-        K = _find_move(D, tour, pos, neigh, a, max_seg, use_2opt, segs, win, limit, dmin, work)
-        if K == 0:
+        found = False
+        K = 0
+        for ci in range(kk):
+            c = neigh[a, ci]
+            p = pos[a]
+            q = pos[c]
+            if use_2opt:
+                for kind in range(2):
+                    if kind == 0:  # new leg a -> c: reverse p+1 .. q
+                        i = (p + 1) % n
+                        L = (q - p) % n
+                    else:  # new leg c -> a: reverse q .. p-1
+                        i = q
+                        L = (p - q) % n
+                    if L < 2 or L > n - 2:
+                        continue
+                    _set_two_opt(i, L, n, ss, ll, rr)
+                    x = evaluate(
+                        D,
+                        cur,
+                        md,
+                        rmode,
+                        F,
+                        G,
+                        ss,
+                        ll,
+                        rr,
+                        2,
+                        win,
+                        limit,
+                        v,
+                        w,
+                        False,
+                        back,
+                        new_modes,
+                        vis,
+                        dmin,
+                    )
+                    if x == -1.0:
+                        _build(cur, ss, ll, rr, 2, new)
+                        x = mode_dp(D, new)[0]
+                    if x < limit:
+                        found = True
+                        K = 2
+                        break
+                if found:
+                    break
+            for L in range(1, max_seg + 1):
+                if L > n - 3:
+                    break
+                for kind in range(4):
+                    if L == 1 and kind >= 2:
+                        break
+                    # 0: [a ..] after c (c -> a); 1: [.. a] before c (a -> c)
+                    # 2: [a ..] reversed before c (a -> c); 3: [.. a] reversed after c (c -> a)
+                    if kind == 0 or kind == 2:
+                        s = p
+                    else:
+                        s = (p - L + 1) % n
+                    g = q if kind == 0 or kind == 3 else (q - 1) % n
+                    if (q - s) % n < L:  # c inside the segment
+                        continue
+                    if (g - s + 1) % n <= L:  # gap next to or inside the segment
+                        continue
+                    _set_or_opt(s, L, g, kind >= 2, n, ss, ll, rr)
+                    x = evaluate(
+                        D,
+                        cur,
+                        md,
+                        rmode,
+                        F,
+                        G,
+                        ss,
+                        ll,
+                        rr,
+                        3,
+                        win,
+                        limit,
+                        v,
+                        w,
+                        False,
+                        back,
+                        new_modes,
+                        vis,
+                        dmin,
+                    )
+                    if x == -1.0:
+                        _build(cur, ss, ll, rr, 3, new)
+                        x = mode_dp(D, new)[0]
+                    if x < limit:
+                        found = True
+                        K = 3
+                        break
+                if found:
+                    break
+            if found:
+                break
+        if not found:
             continue
         qtail = _wake_segment_ends(cur, ss, ll, K, queue, queued, qtail)
         qtail = _push(a, queue, queued, qtail, n)
-        apply_move(D, tour, segs, K, win, new, new_modes, dmin)
+        apply_move(D, (cur, md, rmode, F, G), (ss, ll, rr), K, win, new, new_modes, dmin)
         cur[:] = new
         md[:] = new_modes
         cost = prepare(D, cur, md, rev, pos, rmode, F, G)

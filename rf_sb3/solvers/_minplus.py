@@ -25,7 +25,7 @@ def set_identity(T: np.ndarray) -> None:
             T[b, c] = 0.0 if b == c else INF
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def vec_leg(
     v: np.ndarray, D: np.ndarray, p: int, q: int, out: np.ndarray, back: np.ndarray | None = None
 ) -> None:
@@ -49,7 +49,7 @@ def vec_leg(
                     back[b] = c
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def vec_leg_at(v: np.ndarray, D: np.ndarray, p: int, q: int, b: int) -> tuple[float, int]:
     """``min_c v[c] + D[p, c, q, b]`` and the first ``c`` attaining it (one entry of :func:`vec_leg`)."""
     best = INF

@@ -19,7 +19,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from rf_sb3.solvers._minplus import vec_leg, vec_leg_at
 from rf_sb3.solvers._mode_dp_kernels import mode_dp
 
 INF = np.inf
@@ -134,31 +133,7 @@ def evaluate(
         fixed area to cut the cycle at; the caller re-solves the new order's modes instead)
     """
     n = order.shape[0]
-    total, k0 = _interior_sum(F, G, ss, ll, rr, K, win, n)
-    if k0 < 0:
-        return -1.0
-    if total >= limit:
-        return INF
-    nv = _chain(order, modes, rmode, (ss, ll, rr), K, k0, win, vis)
-    s, L, r = ss[k0], ll[k0], rr[k0]
-    p = _node_pos(s, L, r, L - win - 1, n)
-    if not record and _chain_lower_bound(order[p], vis, nv, dmin, total) >= limit:
-        return INF  # every leg of the chain at its cheapest modes is not enough
-    pm = rmode[p] if r else modes[p]
-    acc = _chain_dp(D, order[p], pm, vis, nv, total, limit, v, w, record, back)
-    if acc == INF:
-        return INF
-    if record:
-        _record_modes(modes, rmode, (ss, ll, rr), K, vis, nv, back, out_modes)
-    return acc + total
-
-
-@njit(cache=True)
-def _interior_sum(
-    F: np.ndarray, G: np.ndarray, ss: np.ndarray, ll: np.ndarray, rr: np.ndarray, K: int, win: int, n: int
-) -> tuple[float, int]:
-    """Summed interior legs of the segments with fixed areas (from the prefix sums), and the first
-    such segment (``-1`` if none: no fixed area cuts the cycle)."""
+    m = D.shape[1]
     k0 = -1
     total = 0.0
     for k in range(K):
@@ -166,28 +141,11 @@ def _interior_sum(
             if k0 < 0:
                 k0 = k
             total += _range_sum(G if rr[k] else F, (ss[k] + win) % n, ll[k] - 2 * win - 1, n)
-    return total, k0
-
-
-@njit(cache=True)
-def _chain(
-    order: np.ndarray,
-    modes: np.ndarray,
-    rmode: np.ndarray,
-    segs: tuple,
-    K: int,
-    k0: int,
-    win: int,
-    vis: np.ndarray,
-) -> int:
-    """Write the chain's visits into ``vis`` (rows: area, fixed mode or ``-1`` for a free area,
-    ``1`` for a jump over a segment interior, position in the new order; row 4: segment offsets):
-    from segment ``k0``'s last fixed area once around to its first fixed area.
-
-    :return: the number of visits
-    """
-    n = order.shape[0]
-    ss, ll, rr = segs
+    if k0 < 0:
+        return -1.0
+    if total >= limit:
+        return INF
+    # the chain: start fixed at k0's last fixed area, go once around, end at its first fixed area
     va = vis[0]  # area
     vm = vis[1]  # fixed mode, or -1 for a free area
     vj = vis[2]  # 1: a jump over a segment interior (no leg added)
@@ -222,43 +180,20 @@ def _chain(
                 va[nv], vm[nv], vj[nv], vp[nv] = order[p], mm[p], 1, offset[k] + L - win - 1
                 nv += 1
             j = L - win
-    return nv
-
-
-@njit(cache=True)
-def _chain_lower_bound(start: int, vis: np.ndarray, nv: int, dmin: np.ndarray, total: float) -> float:
-    """``total`` plus every leg of the chain from area ``start`` at its cheapest modes."""
-    lb = total
-    prev = start
-    for t in range(nv):
-        if vis[2, t] == 0:
-            lb += dmin[prev, vis[0, t]]
-        prev = vis[0, t]
-    return lb
-
-
-@njit(cache=True)
-def _chain_dp(
-    D: np.ndarray,
-    pa: int,
-    pm: int,
-    vis: np.ndarray,
-    nv: int,
-    total: float,
-    limit: float,
-    v: np.ndarray,
-    w: np.ndarray,
-    record: bool,
-    back: np.ndarray,
-) -> float:
-    """Min-plus DP along the chain from area ``pa`` in fixed mode ``pm``: free areas take their
-    best modes, fixed ones cut it (back pointers into ``back`` when ``record``).
-
-    :return: the chain's cost, or ``inf`` once it plus ``total`` cannot be below ``limit``
-    """
-    m = D.shape[1]
-    va, vm, vj = vis[0], vis[1], vis[2]
+    s, L, r = ss[k0], ll[k0], rr[k0]
+    p = _node_pos(s, L, r, L - win - 1, n)
+    if not record:  # lower bound: every leg of the chain at its cheapest modes
+        lb = total
+        prev = order[p]
+        for t in range(nv):
+            if vj[t] == 0:
+                lb += dmin[prev, va[t]]
+            prev = va[t]
+        if lb >= limit:
+            return INF
     fixed = True
+    pa = order[p]
+    pm = rmode[p] if r else modes[p]
     acc = 0.0
     xa = pa
     for t in range(nv):
@@ -277,10 +212,18 @@ def _chain_dp(
                     if x < lo:
                         lo = x
             else:
-                if record:
-                    vec_leg(v, D, xa, y, w, back[t])
-                else:
-                    vec_leg(v, D, xa, y, w)
+                for b in range(m):
+                    w[b] = INF
+                for c in range(m):
+                    vc = v[c]
+                    if vc == INF:
+                        continue
+                    for b in range(m):
+                        x = vc + D[xa, c, y, b]
+                        if x < w[b]:
+                            w[b] = x
+                            if record:
+                                back[t, b] = c
                 for b in range(m):
                     if w[b] < lo:
                         lo = w[b]
@@ -294,7 +237,14 @@ def _chain_dp(
             if fixed:
                 acc += D[pa, pm, y, my]
             else:
-                acc, arg = vec_leg_at(v, D, xa, y, my)
+                best = INF
+                arg = 0
+                for c in range(m):
+                    x = v[c] + D[xa, c, y, my]
+                    if x < best:
+                        best = x
+                        arg = c
+                acc = best
                 if record:
                     back[t, 0] = arg
             if acc + total >= limit:
@@ -302,41 +252,24 @@ def _chain_dp(
             fixed = True
             pa = y
             pm = my
-    return acc
-
-
-@njit(cache=True)
-def _record_modes(
-    modes: np.ndarray,
-    rmode: np.ndarray,
-    segs: tuple,
-    K: int,
-    vis: np.ndarray,
-    nv: int,
-    back: np.ndarray,
-    out_modes: np.ndarray,
-) -> None:
-    """Write the new order's modes: interior areas keep their (reverse) modes, the chain's free
-    areas take the modes of the DP's back pointers (walked backwards)."""
-    n = modes.shape[0]
-    ss, ll, rr = segs
-    vm, vj, vp, offset = vis[1], vis[2], vis[3], vis[4]
-    for k in range(K):  # interior areas keep their (reverse) modes
-        for j in range(ll[k]):
-            p = _node_pos(ss[k], ll[k], rr[k], j, n)
-            out_modes[offset[k] + j] = rmode[p] if rr[k] else modes[p]
-    chosen = -1  # mode of the free area after visit t (walking backwards)
-    for t in range(nv - 1, -1, -1):
-        if vj[t] == 1:
-            chosen = -1
-            continue
-        if vm[t] >= 0:
-            out_modes[vp[t]] = vm[t]
-            chosen = back[t, 0] if t > 0 and vm[t - 1] < 0 and vj[t - 1] == 0 else -1
-            continue
-        out_modes[vp[t]] = chosen
-        prev_free = t > 0 and vm[t - 1] < 0 and vj[t - 1] == 0
-        chosen = back[t, chosen] if prev_free else -1
+    if record:
+        for k in range(K):  # interior areas keep their (reverse) modes
+            for j in range(ll[k]):
+                p = _node_pos(ss[k], ll[k], rr[k], j, n)
+                out_modes[offset[k] + j] = rmode[p] if rr[k] else modes[p]
+        chosen = -1  # mode of the free area after visit t (walking backwards)
+        for t in range(nv - 1, -1, -1):
+            if vj[t] == 1:
+                chosen = -1
+                continue
+            if vm[t] >= 0:
+                out_modes[vp[t]] = vm[t]
+                chosen = back[t, 0] if t > 0 and vm[t - 1] < 0 and vj[t - 1] == 0 else -1
+                continue
+            out_modes[vp[t]] = chosen
+            prev_free = t > 0 and vm[t - 1] < 0 and vj[t - 1] == 0
+            chosen = back[t, chosen] if prev_free else -1
+    return acc + total
 
 
 @njit(cache=True)
