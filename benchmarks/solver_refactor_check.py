@@ -4,11 +4,12 @@
     python benchmarks/solver_refactor_check.py --old 4671114 --out results/refactor --tests
 
 The old revision is extracted with ``git archive`` into ``<out>/tree-<rev>`` (kept, so its numba
-cache is reused by the next run). Each round runs one timing worker per tree — old, new, old,
-new, ... — in a subprocess whose ``PYTHONPATH`` is that tree; a worker warms every solver up
-(numba cache load or compilation), then times it on fixed evaluation-set missions, and reports process CPU time,
-wall time and a digest of the plans (equal digests: bit-identical plans and costs). The ratio is
-the median new time over the median old time. ``--tests`` also times the solver tests
+cache is reused by the next run). Each round times every workload row in two subprocesses, one
+per tree, back to back (which goes first alternates), whose ``PYTHONPATH`` is that tree, so a
+change of the machine's load hits both alike; a worker warms its solver up (numba cache load or
+compilation), then times it on fixed evaluation-set missions, and reports process CPU time, wall
+time and a digest of the plans (equal digests: bit-identical plans and costs). The ratio is the
+median new time over the median old time. ``--tests`` also times the solver tests
 (``tests/test_solvers_*.py`` of each tree) the same way. The table goes to ``<out>/refactor.md``
 and, with ``--docs``, into the ``### Refactor check (issue 11)`` subsection of
 ``docs/benchmarks.md``.
@@ -45,8 +46,9 @@ WORKLOAD: list[tuple[str, str, int]] = [
 HEADING = "### Refactor check (issue 11)"
 
 
-def worker() -> None:
-    """Time every workload row with the ``rf_sb3`` on ``PYTHONPATH``; print one JSON line."""
+def worker(only: int | None = None) -> None:
+    """Time every workload row (or only row ``only``) with the ``rf_sb3`` on ``PYTHONPATH``; print
+    one JSON line."""
     import numba
 
     import rf_sb3.solvers as solvers_pkg
@@ -61,7 +63,9 @@ def worker() -> None:
         if isinstance(obj, numba.core.registry.CPUDispatcher) and obj.signatures
     ]
     rows = {}
-    for spec, set_name, count in WORKLOAD:
+    for k, (spec, set_name, count) in enumerate(WORKLOAD):
+        if only is not None and k != only:
+            continue
         name, options = parse_spec(spec)
         missions = eval_set(set_name).missions(count=count)
         solve(missions[0], name, **options)  # warm-up: numba cache, imports
@@ -95,10 +99,10 @@ def _env(tree: Path) -> dict[str, str]:
     return {**os.environ, "PYTHONPATH": str(tree), "OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
 
 
-def run_worker(tree: Path) -> dict:
+def run_worker(tree: Path, row: int | None = None) -> dict:
     load = os.getloadavg()[0]
     res = subprocess.run(
-        [sys.executable, __file__, "--worker"],
+        [sys.executable, __file__, "--worker", *([] if row is None else ["--row", str(row)])],
         cwd=tree,
         env=_env(tree),
         check=True,
@@ -138,7 +142,8 @@ def table(rev: str, old: list[dict], new: list[dict], tests: dict[str, list[dict
         "",
         f"`python benchmarks/solver_refactor_check.py --old {rev} --tests --docs`: the solver code "
         f"before the reorganisation (`{rev}`: one `_kernels.py`, solver-name lists in three places) "
-        f"against this tree, {len(old)} rounds alternating old/new in subprocesses, 1 thread, on 2 "
+        f"against this tree, {len(old)} rounds, every row timed in one subprocess per tree, old and new "
+        "back to back (order alternating), 1 thread, on 2 "
         "logical cores shared with other engineers' jobs (1-minute load average "
         f"{min(loads):.1f}-{max(loads):.1f} during the timed runs, so absolute times are inflated; "
         "compare the ratios). Time per mission after a warm-up solve, median over the rounds; "
@@ -190,10 +195,17 @@ def refactor_check(rev: str, out: Path, rounds: int = 3, tests: bool = False, do
     out.mkdir(parents=True, exist_ok=True)
     trees = {"old": old_tree(rev, out), "new": ROOT}  # a worker warms each solver up before timing it
     runs: dict[str, list[dict]] = {"old": [], "new": []}
-    for r in range(rounds):
-        for name in ("old", "new") if r % 2 == 0 else ("new", "old"):
-            runs[name].append(run_worker(trees[name]))
-            print(f"round {r + 1} {name}: load {runs[name][-1]['load']:.1f}", flush=True)
+    for r in range(rounds):  # one subprocess per (round, row, tree), old and new back to back
+        merged = {name: {"rows": {}, "compiled_at_import": [], "load": 0.0} for name in ("old", "new")}
+        for row in range(len(WORKLOAD)):
+            for name in ("old", "new") if (r + row) % 2 == 0 else ("new", "old"):
+                res = run_worker(trees[name], row)
+                merged[name]["rows"].update(res["rows"])
+                merged[name]["compiled_at_import"] = res["compiled_at_import"]
+                merged[name]["load"] += res["load"] / len(WORKLOAD)
+        for name in ("old", "new"):
+            runs[name].append(merged[name])
+        print(f"round {r + 1}: load {merged['old']['load']:.1f}", flush=True)
     (out / "refactor.md").write_text(table(rev, runs["old"], runs["new"], None))  # before the tests
     test_runs = None
     if tests:
@@ -216,6 +228,7 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--row", type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--old", default="4671114", help="the revision to compare against")
     parser.add_argument("--out", default="results/refactor", help="output directory")
     parser.add_argument("--rounds", type=int, default=3, help="timing rounds per tree")
@@ -223,7 +236,7 @@ def main() -> None:
     parser.add_argument("--docs", action="store_true", help="write the table into docs/benchmarks.md")
     args = parser.parse_args()
     if args.worker:
-        worker()
+        worker(args.row)
         return
     print(refactor_check(args.old, Path(args.out), args.rounds, args.tests, args.docs))
 
