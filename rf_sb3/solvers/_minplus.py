@@ -26,14 +26,8 @@ def set_identity(T: np.ndarray) -> None:
 
 
 @njit(cache=True, inline="always")
-def vec_leg(
-    v: np.ndarray, D: np.ndarray, p: int, q: int, out: np.ndarray, back: np.ndarray | None = None
-) -> None:
-    """``out[b] = min_c v[c] + D[p, c, q, b]`` (row vector ``(M,)`` ⊗ leg matrix ``E(p, q)``).
-
-    :param back: ``(M,)``, if given: ``back[b]`` ← the first ``c`` attaining ``out[b]`` (left as
-        it is where ``out[b]`` stays ``inf``); numba compiles the ``None`` case without the branch
-    """
+def vec_leg(v: np.ndarray, D: np.ndarray, p: int, q: int, out: np.ndarray) -> None:
+    """``out[b] = min_c v[c] + D[p, c, q, b]`` (row vector ``(M,)`` ⊗ leg matrix ``E(p, q)``)."""
     m = v.shape[0]
     for b in range(m):
         out[b] = INF
@@ -45,21 +39,6 @@ def vec_leg(
             x = vc + D[p, c, q, b]
             if x < out[b]:
                 out[b] = x
-                if back is not None:
-                    back[b] = c
-
-
-@njit(cache=True, inline="always")
-def vec_leg_at(v: np.ndarray, D: np.ndarray, p: int, q: int, b: int) -> tuple[float, int]:
-    """``min_c v[c] + D[p, c, q, b]`` and the first ``c`` attaining it (one entry of :func:`vec_leg`)."""
-    best = INF
-    arg = 0
-    for c in range(v.shape[0]):
-        x = v[c] + D[p, c, q, b]
-        if x < best:
-            best = x
-            arg = c
-    return best, arg
 
 
 @njit(cache=True)

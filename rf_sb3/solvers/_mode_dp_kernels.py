@@ -14,8 +14,6 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from rf_sb3.solvers._minplus import vec_leg, vec_leg_at
-
 INF = np.inf
 
 
@@ -69,9 +67,27 @@ def mode_dp(D: np.ndarray, order: np.ndarray) -> tuple[float, np.ndarray]:
         for b in range(m):
             v[b] = D[o0, a0, o1, b]
         for t in range(2, n):
-            vec_leg(v, D, order[t - 1], order[t], w, back[t])
-            v[:] = w
-        close, arg = vec_leg_at(v, D, order[n - 1], o0, a0)
+            p = order[t - 1]
+            q = order[t]
+            for b in range(m):
+                w[b] = INF
+            for c in range(m):
+                vc = v[c]
+                for b in range(m):
+                    x = vc + D[p, c, q, b]
+                    if x < w[b]:
+                        w[b] = x
+                        back[t, b] = c
+            for b in range(m):
+                v[b] = w[b]
+        last = order[n - 1]
+        close = INF
+        arg = 0
+        for c in range(m):
+            x = v[c] + D[last, c, o0, a0]
+            if x < close:
+                close = x
+                arg = c
         if close < best:
             best = close
             best_back[:, :] = back
