@@ -23,7 +23,11 @@ def env_config(
 ) -> EnvConfig:
     """The joint-mode env configuration of a policy serving missions of up to ``max_areas`` areas."""
     return EnvConfig.make(
-        n_areas=max_areas, max_areas=max_areas, action_mode="joint", cost_model=cost_model, fixed_heads=fixed_heads
+        n_areas=max_areas,
+        max_areas=max_areas,
+        action_mode="joint",
+        cost_model=cost_model,
+        fixed_heads=fixed_heads,
     )
 
 
