@@ -45,7 +45,7 @@ def _episodes(env: CoverageRoutingVecEnv, count: int, seed: int) -> list[tuple[f
     rng = np.random.default_rng(seed)
     obs, returns, out = env.reset(), np.zeros(env.num_envs), []
     while len(out) < count:
-        obs, rewards, dones, infos = env.step(batch_masked_actions(obs, env.config.mode, rng))
+        obs, rewards, dones, infos = env.step(batch_masked_actions(obs, env.config.action_mode, rng))
         returns += rewards
         for i in np.flatnonzero(dones):
             out.append((returns[i], infos[i]["plan"], infos[i]["mission"]))
@@ -147,3 +147,15 @@ def test_a_played_mission_keeps_its_geometry_for_plan_cost() -> None:
     for got, want in zip(cached, mode_points(m.corners, m.sweep_width)):
         np.testing.assert_array_equal(got, want)  # bit for bit
         assert not got.flags.writeable
+
+
+@pytest.mark.parametrize("method", ["nearest", "two_stage", "mode_dp", "local_search", "exact"])
+def test_solvers_take_a_registered_cost_model(turns, method: str) -> None:
+    from rf_sb3.solvers import solve
+
+    mission = make_missions("paper", 6, 1, seed=4)[0]
+    plan = solve(mission, method, cost_model="turns", seed=0)
+    assert plan.cost_model == "turns"
+    assert plan.cost == pytest.approx(plan_cost(mission, plan))  # priced by the same definition
+    transit = solve(mission, method, cost_model="transit", seed=0)
+    assert plan.cost > plan_cost(mission, transit, "transit")  # the turns are paid on top

@@ -41,7 +41,7 @@ def test_every_solver_is_a_spec_with_capabilities() -> None:
     assert solver_names() == sorted(SOLVERS)
     for name, spec in SOLVERS.items():
         assert isinstance(spec, SolverSpec) and spec.name == name
-        assert set(spec.cost_models) <= set(envs.COST_MODELS)
+        assert set(spec.accepted_cost_models()) <= set(envs.COST_MODELS)
         assert {"cost_model", "seed", "time_limit"} <= set(spec.options())
     assert SOLVERS["exact"].exact and not SOLVERS["local_search"].exact
     assert not SOLVERS["fixed_entry"].free_modes and SOLVERS["lkh"].free_modes

@@ -57,9 +57,9 @@ def solve_with_info(mission: Mission, method: str, **options: object) -> tuple[P
     if "seed" in options:
         check_seed(options["seed"])
     cost_model = options.get("cost_model", valid.get("cost_model", "transit"))
-    if cost_model not in spec.cost_models:
+    if cost_model not in spec.accepted_cost_models():
         raise ValueError(
-            f"solver {method!r} does not take cost_model={cost_model!r}; it takes {list(spec.cost_models)}"
+            f"solver {method!r} does not take cost_model={cost_model!r}; it takes {list(spec.accepted_cost_models())}"
         )
     if spec.max_n is not None and isinstance(mission, Mission) and mission.n_areas > spec.max_n:
         raise ValueError(f"solver {method!r} takes at most {spec.max_n} areas, got {mission.n_areas}")

@@ -32,7 +32,8 @@ class SolverSpec:
     :param fn: ``fn(mission, **options) -> (plan, info)``; its keyword arguments are the options
     :param summary: one line for listings
     :param exact: whether it proves its plans optimal (``info["optimal"]``)
-    :param cost_models: the cost models it accepts
+    :param cost_models: the cost models it accepts (``None``: every registered one, now and later:
+        a solver that works on ``envs.mode_cost_tensor`` prices any cost model)
     :param max_n: the most areas it takes with its default options (``None``: any)
     :param free_modes: whether it chooses every area's mode itself (``False``: they are fixed in
         advance, so it is not a real baseline)
@@ -42,12 +43,16 @@ class SolverSpec:
     fn: SolverFn
     summary: str = ""
     exact: bool = False
-    cost_models: tuple[str, ...] = COST_MODELS
+    cost_models: tuple[str, ...] | None = None
     max_n: int | None = None
     free_modes: bool = True
 
     def __call__(self, mission: Mission, **options: object) -> tuple[Plan, dict]:
         return self.fn(mission, **options)
+
+    def accepted_cost_models(self) -> tuple[str, ...]:
+        """The cost models it takes now (``cost_models``, or every registered one)."""
+        return tuple(COST_MODELS) if self.cost_models is None else self.cost_models
 
     def options(self) -> dict[str, object]:
         """The solver's options and their defaults (its keyword arguments after the mission)."""
