@@ -266,10 +266,6 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
             list(self.decoders.values()), encoding, state, action_masks=action_masks, allow_empty=allow_empty
         )
 
-    def value_from_encoding(self, encoding: Encoding, state: DecodeState) -> th.Tensor:
-        """Critic value ``(B, 1)`` of a state."""
-        return self.critic(encoding, state)
-
     def rollout(
         self,
         obs: PyTorchObs,
