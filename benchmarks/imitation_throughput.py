@@ -185,14 +185,10 @@ def main() -> None:
         "the clock, as in the middle of one long `learn`.",
     ]
     text = "\n".join(lines) + "\n"
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
-    print(text)
-    if not args.no_write:
-        sys.path.insert(0, str(Path(__file__).resolve().parent))
-        from policy_common import write_subsection
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from policy_common import write_report
 
-        write_subsection(TITLE, text, section="## Imitation")
+    write_report(text, args.out, TITLE, "## Imitation", docs=not args.no_write)
 
 
 if __name__ == "__main__":

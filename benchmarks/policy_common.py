@@ -8,7 +8,6 @@ file is left as it is.
 from __future__ import annotations
 
 import platform
-import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -16,7 +15,7 @@ import numpy as np
 import torch as th
 
 from envs import Mission
-from rf_sb3.io.atomic import atomic_path
+from rf_sb3.benchmarking.docs_section import write_subsection as write_markdown_subsection
 from rf_sb3.policy import EpisodePlayer, RouteFormerPolicy
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
@@ -55,22 +54,14 @@ def random_valid_costs(missions: Sequence[Mission], seed: int = 0, cost_model: s
 
 def write_subsection(title: str, body: str, section: str = SECTION) -> None:
     """Replace (or add) ``### title`` inside ``section`` (default ``## Policy``) of ``docs/benchmarks.md``."""
-    text = DOCS.read_text() if DOCS.exists() else "# Benchmarks\n"
-    block = f"### {title}\n\n{body.strip()}\n"
-    sec = re.search(rf"^{re.escape(section)}\s*$", text, flags=re.M)
-    if sec is None:
-        text = text.rstrip("\n") + f"\n\n{section}\n\n{block}"
-    else:
-        nxt = re.search(r"^## ", text[sec.end() :], flags=re.M)
-        end = sec.end() + nxt.start() if nxt else len(text)
-        section = text[sec.end() : end]
-        sub = re.search(rf"^### {re.escape(title)}\s*$", section, flags=re.M)
-        if sub is None:
-            section = section.rstrip("\n") + f"\n\n{block}"
-        else:
-            after = re.search(r"^###? ", section[sub.end() :], flags=re.M)
-            stop = sub.end() + after.start() if after else len(section)
-            section = section[: sub.start()] + block + ("\n" if after else "") + section[stop:]
-        text = text[: sec.end()] + section.rstrip("\n") + ("\n\n" + text[end:] if nxt else "\n")
-    with atomic_path(DOCS) as tmp:
-        tmp.write_text(text)
+    write_markdown_subsection(DOCS, title, body, section)
+
+
+def write_report(text: str, out: Path, title: str, section: str, docs: bool = True) -> None:
+    """Write a benchmark's report ``text`` to ``out``, print it and, if ``docs``, put it in
+    ``docs/benchmarks.md`` as ``### title`` under ``section`` (:func:`write_subsection`)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    print(text)
+    if docs:
+        write_subsection(title, text, section=section)

@@ -25,16 +25,18 @@ import tarfile
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from rf_sb3 import REINFORCE
 
 ROOT = Path(__file__).resolve().parents[1]
 TITLE = "Training throughput (n = 20, paper configuration)"
 
 
-def reinforce_rate(n: int, batch: int, updates: int) -> tuple[float, float]:
-    """Missions per second of ``updates`` REINFORCE updates after one warm-up update (whatever
-    ``rf_sb3`` is importable: this checkout, or the old commit in the subprocess): per second of
-    wall-clock time and per second of this process's CPU time (less sensitive to the other jobs
-    on the shared cores, which take turns on them)."""
+def make_reinforce(n: int, batch: int) -> REINFORCE:
+    """The timed setup, on one torch thread: REINFORCE with a rollout baseline on ``batch``
+    missions of ``n`` areas, seed 0 (imports the ``rf_sb3`` on the path)."""
     import torch as th
 
     from envs.vec_env import CoverageRoutingVecEnv
@@ -42,7 +44,7 @@ def reinforce_rate(n: int, batch: int, updates: int) -> tuple[float, float]:
 
     th.set_num_threads(1)
     env = CoverageRoutingVecEnv(batch, n_areas=n, seed=0)
-    algo = REINFORCE(
+    return REINFORCE(
         "RouteFormerPolicy",
         env,
         baseline="rollout",
@@ -50,6 +52,14 @@ def reinforce_rate(n: int, batch: int, updates: int) -> tuple[float, float]:
         epoch_size=batch * 10_000,
         seed=0,
     )
+
+
+def reinforce_rate(n: int, batch: int, updates: int) -> tuple[float, float]:
+    """Missions per second of ``updates`` REINFORCE updates after one warm-up update (whatever
+    ``rf_sb3`` is importable: this checkout, or the old commit in the subprocess): per second of
+    wall-clock time and per second of this process's CPU time (less sensitive to the other jobs
+    on the shared cores, which take turns on them)."""
+    algo = make_reinforce(n, batch)
     algo.learn(n * batch)  # warm-up update (allocations, first-call overheads)
     t0, c0 = time.perf_counter(), time.process_time()
     algo.learn(n * batch * updates, reset_num_timesteps=False)
@@ -91,19 +101,8 @@ def profile_update(n: int, batch: int, repeats: int = 3) -> list[tuple[str, floa
     import torch as th
 
     from envs import make_missions
-    from envs.vec_env import CoverageRoutingVecEnv
-    from rf_sb3 import REINFORCE
 
-    th.set_num_threads(1)
-    env = CoverageRoutingVecEnv(batch, n_areas=n, seed=0)
-    algo = REINFORCE(
-        "RouteFormerPolicy",
-        env,
-        baseline="rollout",
-        baseline_kwargs={"n_eval": batch, "warmup_epochs": 0},
-        epoch_size=batch * 10_000,
-        seed=0,
-    )
+    algo = make_reinforce(n, batch)
     policy = algo.policy
     player = algo.player_for(policy)
     frozen = algo.baseline.player
@@ -328,14 +327,10 @@ def main() -> None:
         f"| measured | {bound['measured_ms']:.0f} ms |",
     ]
     text = "\n".join(lines) + "\n"
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
-    print(text)
-    if not args.no_write:
-        sys.path.insert(0, str(Path(__file__).resolve().parent))
-        from policy_common import write_subsection
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from policy_common import write_report
 
-        write_subsection(TITLE, text, section="## REINFORCE")
+    write_report(text, args.out, TITLE, "## REINFORCE", docs=not args.no_write)
 
 
 if __name__ == "__main__":

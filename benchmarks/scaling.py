@@ -43,6 +43,7 @@ import numpy as np
 import envs
 from envs import Mission
 from rf_sb3.benchmarking import BenchmarkResult, Method, MethodResult, eval_set, make_method, summarize
+from rf_sb3.benchmarking.tables import COLUMNS
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs" / "benchmarks.md"
@@ -277,29 +278,9 @@ def plot(rows: list[dict], path: Path, learned: str | None = None) -> None:
 
 def write_docs(body: str, title: str = "### Scaling (n = 20 to 200)") -> None:
     """Replace (or add) the subsection ``title`` inside ``## Solvers`` of ``docs/benchmarks.md``."""
-    import re
+    from rf_sb3.benchmarking.docs_section import write_subsection
 
-    from rf_sb3.io.atomic import atomic_path
-
-    text = DOCS.read_text()
-    block = f"{title}\n\n{body.strip()}\n"
-    sec = re.search(r"^## Solvers\s*$", text, flags=re.M)
-    if sec is None:
-        text = text.rstrip("\n") + f"\n\n## Solvers\n\n{block}"
-    else:
-        nxt = re.search(r"^## ", text[sec.end() :], flags=re.M)
-        end = sec.end() + nxt.start() if nxt else len(text)
-        section = text[sec.end() : end]
-        sub = re.search(rf"^{re.escape(title)}\s*$", section, flags=re.M)
-        if sub is None:
-            section = section.rstrip("\n") + f"\n\n{block}"
-        else:
-            after = re.search(r"^###? ", section[sub.end() :], flags=re.M)
-            stop = sub.end() + after.start() if after else len(section)
-            section = section[: sub.start()] + block + ("\n" if after else "") + section[stop:]
-        text = text[: sec.end()] + section.rstrip("\n") + ("\n\n" + text[end:] if nxt else "\n")
-    with atomic_path(DOCS) as tmp:
-        tmp.write_text(text)
+    write_subsection(DOCS, title.removeprefix("### "), body, "## Solvers")
 
 
 def _fixed_malloc_thresholds() -> None:
@@ -356,19 +337,7 @@ def main() -> None:
         rows, wheres[n] = run_size(n, COUNTS.get(n, 3), methods, args.cost_model, out / "cache")
         all_rows.extend(rows)
     out.mkdir(parents=True, exist_ok=True)
-    keys = [
-        "n",
-        "method",
-        "instances",
-        "mean_cost",
-        "std_cost",
-        "gap_mean_pct",
-        "gap_max_pct",
-        "best_count",
-        "time_ms_mean",
-        "peak_mb",
-        "load1",
-    ]
+    keys = ["n", *(c for c in COLUMNS if c != "proven_optimal"), "peak_mb", "load1"]
     with (out / "scaling.csv").open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         w.writeheader()

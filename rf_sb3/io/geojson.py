@@ -32,6 +32,7 @@ from envs.mission import overlapping_pairs
 from rf_sb3.io.atomic import write_text_atomic
 from rf_sb3.io.frame import GeoFrame
 from rf_sb3.io.polygons import SHAPES, clean_polygon
+from rf_sb3.io.project import plan_path
 
 #: sweep width used when none is given: the design's default ``w = 0.01`` of the unit square
 DEFAULT_SWEEP_UNITS = 0.01
@@ -342,12 +343,7 @@ def plan_to_geojson(geo: GeoMission, plan: Plan, waypoints: np.ndarray | None = 
         ``plan.waypoints(mission)``
     """
     mission, frame = geo.mission, geo.frame
-    if waypoints is None:
-        waypoints = plan.info.get("waypoints")
-        if waypoints is None:
-            waypoints = plan.waypoints(mission)
-    waypoints = np.asarray(waypoints, dtype=np.float64)
-    length = float(np.linalg.norm(np.diff(waypoints, axis=0), axis=1).sum())
+    waypoints, length = plan_path(mission, plan, waypoints)
     entries, exits, lengths = mode_geometry(mission, "mission")
     path = {
         "type": "Feature",

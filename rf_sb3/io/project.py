@@ -45,6 +45,22 @@ def _json_info(info: dict) -> dict:
     return out
 
 
+def plan_path(mission: Mission, plan: Plan, waypoints: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """A plan's flown path and its length (unit square).
+
+    :param mission: the mission
+    :param plan: a plan of ``mission``
+    :param waypoints: ``(W, 2)`` path; default ``plan.info["waypoints"]`` or ``plan.waypoints(mission)``
+    :return: the ``(W, 2)`` float64 path and the sum of its segment lengths
+    """
+    if waypoints is None:
+        waypoints = plan.info.get("waypoints")
+        if waypoints is None:
+            waypoints = plan.waypoints(mission)
+    waypoints = np.asarray(waypoints, dtype=np.float64)
+    return waypoints, float(np.linalg.norm(np.diff(waypoints, axis=0), axis=1).sum())
+
+
 def plan_to_project(
     mission: Mission,
     plan: Plan,
@@ -64,12 +80,7 @@ def plan_to_project(
     """
     if names is not None and len(names) != mission.n_areas:
         raise ValueError(f"names: {len(names)} names for {mission.n_areas} areas")
-    if waypoints is None:
-        waypoints = plan.info.get("waypoints")
-        if waypoints is None:
-            waypoints = plan.waypoints(mission)
-    waypoints = np.asarray(waypoints, dtype=np.float64)
-    length = float(np.linalg.norm(np.diff(waypoints, axis=0), axis=1).sum())
+    waypoints, length = plan_path(mission, plan, waypoints)
     doc = {
         "format": FORMAT,
         "version": VERSION,
