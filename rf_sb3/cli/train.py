@@ -28,6 +28,19 @@ from rf_sb3.train_config import (
 SIGNAL_EXIT = 128
 
 
+def add_override_arguments(parser: argparse.ArgumentParser, params_help: str) -> None:
+    """Add ``--env-kwargs`` and ``--params`` (``KEY:VALUE`` lists, read by
+    :func:`~rf_sb3.train_config.parse_overrides`), shared by ``rf-sb3 train`` and ``rf-sb3 tune``.
+
+    :param parser: the sub-command's parser
+    :param params_help: the ``--params`` help text (what the overrides do in that command)
+    """
+    parser.add_argument(
+        "--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE", help="env keyword arguments"
+    )
+    parser.add_argument("--params", nargs="*", default=[], metavar="KEY:VALUE", help=params_help)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--algo", default="reinforce", help=f"one of {sorted(ALGORITHMS)} or a dotted class path"
@@ -35,15 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--conf", type=Path, default=None, help="YAML config (default zoo_configs/<algo>.yml)"
     )
-    parser.add_argument(
-        "--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE", help="env keyword arguments"
-    )
-    parser.add_argument(
-        "--params",
-        nargs="*",
-        default=[],
-        metavar="KEY:VALUE",
-        help="override hyper-parameters (deep merge: 'policy_kwargs:{embed_dim: 64}' keeps the other policy_kwargs)",
+    add_override_arguments(
+        parser,
+        "override hyper-parameters (deep merge: 'policy_kwargs:{embed_dim: 64}' keeps the other policy_kwargs)",
     )
     parser.add_argument(
         "-n",

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from rf_sb3.cli.train import add_override_arguments
 from rf_sb3.train_config import parse_overrides
 
 
@@ -18,15 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "-n", "--n-timesteps", type=int, default=200_000, help="env steps of training per trial"
     )
-    parser.add_argument(
-        "--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE", help="env keyword arguments"
-    )
-    parser.add_argument(
-        "--params",
-        nargs="*",
-        default=[],
-        metavar="KEY:VALUE",
-        help="fixed hyper-parameters, deep-merged over --conf as in rf-sb3 train (they pin the search dimensions they name)",
+    add_override_arguments(
+        parser,
+        "fixed hyper-parameters, deep-merged over --conf as in rf-sb3 train (they pin the search dimensions they name)",
     )
     parser.add_argument(
         "--conf", type=Path, default=None, help="base YAML config (default zoo_configs/<algo>.yml)"
