@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -74,3 +75,68 @@ class DirectionHead(Head):
 
     def apply(self, state, rows, choices):
         pass
+
+
+# A small RouteFormerPolicy for the policy tests (one config, so the tests compare like with like).
+SMALL_POLICY = {"embed_dim": 32, "n_layers": 2, "n_attention_heads": 4, "mode_dim": 16}
+
+
+def small_policy(n: int, seed: int = 0, **kwargs: Any) -> Any:
+    """A :data:`SMALL_POLICY` ``RouteFormerPolicy`` for ``n`` areas, initialised from torch seed
+    ``seed``, in evaluation mode; ``kwargs`` override the config."""
+    import torch as th
+
+    from rf_sb3.policy import RouteFormerPolicy
+    from rf_sb3.policy.observation import action_space, observation_space
+
+    th.manual_seed(seed)
+    policy = RouteFormerPolicy(
+        observation_space(n), action_space(n), lambda _: 1e-3, **{**SMALL_POLICY, **kwargs}
+    )
+    policy.set_training_mode(False)
+    return policy
+
+
+def save_tiny_maskable_ppo(path: Path, n_areas: int, max_areas: int) -> Path:
+    """Save a tiny untrained MaskablePPO + RouteFormerPolicy (CPU, seed 0) on
+    ``CoverageRoutingEnv(n_areas, max_areas)`` to ``path`` and return ``path``."""
+    from sb3_contrib import MaskablePPO
+
+    from envs import CoverageRoutingEnv
+    from rf_sb3.policy import RouteFormerPolicy
+
+    env = CoverageRoutingEnv(n_areas=n_areas, max_areas=max_areas)
+    model = MaskablePPO(
+        RouteFormerPolicy,
+        env,
+        n_steps=16,
+        batch_size=16,
+        policy_kwargs={"embed_dim": 16, "n_layers": 1, "n_heads": 2, "mode_dim": 8},
+        seed=0,
+        device="cpu",
+    )
+    model.save(path)
+    return path
+
+
+# `rf-sb3 tune` in its smallest form: one REINFORCE trial of 100 steps, scored once on 8 missions
+# of 5 areas by a tiny policy (append --reference, --study-name and the outputs).
+TINY_TUNE_ARGV = [
+    "tune",
+    "--algo",
+    "reinforce",
+    "--n-trials",
+    "1",
+    "-n",
+    "100",
+    "--n-evaluations",
+    "1",
+    "--n-val",
+    "8",
+]
+TINY_TUNE_PARAMS = [
+    "n_envs:8",
+    "baseline_kwargs:{n_eval: 8}",
+    "policy_kwargs:{embed_dim: 16, n_heads: 2, n_layers: 1}",
+]
+TINY_TUNE_OVERRIDES = ["--env-kwargs", "n_areas:5", "--params", *TINY_TUNE_PARAMS]

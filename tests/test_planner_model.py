@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _env_helpers import save_tiny_maskable_ppo
 
 from envs import CoverageRoutingEnv, make_missions, plan_cost
 from rf_sb3.planner import Planner
@@ -15,23 +16,7 @@ MAX_AREAS = 10
 
 @pytest.fixture(scope="module")
 def model_zip(tmp_path_factory) -> Path:
-    from sb3_contrib import MaskablePPO
-
-    from rf_sb3.policy import RouteFormerPolicy
-
-    env = CoverageRoutingEnv(n_areas=8, max_areas=MAX_AREAS)
-    model = MaskablePPO(
-        RouteFormerPolicy,
-        env,
-        n_steps=16,
-        batch_size=16,
-        policy_kwargs={"embed_dim": 16, "n_layers": 1, "n_heads": 2, "mode_dim": 8},
-        seed=0,
-        device="cpu",
-    )
-    path = tmp_path_factory.mktemp("model") / "tiny.zip"
-    model.save(path)
-    return path
+    return save_tiny_maskable_ppo(tmp_path_factory.mktemp("model") / "tiny.zip", 8, MAX_AREAS)
 
 
 @pytest.fixture(scope="module")

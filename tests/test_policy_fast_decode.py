@@ -6,25 +6,17 @@ from pathlib import Path
 
 import pytest
 import torch as th
+from _env_helpers import small_policy as make_policy
 
 import rf_sb3.policy.player as player_module
 from envs import make_missions
-from rf_sb3.policy import DecodeState, EpisodePlayer, RouteFormerPolicy
+from rf_sb3.policy import DecodeState, EpisodePlayer
 from rf_sb3.policy.decoders import MASKED_LOGIT, masked
 from rf_sb3.policy.fast_decode import fast_decode_applies
-from rf_sb3.policy.observation import action_space, observation_space
 from rf_sb3.policy.player import decode
 from rf_sb3.policy_backend import load_model
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = {"embed_dim": 32, "n_layers": 2, "n_attention_heads": 4, "mode_dim": 16}
-
-
-def make_policy(n: int, seed: int = 0, **kwargs) -> RouteFormerPolicy:
-    th.manual_seed(seed)
-    policy = RouteFormerPolicy(observation_space(n), action_space(n), lambda _: 1e-3, **{**SMALL, **kwargs})
-    policy.set_training_mode(False)
-    return policy
 
 
 def general(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -5,20 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch as th
+from _env_helpers import small_policy as make_policy
 
 from envs import CoverageRoutingEnv, CoverageRoutingVecEnv, make_missions, make_plan, plan_cost
-from rf_sb3.policy import DecodeState, RouteFormerPolicy, reset_observation, to_tensors, tour_cost
+from rf_sb3.policy import DecodeState, reset_observation, to_tensors, tour_cost
 from rf_sb3.policy.observation import action_space, observation_space
 
 th.set_num_threads(1)
-SMALL = {"embed_dim": 32, "n_layers": 2, "n_attention_heads": 4, "mode_dim": 16}
-
-
-def make_policy(n: int, seed: int = 0, **kwargs) -> RouteFormerPolicy:
-    th.manual_seed(seed)
-    policy = RouteFormerPolicy(observation_space(n), action_space(n), lambda _: 1e-3, **{**SMALL, **kwargs})
-    policy.set_training_mode(False)
-    return policy
 
 
 def test_spaces_and_reset_observation_match_the_env() -> None:

@@ -23,6 +23,18 @@ def mixed_missions() -> list:
     return make_missions("paper", 5, 2, seed=2) + make_missions("large", 7, 2, seed=2)
 
 
+def played_episode() -> tuple:
+    """A seed-7 policy, its player, the observation of :func:`mixed_missions`, its encoding and the
+    greedy episode played on it (no gradients)."""
+    policy = make_policy(7)
+    player = EpisodePlayer(policy)
+    obs = player.observe(mixed_missions())
+    with th.no_grad():
+        enc = policy.encode(obs)
+        ep = player.play(obs, encoding=enc)
+    return policy, player, obs, enc, ep
+
+
 def grads(policy: RouteFormerPolicy) -> dict[str, th.Tensor]:
     return {n: p.grad.clone() for n, p in policy.named_parameters() if p.grad is not None}
 
@@ -59,12 +71,8 @@ def test_training_episode_log_probs_and_gradients_equal_the_step_by_step_loop(
 
 
 def test_step_states_equal_the_states_the_loop_visits() -> None:
-    policy = make_policy(7)
-    player = EpisodePlayer(policy)
-    obs = player.observe(mixed_missions())
+    _, _, obs, enc, ep = played_episode()
     with th.no_grad():
-        enc = policy.encode(obs)
-        ep = player.play(obs, encoding=enc)
         states = step_states(enc, DecodeState.from_obs(obs), ep.actions, ep.live)
         state = DecodeState.from_obs(obs)
         for t in range(ep.actions.shape[1]):
@@ -76,12 +84,8 @@ def test_step_states_equal_the_states_the_loop_visits() -> None:
 
 
 def test_log_probs_of_given_actions_equal_teacher_forcing() -> None:
-    policy = make_policy(7)
-    player = EpisodePlayer(policy)
-    obs = player.observe(mixed_missions())
+    policy, player, obs, enc, ep = played_episode()
     with th.no_grad():
-        enc = policy.encode(obs)
-        ep = player.play(obs, encoding=enc)
         forced = player.play(obs, actions=ep.actions, encoding=enc)  # the step-by-step teacher forcing
         batched = episode_log_probs(policy, enc, DecodeState.from_obs(obs), ep.actions, ep.live)
     assert th.allclose(batched, forced.step_log_probs, atol=1e-5, rtol=1e-5)

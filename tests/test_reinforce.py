@@ -306,28 +306,9 @@ def test_max_minutes_stops_after_a_whole_update():
     assert algo._n_updates == 1 and algo.num_timesteps == 6 * 16
 
 
-def test_progress_bar_counts_every_env_step(monkeypatch):
-    import stable_baselines3.common.callbacks as sb3_callbacks
-
-    bars = []
-
-    class FakeBar:
-        def __init__(self, total):
-            self.total, self.n = total, 0
-            bars.append(self)
-
-        def update(self, n):
-            self.n += n
-
-        def refresh(self):
-            pass
-
-        def close(self):
-            pass
-
-    monkeypatch.setattr(sb3_callbacks, "tqdm", FakeBar)
+def test_progress_bar_counts_every_env_step(progress_bars):
     make_algo("none").learn(6 * 16 * 2, progress_bar=True)
-    assert len(bars) == 1 and bars[0].total == bars[0].n == 6 * 16 * 2
+    assert len(progress_bars) == 1 and progress_bars[0].total == progress_bars[0].n == 6 * 16 * 2
 
 
 def test_predict_accepts_action_masks():

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from _env_helpers import save_tiny_maskable_ppo
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import scaling
@@ -13,24 +14,7 @@ import scaling
 
 @pytest.fixture(scope="module")
 def model_zip(tmp_path_factory) -> Path:
-    from sb3_contrib import MaskablePPO
-
-    from envs import CoverageRoutingEnv
-    from rf_sb3.policy import RouteFormerPolicy
-
-    env = CoverageRoutingEnv(n_areas=20, max_areas=20)
-    model = MaskablePPO(
-        RouteFormerPolicy,
-        env,
-        n_steps=16,
-        batch_size=16,
-        policy_kwargs={"embed_dim": 16, "n_layers": 1, "n_heads": 2, "mode_dim": 8},
-        seed=0,
-        device="cpu",
-    )
-    path = tmp_path_factory.mktemp("model") / "tiny.zip"
-    model.save(path)
-    return path
+    return save_tiny_maskable_ppo(tmp_path_factory.mktemp("model") / "tiny.zip", 20, 20)
 
 
 def test_rows_for_solvers_and_the_learned_planner(model_zip: Path, tmp_path: Path) -> None:

@@ -38,17 +38,8 @@ def test_registration_adds_algorithms_and_samplers():
 
 
 def test_train_with_yaml_env_kwargs_and_eval_freq_then_enjoy_with_rendering(tmp_path, capsys):
-    conf = _yaml(
-        tmp_path / "r.yml",
-        n_envs=4,
-        n_timesteps=100,
-        policy="RouteFormerPolicy",
-        epoch_size=8,
-        baseline="rollout",
-        baseline_kwargs={"n_eval": 4},
-        env_kwargs={"n_areas": 5},  # n_areas 5 != the env's default 20: the eval env must get it too
-        policy_kwargs=TINY_POLICY,
-    )
+    # REINFORCE_ENTRY has n_areas 5 != the env's default 20: the eval env must get it too
+    conf = _yaml(tmp_path / "r.yml", **REINFORCE_ENTRY)
     logs = tmp_path / "logs"
     argv = ["--algo", "reinforce", "--env", ENV, "-f", str(logs), "--verbose", "0", "--seed", "0"]
     main(["train", *argv, "-conf", conf, "--eval-freq", "50", "--eval-episodes", "2"])
