@@ -15,13 +15,14 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from _env_helpers import TINY_TUNE_ARGV, TINY_TUNE_OVERRIDES, TINY_TUNE_PARAMS
 
 from rf_sb3.cli import main
 from rf_sb3.train_config import DEFAULT_CONFIGS, default_config_path, load_config
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("rf_sb3", "envs", "tuning", "zoo_configs")
-TINY = ["n_envs:8", "baseline_kwargs:{n_eval: 8}", "policy_kwargs:{embed_dim: 16, n_heads: 2, n_layers: 1}"]
+TINY = TINY_TUNE_PARAMS
 
 
 def _run(cmd: list[str], **kwargs) -> subprocess.CompletedProcess:
@@ -128,23 +129,10 @@ def test_train_and_tune_without_conf_from_the_installed_wheel(installed, tmp_pat
     tune = _wheel_command(
         installed,
         [
-            "tune",
-            "--algo",
-            "reinforce",
-            "--n-trials",
-            "1",
-            "-n",
-            "100",
-            "--n-evaluations",
-            "1",
-            "--n-val",
-            "8",
+            *TINY_TUNE_ARGV,
             "--reference",
             "none",
-            "--env-kwargs",
-            "n_areas:5",
-            "--params",
-            *TINY,
+            *TINY_TUNE_OVERRIDES,
             "--study-name",
             "s",
             "--out",

@@ -43,6 +43,11 @@ def missions() -> list[envs.Mission]:
     return envs.make_missions("dense", 6, 4, seed=1)
 
 
+def data_make_argv(regime: str, out: Path) -> list[str]:
+    """``rf-sb3 data make`` of 3 missions of 6 areas of ``regime`` (seed 4) into ``out``."""
+    return ["data", "make", "--regime", regime, "--n", "6", "--count", "3", "--seed", "4", "--out", str(out)]
+
+
 def test_plugin_method_registry_and_specs() -> None:
     if "identity" not in METHODS:
         register_method("identity", lambda label=None, **kw: IdentityMethod(label))
@@ -113,25 +118,7 @@ def test_eval_sets_are_reproducible() -> None:
 
 def test_cli_data_make_and_benchmark(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "d.npz"
-    assert (
-        main(
-            [
-                "data",
-                "make",
-                "--regime",
-                "large",
-                "--n",
-                "6",
-                "--count",
-                "3",
-                "--seed",
-                "4",
-                "--out",
-                str(out),
-            ]
-        )
-        == 0
-    )
+    assert main(data_make_argv("large", out)) == 0
     loaded = envs.load_missions(out)
     ref = envs.make_missions("large", 6, 3, seed=4)
     assert all(np.array_equal(x.corners, y.corners) for x, y in zip(loaded, ref))
@@ -154,27 +141,10 @@ def test_cli_data_make_and_benchmark(tmp_path: Path, capsys: pytest.CaptureFixtu
 
 def test_cli_errors_leave_no_file(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "bad.npz"
-    rc = main(
-        ["data", "make", "--regime", "moon", "--n", "6", "--count", "3", "--seed", "4", "--out", str(out)]
-    )
+    rc = main(data_make_argv("moon", out))
     assert rc == 2 and "moon" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
-    rc = main(
-        [
-            "data",
-            "make",
-            "--regime",
-            "paper",
-            "--n",
-            "6",
-            "--count",
-            "3",
-            "--seed",
-            "4",
-            "--out",
-            str(tmp_path / "x.txt"),
-        ]
-    )
+    rc = main(data_make_argv("paper", tmp_path / "x.txt"))
     assert rc == 2 and not (tmp_path / "x.txt").exists()
     good = tmp_path / "g.npz"
     main(["data", "make", "--regime", "paper", "--n", "5", "--count", "2", "--seed", "1", "--out", str(good)])

@@ -155,6 +155,11 @@ STEPS_PER_UPDATE = 4 * 5
 UPDATES = 40
 
 
+def train_argv(n: int, out: str, *extra: str) -> list[str]:
+    """``rf-sb3 train`` of :data:`SMALL` for ``n`` steps into ``out``, then ``extra``."""
+    return ["train", *SMALL, "-n", str(n), "--out", out, *extra]
+
+
 def _reference_weights() -> dict:
     """The uninterrupted run, in-process, with the CLI's own model builder."""
     import torch as th
@@ -293,19 +298,7 @@ def test_missing_tensorboard_is_one_line(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(
         importlib.util, "find_spec", lambda name, *a: None if name == "tensorboard" else real(name, *a)
     )
-    rc = main(
-        [
-            "train",
-            *SMALL,
-            "-n",
-            "20",
-            "--out",
-            str(tmp_path / "m.zip"),
-            "--log-dir",
-            str(tmp_path),
-            "--tensorboard",
-        ]
-    )
+    rc = main(train_argv(20, str(tmp_path / "m.zip"), "--log-dir", str(tmp_path), "--tensorboard"))
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1
     assert "pip install 'rf-sb3[tensorboard]'" in err
@@ -355,20 +348,9 @@ def test_written_files_follow_the_umask(tmp_path, umask):
         out = tmp_path / "m.zip"
         assert (
             main(
-                [
-                    "train",
-                    *SMALL,
-                    "-n",
-                    "20",
-                    "--out",
-                    str(out),
-                    "--log-dir",
-                    str(tmp_path / "l"),
-                    "--checkpoint-freq",
-                    "1",
-                    "-v",
-                    "0",
-                ]
+                train_argv(
+                    20, str(out), "--log-dir", str(tmp_path / "l"), "--checkpoint-freq", "1", "-v", "0"
+                )
             )
             == 0
         )
@@ -428,28 +410,9 @@ def test_ppo_mask_logs_episode_statistics(tmp_path):
     assert float(rows[-1]["rollout/ep_rew_mean"]) < 0.0
 
 
-def test_progress_flag_shows_sb3_progress_bar(tmp_path, monkeypatch):
-    import stable_baselines3.common.callbacks as sb3_callbacks
-
-    bars = []
-
-    class FakeBar:
-        def __init__(self, total):
-            self.total, self.n = total, 0
-            bars.append(self)
-
-        def update(self, n):
-            self.n += n
-
-        def refresh(self):
-            pass
-
-        def close(self):
-            pass
-
-    monkeypatch.setattr(sb3_callbacks, "tqdm", FakeBar)
+def test_progress_flag_shows_sb3_progress_bar(tmp_path, progress_bars):
     assert main(["train", *SMALL, "-n", "40", "--out", str(tmp_path / "m.zip"), "--progress", "-v", "0"]) == 0
-    assert len(bars) == 1 and bars[0].total == 40 and bars[0].n == 40
+    assert len(progress_bars) == 1 and progress_bars[0].total == 40 and progress_bars[0].n == 40
 
 
 def test_ppo_mask_resumes_to_a_total(tmp_path, capsys):
@@ -532,22 +495,7 @@ def test_tensorboard_logs_when_installed(tmp_path):
     pytest.importorskip("tensorboard")
     logs = tmp_path / "logs"
     assert (
-        main(
-            [
-                "train",
-                *SMALL,
-                "-n",
-                "20",
-                "--out",
-                str(tmp_path / "m.zip"),
-                "--log-dir",
-                str(logs),
-                "--tensorboard",
-                "-v",
-                "0",
-            ]
-        )
-        == 0
+        main(train_argv(20, str(tmp_path / "m.zip"), "--log-dir", str(logs), "--tensorboard", "-v", "0")) == 0
     )
     assert list(logs.glob("events.out.tfevents.*"))
 

@@ -10,6 +10,7 @@ import numpy as np
 import optuna
 import pytest
 import torch as th
+from _env_helpers import TINY_TUNE_ARGV, TINY_TUNE_OVERRIDES
 from sb3_contrib import MaskablePPO
 
 import envs
@@ -234,25 +235,10 @@ def test_validator_costs_equal_the_env_stepped_model():
 def test_cli_tune_resumes_a_stored_study_and_its_yaml_trains(tmp_path, capsys):
     out = tmp_path / "res"
     argv = [
-        "tune",
-        "--algo",
-        "reinforce",
-        "--n-trials",
-        "1",
-        "-n",
-        "100",
-        "--n-evaluations",
-        "1",
-        "--n-val",
-        "8",
+        *TINY_TUNE_ARGV,
         "--reference",
         "two_stage",
-        "--env-kwargs",
-        "n_areas:5",
-        "--params",
-        "n_envs:8",
-        "baseline_kwargs:{n_eval: 8}",
-        "policy_kwargs:{embed_dim: 16, n_heads: 2, n_layers: 1}",
+        *TINY_TUNE_OVERRIDES,
         "--study-name",
         "s",
         "--storage",

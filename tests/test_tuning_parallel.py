@@ -11,6 +11,7 @@ from pathlib import Path
 
 import optuna
 import pytest
+from _env_helpers import TINY_TUNE_OVERRIDES
 from optuna.trial import TrialState
 
 from rf_sb3.cli import main
@@ -43,12 +44,7 @@ CLI_TINY = [
     "two_stage",
     "--pruner",
     "none",
-    "--env-kwargs",
-    "n_areas:5",
-    "--params",
-    "n_envs:8",
-    "baseline_kwargs:{n_eval: 8}",
-    "policy_kwargs:{embed_dim: 16, n_heads: 2, n_layers: 1}",
+    *TINY_TUNE_OVERRIDES,
     "--study-name",
     "s",
     "-v",
