@@ -138,20 +138,84 @@ def test_fast_sampling_equals_the_general_loop_for_the_same_rng_state(
     assert th.equal(after_fast, after_slow)  # the same number of draws from the global RNG
 
 
-def test_shipped_model_and_its_checkpoint_plan_as_before() -> None:
-    """Greedy plans of the shipped weights and of its training checkpoint on seeded missions equal
-    those computed before the fast path and the keyword rename (stored by commit 4671114)."""
-    import json
+PINNED = ROOT / "tests" / "data" / "paper_model_greedy_plans.json"
+PINNED_FILES = {
+    "shipped": ROOT / "rf_sb3" / "models" / "paper.zip",
+    "checkpoint": ROOT / "training_checkpoints" / "paper.zip",
+}
 
+
+def _pinned_policies() -> dict:
     from rf_sb3.algos.imitation import Imitation
 
-    ref = json.loads((ROOT / "tests" / "data" / "paper_model_greedy_plans.json").read_text())
-    missions = make_missions("paper", 20, 6, seed=2027)
-    shipped = load_model(ROOT / "rf_sb3" / "models" / "paper.zip").policy
-    checkpoint = Imitation.load(ROOT / "training_checkpoints" / "paper.zip", device="cpu").policy
-    for policy in (shipped, checkpoint):
-        policy.set_training_mode(False)
+    return {
+        "shipped": load_model(PINNED_FILES["shipped"]).policy,
+        "checkpoint": Imitation.load(PINNED_FILES["checkpoint"], device="cpu").policy,
+    }
+
+
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _greedy(policy, missions, fast: bool):
+    policy.set_training_mode(False)
+    saved = player_module.fast_decode_applies
+    if not fast:
+        player_module.fast_decode_applies = lambda *args: None  # the general step loop
+    try:
         with th.inference_mode():
-            ep = EpisodePlayer(policy).play(missions, deterministic=True)
-        assert ep.actions.tolist() == ref["actions"]
-        assert th.allclose(ep.log_prob.double(), th.tensor(ref["log_prob"], dtype=th.float64), atol=1e-5)
+            return EpisodePlayer(policy).play(missions, deterministic=True)
+    finally:
+        player_module.fast_decode_applies = saved
+
+
+def test_shipped_model_and_its_checkpoint_plan_as_before() -> None:
+    """Greedy plans of the shipped weights and of the training checkpoint on seeded missions equal
+    the ones pinned for exactly those files (``tests/data/paper_model_greedy_plans.json``, written
+    by ``python tests/test_policy_fast_decode.py --pin`` through the general step loop when the
+    files change): a code change that alters what the shipped planner does fails here."""
+    import json
+
+    ref = json.loads(PINNED.read_text())
+    missions = make_missions("paper", 20, 6, seed=2027)
+    for name, policy in _pinned_policies().items():
+        pinned = ref[name]
+        assert _sha256(PINNED_FILES[name]) == pinned["sha256"], (
+            f"{PINNED_FILES[name].name} changed since its plans were pinned: re-pin with "
+            "`python tests/test_policy_fast_decode.py --pin` (after checking the new weights)"
+        )
+        ep = _greedy(policy, missions, fast=True)
+        assert ep.actions.tolist() == pinned["actions"], name
+        assert th.allclose(ep.log_prob.double(), th.tensor(pinned["log_prob"], dtype=th.float64), atol=1e-5)
+
+
+def _pin() -> None:
+    """Write the pinned greedy plans of the current shipped model and checkpoint (general loop)."""
+    import json
+
+    th.set_num_threads(1)
+    missions = make_missions("paper", 20, 6, seed=2027)
+    out = {
+        "_about": "greedy actions and log-probabilities of 6 paper missions (n = 20, seed 2027), general step loop"
+    }
+    for name, policy in _pinned_policies().items():
+        ep = _greedy(policy, missions, fast=False)
+        out[name] = {
+            "sha256": _sha256(PINNED_FILES[name]),
+            "actions": ep.actions.tolist(),
+            "log_prob": ep.log_prob.double().tolist(),
+        }
+    tmp = PINNED.with_suffix(".tmp")
+    tmp.write_text(json.dumps(out) + "\n")
+    tmp.replace(PINNED)
+
+
+if __name__ == "__main__":
+    import sys
+
+    if sys.argv[1:] != ["--pin"]:
+        raise SystemExit("usage: python tests/test_policy_fast_decode.py --pin")
+    _pin()
