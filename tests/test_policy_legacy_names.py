@@ -95,8 +95,15 @@ def test_saved_models_with_the_old_name_load_silently_with_identical_weights(tmp
         assert th.equal(loaded.policy.state_dict()[key], value), key
     assert shipped.policy.n_attention_heads == 8 and checkpoint.policy.n_attention_heads == 8
     assert checkpoint.policy_kwargs["n_attention_heads"] == 8 and "n_heads" not in checkpoint.policy_kwargs
-    for key, value in shipped.policy.state_dict().items():  # the same weights as the checkpoint's
-        assert th.equal(checkpoint.policy.state_dict()[key].cpu(), value.cpu()), key
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    for path, model in (
+        (ROOT / "rf_sb3" / "models" / "paper.zip", shipped),
+        (ROOT / "training_checkpoints" / "paper.zip", checkpoint),
+    ):
+        _, stored, _ = load_from_zip_file(path, device="cpu", print_system_info=False)
+        for key, value in stored["policy"].items():  # the weights as stored, unchanged by the translation
+            assert th.equal(model.policy.state_dict()[key].cpu(), value.cpu()), (path.name, key)
 
 
 def test_configs_with_the_old_name_are_translated_silently(tmp_path: Path) -> None:

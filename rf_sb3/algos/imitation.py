@@ -397,6 +397,14 @@ class Imitation(BaseAlgorithm):
         finally:
             del self._torch_rng_state
 
+    @classmethod
+    def load(cls: type[SelfImitation], *args: Any, **kwargs: Any) -> SelfImitation:  # type: ignore[override]
+        """SB3's ``load``; ``max_minutes`` (one call's budget) is cleared, also in checkpoints saved
+        before it stopped being saved, so a resumed run gets only the budget its own call sets."""
+        model = super().load(*args, **kwargs)
+        model.max_minutes = None
+        return model
+
     def _excluded_save_params(self) -> list[str]:
         # max_minutes is the budget of one call, not a property of the run: a resumed model must
         # not stop after the first call's minutes (the resuming call sets its own budget)
