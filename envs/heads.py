@@ -234,13 +234,18 @@ def head_position(name: str, cycle: Sequence[str] = DEFAULT_CYCLE) -> int:
         raise ValueError(f"head {name!r} is not in the cycle {list(cycle)}") from None
 
 
+#: positions of the required heads (fixed by :func:`resolve_cycle`)
+_REQUIRED_POSITIONS: tuple[int, int, int] = tuple(head_position(h) for h in REQUIRED_HEADS)  # type: ignore[assignment]
+
+
 def required_choices(actions: Any) -> tuple[Any, Any, Any]:
     """The ``(area, start, pattern)`` columns of joint actions, found by head name.
 
     :param actions: ``(..., n_heads)`` numpy array or torch tensor, one joint action per row
     :return: three ``(...)`` views: the area, start-corner and pattern choices
     """
-    return tuple(actions[..., head_position(h)] for h in REQUIRED_HEADS)  # type: ignore[return-value]
+    a, k, z = _REQUIRED_POSITIONS  # looked up once: this runs at every decoder step
+    return actions[..., a], actions[..., k], actions[..., z]
 
 
 def resolve_cycle(names: tuple[str, ...] | list[str], layout: Layout) -> list[Head]:

@@ -399,16 +399,14 @@ class Imitation(BaseAlgorithm):
 
     @classmethod
     def load(cls: type[SelfImitation], *args: Any, **kwargs: Any) -> SelfImitation:  # type: ignore[override]
-        """SB3's ``load``; ``max_minutes`` (one call's budget) is cleared, also in checkpoints saved
-        before it stopped being saved, so a resumed run gets only the budget its own call sets."""
+        """SB3's ``load``; ``max_minutes`` is one call's budget, not a property of the run, so it is
+        cleared: a resumed run gets only the budget its own call sets (``rf-sb3 train --max-minutes``)."""
         model = super().load(*args, **kwargs)
         model.max_minutes = None
         return model
 
     def _excluded_save_params(self) -> list[str]:
-        # max_minutes is the budget of one call, not a property of the run: a resumed model must
-        # not stop after the first call's minutes (the resuming call sets its own budget)
-        return [*super()._excluded_save_params(), "label_source", "_train_logs", "max_minutes"]
+        return [*super()._excluded_save_params(), "label_source", "_train_logs"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], []
