@@ -236,6 +236,24 @@ def test_warm_start_reinforce_from_imitation(tmp_path):
     assert all(th.equal(before[k], v) for k, v in bigger.policy.state_dict().items())  # nothing copied
 
 
+def test_imitation_init_from_fine_tunes_a_saved_model_and_is_not_reapplied_on_load(tmp_path):
+    source = make_algo()
+    source.learn(8 * N)
+    source.save(tmp_path / "source.zip")
+    tuned = make_algo(init_from=tmp_path / "source.zip", solver="local_search")
+    for k, v in source.policy.state_dict().items():
+        assert th.equal(v, tuned.policy.state_dict()[k]), k
+    tuned.learn(2 * 8 * N)
+    tuned.save(tmp_path / "tuned.zip")
+    after = {k: v.clone() for k, v in tuned.policy.state_dict().items()}
+    assert any(not th.equal(after[k], v) for k, v in source.policy.state_dict().items())
+    loaded = Imitation.load(tmp_path / "tuned.zip", env=CoverageRoutingVecEnv(8, n_areas=N, seed=0))
+    for k, v in after.items():  # the tuned weights, not the warm start's
+        assert th.equal(v, loaded.policy.state_dict()[k]), k
+    with pytest.raises(ValueError, match="nothing.zip does not exist"):
+        make_algo(init_from=tmp_path / "nothing.zip")
+
+
 # --------------------------------------------------------------------------- errors
 def test_unknown_solver_and_option_are_clear_errors():
     with pytest.raises(ValueError, match="unknown solver method 'two_stag'"):

@@ -71,6 +71,10 @@ class Imitation(BaseAlgorithm):
         ``cost / reference − 1``; by default the expert solver's costs on the validation missions
         (``two_stage``'s with a ``label_file``), solved inline at construction
     :param max_minutes: stop ``learn`` after this many minutes of wall clock (``None``: no limit)
+    :param init_from: warm start: a saved model zip (an Imitation, REINFORCE or weights-only
+        shipped model with a RouteFormerPolicy of the same architecture) whose policy weights
+        replace the initial ones before learning (:func:`init_policy_from`); not re-applied when a
+        saved Imitation model is loaded or resumed
     :param env_kwargs: keyword arguments of the batched env when ``env`` is the gym id
     :param stats_window_size: window of the episode statistics
     :param tensorboard_log: tensorboard log directory
@@ -101,6 +105,7 @@ class Imitation(BaseAlgorithm):
         val_missions: list[Mission] | int | None = 256,
         reference_costs: np.ndarray | None = None,
         max_minutes: float | None = None,
+        init_from: str | Path | None = None,
         env_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
@@ -154,8 +159,11 @@ class Imitation(BaseAlgorithm):
         self._label_position = 0
         self._missions_done = 0
         self.label_source: LabelSource | None = None
+        self.init_from = None if init_from is None else str(init_from)
         if _init_setup_model:
             self._setup_model()
+            if init_from is not None:
+                init_policy_from(self, init_from)
 
     # ------------------------------------------------------------------ setup
     def _setup_model(self) -> None:
