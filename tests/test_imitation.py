@@ -250,7 +250,7 @@ def test_imitation_init_from_fine_tunes_a_saved_model_and_is_not_reapplied_on_lo
     loaded = Imitation.load(tmp_path / "tuned.zip", env=CoverageRoutingVecEnv(8, n_areas=N, seed=0))
     for k, v in after.items():  # the tuned weights, not the warm start's
         assert th.equal(v, loaded.policy.state_dict()[k]), k
-    with pytest.raises(ValueError, match="nothing.zip does not exist"):
+    with pytest.raises(ValueError, match=r"nothing\.zip does not exist"):
         make_algo(init_from=tmp_path / "nothing.zip")
 
 
