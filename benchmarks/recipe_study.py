@@ -221,7 +221,13 @@ def evaluate(args: argparse.Namespace) -> None:
     th.set_num_threads(1)
     missions = envs.make_missions("paper", N_AREAS, args.val, seed=VAL_SEED)
     ref = reference_costs(missions, "local_search")
+    path = args.out / "validation.json"
     results = {"val": args.val, "seed": VAL_SEED, "load": [os.getloadavg()[0]], "recipes": {}}
+    if path.is_file():  # evaluating some recipes keeps the others' rows (same validation set only)
+        before = json.loads(path.read_text())
+        if (before.get("val"), before.get("seed")) == (args.val, VAL_SEED):
+            results["recipes"] = {k: v for k, v in before["recipes"].items() if k in RECIPES}
+            results["load"] = [*before.get("load", []), *results["load"]]
     for name in args.recipes:
         rows = checkpoints(args.out, RECIPES[name])
         for row in rows:
@@ -229,7 +235,9 @@ def evaluate(args: argparse.Namespace) -> None:
             print(f"{name} {Path(row['path']).name}: {row['val'][RULE]['mean']:.4f}", flush=True)
         results["recipes"][name] = rows
     results["load"].append(os.getloadavg()[0])
-    (args.out / "validation.json").write_text(json.dumps(results, indent=1))
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(results, indent=1))
+    tmp.replace(path)
 
 
 def pct(x: float) -> str:
