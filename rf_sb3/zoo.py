@@ -16,7 +16,7 @@ rl-zoo3 knows neither sb3-contrib's MaskablePPO nor this project's REINFORCE, an
   and every tuned YAML carries ``env_kwargs``), and which passes ``norm_obs_keys`` =
   ``envs.normalizable_keys(...)`` to ``VecNormalize`` for ``normalize: true`` (the masks are
   ``MultiBinary`` and must not be normalized) unless the YAML names its own keys, and which
-  seeds the sampler of a stored study (``--storage``) per process (``tuning.study.sampler_seed``),
+  seeds the sampler of a stored study (``--storage``) per process (``tuning.samplers.sampler_seed``),
   so concurrent ``optimize`` processes do not repeat each other's trials.
 
 Commands (the first argument; none means ``train``)::
@@ -126,7 +126,7 @@ def _manager_class() -> type:
         def _create_sampler(self, sampler_method: str):
             if self.storage is None:
                 return super()._create_sampler(sampler_method)
-            from tuning.study import sampler_seed
+            from tuning.samplers import sampler_seed
 
             seed = self.seed  # a shared study: each process draws its own points (as rf-sb3 tune)
             self.seed = sampler_seed(seed, 0, 0, shared=True)

@@ -20,7 +20,7 @@ from rf_sb3.cli import main
 from rf_sb3.train_config import DEFAULT_CONFIGS, algorithm_class, build_model, load_config, split_config
 from tuning import Objective, Validator, run_study
 from tuning.params import deep_merge, flatten, unflatten
-from tuning.study import make_pruner
+from tuning.samplers import make_pruner
 
 TINY = {"policy_kwargs": {"embed_dim": 16, "n_heads": 2, "n_layers": 1}}
 FIXED = {

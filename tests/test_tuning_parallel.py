@@ -15,8 +15,9 @@ from _env_helpers import TINY_TUNE_OVERRIDES
 from optuna.trial import TrialState
 
 from rf_sb3.cli import main
+from tuning.samplers import sampler_seed
 from tuning.storage import HeartbeatJournalStorage, StorageError, open_storage, retried_trial_number
-from tuning.study import run_study, sampler_seed
+from tuning.study import run_study
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY_PARAMS = {

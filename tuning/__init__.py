@@ -19,11 +19,11 @@ _LAZY = {
     "search_space": "tuning.search_spaces",
     "StorageError": "tuning.storage",
     "open_storage": "tuning.storage",
-    "PRUNERS": "tuning.study",
-    "SAMPLERS": "tuning.study",
+    "PRUNERS": "tuning.samplers",
+    "SAMPLERS": "tuning.samplers",
     "StudyResult": "tuning.study",
     "run_study": "tuning.study",
-    "sampler_seed": "tuning.study",
+    "sampler_seed": "tuning.samplers",
 }
 
 
