@@ -7,13 +7,10 @@ from __future__ import annotations
 
 from rf_sb3.io.atomic import atomic_path, write_bytes_atomic, write_text_atomic
 from rf_sb3.io.frame import GeoFrame
-from rf_sb3.io.geojson import (
-    GeoJSONWarning,
-    GeoMission,
+from rf_sb3.io.geojson import GeoJSONWarning, GeoMission, parse_geojson, read_geojson
+from rf_sb3.io.geojson_write import (
     mission_to_geojson,
-    parse_geojson,
     plan_to_geojson,
-    read_geojson,
     write_mission_geojson,
     write_plan_geojson,
 )

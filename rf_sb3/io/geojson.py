@@ -1,4 +1,4 @@
-"""GeoJSON missions in, GeoJSON plans out.
+"""GeoJSON missions in (the output side is :mod:`rf_sb3.io.geojson_write`).
 
 **Input**: a ``FeatureCollection`` of ``Polygon`` features in longitude/latitude (WGS84, RFC 7946).
 Each feature is one search area, in file order (area ``i`` = feature ``i``). Only the exterior ring
@@ -27,12 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from envs import PATTERN_NAMES, Mission, Plan, mode_geometry
+from envs import Mission
 from envs.mission import overlapping_pairs
-from rf_sb3.io.atomic import write_text_atomic
 from rf_sb3.io.frame import GeoFrame
 from rf_sb3.io.polygons import SHAPES, clean_polygon
-from rf_sb3.io.project import plan_path
 
 #: sweep width used when none is given: the design's default ``w = 0.01`` of the unit square
 DEFAULT_SWEEP_UNITS = 0.01
@@ -109,10 +107,11 @@ class GeoMission:
     @property
     def names(self) -> tuple[str | None, ...]:
         """Each area's name: its feature's ``properties.name``, else its ``id``, else ``None``."""
-        return tuple(_name(p) for p in self.properties)
+        return tuple(feature_name(p) for p in self.properties)
 
 
-def _name(source: dict) -> str | None:
+def feature_name(source: dict) -> str | None:
+    """A source feature's ``properties.name``, else its ``id``, else ``None``."""
     props = source.get("properties") if isinstance(source, dict) else None
     if isinstance(props, dict) and props.get("name") is not None:
         return str(props["name"])
@@ -326,93 +325,3 @@ def read_geojson(
     """
     path = Path(path)
     return parse_geojson(load_json(path), sweep_width_m, shape, margin, source=str(path), strict=strict)
-
-
-# ---------------------------------------------------------------------------------- output
-def _ring_lonlat(frame: GeoFrame, poly: np.ndarray) -> list[list[float]]:
-    ll = frame.unit_to_lonlat(np.concatenate([poly, poly[:1]]))
-    return ll.tolist()
-
-
-def plan_to_geojson(geo: GeoMission, plan: Plan, waypoints: np.ndarray | None = None) -> dict:
-    """The plan as a GeoJSON ``FeatureCollection`` (lon/lat; lengths in metres).
-
-    :param geo: the mission and its frame
-    :param plan: a plan of ``geo.mission``
-    :param waypoints: ``(W, 2)`` unit-square path; default ``plan.info["waypoints"]`` or
-        ``plan.waypoints(mission)``
-    """
-    mission, frame = geo.mission, geo.frame
-    waypoints, length = plan_path(mission, plan, waypoints)
-    entries, exits, lengths = mode_geometry(mission, "mission")
-    path = {
-        "type": "Feature",
-        "geometry": {"type": "LineString", "coordinates": frame.unit_to_lonlat(waypoints).tolist()},
-        "properties": {
-            "kind": "path",
-            "length_m": frame.to_metres(length),
-            "cost_model": plan.cost_model,
-            "cost_m": frame.to_metres(plan.cost),
-            "transit_m": frame.to_metres(plan.transit),
-            "coverage_m": frame.to_metres(plan.coverage),
-            "sweep_width_m": geo.sweep_width_m,
-            "method": plan.info.get("method"),
-            "order": [int(i) for i in plan.order],
-        },
-    }
-    out = [path]
-    for t, (i, k, z) in enumerate(zip(plan.order.tolist(), plan.corners.tolist(), plan.patterns.tolist())):
-        src = geo.properties[i] if i < len(geo.properties) else {}
-        props = {
-            "kind": "area",
-            "area": i,
-            "visit": t + 1,
-            "entry_corner": k,
-            "pattern": PATTERN_NAMES[z],
-            "entry": frame.unit_to_lonlat(entries[i, k, z]).tolist(),
-            "exit": frame.unit_to_lonlat(exits[i, k, z]).tolist(),
-            "coverage_m": frame.to_metres(float(lengths[i, k, z])),
-            "name": _name(src),
-            "source_id": src.get("id"),
-            "source_properties": src.get("properties", {}),
-        }
-        out.append(
-            {
-                "type": "Feature",
-                "geometry": {"type": "Polygon", "coordinates": [_ring_lonlat(frame, mission.corners[i])]},
-                "properties": props,
-            }
-        )
-    return {"type": "FeatureCollection", "features": out}
-
-
-def write_plan_geojson(
-    path: str | os.PathLike, geo: GeoMission, plan: Plan, waypoints: np.ndarray | None = None
-) -> None:
-    """Write :func:`plan_to_geojson` to ``path`` atomically (no file on error)."""
-    write_text_atomic(path, json.dumps(plan_to_geojson(geo, plan, waypoints), indent=1, allow_nan=False))
-
-
-def mission_to_geojson(geo: GeoMission) -> dict:
-    """The mission's areas (as planned, after cleaning) as a GeoJSON ``FeatureCollection``."""
-    feats = []
-    for i, poly in enumerate(geo.mission.corners):
-        src = geo.properties[i] if i < len(geo.properties) else {}
-        feat = {
-            "type": "Feature",
-            "geometry": {"type": "Polygon", "coordinates": [_ring_lonlat(geo.frame, poly)]},
-            "properties": dict(src.get("properties", {})),
-        }
-        if src.get("id") is not None:
-            feat["id"] = src["id"]
-        feats.append(feat)
-    return {
-        "type": "FeatureCollection",
-        "properties": {"sweep_width_m": geo.sweep_width_m},
-        "features": feats,
-    }
-
-
-def write_mission_geojson(path: str | os.PathLike, geo: GeoMission) -> None:
-    """Write :func:`mission_to_geojson` to ``path`` atomically."""
-    write_text_atomic(path, json.dumps(mission_to_geojson(geo), indent=1, allow_nan=False))
