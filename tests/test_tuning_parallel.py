@@ -253,3 +253,19 @@ def test_sigterm_marks_the_running_trial_failed_and_queues_its_retry(tmp_path):
     assert trials[number].user_attrs["error"] == "interrupted by SIGTERM"
     waiting = [t for t in trials if t.state == TrialState.WAITING]
     assert [retried_trial_number(t) for t in waiting] == [number]
+
+
+def test_a_signal_during_a_storage_write_is_raised_after_the_write():
+    from tuning.workers import _interrupts_fail_the_trial
+
+    events: list[str] = []
+    storage_module = {"__name__": "optuna.storages._stand_in", "os": os, "signal": signal, "events": events}
+    exec(  # a function whose module is optuna.storages: the handler must let it finish
+        "def write():\n    os.kill(os.getpid(), signal.SIGTERM)\n    events.append('written')\n",
+        storage_module,
+    )
+    with pytest.raises(KeyboardInterrupt, match="SIGTERM"), _interrupts_fail_the_trial() as got:
+        storage_module["write"]()
+        events.append("after the write")
+        time.sleep(5)  # the re-sent signal lands here
+    assert events == ["written", "after the write"] and got == [signal.SIGTERM]

@@ -39,7 +39,7 @@ from tuning.storage import (
     describe,
     open_storage,
 )
-from tuning.workers import Job, best_trial, run_workers, work, write_outputs
+from tuning.workers import Job, StorageSetup, best_trial, run_workers, work, write_outputs
 
 #: validation missions are drawn with ``seed + VAL_SEED_OFFSET`` unless ``val_seed`` is given, so
 #: they differ from the training missions REINFORCE draws with ``seed``
@@ -228,18 +228,10 @@ def run_study(
         study.sampler = make_sampler(sampler, sampler_seed(seed, first_new, 0, shared), shared)
         work(study, objective, job)
     else:
-        run_workers(
-            workers,
-            storage,
-            heartbeat_interval,
-            grace_period,
-            max_retry,
-            sampler,
-            pruner,
-            objective,
-            job,
-            n_timesteps,
+        setup = StorageSetup(
+            storage, heartbeat_interval, grace_period, max_retry, sampler, pruner, n_timesteps
         )
+        run_workers(workers, setup, objective, job)
         study = optuna.load_study(study_name=name, storage=store)
     write_outputs(study, job)
     best = best_trial(study)

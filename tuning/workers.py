@@ -12,10 +12,12 @@ import multiprocessing
 import os
 import signal
 import sys
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from types import FrameType
 
 import optuna
 from optuna.trial import TrialState
@@ -27,8 +29,21 @@ from tuning.storage import open_storage, retried_trial_number, retry_callback
 
 
 @dataclass
+class StorageSetup:
+    """How worker processes (``workers > 1``) open the stored study and build its sampler and pruner."""
+
+    storage: str
+    heartbeat_interval: int
+    grace_period: int
+    max_retry: int | None
+    sampler: str | optuna.samplers.BaseSampler
+    pruner: str | optuna.pruners.BasePruner
+    n_timesteps: int
+
+
+@dataclass
 class Job:
-    """What every worker of one :func:`run_study` call needs besides the objective."""
+    """What every worker of one :func:`tuning.study.run_study` call needs besides the objective."""
 
     name: str
     algo: str
@@ -66,15 +81,31 @@ def _done_in_run(study: optuna.Study, run_id: str) -> int:
     return done
 
 
+def _in_storage(frame: FrameType | None) -> bool:
+    """Whether ``frame`` or a caller of it runs code of ``optuna.storages``."""
+    while frame is not None:
+        if str(frame.f_globals.get("__name__", "")).startswith("optuna.storages"):
+            return True
+        frame = frame.f_back
+    return False
+
+
 @contextmanager
 def _interrupts_fail_the_trial() -> Iterator[list[int]]:
     """SIGTERM raises ``KeyboardInterrupt`` (as SIGINT does), which Optuna turns into a failed trial.
 
-    Outside the main thread (where signals cannot be handled) nothing changes.
+    Outside the main thread (where signals cannot be handled) nothing changes. A signal that lands
+    while the study's storage is writing (inside ``optuna.storages``, e.g. holding the journal
+    file's lock) is re-sent to this process 50 ms later, so the write finishes first: raising
+    inside it once broke the lock's release (``FileNotFoundError`` on its rename file) and the
+    worker died without its cleanup.
     """
     got: list[int] = []
 
-    def handler(signum: int, _frame: object) -> None:
+    def handler(signum: int, frame: FrameType | None) -> None:
+        if _in_storage(frame):
+            threading.Timer(0.05, os.kill, (os.getpid(), signum)).start()
+            return
         got.append(signum)
         if len(got) == 1:  # a second signal (Ctrl-C and the parent's SIGTERM) must not cut the cleanup
             raise KeyboardInterrupt(f"interrupted by {signal.Signals(signum).name}")
@@ -129,26 +160,15 @@ def work(study: optuna.Study, objective: Objective, job: Job) -> None:
             raise
 
 
-def _worker_main(
-    index: int,
-    storage: str,
-    heartbeat_interval: int,
-    grace_period: int,
-    max_retry: int | None,
-    sampler: str,
-    pruner: str,
-    objective: Objective,
-    job: Job,
-    n_timesteps: int,
-) -> None:
-    """The body of one worker process of :func:`run_study` (``workers > 1``)."""
-    store = open_storage(storage, heartbeat_interval, grace_period, max_retry)
+def _worker_main(index: int, setup: StorageSetup, objective: Objective, job: Job) -> None:
+    """The body of one worker process of :func:`tuning.study.run_study` (``workers > 1``)."""
+    store = open_storage(setup.storage, setup.heartbeat_interval, setup.grace_period, setup.max_retry)
     optuna.logging.set_verbosity(job.log_level)  # the parent's: one line per trial at -v 1
     study = optuna.load_study(
         study_name=job.name,
         storage=store,
-        sampler=make_sampler(sampler, sampler_seed(job.seed, job.first_new, index, True), True),
-        pruner=make_pruner(pruner, n_timesteps),
+        sampler=make_sampler(setup.sampler, sampler_seed(job.seed, job.first_new, index, True), True),
+        pruner=make_pruner(setup.pruner, setup.n_timesteps),
     )
     try:
         work(study, objective, job)
@@ -156,35 +176,13 @@ def _worker_main(
         sys.exit(130)
 
 
-def run_workers(
-    workers: int,
-    storage: str,
-    heartbeat_interval: int,
-    grace_period: int,
-    max_retry: int | None,
-    sampler: str,
-    pruner: str,
-    objective: Objective,
-    job: Job,
-    n_timesteps: int,
-) -> None:
+def run_workers(workers: int, setup: StorageSetup, objective: Objective, job: Job) -> None:
     """Start ``workers`` processes on the study and wait for them; signals are passed on to them."""
     ctx = multiprocessing.get_context("spawn")
     procs = [
         ctx.Process(
             target=_worker_main,
-            args=(
-                i,
-                storage,
-                heartbeat_interval,
-                grace_period,
-                max_retry,
-                sampler,
-                pruner,
-                objective,
-                job,
-                n_timesteps,
-            ),
+            args=(i, setup, objective, job),
             name=f"rf-sb3-tune-worker-{i}",
         )
         for i in range(workers)
