@@ -136,6 +136,16 @@ MASKED_LOGIT = -1e9
 _MASKED_VALUES: dict[tuple[th.dtype, th.device], th.Tensor] = {}
 
 
+def masked_value(x: th.Tensor) -> th.Tensor:
+    """The cached 0-dim ``-1e9`` tensor of ``x``'s dtype and device (see :func:`masked`)."""
+    key = (x.dtype, x.device)
+    value = _MASKED_VALUES.get(key)
+    if value is None:
+        with th.inference_mode(False):  # a normal tensor: usable with and without autograd
+            value = _MASKED_VALUES[key] = th.tensor(MASKED_LOGIT, dtype=x.dtype, device=x.device)
+    return value
+
+
 def masked(mask: th.Tensor, x: th.Tensor) -> th.Tensor:
     """``where(mask, x, -1e9)``, the ``-1e9`` a cached 0-dim tensor of ``x``'s dtype and device.
 
@@ -145,12 +155,21 @@ def masked(mask: th.Tensor, x: th.Tensor) -> th.Tensor:
     :param mask: bool, broadcastable to ``x``
     :param x: values kept where ``mask`` is true
     """
-    key = (x.dtype, x.device)
-    value = _MASKED_VALUES.get(key)
-    if value is None:
-        with th.inference_mode(False):  # a normal tensor: usable with and without autograd
-            value = _MASKED_VALUES[key] = th.tensor(MASKED_LOGIT, dtype=x.dtype, device=x.device)
-    return th.where(mask, x, value)
+    return th.where(mask, x, masked_value(x))
+
+
+def filled_attention(q: th.Tensor, k: th.Tensor, v: th.Tensor, mask: th.Tensor, fill: th.Tensor) -> th.Tensor:
+    """:func:`attention` with the masked score given (``fill``: :func:`masked_value`); TorchScript-able.
+
+    :param q: ``(..., d)``
+    :param k: ``(..., C, d)``
+    :param v: ``(..., C, d)``
+    :param mask: bool, broadcastable to ``(..., C)``
+    :param fill: 0-dim score of masked keys
+    :return: ``(..., d)``
+    """
+    attn = th.softmax(th.where(mask, _dot(k, q), fill), dim=-1)
+    return (attn.unsqueeze(-1) * v).sum(-2)
 
 
 def attention(q: th.Tensor, k: th.Tensor, v: th.Tensor, mask: th.Tensor) -> th.Tensor:
@@ -163,8 +182,7 @@ def attention(q: th.Tensor, k: th.Tensor, v: th.Tensor, mask: th.Tensor) -> th.T
         they are unused)
     :return: ``(..., d)``
     """
-    attn = th.softmax(masked(mask, _dot(k, q)), dim=-1)
-    return (attn.unsqueeze(-1) * v).sum(-2)
+    return filled_attention(q, k, v, mask, masked_value(q))
 
 
 def folded_logit_keys(decoder: HeadDecoder, keys: th.Tensor, w_q: nn.Linear, w_o: nn.Linear) -> th.Tensor:
@@ -176,6 +194,17 @@ def folded_logit_keys(decoder: HeadDecoder, keys: th.Tensor, w_q: nn.Linear, w_o
     """
     scale = 1.0 / math.sqrt(keys.shape[-1])
     return keys @ decoder.folded("logit", lambda: w_q.weight @ w_o.weight * scale, w_q.weight, w_o.weight)
+
+
+def moved_query(rel: th.Tensor, w: th.Tensor) -> th.Tensor:
+    """Network II's query part of a started row, ``W_dir dir + w_dist dist`` (TorchScript-able).
+
+    :param rel: ``(..., 2)`` current location minus the chosen area's center
+    :param w: ``(m, 4)`` the weight of ``W_C2`` (columns: direction x, y, distance, flag)
+    :return: ``(..., m)``
+    """
+    dist = th.linalg.vector_norm(rel, 2.0, [-1], True)
+    return th.addcmul(nn.functional.linear(rel, w[:, :2]) / dist.clamp_min(1e-6), dist, w[:, 2])
 
 
 def area_frame(corners: th.Tensor, centers: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
@@ -421,9 +450,7 @@ class StartDecoder(HeadDecoder):
         per_step = state.first.dim() == area.dim() > 1  # a state per step (B, T) and its areas
         shape = (-1, *([1] * (area.dim() - 1)), 2)
         current = state.current if per_step else state.current.view(shape)
-        rel = current - gather_rows(c["center"], area, rows)
-        dist = rel.norm(dim=-1, keepdim=True)
-        moved = th.addcmul(nn.functional.linear(rel, w[:, :2]) / dist.clamp_min(1e-6), dist, w[:, 2])
+        moved = moved_query(current - gather_rows(c["center"], area, rows), w)
         if started:
             return moved + bias
         started_t = (

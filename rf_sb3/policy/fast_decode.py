@@ -16,16 +16,29 @@ for the same RNG state (``tests/test_policy_fast_decode.py``); what it leaves ou
   at the end instead) and the visited/step bookkeeping nobody reads.
 
 A mission alone is about eighty tiny torch operations per decoder step in the general path, whose
-dispatch cost, not arithmetic, dominates; here it is about fifty.
+dispatch cost, not arithmetic, dominates; here it is about fifty, and the step loop
+(:func:`decode_steps`, plain tensors in, actions and log-probabilities out) runs under TorchScript
+(:func:`decode_kernel`): the same aten operations in the same order, so the same results, without
+Python's per-operation overhead (for one mission of 20 areas the decode takes about half the time
+of the eager loop; ``docs/benchmarks.md``, Planner speed). Rows with mixed start states (some
+started, some not) take the general loop.
 """
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import torch as th
 
-from rf_sb3.policy.decoders import are_default_decoders, gather_rows, gather_rows2, masked
+from rf_sb3.policy.decoders import (
+    are_default_decoders,
+    clipped_compatibility,
+    filled_attention,
+    masked_value,
+    moved_query,
+)
 from rf_sb3.policy.state import DecodeState, Encoding
 
 if TYPE_CHECKING:
@@ -36,7 +49,7 @@ def fast_decode_applies(policy: RouteFormerPolicy, encoding: Encoding, state: De
     """The number of steps every row takes if :func:`fast_decode` applies, else ``None``.
 
     Needs: no autograd, the default heads with their own decoder classes, no fixed head, no row
-    finished and the same number of areas left in every row.
+    finished, the same number of areas left in every row, and every row started or none.
     """
     if th.is_grad_enabled() or not are_default_decoders(policy.decoders):
         return None
@@ -45,7 +58,128 @@ def fast_decode_applies(policy: RouteFormerPolicy, encoding: Encoding, state: De
     left = state.area_valid.sum(-1)
     if not bool((left > 0).all()) or not bool((left == left[0]).all()):
         return None
+    started = state.first >= 0
+    if bool(started.any()) and not bool(started.all()):  # mixed rows: the general loop
+        return None
     return int(left[0])
+
+
+def decode_steps(
+    q_graph: th.Tensor,
+    q_first: th.Tensor,
+    q_last: th.Tensor,
+    q_start: th.Tensor,
+    glimpse_k: th.Tensor,
+    glimpse_v: th.Tensor,
+    logit_k: th.Tensor,
+    kvl: th.Tensor,
+    centers: th.Tensor,
+    query_bias: th.Tensor,
+    w_start: th.Tensor,
+    pattern_logits: th.Tensor,
+    corner_mask: th.Tensor,
+    pattern_mask: th.Tensor,
+    exits: th.Tensor,
+    valid: th.Tensor,
+    first: th.Tensor,
+    last: th.Tensor,
+    current: th.Tensor,
+    rows: th.Tensor,
+    fill: th.Tensor,
+    clip: float,
+    n_heads: int,
+    steps: int,
+    deterministic: bool,
+    started: bool,
+) -> tuple[th.Tensor, th.Tensor]:
+    """The decoder steps of :func:`fast_decode` on plain tensors (TorchScript-able: see :func:`decode_kernel`).
+
+    The operations of :meth:`AreaDecoder.query`/``logits_for_query``, :meth:`StartDecoder.query`/
+    ``logits_for_query`` and the pattern head's gather, in their order, on the decoders' cached
+    tensors (``B`` rows, ``N`` areas, ``K`` corners, ``P`` patterns, ``d`` and ``m`` the embeddings):
+
+    :param q_graph: ``(B, d)``, ``q_first``/``q_last`` ``(B, N, d)``, ``q_start`` ``(B, d)``: Network I's query parts
+    :param glimpse_k: ``(B, h, N, d / h)``, ``glimpse_v`` likewise, ``logit_k`` ``(B, N, d)``: Network I's keys
+    :param kvl: ``(B, N, 3, K, m)`` Network II's keys, values and logit keys; ``centers`` ``(B, N, 2)``;
+        ``query_bias`` ``(B, N, m)``; ``w_start`` ``(m, 4)`` the weight of ``W_C2``
+    :param pattern_logits: ``(B, N, K, P)`` Network III's logits of every (area, corner)
+    :param corner_mask: ``(B, N, K)``, ``pattern_mask`` ``(B, N, K, P)`` bool; ``exits`` ``(B, N, K, P, 2)``
+    :param valid: ``(B, N)`` areas still valid; ``first``/``last`` ``(B,)``; ``current`` ``(B, 2)``
+    :param rows: ``(B,)`` ``arange``; ``fill``: 0-dim masked logit
+    :param clip: ``M`` of ``M · tanh``; ``n_heads``: Network I's attention heads
+    :param started: every row has made its first step (else none has)
+    :return: actions ``(B, T, 3)`` and step log-probabilities ``(B, T)``
+    """
+    bsz, d = q_graph.shape
+    acts: list[th.Tensor] = []
+    lps_area: list[th.Tensor] = []
+    lps_start: list[th.Tensor] = []
+    lps_pattern: list[th.Tensor] = []
+    first_part = q_first[rows, first] if started else q_graph
+    for _ in range(steps):
+        if started:
+            q = q_graph + (first_part + q_last[rows, last])
+        else:
+            q = q_graph + q_start
+        glimpse = filled_attention(
+            q.view(bsz, n_heads, d // n_heads), glimpse_k, glimpse_v, valid.unsqueeze(-2), fill
+        )
+        logits = clipped_compatibility(glimpse.reshape(bsz, d), logit_k, clip)
+        lp_area = th.log_softmax(th.where(valid, logits, fill), dim=-1)
+        j = lp_area.argmax(dim=-1) if deterministic else th.multinomial(lp_area.exp(), 1)[:, 0]
+        corners = corner_mask[rows, j]
+        bias = query_bias[rows, j]
+        if started:
+            q = moved_query(current.view(-1, 2) - centers[rows, j], w_start) + bias
+        else:
+            q = w_start[:, 3] + bias
+        k, v, lk = kvl[rows, j].unbind(dim=-3)
+        logits = clipped_compatibility(filled_attention(q, k, v, corners, fill), lk, clip)
+        lp_start = th.log_softmax(th.where(corners, logits, fill), -1)
+        c = lp_start.argmax(dim=-1) if deterministic else th.multinomial(lp_start.exp(), 1)[:, 0]
+        patterns = pattern_mask[rows, j, c]
+        lp_pattern = th.log_softmax(th.where(patterns, pattern_logits[rows, j, c], fill), dim=-1)
+        z = lp_pattern.argmax(dim=-1) if deterministic else th.multinomial(lp_pattern.exp(), 1)[:, 0]
+        acts.append(th.stack([j, c, z], dim=1))
+        lps_area.append(lp_area)
+        lps_start.append(lp_start)
+        lps_pattern.append(lp_pattern)
+        valid = valid.scatter(1, j.unsqueeze(1), False)
+        if not started:
+            first = th.where(first < 0, j, first)
+            first_part = q_first[rows, first]
+        last = j
+        current = exits[rows, j, c, z]
+        started = True
+    actions = th.stack(acts, dim=1)  # (B, T, 3)
+    # log p of each head's action, gathered once per head; summed in head order
+    step_lp = th.stack(lps_area, dim=1).gather(-1, actions[:, :, 0:1])[..., 0]
+    step_lp = step_lp + th.stack(lps_start, dim=1).gather(-1, actions[:, :, 1:2])[..., 0]
+    step_lp = step_lp + th.stack(lps_pattern, dim=1).gather(-1, actions[:, :, 2:3])[..., 0]
+    return actions, step_lp
+
+
+_KERNEL: list[Callable[..., tuple[th.Tensor, th.Tensor]]] = []
+
+
+def decode_kernel() -> Callable[..., tuple[th.Tensor, th.Tensor]]:
+    """:func:`decode_steps` compiled by TorchScript (once per process), or the Python function itself
+    where TorchScript is unavailable (the same operations either way).
+
+    TorchScript runs the same aten operations in its own interpreter, without Python's per-call
+    overhead (attribute and dict look-ups, argument parsing, the index expressions): a mission
+    alone is ~20 steps of ~50 tiny operations, whose dispatch, not arithmetic, dominates.
+    """
+    if not _KERNEL:
+        try:
+            kernel = th.jit.script(decode_steps)
+        except Exception as err:  # e.g. no source files (a frozen install): eager, same results
+            warnings.warn(
+                f"TorchScript of the fast decode path failed ({err}); using eager mode", stacklevel=2
+            )
+            kernel = decode_steps
+        _KERNEL.append(kernel)
+    return _KERNEL[0]
 
 
 def fast_decode(
@@ -60,48 +194,36 @@ def fast_decode(
     :param deterministic: greedy (each head's argmax) instead of sampling (torch's global RNG)
     :return: actions ``(B, T, 3)``, step log-probabilities ``(B, T)``, live ``(B, T)`` (all true)
     """
-    area_dec, start_dec = policy.decoders["area"], policy.decoders["start"]
-    enc, ms, rows = encoding, encoding.mission, encoding.rows
-    pattern_logits = enc.cache["pattern"]["logits"]
-    valid, first, last, current = state.area_valid, state.first, state.last, state.current
-    started = bool((first >= 0).all())
-    if not started and bool((first >= 0).any()):  # mixed rows: the general query reads each row's state
-        started_arg: bool | None = None
-    else:
-        started_arg = started
-
-    def choose(lp: th.Tensor) -> th.Tensor:  # as RouteFormerDistribution's choice of one head
-        return lp.argmax(dim=-1) if deterministic else th.multinomial(lp.exp(), 1)[:, 0]
-
-    acts: list[th.Tensor] = []
-    lps: list[tuple[th.Tensor, th.Tensor, th.Tensor]] = []
-    first_part = area_dec.first_part(enc, first) if started_arg else None
-    for _ in range(steps):
-        view = DecodeState(state.visited, first, last, current, state.step, valid)
-        q = area_dec.query(enc, view, started_arg, first_part)
-        lp_area = th.log_softmax(masked(valid, area_dec.logits_for_query(enc, q, valid)), dim=-1)
-        j = choose(lp_area)
-        corner_mask = gather_rows(ms.corner_mask, j, rows)
-        q = start_dec.query(enc, view, j, started_arg)
-        lp_start = th.log_softmax(masked(corner_mask, start_dec.logits_for_query(enc, q, j, corner_mask)), -1)
-        k = choose(lp_start)
-        pattern_mask = gather_rows2(ms.pattern_mask, j, k, rows)
-        lp_pattern = th.log_softmax(masked(pattern_mask, gather_rows2(pattern_logits, j, k, rows)), dim=-1)
-        z = choose(lp_pattern)
-        acts.append(th.stack([j, k, z], dim=1))
-        lps.append((lp_area, lp_start, lp_pattern))
-        valid = valid.scatter(1, j[:, None], False)
-        if not started_arg:
-            first = th.where(first < 0, j, first)
-            first_part = area_dec.first_part(enc, first)
-        last = j
-        current = ms.exits[rows, j, k, z]
-        started_arg = True
-    actions = th.stack(acts, dim=1)  # (B, T, 3)
-    step_lp = None
-    for h in range(3):  # log p of each head's action, gathered once per head; summed in head order
-        lp_h = th.stack([t[h] for t in lps], dim=1)  # (B, T, n_h)
-        picked = lp_h.gather(-1, actions[:, :, h : h + 1])[..., 0]
-        step_lp = picked if step_lp is None else step_lp + picked
+    area_dec = policy.decoders["area"]
+    enc, ms = encoding, encoding.mission
+    area, start = enc.cache["area"], enc.cache["start"]
+    actions, step_lp = decode_kernel()(
+        area["q_graph"],
+        area["q_first"],
+        area["q_last"],
+        area["q_start"],
+        area["glimpse_k"],
+        area["glimpse_v"],
+        area["logit_k"],
+        start["kvl"],
+        start["center"],
+        start["query_bias"],
+        policy.decoders["start"].W_C2.weight,
+        enc.cache["pattern"]["logits"],
+        ms.corner_mask,
+        ms.pattern_mask,
+        ms.exits,
+        state.area_valid,
+        state.first,
+        state.last,
+        state.current,
+        enc.rows,
+        masked_value(area["q_graph"]),
+        float(area_dec.cfg.tanh_clip),
+        int(area_dec.cfg.n_attention_heads),
+        int(steps),
+        bool(deterministic),
+        bool((state.first >= 0).all()),
+    )
     live = th.ones(actions.shape[:2], dtype=th.bool, device=actions.device)
     return actions, step_lp, live
