@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 import torch as th
@@ -211,3 +213,49 @@ def test_encoder_gradients_with_the_gated_sum_equal_plain_autograd(monkeypatch: 
     assert th.equal(out, ref)
     for name, grad in g_ref.items():
         assert float((g[name] - grad).norm()) <= 1e-4 * float(grad.norm()) + 1e-7, name
+
+
+@pytest.mark.skipif(
+    not any(shutil.which(cc) for cc in ("g++", "c++", "clang++")), reason="torch.compile needs a C++ compiler"
+)
+def test_compiled_layers_equal_eager_to_rounding_and_copies_drop_the_compiled_function() -> None:
+    """``compile_layers=True`` (tiny: 2 layers, d = 8, 4 areas, one no-grad call): the encoding of
+    eager mode to 1e-5; a deep copy (as the rollout baseline's frozen policy) compiles its own."""
+    import copy
+
+    th.manual_seed(0)
+    eager = GatedGCNEncoder(4, embed_dim=8, n_layers=2).eval()
+    compiled = copy.deepcopy(eager)
+    compiled.compile_layers = True
+    m = MissionTensors.from_obs(obs_of(make_missions("paper", 4, 2, seed=3), 4))
+    with th.no_grad():
+        want = eager(m.corners, m.centers, m.area_mask)
+        got = compiled(m.corners, m.centers, m.area_mask)
+    assert compiled.compile_layers and compiled._compiled_run is not None  # compiled, no fallback
+    assert th.allclose(got, want, atol=1e-5)
+    copied = copy.deepcopy(compiled)
+    assert copied.compile_layers and copied._compiled_run is None
+
+
+def test_compile_failure_warns_once_and_runs_eagerly(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where ``torch.compile`` cannot compile (no C++ compiler, ...), ``compile_encoder=True``
+    warns, switches the encoder to eager mode and gives the eager results."""
+
+    def failing(fn):
+        def run(*args, **kwargs):
+            raise RuntimeError("no C++ compiler")
+
+        return run
+
+    policy = make_policy(4, "batch", compile_encoder=True)
+    assert policy.encoder.compile_layers
+    assert policy._get_constructor_parameters()["compile_encoder"] is True  # saved with the model
+    reference = make_policy(4, "batch")
+    obs = obs_of(make_missions("paper", 4, 2, seed=3), 4)
+    monkeypatch.setattr(th, "compile", failing)
+    with th.no_grad():
+        with pytest.warns(UserWarning, match="torch.compile of the layers failed.*no C\\+\\+ compiler"):
+            got = policy.encode(obs).nodes
+        want = reference.encode(obs).nodes
+    assert not policy.encoder.compile_layers
+    assert th.equal(got, want)

@@ -138,6 +138,46 @@ def test_fast_sampling_equals_the_general_loop_for_the_same_rng_state(
     assert th.equal(after_fast, after_slow)  # the same number of draws from the global RNG
 
 
+def test_the_fast_path_runs_its_step_loop_under_torchscript_with_the_eager_results(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``decode_kernel`` is the TorchScript of ``decode_steps``; the eager function (the fallback
+    where TorchScript is unavailable) gives bit-identical actions and log-probabilities."""
+    import rf_sb3.policy.fast_decode as fast_module
+
+    assert isinstance(fast_module.decode_kernel(), th.jit.ScriptFunction)
+    policy = make_policy(8, seed=6)
+    obs = EpisodePlayer(policy).observe(make_missions("paper", 8, 3, seed=4))
+    with th.inference_mode():
+        enc, state = policy.encode(obs), DecodeState.from_obs(obs)
+        scripted = decode(policy, enc, state, deterministic=True)
+        monkeypatch.setattr(fast_module, "_KERNEL", [fast_module.decode_steps])
+        eager = decode(policy, enc, state, deterministic=True)
+    for a, b in zip(scripted[:3], eager[:3]):
+        assert th.equal(a, b)
+
+
+def test_mixed_started_rows_take_the_general_loop() -> None:
+    policy = make_policy(6)
+    obs = EpisodePlayer(policy).observe(make_missions("paper", 6, 2, seed=5))
+    with th.inference_mode():
+        enc = policy.encode(obs)
+        state = DecodeState.from_obs(obs)
+        step = policy.decode_step(enc, state).get_actions(deterministic=True)
+        moved = state.advance(enc.mission, step)
+        mixed = DecodeState(
+            *(
+                th.stack([a[0], b[1]])
+                for a, b in zip(
+                    (moved.visited, moved.first, moved.last, moved.current, moved.step, moved.area_valid),
+                    (state.visited, state.first, state.last, state.current, state.step, state.area_valid),
+                )
+            )
+        )
+        mixed.area_valid[1, int(step[0, 0])] = False  # the same number of areas left in both rows
+        assert fast_decode_applies(policy, enc, mixed) is None
+
+
 PINNED = ROOT / "tests" / "data" / "paper_model_greedy_plans.json"
 PINNED_FILES = {
     "shipped": ROOT / "rf_sb3" / "models" / "paper.zip",

@@ -22,6 +22,9 @@ Choices the paper leaves open (documented here, tested in ``tests/test_policy_en
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Callable
+
 import torch as th
 from torch import nn
 
@@ -79,6 +82,7 @@ class GatedGCNLayer(nn.Module):
         e: th.Tensor,
         graph: dict[str, th.Tensor | None],
         rank1: tuple[th.Tensor, th.Tensor, th.Tensor] | None = None,
+        plain: bool = False,
     ) -> tuple[th.Tensor, th.Tensor | None]:
         """Apply the layer.
 
@@ -88,6 +92,8 @@ class GatedGCNLayer(nn.Module):
             ``(B, N)``, ``edge_mask`` ``(B, N, E)`` (``None`` when nothing is padded); ``count``
             ``(B, N, 1)`` neighbours per node
         :param rank1: ``(dist (B, N, E), w (d,), b (d,))`` when ``e = dist · w + b`` (layer 0)
+        :param plain: the dense gated sum as plain operations, not :func:`gated_sum`'s hand-written
+            backward (for ``torch.compile``, which fuses and differentiates them itself)
         :return: ``h^{l+1}`` ``(B, N, d)`` and ``e^{l+1}`` (``None`` if edges are not updated)
         """
         nbr, node_mask, edge_mask = graph["nbr"], graph["node_mask"], graph["edge_mask"]
@@ -105,7 +111,9 @@ class GatedGCNLayer(nn.Module):
             agg = msg.amax(dim=2)
             agg = th.where(graph["count"] > 0, agg, th.zeros_like(agg))
         else:
-            if nbr is None:  # dense: one pass over e forward, one backward (padded j are zero in vj)
+            if nbr is None and plain:
+                agg = (th.sigmoid(e) * vj).sum(dim=2)
+            elif nbr is None:  # dense: one pass over e forward, one backward (padded j are zero in vj)
                 agg = gated_sum(e, vj)
             else:
                 gate = th.sigmoid(e)
@@ -147,6 +155,10 @@ class GatedGCNEncoder(nn.Module):
     :param knn: ``None`` (every real area is a neighbour) or ``k``: self plus the ``k`` nearest areas
     :param chunk_elems: in no-grad, batch-independent mode the batch is processed in chunks whose
         edge tensor holds about this many floats (cache-friendly; the result is the same)
+    :param compile_layers: run the layers through ``torch.compile`` (inductor: fused C++ kernels on
+        CPU, needs a C++ compiler; compiled at the first call of each mode and shape, tens of
+        seconds). Off by default: the results equal the eager ones only to float rounding. If
+        compiling fails the encoder warns once and stays eager.
     """
 
     def __init__(
@@ -158,6 +170,7 @@ class GatedGCNEncoder(nn.Module):
         aggregation: str = "mean",
         knn: int | None = None,
         chunk_elems: int = 1 << 18,
+        compile_layers: bool = False,
     ):
         super().__init__()
         check_norm(norm)
@@ -168,6 +181,8 @@ class GatedGCNEncoder(nn.Module):
         self.embed_dim = embed_dim
         self.knn = knn
         self.chunk_elems = chunk_elems
+        self.compile_layers = compile_layers
+        self._compiled_run: Callable[..., th.Tensor] | None = None
         self.node_embed = nn.Linear(2 * n_corners, embed_dim)
         self.edge_embed = nn.Linear(1, embed_dim)
         self.layers = nn.ModuleList(
@@ -207,16 +222,45 @@ class GatedGCNEncoder(nn.Module):
         }
         return graph, dist
 
-    def _encode(self, corners: th.Tensor, centers: th.Tensor, area_mask: th.Tensor) -> th.Tensor:
-        graph, dist = self._graph(centers, area_mask)
+    def _run(
+        self,
+        corners: th.Tensor,
+        dist: th.Tensor,
+        graph: dict[str, th.Tensor | None],
+        area_mask: th.Tensor,
+        plain: bool = False,
+    ) -> th.Tensor:
+        """The layers on a built graph (what ``compile_layers`` compiles); shapes as :meth:`forward`."""
         h = self.node_embed(corners.flatten(2))
         w, b = self.edge_embed.weight[:, 0], self.edge_embed.bias
         e = outer(dist, w).add_(b) if not th.is_grad_enabled() else outer(dist, w) + b  # see the layer
         rank1: tuple | None = (dist, w, b)
         for layer in self.layers:
-            h, e = layer(h, e, graph, rank1)
+            h, e = layer(h, e, graph, rank1, plain)
             rank1 = None
         return h * area_mask[..., None].to(h.dtype)
+
+    def _encode(self, corners: th.Tensor, centers: th.Tensor, area_mask: th.Tensor) -> th.Tensor:
+        graph, dist = self._graph(centers, area_mask)
+        if self.compile_layers:
+            if self._compiled_run is None:
+                self._compiled_run = th.compile(self._run)
+            try:
+                return self._compiled_run(corners, dist, graph, area_mask, True)
+            except Exception as err:  # no C++ compiler, an unsupported platform, ...: stay eager
+                warnings.warn(
+                    f"GatedGCNEncoder: torch.compile of the layers failed, running them eagerly "
+                    f"({type(err).__name__}: {str(err)[:300]})",
+                    stacklevel=3,
+                )
+                self.compile_layers = False
+        return self._run(corners, dist, graph, area_mask)
+
+    def __getstate__(self) -> dict:
+        """Copies and pickles leave the compiled function out (each copy compiles its own)."""
+        state = self.__dict__.copy()
+        state["_compiled_run"] = None
+        return state
 
     def forward(self, corners: th.Tensor, centers: th.Tensor, area_mask: th.Tensor) -> th.Tensor:
         """Encode a batch of missions.

@@ -4,9 +4,10 @@ With autograd's own graph the message ``σ(e) ⊙ v`` of the dense edge tensor `
 costs about thirteen passes over memory of that size per layer (the gate is written and saved,
 the message written and read by the sum; backward writes the gate's and the message's gradients
 and reads them again); at the paper's sizes (128 missions of 20 areas, ``d = 128``) one such
-tensor is 26 MB, beyond the core's caches. :class:`GatedSum` reads ``e`` once forward and reads
-``e`` and writes its gradient once backward, recomputing the gate chunk by chunk while the chunk
-is in cache. The result is the same sum (forward: the same operations; backward: the same
+tensor is 26 MB, beyond the core's caches. :class:`GatedSum` reads ``e`` and writes the gate once
+forward, and reads the gate and writes ``e``'s gradient once backward, chunk by chunk while the
+chunk is in cache (keeping the gate costs one write; recomputing it, a second sigmoid pass over
+``e``, measured about 20 % more for the pair). The result is the same sum (forward: the same operations; backward: the same
 derivative ``g ⊙ v ⊙ σ(e)(1 − σ(e))``, other rounding), tested against autograd in
 ``tests/test_policy_encoder.py``.
 """
@@ -31,28 +32,29 @@ class GatedSum(th.autograd.Function):
     @staticmethod
     def forward(ctx: Any, e: th.Tensor, v: th.Tensor, chunk: int) -> th.Tensor:
         out = e.new_empty((e.shape[0], e.shape[1], e.shape[3]))
+        gates = th.empty_like(e)  # kept for backward: one write instead of a second sigmoid pass
         for s in range(0, e.shape[0], chunk):
-            gate = th.sigmoid(e[s : s + chunk])
-            th.sum(gate.mul_(v[s : s + chunk]), dim=2, out=out[s : s + chunk])
-        ctx.save_for_backward(e, v)
+            gate = th.sigmoid(e[s : s + chunk], out=gates[s : s + chunk])
+            th.sum(gate * v[s : s + chunk], dim=2, out=out[s : s + chunk])
+        ctx.save_for_backward(gates, v)
         ctx.chunk = chunk
         return out
 
     @staticmethod
     def backward(ctx: Any, grad: th.Tensor) -> tuple[th.Tensor | None, th.Tensor | None, None]:
-        e, v = ctx.saved_tensors
+        gates, v = ctx.saved_tensors
         chunk = ctx.chunk
         need_e, need_v = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
-        grad_e = th.empty_like(e) if need_e else None
+        grad_e = th.empty_like(gates) if need_e else None
         grad_v = th.empty_like(v) if need_v else None
-        for s in range(0, e.shape[0], chunk):
+        for s in range(0, gates.shape[0], chunk):
             part = slice(s, s + chunk)
-            gate = th.sigmoid(e[part])
+            gate = gates[part]
             weighted = grad[part, :, None] * gate  # dL/d(message) ⊙ σ(e)
             if need_v:
                 th.sum(weighted, dim=1, keepdim=True, out=grad_v[part])
             if need_e:  # dL/de = dL/dmsg ⊙ v ⊙ σ(e) (1 − σ(e))
-                th.mul(weighted.mul_(v[part]), gate.neg_().add_(1.0), out=grad_e[part])
+                th.mul(weighted.mul_(v[part]), 1.0 - gate, out=grad_e[part])
         return grad_e, grad_v, None
 
 

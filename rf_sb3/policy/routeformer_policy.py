@@ -84,6 +84,9 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
     :param mode_dim: embedding ``d2 = d3`` of Networks II and III
     :param head_context: add the chosen area's encoder embedding to the queries of Networks II/III
     :param heads: decision-head names in action order; each must have a registered decoder
+    :param compile_encoder: run the encoder's layers through ``torch.compile`` (see
+        :class:`~rf_sb3.policy.encoder.GatedGCNEncoder` ``compile_layers``: off by default, equal
+        to eager mode only to float rounding, falls back to eager mode where compiling fails)
     :param optimizer_class: optimizer
     :param optimizer_kwargs: optimizer keyword arguments (Adam default: ``eps=1e-5``, as SB3)
     :param normalize_images: unused (no images); kept for SB3's constructor contract
@@ -106,6 +109,7 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         mode_dim: int = 32,
         head_context: bool = True,
         heads: Sequence[str] = DEFAULT_HEADS,
+        compile_encoder: bool = False,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = False,
@@ -138,6 +142,7 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         self.n_layers, self.embed_dim, self.n_attention_heads = n_layers, embed_dim, n_attention_heads
         self.norm, self.aggregation, self.knn, self.tanh_clip = norm, aggregation, knn, tanh_clip
         self.mode_dim, self.head_context, self.heads = mode_dim, head_context, heads
+        self.compile_encoder = compile_encoder
         self._sizes = (n, k, p)
         self._nvec = nvec
         super().__init__(
@@ -171,6 +176,7 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
             norm=self.norm,
             aggregation=self.aggregation,
             knn=self.knn,
+            compile_layers=self.compile_encoder,
         )
         cfg = DecoderConfig(
             embed_dim=self.embed_dim,
@@ -204,6 +210,7 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
                 mode_dim=self.mode_dim,
                 head_context=self.head_context,
                 heads=self.heads,
+                compile_encoder=self.compile_encoder,
                 optimizer_class=self.optimizer_class,
                 optimizer_kwargs=self.optimizer_kwargs,
             )
