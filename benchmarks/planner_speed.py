@@ -100,6 +100,8 @@ def measure(model: str, repeats: int, with_player: bool) -> dict:
         finally:
             player_module.fast_decode_applies = fast
     out["greedy_alone"] = best(lambda: [planner.plan(m) for m in alone], len(alone), "greedy_alone")
+    if with_player:  # where one mission's time goes (CPU ms per mission)
+        out["parts_alone"] = alone_parts(player, alone, repeats)
     out["sym_dp_batch"] = best(
         lambda: planner.plan(missions, decode="symmetry", refine="mode_dp"), len(missions), "sym_dp_batch"
     )
@@ -117,11 +119,43 @@ def measure(model: str, repeats: int, with_player: bool) -> dict:
     return out
 
 
-def run_old(src: Path, model: Path, repeats: int) -> dict:
+def alone_parts(player, missions: list, repeats: int) -> dict[str, float]:
+    """CPU ms per mission of the parts of one mission's greedy decode by the player, one at a time:
+    the reset observation, the encoding (with the heads' precomputation) and the decoder steps."""
+    import torch as th
+
+    from rf_sb3.policy.player import decode
+    from rf_sb3.policy.state import DecodeState
+
+    policy = player.policy
+    obs = [player.observe([m]) for m in missions]
+
+    def cpu(fn) -> float:
+        fn()
+        times = []
+        for _ in range(repeats):
+            t0 = time.process_time()
+            fn()
+            times.append(time.process_time() - t0)
+        return min(times) / len(missions) * 1e3
+
+    with th.inference_mode():
+        encs = [policy.encode(o) for o in obs]
+        return {
+            "reset observation": cpu(lambda: [player.observe([m]) for m in missions]),
+            "encoding (3 layers + the heads' precomputation)": cpu(lambda: [policy.encode(o) for o in obs]),
+            "20 decoder steps": cpu(
+                lambda: [decode(policy, e, DecodeState.from_obs(o), True) for e, o in zip(encs, obs)]
+            ),
+        }
+
+
+def run_old(src: Path, model: Path, repeats: int, with_player: bool = False) -> dict:
+    """:func:`measure` in a fresh interpreter importing the code under ``src``."""
     env = {**os.environ, "PYTHONPATH": str(src), "OMP_NUM_THREADS": "1"}
     code = (
         f"import sys, json; sys.path.insert(0, {str(HERE)!r}); from planner_speed import measure; "
-        f"print(json.dumps(measure({str(model)!r}, {repeats}, False)))"
+        f"print(json.dumps(measure({str(model)!r}, {repeats}, {with_player})))"
     )
     res = subprocess.run([sys.executable, "-c", code], cwd=src, env=env, capture_output=True, text=True)
     if res.returncode != 0:
@@ -141,6 +175,7 @@ def main() -> None:
     parser.add_argument("--model", type=Path, default=None, help="a trained n = 20 model zip")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "planner_speed.md")
+    parser.add_argument("--before", default=None, help="also time this commit (e.g. before a round of work)")
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args()
     sys.path.insert(0, str(HERE))
@@ -151,8 +186,14 @@ def main() -> None:
         model = args.model or Path(tmp) / "model.zip"
         if args.model is None:
             make_model(model)
-        old = run_old(export_commit(args.old, Path(tmp)), model, args.repeats)
+        (Path(tmp) / "old").mkdir()
+        old = run_old(export_commit(args.old, Path(tmp) / "old"), model, args.repeats)
         loads.append(os.getloadavg()[0])
+        before = None
+        if args.before:
+            (Path(tmp) / "before").mkdir()
+            before = run_old(export_commit(args.before, Path(tmp) / "before"), model, args.repeats, True)
+            loads.append(os.getloadavg()[0])
         new = measure(str(model), args.repeats, True)
         loads.append(os.getloadavg()[0])
 
@@ -175,12 +216,16 @@ def main() -> None:
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     what = "an untrained" if args.model is None else f"the trained `{args.model.name}`"
     lines = [
-        f"`python benchmarks/planner_speed.py --old {args.old} --repeats {args.repeats}` ({stamp}): {what} "
+        f"`python benchmarks/planner_speed.py --old {args.old} --repeats {args.repeats}"
+        + (f" --before {args.before}" if args.before else "")
+        + f"` ({stamp}): {what} "
         "REINFORCE model zip, paper configuration (L = 3, d = 128, 8 attention heads), 32 paper-regime missions of "
         f"20 areas, 1 torch thread, ms per mission (best of {args.repeats} passes). `old` is commit "
         f"{args.old} (one env per mission, `model.predict` — a full re-encoding — at every decoder step) "
         "run from a `git archive` in a subprocess of the same run; `new` is this checkout (the episode "
-        "player: one batch, encode once). Every plan carries its whole flight path (`info['waypoints']`, "
+        "player: one batch, encode once; the fast decode path's step loop under TorchScript)"
+        + (f", `before` commit {args.before} run as `old`" if args.before else "")
+        + ". Every plan carries its whole flight path (`info['waypoints']`, "
         "envs' geometry; the same points in both: `old` builds it point by point, plan by plan, `new` "
         "in one vectorized pass over all areas of all plans of the call, `envs.plans_waypoints`). "
         "1-minute load average before, between and "
@@ -190,18 +235,23 @@ def main() -> None:
         "what the wall clock shows on a machine nobody else uses, while the wall-clock columns include "
         "the time the other jobs held the cores; goals are judged on both.",
         "",
-        "| what | old ms | new ms | new CPU ms | goal (wall / CPU) | speed-up |",
-        "|---|---:|---:|---:|---:|---:|",
+        "| what | old ms | "
+        + ("before ms | before CPU ms | " if before else "")
+        + "new ms | new CPU ms | goal (wall / CPU) | speed-up |",
+        "|---|---:|" + ("---:|---:|" if before else "") + "---:|---:|---:|---:|",
     ]
+
+    def ms(value: float | None) -> str:
+        return "" if value is None else f"{value:.1f}"
+
     for name, o, key, goal in rows:
         n_, c_ = new[key], cpu.get(key)
-        o_s = "" if o is None else f"{o:.1f}"
-        c_s = "" if c_ is None else f"{c_:.1f}"
         goal_s = ""
         if goal is not None:
             goal_s = f"≤ {goal:.1f}: {_verdict(n_, goal)}" + (f" / {_verdict(c_, goal)}" if c_ else "")
         speed = "" if o is None else f"{o / n_:.1f}×"
-        lines.append(f"| {name} | {o_s} | {n_:.1f} | {c_s} | {goal_s} | {speed} |")
+        was = f"{ms(before.get(key))} | {ms(before['cpu'].get(key))} | " if before else ""
+        lines.append(f"| {name} | {ms(o)} | {was}{n_:.1f} | {ms(c_)} | {goal_s} | {speed} |")
     lines += [
         "",
         f"Same plans: greedy {same('plans_greedy')}/32 identical to the old commit's, symmetry (no "
@@ -209,6 +259,29 @@ def main() -> None:
         f"before the best is kept) {cheaper}/32 plans cost the same or less than before and "
         f"{same('plans_sym_dp')}/32 are identical.",
     ]
+    if before:
+        identical = {
+            key: sum(a == b for a, b in zip(before[key], new[key]))
+            for key in ("plans_greedy", "plans_sym", "plans_sym_dp")
+        }
+        lines += [
+            "",
+            f"Against `before` ({args.before}): greedy {identical['plans_greedy']}/32, symmetry "
+            f"{identical['plans_sym']}/32 and symmetry + mode_dp {identical['plans_sym_dp']}/32 plans "
+            "identical (order, corners, patterns and cost).",
+        ]
+    parts = [
+        (name, before["parts_alone"][name] if before else None, c) for name, c in new["parts_alone"].items()
+    ]
+    lines += [
+        "",
+        "One mission alone, where the player's greedy decode spends its time (CPU ms per mission, "
+        "best of the passes, same run):",
+        "",
+        "| part | " + ("before CPU ms | " if before else "") + "new CPU ms |",
+        "|---|" + ("---:|" if before else "") + "---:|",
+    ]
+    lines += [f"| {name} | " + (f"{ms(b)} | " if before else "") + f"{c:.1f} |" for name, b, c in parts]
     text = "\n".join(lines) + "\n"
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text)

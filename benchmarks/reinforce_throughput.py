@@ -5,10 +5,12 @@ rollout baseline (its greedy episode of the frozen policy included) on ``n``-are
 missions, ``batch`` missions per update, 1 torch thread. The older commit runs from a
 ``git archive`` of it in a temporary directory, in a subprocess (its own imports), alternating
 with this checkout round by round so both see the same machine load; each figure is the best
-round (missions per second; a mission = one whole ``n``-area episode). The profile times the parts
-of one update of this checkout. MaskablePPO with the same policy is optional (``--ppo``).
+round (missions per second; a mission = one whole ``n``-area episode). With ``--compile`` a third
+engine, this checkout with ``policy_kwargs={"compile_encoder": True}`` (the encoder's layers through
+``torch.compile``; its compile time, in the warm-up updates, is reported apart), alternates with
+them. The profile times the parts of one update of this checkout (default, eager).
 
-    python benchmarks/reinforce_throughput.py --n 20 --batch 128 --updates 4 --rounds 3 --old 5edbcd5
+    python benchmarks/reinforce_throughput.py --n 20 --batch 128 --updates 4 --rounds 3 --old 5edbcd5 --compile
 
 Writes ``results/reinforce_throughput.md`` and ``### Training throughput (n = 20, paper
 configuration)`` in the ``## REINFORCE`` section of ``docs/benchmarks.md`` (``--no-write``: print only).
@@ -34,9 +36,10 @@ ROOT = Path(__file__).resolve().parents[1]
 TITLE = "Training throughput (n = 20, paper configuration)"
 
 
-def make_reinforce(n: int, batch: int) -> REINFORCE:
+def make_reinforce(n: int, batch: int, compile_encoder: bool = False) -> REINFORCE:
     """The timed setup, on one torch thread: REINFORCE with a rollout baseline on ``batch``
-    missions of ``n`` areas, seed 0 (imports the ``rf_sb3`` on the path)."""
+    missions of ``n`` areas, seed 0 (imports the ``rf_sb3`` on the path; ``compile_encoder`` only
+    where that ``rf_sb3`` has it)."""
     import torch as th
 
     from envs.vec_env import CoverageRoutingVecEnv
@@ -51,37 +54,45 @@ def make_reinforce(n: int, batch: int) -> REINFORCE:
         baseline_kwargs={"n_eval": batch, "warmup_epochs": 0},
         epoch_size=batch * 10_000,
         seed=0,
+        **({"policy_kwargs": {"compile_encoder": True}} if compile_encoder else {}),
     )
 
 
-def reinforce_rate(n: int, batch: int, updates: int) -> tuple[float, float]:
-    """Missions per second of ``updates`` REINFORCE updates after one warm-up update (whatever
-    ``rf_sb3`` is importable: this checkout, or the old commit in the subprocess): per second of
-    wall-clock time and per second of this process's CPU time (less sensitive to the other jobs
-    on the shared cores, which take turns on them)."""
-    algo = make_reinforce(n, batch)
-    algo.learn(n * batch)  # warm-up update (allocations, first-call overheads)
+def reinforce_rate(
+    n: int, batch: int, updates: int, compile_encoder: bool = False
+) -> tuple[float, float, float]:
+    """Missions per second of ``updates`` REINFORCE updates after warm-up updates (one; two with
+    ``compile_encoder``, whose first calls compile) of whatever ``rf_sb3`` is importable (this
+    checkout, or the old commit in the subprocess): per second of wall-clock time and per second of
+    this process's CPU time (less sensitive to the other jobs on the shared cores, which take turns
+    on them), and the warm-up's wall-clock seconds."""
+    algo = make_reinforce(n, batch, compile_encoder)
+    t0 = time.perf_counter()
+    algo.learn(n * batch * (2 if compile_encoder else 1))  # warm-up (allocations, first calls, compiling)
+    warm = time.perf_counter() - t0
     t0, c0 = time.perf_counter(), time.process_time()
     algo.learn(n * batch * updates, reset_num_timesteps=False)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return batch * updates / wall, batch * updates / cpu
+    return batch * updates / wall, batch * updates / cpu, warm
 
 
-def run_rate(src: Path, n: int, batch: int, updates: int) -> tuple[float, float]:
+def run_rate(
+    src: Path, n: int, batch: int, updates: int, compile_encoder: bool = False
+) -> tuple[float, float, float]:
     """:func:`reinforce_rate` in a fresh interpreter importing the code under ``src``."""
     env = {**os.environ, "PYTHONPATH": str(src), "OMP_NUM_THREADS": "1"}
     code = (
         f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parent)!r}); "
         f"from reinforce_throughput import reinforce_rate; import json; "
-        f"print(json.dumps(reinforce_rate({n}, {batch}, {updates})))"
+        f"print(json.dumps(reinforce_rate({n}, {batch}, {updates}, {compile_encoder})))"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], cwd=src, env=env, capture_output=True, text=True, check=False
     )
     if out.returncode != 0:
         raise RuntimeError(f"throughput run under {src} failed:\n{out.stderr[-3000:]}")
-    wall, cpu = json.loads(out.stdout.strip().splitlines()[-1])
-    return float(wall), float(cpu)
+    wall, cpu, warm = json.loads(out.stdout.strip().splitlines()[-1])
+    return float(wall), float(cpu), float(warm)
 
 
 def export_commit(commit: str, dest: Path) -> Path:
@@ -250,58 +261,95 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3, help="alternating old/new rounds")
     parser.add_argument("--old", default="5edbcd5", help="the commit to compare against")
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "reinforce_throughput.md")
+    parser.add_argument("--before", default=None, help="also time this commit (e.g. before a round of work)")
+    parser.add_argument("--compile", action="store_true", help="also time compile_encoder=True")
     parser.add_argument("--no-write", action="store_true", help="do not edit docs/benchmarks.md")
     args = parser.parse_args()
 
     loads = [os.getloadavg()[0]]
-    rates: dict[str, list[float]] = {"old": [], "new": []}
-    cpu_rates: dict[str, list[float]] = {"old": [], "new": []}
+    engines = [("old", args.old, False)]
+    if args.before:
+        engines.append(("before", args.before, False))
+    engines.append(("new", None, False))
+    if args.compile:
+        engines.append(("new, compile_encoder", None, True))
+    rates: dict[str, list[float]] = {name: [] for name, _, _ in engines}
+    cpu_rates: dict[str, list[float]] = {name: [] for name, _, _ in engines}
+    warmups: dict[str, list[float]] = {name: [] for name, _, _ in engines}
     with tempfile.TemporaryDirectory(prefix="rf_old_") as tmp:
-        old_src = export_commit(args.old, Path(tmp))
+        sources = {}
+        for name, commit, _ in engines:
+            if commit is None:
+                sources[name] = ROOT
+            else:
+                (Path(tmp) / name).mkdir()
+                sources[name] = export_commit(commit, Path(tmp) / name)
         for r in range(args.rounds):
-            for which, src in (("old", old_src), ("new", ROOT)):
-                wall, cpu = run_rate(src, args.n, args.batch, args.updates)
-                rates[which].append(wall)
-                cpu_rates[which].append(cpu)
+            for name, _, compiled in engines:
+                wall, cpu, warm = run_rate(sources[name], args.n, args.batch, args.updates, compiled)
+                rates[name].append(wall)
+                cpu_rates[name].append(cpu)
+                warmups[name].append(warm)
                 loads.append(os.getloadavg()[0])
                 print(
-                    f"round {r}: {which} {wall:.1f} missions/s, {cpu:.1f} per CPU-second "
-                    f"(load {loads[-1]:.2f})",
+                    f"round {r}: {name} {wall:.1f} missions/s, {cpu:.1f} per CPU-second, warm-up "
+                    f"{warm:.1f} s (load {loads[-1]:.2f})",
                     flush=True,
                 )
     parts = profile_update(args.n, args.batch)
     loads.append(os.getloadavg()[0])
     bound = encoder_bound(args.n, args.batch)
     loads.append(os.getloadavg()[0])
-    old, new = max(rates["old"]), max(rates["new"])
-    old_cpu, new_cpu = max(cpu_rates["old"]), max(cpu_rates["new"])
+    old, old_cpu = max(rates["old"]), max(cpu_rates["old"])
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     fmt = ", ".join
+    flags = (f" --before {args.before}" if args.before else "") + (" --compile" if args.compile else "")
+    labels = {
+        "old": f"old ({args.old})",
+        "before": f"before this round ({args.before})",
+        "new": "new (this checkout)",
+        "new, compile_encoder": "new, `compile_encoder=True`",
+    }
     lines = [
         f"`python benchmarks/reinforce_throughput.py --n {args.n} --batch {args.batch} --updates "
-        f"{args.updates} --rounds {args.rounds} --old {args.old}` ({stamp}): REINFORCE with the rollout "
-        f"baseline, paper configuration (L = 3, d = 128, 8 attention heads), {args.batch} paper-regime "
-        f"missions of {args.n} areas per update, 1 torch thread. `old` is commit {args.old} (each decoder "
-        "step went through the numpy VecEnv) run from a `git archive` in a subprocess, `new` this checkout "
-        "(the episode player: encode once, torch-side state, no env stepping; the training episode sampled "
-        "without autograd and scored in one pass over its steps; the encoder's gated message sum with a "
-        "hand-written backward); the two alternate round by round, "
-        f"{args.updates} timed updates per round after a warm-up update, best round kept. Missions per "
-        "second of wall-clock time and per second of the process's own CPU time (the other jobs on the "
-        "two shared cores take turns with it: CPU time is the steadier measure of the work). "
-        f"1-minute load average during the run: {fmt(f'{x:.2f}' for x in loads)} (2 cores shared with "
-        "other engineers' jobs: absolute figures are inflated and noisy, the ratio is measured under the "
-        "same load).",
+        f"{args.updates} --rounds {args.rounds} --old {args.old}{flags}` ({stamp}): REINFORCE with the "
+        f"rollout baseline, paper configuration (L = 3, d = 128, 8 attention heads), {args.batch} "
+        f"paper-regime missions of {args.n} areas per update, 1 torch thread. `old` is commit {args.old} "
+        "(each decoder step went through the numpy VecEnv) run from a `git archive` in a subprocess"
+        + (f", `before` commit {args.before} the same way" if args.before else "")
+        + ", `new` this checkout (the episode player: encode once, torch-side state, no env stepping; the "
+        "training episode sampled without autograd and scored in one pass over its steps; the encoder's "
+        "gated message sum with a hand-written backward; the fast decode path's step loop under "
+        "TorchScript)"
+        + (
+            ", `compile_encoder=True` this checkout with the encoder's layers through `torch.compile` "
+            "(opt-in: equal to eager only to float rounding; warm-up = its compile time, not in the rates)"
+            if args.compile
+            else ""
+        )
+        + f"; the engines alternate round by round, {args.updates} timed updates per round after the "
+        "warm-up, best round kept. Missions per second of wall-clock time and per second of the "
+        "process's own CPU time (the other jobs on the two shared cores take turns with it: CPU time is "
+        "the steadier measure of the work, though a busy sibling core slows it too). 1-minute load "
+        f"average during the run: {fmt(f'{x:.2f}' for x in loads)} (2 cores shared with other engineers' "
+        "jobs: absolute figures are inflated and noisy, the ratios are measured under the same load).",
         "",
-        "| engine | missions/s (wall), each round | best | ratio | missions per CPU-second, each round | best | ratio |",
-        "|---|---|---:|---:|---|---:|---:|",
-        f"| old ({args.old}) | {fmt(f'{x:.1f}' for x in rates['old'])} | {old:.1f} | 1.00 "
-        f"| {fmt(f'{x:.1f}' for x in cpu_rates['old'])} | {old_cpu:.1f} | 1.00 |",
-        f"| new (this checkout) | {fmt(f'{x:.1f}' for x in rates['new'])} | {new:.1f} | **{new / old:.2f}×** "
-        f"| {fmt(f'{x:.1f}' for x in cpu_rates['new'])} | {new_cpu:.1f} | **{new_cpu / old_cpu:.2f}×** |",
+        "| engine | missions/s (wall), each round | best | ratio | missions per CPU-second, each round "
+        "| best | ratio | warm-up s |",
+        "|---|---|---:|---:|---|---:|---:|---:|",
+    ]
+    for name, _, _ in engines:
+        best_wall, best_cpu = max(rates[name]), max(cpu_rates[name])
+        bold = "**" if name != "old" else ""
+        lines.append(
+            f"| {labels[name]} | {fmt(f'{x:.1f}' for x in rates[name])} | {best_wall:.1f} | "
+            f"{bold}{best_wall / old:.2f}×{bold} | {fmt(f'{x:.1f}' for x in cpu_rates[name])} | "
+            f"{best_cpu:.1f} | {bold}{best_cpu / old_cpu:.2f}×{bold} | {min(warmups[name]):.1f} |"
+        )
+    lines += [
         "",
-        f"Where the time of one update goes in the new engine (best of 3, ms of CPU time, same run; "
-        f"{args.batch} missions):",
+        f"Where the time of one update goes in the new engine (default, eager; best of 3, ms of CPU "
+        f"time, same run; {args.batch} missions):",
         "",
         "| part | ms | missions/s if it were alone |",
         "|---|---:|---:|",
