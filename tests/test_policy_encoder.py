@@ -259,3 +259,37 @@ def test_compile_failure_warns_once_and_runs_eagerly(monkeypatch: pytest.MonkeyP
         want = reference.encode(obs).nodes
     assert not policy.encoder.compile_layers
     assert th.equal(got, want)
+
+
+@pytest.mark.parametrize("aggregation", ["mean", "sum"])
+def test_inference_kernel_equals_the_eager_layers_bit_for_bit(
+    monkeypatch: pytest.MonkeyPatch, aggregation: str
+) -> None:
+    """Without gradients, running-statistics BatchNorm in eval mode (the default) and a dense graph,
+    the layers run as one TorchScript kernel (``dense_inference_layers``); its encoding equals the
+    eager layers' exactly, alone and in a padded batch; other norms and training mode keep the
+    eager layers."""
+    import rf_sb3.policy.encoder as encoder_module
+    from rf_sb3.policy.scripting import scripted
+
+    policy = make_policy(6, "batch", aggregation=aggregation)
+    policy.set_training_mode(True)  # running statistics away from their initial values
+    with th.no_grad():
+        for seed in range(3):
+            policy.encode(obs_of(make_missions("paper", 6, 4, seed=seed), 6))
+    policy.set_training_mode(False)
+    assert all(layer.inference_params() is not None for layer in policy.encoder.layers)
+    assert isinstance(scripted(encoder_module.dense_inference_layers), th.jit.ScriptFunction)
+    batches = [
+        make_missions("paper", 6, 1, seed=7),
+        make_missions("paper", 4, 2, seed=8) + make_missions("paper", 6, 1, seed=9),
+    ]
+    with th.inference_mode():
+        kernel = [policy.encode(obs_of(ms, 6)).nodes for ms in batches]
+        monkeypatch.setattr(encoder_module.GatedGCNLayer, "inference_params", lambda self: None)
+        eager = [policy.encode(obs_of(ms, 6)).nodes for ms in batches]
+    for a, b in zip(kernel, eager):
+        assert th.equal(a, b)
+    assert make_policy(6, "layer").encoder.layers[0].inference_params() is None
+    policy.set_training_mode(True)
+    assert policy.encoder.layers[0].inference_params() is None

@@ -151,7 +151,7 @@ def test_the_fast_path_runs_its_step_loop_under_torchscript_with_the_eager_resul
     with th.inference_mode():
         enc, state = policy.encode(obs), DecodeState.from_obs(obs)
         scripted = decode(policy, enc, state, deterministic=True)
-        monkeypatch.setattr(fast_module, "_KERNEL", [fast_module.decode_steps])
+        monkeypatch.setattr(fast_module, "decode_kernel", lambda: fast_module.decode_steps)
         eager = decode(policy, enc, state, deterministic=True)
     for a, b in zip(scripted[:3], eager[:3]):
         assert th.equal(a, b)

@@ -29,7 +29,8 @@ import torch as th
 from torch import nn
 
 from rf_sb3.policy.gated_sum import gated_sum
-from rf_sb3.policy.norm import MaskedNorm, check_norm
+from rf_sb3.policy.norm import MaskedBatchNorm, MaskedNorm, check_norm
+from rf_sb3.policy.scripting import scripted
 
 AGGREGATIONS: tuple[str, ...] = ("mean", "max", "sum")
 
@@ -42,7 +43,81 @@ def outer(x: th.Tensor, w: th.Tensor) -> th.Tensor:
     :param w: ``(d,)``
     :return: ``(..., d)``
     """
-    return (x.reshape(-1, 1) @ w.view(1, -1)).view(*x.shape, w.shape[0])
+    shape = list(x.shape)
+    shape.append(w.shape[0])
+    return (x.reshape(-1, 1) @ w.view(1, -1)).view(shape)
+
+
+def _running_norm(x: th.Tensor, p: list[th.Tensor], eps: float) -> th.Tensor:
+    """:class:`MaskedBatchNorm` in eval mode (running statistics ``p = [mean, var, weight, bias]``)."""
+    return nn.functional.batch_norm(x.reshape(-1, x.shape[-1]), p[0], p[1], p[2], p[3], False, 0.0, eps).view(
+        x.shape
+    )
+
+
+def dense_inference_layer(
+    h: th.Tensor,
+    e: th.Tensor,
+    count: th.Tensor | None,
+    node_mask: th.Tensor | None,
+    p: list[th.Tensor],
+    eps: list[float],
+    rank1: list[th.Tensor],
+) -> tuple[th.Tensor, th.Tensor | None]:
+    """:meth:`GatedGCNLayer.forward` without gradients for a dense graph, ``"mean"`` (``count``
+    given) or ``"sum"`` aggregation and running-statistics BatchNorm (:meth:`GatedGCNLayer.inference_params`
+    gives ``p`` and ``eps``); in place on the edge tensors, TorchScript-able.
+
+    :param h: ``(B, N, d)``; ``e``: ``(B, N, N, d)``; ``count``: ``(B, N, 1)``; ``node_mask``: ``(B, N)`` or ``None``
+    :param p: ``U.w, U.b, V.w, V.b`` and ``norm_h``'s ``mean, var, weight, bias``, then, if the layer
+        updates edges, the same for ``A, B, C`` and ``norm_e``
+    :param rank1: ``[dist (B, N, N), w (d,), b (d,)]`` when ``e = dist · w + b`` (layer 0), else empty
+    :return: ``h^{l+1}`` and ``e^{l+1}`` (``None`` without the edge update)
+    """
+    vh = nn.functional.linear(h, p[2], p[3])
+    if node_mask is not None:
+        vh = vh * node_mask.unsqueeze(-1).to(vh.dtype)  # padded j contribute nothing
+    agg = th.sigmoid(e).mul_(vh.unsqueeze(1)).sum(dim=2)
+    if count is not None:
+        agg = agg / count.clamp_min(1.0)
+    h_new = h + th.relu(_running_norm(nn.functional.linear(h, p[0], p[1]) + agg, p[4:8], eps[0]))
+    if len(p) == 8:
+        return h_new, None
+    if len(rank1) > 0:
+        pre = outer(rank1[0], p[8] @ rank1[1]).add_(nn.functional.linear(rank1[2], p[8], p[9]))
+    else:
+        pre = nn.functional.linear(e, p[8], p[9])
+    pre = pre.add_(nn.functional.linear(h, p[10], p[11]).unsqueeze(2)).add_(
+        nn.functional.linear(h, p[12], p[13]).unsqueeze(1)
+    )
+    return h_new, th.relu_(_running_norm(pre, p[14:18], eps[1])).add_(e)
+
+
+def dense_inference_layers(
+    corners: th.Tensor,
+    dist: th.Tensor,
+    count: th.Tensor | None,
+    node_mask: th.Tensor | None,
+    area_mask: th.Tensor,
+    embed: list[th.Tensor],
+    params: list[list[th.Tensor]],
+    eps: list[list[float]],
+) -> th.Tensor:
+    """:meth:`GatedGCNEncoder._run` without gradients, on :func:`dense_inference_layer` (TorchScript-able).
+
+    :param embed: ``[node_embed.weight, node_embed.bias, edge_embed.weight[:, 0], edge_embed.bias]``
+    :param params: per layer, :func:`dense_inference_layer`'s ``p``; ``eps`` likewise
+    :return: ``(B, N, d)``, zero for padded areas
+    """
+    h = nn.functional.linear(corners.flatten(2), embed[0], embed[1])
+    e = outer(dist, embed[2]).add_(embed[3])
+    rank1 = [dist, embed[2], embed[3]]
+    for p, ep in zip(params, eps):
+        h, e_next = dense_inference_layer(h, e, count, node_mask, p, ep, rank1)
+        rank1 = []
+        if e_next is not None:
+            e = e_next
+    return h * area_mask.unsqueeze(-1).to(h.dtype)
 
 
 class GatedGCNLayer(nn.Module):
@@ -68,6 +143,26 @@ class GatedGCNLayer(nn.Module):
             self.B = nn.Linear(dim, dim)
             self.C = nn.Linear(dim, dim)
             self.norm_e = MaskedNorm(norm, dim)
+
+    def inference_params(self) -> tuple[list[th.Tensor], list[float]] | None:
+        """:func:`dense_inference_layer`'s ``p`` and ``eps`` for this layer, or ``None`` where it does not
+        apply (``"max"`` aggregation, or a norm other than running-statistics BatchNorm in eval mode)."""
+        norms = [self.norm_h] + ([self.norm_e] if self.update_edges else [])
+        layers = [n.layer for n in norms]
+        if self.aggregation == "max" or not all(
+            isinstance(n, MaskedBatchNorm) and n.track_running_stats and not n.training for n in layers
+        ):
+            return None
+        linears = [(self.U, self.V, layers[0])] + (
+            [(self.A, self.B, self.C, layers[1])] if self.update_edges else []
+        )
+        p: list[th.Tensor] = []
+        for group in linears:
+            *lins, norm = group
+            for lin in lins:
+                p += [lin.weight, lin.bias]
+            p += [norm.running_mean, norm.running_var, norm.weight, norm.bias]
+        return p, [n.eps for n in layers]
 
     def _neighbours(self, x: th.Tensor, nbr: th.Tensor | None) -> th.Tensor:
         """``x_j`` for every edge: ``(B, 1, N, d)`` (dense, broadcast) or ``(B, N, E, d)`` (k-NN)."""
@@ -231,6 +326,24 @@ class GatedGCNEncoder(nn.Module):
         plain: bool = False,
     ) -> th.Tensor:
         """The layers on a built graph (what ``compile_layers`` compiles); shapes as :meth:`forward`."""
+        if not plain and not th.is_grad_enabled() and graph["nbr"] is None:
+            params = [layer.inference_params() for layer in self.layers]
+            if all(p is not None for p in params):  # the default inference: TorchScript, same results
+                return scripted(dense_inference_layers)(
+                    corners,
+                    dist,
+                    graph["count"] if self.layers[0].aggregation == "mean" else None,
+                    graph["node_mask"],
+                    area_mask,
+                    [
+                        self.node_embed.weight,
+                        self.node_embed.bias,
+                        self.edge_embed.weight[:, 0],
+                        self.edge_embed.bias,
+                    ],
+                    [p[0] for p in params],
+                    [p[1] for p in params],
+                )
         h = self.node_embed(corners.flatten(2))
         w, b = self.edge_embed.weight[:, 0], self.edge_embed.bias
         e = outer(dist, w).add_(b) if not th.is_grad_enabled() else outer(dist, w) + b  # see the layer

@@ -26,7 +26,6 @@ started, some not) take the general loop.
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
@@ -39,6 +38,7 @@ from rf_sb3.policy.decoders import (
     masked_value,
     moved_query,
 )
+from rf_sb3.policy.scripting import scripted
 from rf_sb3.policy.state import DecodeState, Encoding
 
 if TYPE_CHECKING:
@@ -159,27 +159,9 @@ def decode_steps(
     return actions, step_lp
 
 
-_KERNEL: list[Callable[..., tuple[th.Tensor, th.Tensor]]] = []
-
-
 def decode_kernel() -> Callable[..., tuple[th.Tensor, th.Tensor]]:
-    """:func:`decode_steps` compiled by TorchScript (once per process), or the Python function itself
-    where TorchScript is unavailable (the same operations either way).
-
-    TorchScript runs the same aten operations in its own interpreter, without Python's per-call
-    overhead (attribute and dict look-ups, argument parsing, the index expressions): a mission
-    alone is ~20 steps of ~50 tiny operations, whose dispatch, not arithmetic, dominates.
-    """
-    if not _KERNEL:
-        try:
-            kernel = th.jit.script(decode_steps)
-        except Exception as err:  # e.g. no source files (a frozen install): eager, same results
-            warnings.warn(
-                f"TorchScript of the fast decode path failed ({err}); using eager mode", stacklevel=2
-            )
-            kernel = decode_steps
-        _KERNEL.append(kernel)
-    return _KERNEL[0]
+    """:func:`decode_steps` under TorchScript (:func:`rf_sb3.policy.scripting.scripted`)."""
+    return scripted(decode_steps)
 
 
 def fast_decode(
