@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 import torch as th
@@ -211,3 +213,83 @@ def test_encoder_gradients_with_the_gated_sum_equal_plain_autograd(monkeypatch: 
     assert th.equal(out, ref)
     for name, grad in g_ref.items():
         assert float((g[name] - grad).norm()) <= 1e-4 * float(grad.norm()) + 1e-7, name
+
+
+@pytest.mark.skipif(
+    not any(shutil.which(cc) for cc in ("g++", "c++", "clang++")), reason="torch.compile needs a C++ compiler"
+)
+def test_compiled_layers_equal_eager_to_rounding_and_copies_drop_the_compiled_function() -> None:
+    """``compile_layers=True`` (tiny: 2 layers, d = 8, 4 areas, one no-grad call): the encoding of
+    eager mode to 1e-5; a deep copy (as the rollout baseline's frozen policy) compiles its own."""
+    import copy
+
+    th.manual_seed(0)
+    eager = GatedGCNEncoder(4, embed_dim=8, n_layers=2).eval()
+    compiled = copy.deepcopy(eager)
+    compiled.compile_layers = True
+    m = MissionTensors.from_obs(obs_of(make_missions("paper", 4, 2, seed=3), 4))
+    with th.no_grad():
+        want = eager(m.corners, m.centers, m.area_mask)
+        got = compiled(m.corners, m.centers, m.area_mask)
+    assert compiled.compile_layers and compiled._compiled_run is not None  # compiled, no fallback
+    assert th.allclose(got, want, atol=1e-5)
+    copied = copy.deepcopy(compiled)
+    assert copied.compile_layers and copied._compiled_run is None
+
+
+def test_compile_failure_warns_once_and_runs_eagerly(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where ``torch.compile`` cannot compile (no C++ compiler, ...), ``compile_encoder=True``
+    warns, switches the encoder to eager mode and gives the eager results."""
+
+    def failing(fn):
+        def run(*args, **kwargs):
+            raise RuntimeError("no C++ compiler")
+
+        return run
+
+    policy = make_policy(4, "batch", compile_encoder=True)
+    assert policy.encoder.compile_layers
+    assert policy._get_constructor_parameters()["compile_encoder"] is True  # saved with the model
+    reference = make_policy(4, "batch")
+    obs = obs_of(make_missions("paper", 4, 2, seed=3), 4)
+    monkeypatch.setattr(th, "compile", failing)
+    with th.no_grad():
+        with pytest.warns(UserWarning, match="torch.compile of the layers failed.*no C\\+\\+ compiler"):
+            got = policy.encode(obs).nodes
+        want = reference.encode(obs).nodes
+    assert not policy.encoder.compile_layers
+    assert th.equal(got, want)
+
+
+@pytest.mark.parametrize("aggregation", ["mean", "sum"])
+def test_inference_kernel_equals_the_eager_layers_bit_for_bit(
+    monkeypatch: pytest.MonkeyPatch, aggregation: str
+) -> None:
+    """Without gradients, running-statistics BatchNorm in eval mode (the default) and a dense graph,
+    the layers run as one TorchScript kernel (``dense_inference_layers``); its encoding equals the
+    eager layers' exactly, alone and in a padded batch; other norms and training mode keep the
+    eager layers."""
+    import rf_sb3.policy.encoder as encoder_module
+    from rf_sb3.policy.scripting import scripted
+
+    policy = make_policy(6, "batch", aggregation=aggregation)
+    policy.set_training_mode(True)  # running statistics away from their initial values
+    with th.no_grad():
+        for seed in range(3):
+            policy.encode(obs_of(make_missions("paper", 6, 4, seed=seed), 6))
+    policy.set_training_mode(False)
+    assert all(layer.inference_params() is not None for layer in policy.encoder.layers)
+    assert isinstance(scripted(encoder_module.dense_inference_layers), th.jit.ScriptFunction)
+    batches = [
+        make_missions("paper", 6, 1, seed=7),
+        make_missions("paper", 4, 2, seed=8) + make_missions("paper", 6, 1, seed=9),
+    ]
+    with th.inference_mode():
+        kernel = [policy.encode(obs_of(ms, 6)).nodes for ms in batches]
+        monkeypatch.setattr(encoder_module.GatedGCNLayer, "inference_params", lambda self: None)
+        eager = [policy.encode(obs_of(ms, 6)).nodes for ms in batches]
+    for a, b in zip(kernel, eager):
+        assert th.equal(a, b)
+    assert make_policy(6, "layer").encoder.layers[0].inference_params() is None
+    policy.set_training_mode(True)
+    assert policy.encoder.layers[0].inference_params() is None

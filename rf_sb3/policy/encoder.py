@@ -22,11 +22,15 @@ Choices the paper leaves open (documented here, tested in ``tests/test_policy_en
 
 from __future__ import annotations
 
+import warnings
+from collections.abc import Callable
+
 import torch as th
 from torch import nn
 
 from rf_sb3.policy.gated_sum import gated_sum
-from rf_sb3.policy.norm import MaskedNorm, check_norm
+from rf_sb3.policy.norm import MaskedBatchNorm, MaskedNorm, check_norm
+from rf_sb3.policy.scripting import scripted
 
 AGGREGATIONS: tuple[str, ...] = ("mean", "max", "sum")
 
@@ -39,7 +43,81 @@ def outer(x: th.Tensor, w: th.Tensor) -> th.Tensor:
     :param w: ``(d,)``
     :return: ``(..., d)``
     """
-    return (x.reshape(-1, 1) @ w.view(1, -1)).view(*x.shape, w.shape[0])
+    shape = list(x.shape)
+    shape.append(w.shape[0])
+    return (x.reshape(-1, 1) @ w.view(1, -1)).view(shape)
+
+
+def _running_norm(x: th.Tensor, p: list[th.Tensor], eps: float) -> th.Tensor:
+    """:class:`MaskedBatchNorm` in eval mode (running statistics ``p = [mean, var, weight, bias]``)."""
+    return nn.functional.batch_norm(x.reshape(-1, x.shape[-1]), p[0], p[1], p[2], p[3], False, 0.0, eps).view(
+        x.shape
+    )
+
+
+def dense_inference_layer(
+    h: th.Tensor,
+    e: th.Tensor,
+    count: th.Tensor | None,
+    node_mask: th.Tensor | None,
+    p: list[th.Tensor],
+    eps: list[float],
+    rank1: list[th.Tensor],
+) -> tuple[th.Tensor, th.Tensor | None]:
+    """:meth:`GatedGCNLayer.forward` without gradients for a dense graph, ``"mean"`` (``count``
+    given) or ``"sum"`` aggregation and running-statistics BatchNorm (:meth:`GatedGCNLayer.inference_params`
+    gives ``p`` and ``eps``); in place on the edge tensors, TorchScript-able.
+
+    :param h: ``(B, N, d)``; ``e``: ``(B, N, N, d)``; ``count``: ``(B, N, 1)``; ``node_mask``: ``(B, N)`` or ``None``
+    :param p: ``U.w, U.b, V.w, V.b`` and ``norm_h``'s ``mean, var, weight, bias``, then, if the layer
+        updates edges, the same for ``A, B, C`` and ``norm_e``
+    :param rank1: ``[dist (B, N, N), w (d,), b (d,)]`` when ``e = dist · w + b`` (layer 0), else empty
+    :return: ``h^{l+1}`` and ``e^{l+1}`` (``None`` without the edge update)
+    """
+    vh = nn.functional.linear(h, p[2], p[3])
+    if node_mask is not None:
+        vh = vh * node_mask.unsqueeze(-1).to(vh.dtype)  # padded j contribute nothing
+    agg = th.sigmoid(e).mul_(vh.unsqueeze(1)).sum(dim=2)
+    if count is not None:
+        agg = agg / count.clamp_min(1.0)
+    h_new = h + th.relu(_running_norm(nn.functional.linear(h, p[0], p[1]) + agg, p[4:8], eps[0]))
+    if len(p) == 8:
+        return h_new, None
+    if len(rank1) > 0:
+        pre = outer(rank1[0], p[8] @ rank1[1]).add_(nn.functional.linear(rank1[2], p[8], p[9]))
+    else:
+        pre = nn.functional.linear(e, p[8], p[9])
+    pre = pre.add_(nn.functional.linear(h, p[10], p[11]).unsqueeze(2)).add_(
+        nn.functional.linear(h, p[12], p[13]).unsqueeze(1)
+    )
+    return h_new, th.relu_(_running_norm(pre, p[14:18], eps[1])).add_(e)
+
+
+def dense_inference_layers(
+    corners: th.Tensor,
+    dist: th.Tensor,
+    count: th.Tensor | None,
+    node_mask: th.Tensor | None,
+    area_mask: th.Tensor,
+    embed: list[th.Tensor],
+    params: list[list[th.Tensor]],
+    eps: list[list[float]],
+) -> th.Tensor:
+    """:meth:`GatedGCNEncoder._run` without gradients, on :func:`dense_inference_layer` (TorchScript-able).
+
+    :param embed: ``[node_embed.weight, node_embed.bias, edge_embed.weight[:, 0], edge_embed.bias]``
+    :param params: per layer, :func:`dense_inference_layer`'s ``p``; ``eps`` likewise
+    :return: ``(B, N, d)``, zero for padded areas
+    """
+    h = nn.functional.linear(corners.flatten(2), embed[0], embed[1])
+    e = outer(dist, embed[2]).add_(embed[3])
+    rank1 = [dist, embed[2], embed[3]]
+    for p, ep in zip(params, eps):
+        h, e_next = dense_inference_layer(h, e, count, node_mask, p, ep, rank1)
+        rank1 = []
+        if e_next is not None:
+            e = e_next
+    return h * area_mask.unsqueeze(-1).to(h.dtype)
 
 
 class GatedGCNLayer(nn.Module):
@@ -66,6 +144,26 @@ class GatedGCNLayer(nn.Module):
             self.C = nn.Linear(dim, dim)
             self.norm_e = MaskedNorm(norm, dim)
 
+    def inference_params(self) -> tuple[list[th.Tensor], list[float]] | None:
+        """:func:`dense_inference_layer`'s ``p`` and ``eps`` for this layer, or ``None`` where it does not
+        apply (``"max"`` aggregation, or a norm other than running-statistics BatchNorm in eval mode)."""
+        norms = [self.norm_h] + ([self.norm_e] if self.update_edges else [])
+        layers = [n.layer for n in norms]
+        if self.aggregation == "max" or not all(
+            isinstance(n, MaskedBatchNorm) and n.track_running_stats and not n.training for n in layers
+        ):
+            return None
+        linears = [(self.U, self.V, layers[0])] + (
+            [(self.A, self.B, self.C, layers[1])] if self.update_edges else []
+        )
+        p: list[th.Tensor] = []
+        for group in linears:
+            *lins, norm = group
+            for lin in lins:
+                p += [lin.weight, lin.bias]
+            p += [norm.running_mean, norm.running_var, norm.weight, norm.bias]
+        return p, [n.eps for n in layers]
+
     def _neighbours(self, x: th.Tensor, nbr: th.Tensor | None) -> th.Tensor:
         """``x_j`` for every edge: ``(B, 1, N, d)`` (dense, broadcast) or ``(B, N, E, d)`` (k-NN)."""
         if nbr is None:
@@ -79,6 +177,7 @@ class GatedGCNLayer(nn.Module):
         e: th.Tensor,
         graph: dict[str, th.Tensor | None],
         rank1: tuple[th.Tensor, th.Tensor, th.Tensor] | None = None,
+        plain: bool = False,
     ) -> tuple[th.Tensor, th.Tensor | None]:
         """Apply the layer.
 
@@ -88,6 +187,8 @@ class GatedGCNLayer(nn.Module):
             ``(B, N)``, ``edge_mask`` ``(B, N, E)`` (``None`` when nothing is padded); ``count``
             ``(B, N, 1)`` neighbours per node
         :param rank1: ``(dist (B, N, E), w (d,), b (d,))`` when ``e = dist · w + b`` (layer 0)
+        :param plain: the dense gated sum as plain operations, not :func:`gated_sum`'s hand-written
+            backward (for ``torch.compile``, which fuses and differentiates them itself)
         :return: ``h^{l+1}`` ``(B, N, d)`` and ``e^{l+1}`` (``None`` if edges are not updated)
         """
         nbr, node_mask, edge_mask = graph["nbr"], graph["node_mask"], graph["edge_mask"]
@@ -105,7 +206,9 @@ class GatedGCNLayer(nn.Module):
             agg = msg.amax(dim=2)
             agg = th.where(graph["count"] > 0, agg, th.zeros_like(agg))
         else:
-            if nbr is None:  # dense: one pass over e forward, one backward (padded j are zero in vj)
+            if nbr is None and plain:
+                agg = (th.sigmoid(e) * vj).sum(dim=2)
+            elif nbr is None:  # dense: one pass over e forward, one backward (padded j are zero in vj)
                 agg = gated_sum(e, vj)
             else:
                 gate = th.sigmoid(e)
@@ -147,6 +250,10 @@ class GatedGCNEncoder(nn.Module):
     :param knn: ``None`` (every real area is a neighbour) or ``k``: self plus the ``k`` nearest areas
     :param chunk_elems: in no-grad, batch-independent mode the batch is processed in chunks whose
         edge tensor holds about this many floats (cache-friendly; the result is the same)
+    :param compile_layers: run the layers through ``torch.compile`` (inductor: fused C++ kernels on
+        CPU, needs a C++ compiler; compiled at the first call of each mode and shape, tens of
+        seconds). Off by default: the results equal the eager ones only to float rounding. If
+        compiling fails the encoder warns once and stays eager.
     """
 
     def __init__(
@@ -158,6 +265,7 @@ class GatedGCNEncoder(nn.Module):
         aggregation: str = "mean",
         knn: int | None = None,
         chunk_elems: int = 1 << 18,
+        compile_layers: bool = False,
     ):
         super().__init__()
         check_norm(norm)
@@ -168,6 +276,8 @@ class GatedGCNEncoder(nn.Module):
         self.embed_dim = embed_dim
         self.knn = knn
         self.chunk_elems = chunk_elems
+        self.compile_layers = compile_layers
+        self._compiled_run: Callable[..., th.Tensor] | None = None
         self.node_embed = nn.Linear(2 * n_corners, embed_dim)
         self.edge_embed = nn.Linear(1, embed_dim)
         self.layers = nn.ModuleList(
@@ -207,16 +317,63 @@ class GatedGCNEncoder(nn.Module):
         }
         return graph, dist
 
-    def _encode(self, corners: th.Tensor, centers: th.Tensor, area_mask: th.Tensor) -> th.Tensor:
-        graph, dist = self._graph(centers, area_mask)
+    def _run(
+        self,
+        corners: th.Tensor,
+        dist: th.Tensor,
+        graph: dict[str, th.Tensor | None],
+        area_mask: th.Tensor,
+        plain: bool = False,
+    ) -> th.Tensor:
+        """The layers on a built graph (what ``compile_layers`` compiles); shapes as :meth:`forward`."""
+        if not plain and not th.is_grad_enabled() and graph["nbr"] is None:
+            params = [layer.inference_params() for layer in self.layers]
+            if all(p is not None for p in params):  # the default inference: TorchScript, same results
+                return scripted(dense_inference_layers)(
+                    corners,
+                    dist,
+                    graph["count"] if self.layers[0].aggregation == "mean" else None,
+                    graph["node_mask"],
+                    area_mask,
+                    [
+                        self.node_embed.weight,
+                        self.node_embed.bias,
+                        self.edge_embed.weight[:, 0],
+                        self.edge_embed.bias,
+                    ],
+                    [p[0] for p in params],
+                    [p[1] for p in params],
+                )
         h = self.node_embed(corners.flatten(2))
         w, b = self.edge_embed.weight[:, 0], self.edge_embed.bias
         e = outer(dist, w).add_(b) if not th.is_grad_enabled() else outer(dist, w) + b  # see the layer
         rank1: tuple | None = (dist, w, b)
         for layer in self.layers:
-            h, e = layer(h, e, graph, rank1)
+            h, e = layer(h, e, graph, rank1, plain)
             rank1 = None
         return h * area_mask[..., None].to(h.dtype)
+
+    def _encode(self, corners: th.Tensor, centers: th.Tensor, area_mask: th.Tensor) -> th.Tensor:
+        graph, dist = self._graph(centers, area_mask)
+        if self.compile_layers:
+            if self._compiled_run is None:
+                self._compiled_run = th.compile(self._run)
+            try:
+                return self._compiled_run(corners, dist, graph, area_mask, True)
+            except Exception as err:  # no C++ compiler, an unsupported platform, ...: stay eager
+                warnings.warn(
+                    f"GatedGCNEncoder: torch.compile of the layers failed, running them eagerly "
+                    f"({type(err).__name__}: {str(err)[:300]})",
+                    stacklevel=3,
+                )
+                self.compile_layers = False
+        return self._run(corners, dist, graph, area_mask)
+
+    def __getstate__(self) -> dict:
+        """Copies and pickles leave the compiled function out (each copy compiles its own)."""
+        state = self.__dict__.copy()
+        state["_compiled_run"] = None
+        return state
 
     def forward(self, corners: th.Tensor, centers: th.Tensor, area_mask: th.Tensor) -> th.Tensor:
         """Encode a batch of missions.
