@@ -86,6 +86,8 @@ RECIPES: dict[str, Recipe] = {
                                     "baseline_kwargs:{warmup_epochs: 0, n_eval: 512}")),)),
         Recipe("pomo", "REINFORCE with POMO's shared baseline (8 first areas per mission, 16 missions x 8)",
                (Stage("reinforce", conf="zoo_configs/reinforce_pomo.yml"),)),
+        Recipe("pomo_aug8", "POMO's shared baseline with x8 symmetry augmentation (2 missions x 8 starts x 8 symmetries)",
+               (Stage("reinforce", conf="zoo_configs/reinforce_pomo_aug8.yml"),)),
         Recipe("imitation", "behaviour cloning of two_stage plans (teacher forcing, random tour rotation)",
                (Stage("imitation", ("n_workers:0",)),)),
         Recipe("imitation_then_reinforce", "imitation for half the budget, then REINFORCE (lr 1e-4, rollout) from it",

@@ -243,11 +243,10 @@ def build_model(
     algo_cls = algorithm_class(algo)
     meta, kwargs = split_config(algo_cls, config)
     env_kw = {**dict(meta.get("env_kwargs") or {}), **dict(env_kwargs or {})}
+    # n_envs counts env rows, as in rl-zoo: REINFORCE's shared baseline plays each drawn mission as
+    # n_rollouts starts x augment symmetries of them, so it draws n_envs / (n_rollouts * augment)
     n_envs = int(meta.get("n_envs", 1))
-    rollouts = 1
-    if algo_cls.__name__ == "REINFORCE" and kwargs.get("baseline") == "shared":
-        rollouts = int((kwargs.get("baseline_kwargs") or {}).get("n_rollouts", 8))
-    env = CoverageRoutingVecEnv(n_envs * rollouts, seed=seed, **env_kw)
+    env = CoverageRoutingVecEnv(n_envs, seed=seed, **env_kw)
     if algo_cls.__name__ != "REINFORCE":
         env = VecMonitor(env)
     n_timesteps = int(float(meta.get("n_timesteps", 0)))

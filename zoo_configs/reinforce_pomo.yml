@@ -1,6 +1,7 @@
 # REINFORCE with POMO's shared baseline (Kwon et al.): 8 rollouts per mission, each forced to start
 # at a different area; a rollout's baseline is the mean cost of its mission's rollouts.
-# n_envs counts rollouts: 16 missions x 8 per update (the same 128 decoded episodes as reinforce.yml).
+# n_envs counts rollouts (env rows): 16 missions x 8 starts per update (the same 128 decoded
+# episodes as reinforce.yml). zoo_configs/reinforce_pomo_aug8.yml adds x8 symmetry augmentation.
 #   rf-sb3 train --algo reinforce --conf zoo_configs/reinforce_pomo.yml --env-kwargs n_areas:20
 RouteFormer/CoverageRouting-v0:
   n_envs: 128

@@ -10,8 +10,10 @@ from its parts, so a baseline can be built and tested without an algorithm::
     b = bl.values(missions, obs, costs)        # (E,) b(s) of each row of a played batch
     logs = bl.update(costs); logs = bl.epoch_end()
 
-Every hook exists on the base class (the no-op ``"none"`` baseline): :meth:`Baseline.first_areas`
-(forced first areas of multi-start batches, ``None``), :meth:`Baseline.values` (zeros),
+Every hook exists on the base class (the no-op ``"none"`` baseline): :meth:`Baseline.expand`
+(the rows a batch of drawn missions is played as: one each, or the shared baseline's group of
+starts × symmetries per mission), :meth:`Baseline.first_areas` (forced first areas of
+multi-start batches, ``None``), :meth:`Baseline.values` (zeros),
 :meth:`Baseline.update` (learn from the sampled costs; the critic trains there),
 :meth:`Baseline.epoch_end` (the rollout baseline's significance test) and
 :meth:`Baseline.reset_to_policy` (re-synchronize with the policy after its weights were replaced,
@@ -36,6 +38,7 @@ from rf_sb3.policy.encoder import GatedGCNEncoder
 from rf_sb3.policy.player import EpisodePlayer
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 from rf_sb3.policy.state import MissionTensors
+from rf_sb3.symmetry import TRANSFORMS, transform_mission
 
 BASELINES: tuple[str, ...] = ("rollout", "critic", "shared", "exponential", "none")
 
@@ -77,15 +80,31 @@ class Baseline:
     """No baseline: ``b(s) = 0``; also the base class with every hook as a no-op."""
 
     name = "none"
-    #: rollouts per mission in a batch (only the shared baseline uses more than one)
+    #: starts (forced first areas) per mission in a batch (only the shared baseline uses more than one)
     n_rollouts = 1
+    #: square symmetries each mission is played in (only the shared baseline uses more than one)
+    augment = 1
+
+    @property
+    def rows_per_mission(self) -> int:
+        """Rows of a batch per drawn mission: ``n_rollouts * augment``."""
+        return self.n_rollouts * self.augment
 
     def setup(self, ctx: BaselineContext) -> None:
         """Bind the baseline to its context (called once the policy exists, and again after a load)."""
         self.ctx = ctx
 
+    def expand(self, missions: list[Mission]) -> list[Mission]:
+        """The rows a batch of drawn missions is played as: :attr:`rows_per_mission` consecutive rows
+        per mission (here copies of it).
+
+        :param missions: the ``M`` distinct missions of an update
+        :return: ``M * rows_per_mission`` missions, grouped by drawn mission
+        """
+        return [m for m in missions for _ in range(self.rows_per_mission)]
+
     def first_areas(self, n_missions: int, n_areas: int) -> np.ndarray | None:
-        """Forced first area of each of the ``n_missions * n_rollouts`` rows, or ``None`` (free)."""
+        """Forced first area of each of the ``n_missions * rows_per_mission`` rows, or ``None`` (free)."""
         return None
 
     def values(self, missions: list[Mission], obs: dict[str, th.Tensor], costs: th.Tensor) -> th.Tensor:
@@ -323,36 +342,94 @@ class CriticBaseline(Baseline):
 
 
 class SharedBaseline(Baseline):
-    """POMO's shared baseline: ``n_rollouts`` rollouts per mission, each from a different first
-    area (forced through the first step's mask, so its log-probability is 0); the baseline of a
-    rollout is the mean cost of its mission's rollouts.
+    """POMO's shared baseline (Kwon et al., 2020), optionally with ×8 instance augmentation.
 
-    :param n_rollouts: rollouts per mission (at most the mission's number of areas)
+    Every drawn mission is played ``augment`` times, once in each of the first ``augment`` square
+    symmetries of :data:`rf_sb3.symmetry.TRANSFORMS` (``identity`` first; the areas keep their
+    index, so a forced first area is the same area in every frame), and in each frame
+    ``n_rollouts`` times, each from a different first area (areas ``0 .. n_rollouts − 1``, forced
+    through the first step's mask, so that choice's log-probability is 0). The baseline of a
+    row is the mean cost of all ``n_rollouts * augment`` rows of its drawn mission.
+
+    Rows of a batch: mission-major, then symmetry, then start, so a batch of ``M`` missions has
+    ``M * augment * n_rollouts`` rows.
+
+    POMO's reference code trains without augmentation (its ``aug_factor`` is 1 in training, 8
+    at inference); ``augment > 1`` also shares the baseline over the symmetric copies, which are
+    the same problem in another frame (as in Sym-NCO, Kim et al. 2022).
+
+    :param n_rollouts: starts per mission and frame (at most the mission's number of areas)
+    :param augment: square symmetries per mission, ``1`` (none) to ``8`` (all of them)
     """
 
     name = "shared"
 
-    def __init__(self, n_rollouts: int = 8) -> None:
-        if n_rollouts < 2:
-            raise ValueError(f"shared baseline: n_rollouts must be >= 2, got {n_rollouts}")
-        self.n_rollouts = n_rollouts
+    def __init__(self, n_rollouts: int = 8, augment: int = 1) -> None:
+        for key, value in (("n_rollouts", n_rollouts), ("augment", augment)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise ValueError(f"shared baseline: {key} must be an integer, got {value!r}")
+        if not 1 <= augment <= len(TRANSFORMS):
+            raise ValueError(
+                f"shared baseline: augment must be 1 (none) to {len(TRANSFORMS)} square symmetries, got {augment}"
+            )
+        if n_rollouts < 1 or (augment == 1 and n_rollouts < 2):
+            raise ValueError(
+                f"shared baseline: n_rollouts must be >= 2 (or >= 1 with augment > 1), got "
+                f"n_rollouts={n_rollouts} with augment={augment}: a baseline needs 2 rows per mission"
+            )
+        self.n_rollouts = int(n_rollouts)
+        self.augment = int(augment)
+        #: names of the symmetries each mission is played in (:data:`rf_sb3.symmetry.TRANSFORMS`)
+        self.transforms: tuple[str, ...] = tuple(TRANSFORMS)[: self.augment]
+
+    def expand(self, missions: list[Mission]) -> list[Mission]:
+        """Each mission's ``augment`` symmetric images, each repeated ``n_rollouts`` times.
+
+        :param missions: the ``M`` distinct missions of an update
+        :return: ``M * augment * n_rollouts`` missions (mission-major, then symmetry, then start)
+        """
+        return [
+            image
+            for m in missions
+            for image in (transform_mission(m, name) for name in self.transforms)
+            for _ in range(self.n_rollouts)
+        ]
 
     def first_areas(self, n_missions: int, n_areas: int) -> np.ndarray:
-        """``(n_missions * n_rollouts,)`` forced first area of each row (rows grouped by mission)."""
+        """``(n_missions * augment * n_rollouts,)`` forced first area of each row (the rows of
+        :meth:`expand`)."""
         if self.n_rollouts > n_areas:
             raise ValueError(f"shared baseline: n_rollouts={self.n_rollouts} exceeds the {n_areas} areas")
-        return np.tile(np.arange(self.n_rollouts), n_missions)
+        return np.tile(np.arange(self.n_rollouts), n_missions * self.augment)
 
     def values(self, missions: list[Mission], obs: dict[str, th.Tensor], costs: th.Tensor) -> th.Tensor:
-        groups = costs.detach().reshape(-1, self.n_rollouts)
+        """The mean cost of each row's group (its drawn mission's ``rows_per_mission`` rows).
+
+        :param costs: ``(M * rows_per_mission,)``
+        :return: ``(M * rows_per_mission,)``
+        """
+        if costs.shape[0] % self.rows_per_mission:
+            raise ValueError(
+                f"shared baseline: {costs.shape[0]} rows are not whole groups of "
+                f"n_rollouts * augment = {self.rows_per_mission}"
+            )
+        groups = costs.detach().reshape(-1, self.rows_per_mission)
         return groups.mean(dim=1, keepdim=True).expand_as(groups).reshape(-1)
+
+    def update(self, costs: th.Tensor) -> dict[str, float]:
+        """Logs the group size and the mean standard deviation of the costs within a group."""
+        groups = costs.detach().reshape(-1, self.rows_per_mission).float()
+        return {
+            "baseline/rows_per_mission": float(self.rows_per_mission),
+            "baseline/group_cost_std": float(groups.std(dim=1).mean().item()),
+        }
 
 
 def make_baseline(name: str, **kwargs: Any) -> Baseline:
     """Build a baseline by name, rejecting unknown names and options.
 
     :param name: one of :data:`BASELINES`
-    :param kwargs: the baseline's own options (e.g. ``n_eval``, ``alpha``, ``n_rollouts``, ``beta``)
+    :param kwargs: the baseline's own options (e.g. ``n_eval``, ``alpha``, ``n_rollouts``, ``augment``, ``beta``)
     """
     classes: dict[str, type[Baseline]] = {
         "none": Baseline,

@@ -48,15 +48,17 @@ class REINFORCE(BaseAlgorithm):
     :param policy: the policy model (``"RouteFormerPolicy"`` or a subclass)
     :param env: the VecEnv (``CoverageRoutingVecEnv``, or any VecEnv of ``CoverageRoutingEnv``
         in joint mode), or the gym id ``"RouteFormer/CoverageRouting-v0"`` to build a batched
-        VecEnv of ``batch_size * n_rollouts`` missions with ``env_kwargs``
+        VecEnv of ``batch_size * rows_per_mission`` rows with ``env_kwargs``
     :param learning_rate: Adam learning rate (constant or schedule)
-    :param batch_size: missions per update. With an env given it is ``env.num_envs // n_rollouts``
-        and may be left ``None``; a different value raises ``ValueError``. With the gym id form
-        of ``env`` it sizes the env (default 128)
+    :param batch_size: distinct missions drawn per update. Each is played as the baseline's
+        ``rows_per_mission`` rows (1; the shared baseline: ``n_rollouts`` starts × ``augment``
+        symmetries), so with an env given it is ``env.num_envs // rows_per_mission`` and may be
+        left ``None``; a different value raises ``ValueError``. With the gym id form of ``env``
+        it sizes the env (default 128)
     :param epoch_size: missions per epoch (the baseline's test at each epoch end)
     :param baseline: ``"rollout"``, ``"critic"``, ``"shared"``, ``"exponential"`` or ``"none"``
     :param baseline_kwargs: the baseline's options (``n_eval``, ``alpha``, ``warmup_epochs``,
-        ``warmup_beta`` for rollout; ``learning_rate`` for critic; ``n_rollouts`` for shared;
+        ``warmup_beta`` for rollout; ``learning_rate`` for critic; ``n_rollouts`` and ``augment`` for shared;
         ``beta`` for exponential)
     :param max_grad_norm: gradient-norm clipping
     :param ent_coef: entropy bonus coefficient
@@ -112,8 +114,8 @@ class REINFORCE(BaseAlgorithm):
         self.baseline_name = baseline
         self.baseline_kwargs = dict(baseline_kwargs or {})
         self.baseline: Baseline = make_baseline(baseline, **self.baseline_kwargs)
-        n_rollouts = self.baseline.n_rollouts
-        env = env_from_id(env, "REINFORCE", (batch_size or 128) * n_rollouts, seed, env_kwargs)
+        per_mission = self.baseline.rows_per_mission
+        env = env_from_id(env, "REINFORCE", (batch_size or 128) * per_mission, seed, env_kwargs)
         super().__init__(
             policy,
             env,
@@ -129,16 +131,12 @@ class REINFORCE(BaseAlgorithm):
             supported_action_spaces=(spaces.MultiDiscrete,),
         )
         if self.env is not None:
-            if self.env.num_envs % n_rollouts:
-                raise ValueError(
-                    f"env.num_envs={self.env.num_envs} is not a multiple of n_rollouts={n_rollouts}"
-                )
-            rows = self.env.num_envs // n_rollouts
+            rows = self.missions_per_update(self.env.num_envs, self.baseline)
             if batch_size is not None and batch_size != rows:
                 raise ValueError(
                     f"batch_size={batch_size} conflicts with the env: {self.env.num_envs} env rows / "
-                    f"n_rollouts={n_rollouts} give {rows} missions per update (leave batch_size "
-                    f"unset, or give an env of batch_size * n_rollouts rows)"
+                    f"{self._rows_text(self.baseline)} give {rows} missions per update (leave "
+                    f"batch_size unset, or give an env of batch_size * {per_mission} rows)"
                 )
             batch_size = rows
         elif batch_size is None:
@@ -207,6 +205,29 @@ class REINFORCE(BaseAlgorithm):
             cfg = self._env_config()
             self.episode_kwargs = {"cost_model": cfg.cost_model, "fixed_heads": dict(cfg.fixed_heads)}
         self.baseline.setup(self)  # REINFORCE is the baseline's context (policy, player, draw_missions)
+
+    @staticmethod
+    def _rows_text(baseline: Baseline) -> str:
+        if baseline.augment > 1:
+            return (
+                f"(n_rollouts={baseline.n_rollouts} starts x augment={baseline.augment} symmetries "
+                f"= {baseline.rows_per_mission} rows per mission)"
+            )
+        return f"n_rollouts={baseline.n_rollouts}"
+
+    @classmethod
+    def missions_per_update(cls, num_envs: int, baseline: Baseline) -> int:
+        """Distinct missions per update of an env of ``num_envs`` rows: ``num_envs`` is
+        missions × starts × symmetries (``baseline.rows_per_mission``).
+
+        :raises ValueError: ``num_envs`` is not a multiple of ``baseline.rows_per_mission``
+        """
+        if num_envs % baseline.rows_per_mission:
+            raise ValueError(
+                f"env.num_envs={num_envs} is not a multiple of {cls._rows_text(baseline)}: "
+                f"n_envs counts rows, missions x starts x symmetries"
+            )
+        return num_envs // baseline.rows_per_mission
 
     def _env_config(self) -> Any:
         """The ``envs.config.EnvConfig`` of the env (batched or a VecEnv of single envs)."""
@@ -320,8 +341,7 @@ class REINFORCE(BaseAlgorithm):
 
     def _one_update(self, callback: BaseCallback) -> bool:
         missions = self.draw_missions(self.batch_size)
-        rollouts = self.baseline.n_rollouts
-        rows = [m for m in missions for _ in range(rollouts)]
+        rows = self.baseline.expand(missions)  # the shared baseline: starts x symmetries per mission
         first = self.baseline.first_areas(len(missions), min(m.n_areas for m in missions))
         self.policy.set_training_mode(True)
         callback.on_rollout_start()
@@ -544,12 +564,7 @@ class REINFORCE(BaseAlgorithm):
         finally:
             set_global_rng_states(states)
         if model.env is not None:
-            rollouts = model.baseline.n_rollouts
-            if model.env.num_envs % rollouts:
-                raise ValueError(
-                    f"env.num_envs={model.env.num_envs} is not a multiple of n_rollouts={rollouts}"
-                )
-            model.batch_size = model.env.num_envs // rollouts
+            model.batch_size = model.missions_per_update(model.env.num_envs, model.baseline)
         return model
 
     def set_parameters(
