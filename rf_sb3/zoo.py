@@ -65,18 +65,12 @@ def zoo_sampler(algo: str) -> Callable[..., dict[str, Any]]:
         n_areas = int(_CONTEXT.get("n_areas", 20))
         chunk = int(_CONTEXT.get("chunk_steps", 1))
         config, notes = fit_config(algo, config, n_areas, chunk, dict(_CONTEXT.get("fixed") or {}))
-        if config.get("baseline") == "shared":  # rl-zoo's envs are not multiplied by n_rollouts
+        if config.get("baseline") == "shared":  # fit_config fitted n_rollouts to divide n_envs (rows)
             kwargs = dict(config.get("baseline_kwargs") or {})
-            want = int(kwargs.get("n_rollouts", 8))
-            fits = [d for d in range(2, min(want, n_envs) + 1) if n_envs % d == 0]
-            if fits and fits[-1] != want:
-                notes.append(
-                    f"baseline_kwargs.n_rollouts {want} -> {fits[-1]} (a divisor of n_envs={n_envs})"
-                )
-                config["baseline_kwargs"] = {**kwargs, "n_rollouts": fits[-1]}
-            elif not fits:
+            group = int(kwargs.get("n_rollouts", 8)) * int(kwargs.get("augment", 1))
+            if n_envs % group:
                 raise optuna.TrialPruned(
-                    f"the shared baseline needs n_envs divisible by n_rollouts (n_envs={n_envs})"
+                    f"the shared baseline needs n_envs divisible by n_rollouts * augment (n_envs={n_envs})"
                 )
         trial.set_user_attr("notes", notes)
         config.pop("n_envs")

@@ -202,3 +202,17 @@ def test_save_load_resume_gives_the_identical_next_update(tmp_path) -> None:
         ValueError, match=r"env.num_envs=8 is not a multiple of \(n_rollouts=2 starts x augment=8"
     ):
         REINFORCE.load(path, env=CoverageRoutingVecEnv(8, n_areas=5, seed=0))
+
+
+def test_tuning_fits_n_rollouts_so_the_groups_divide_n_envs() -> None:
+    from tuning.constraints import fit_config
+
+    config = {"n_envs": 32, "baseline": "shared", "baseline_kwargs": {"n_rollouts": 8, "augment": 8}}
+    fitted, notes = fit_config("reinforce", config, n_areas=20, chunk_steps=2000, fixed={})
+    assert fitted["baseline_kwargs"] == {"n_rollouts": 4, "augment": 8}
+    assert any(
+        "n_rollouts 8 -> 4 (n_rollouts * augment=8 rows per mission must divide n_envs=32)" in n
+        for n in notes
+    )
+    plain, _ = fit_config("reinforce", {**config, "baseline_kwargs": {"n_rollouts": 8}}, 5, 2000, {})
+    assert plain["baseline_kwargs"] == {"n_rollouts": 4}  # at most n_areas, then a divisor of 32

@@ -2,7 +2,8 @@
 
 * REINFORCE: ``baseline_kwargs`` keeps only the options the chosen baseline takes (the shipped
   YAML's rollout options are dropped when the critic is sampled); the shared baseline's
-  ``n_rollouts`` is at most ``n_areas``; unless fixed by the user, ``epoch_size`` is the missions of
+  ``n_rollouts`` is at most ``n_areas`` and its groups (``n_rollouts * augment`` rows per mission)
+  divide ``n_envs``, which counts env rows; unless fixed by the user, ``epoch_size`` is the missions of
   one evaluation chunk (so the rollout baseline's epoch-end test runs within the tuning budget),
   and it is never below ``n_envs``.
 * MaskablePPO: ``batch_size`` is at most the rollout size ``n_steps * n_envs``.
@@ -37,6 +38,27 @@ def _options(cls: type) -> set[str]:
     return {p for p in params if p != "self"}
 
 
+def _fit_shared(kwargs: dict[str, Any], n_areas: int, n_envs: int, notes: list[str]) -> None:
+    """``n_rollouts`` at most ``n_areas``, then the largest value whose groups of ``n_rollouts *
+    augment`` rows divide ``n_envs`` (``n_envs`` counts rows); left as it is when none does (the
+    baseline or REINFORCE then says why)."""
+    want = int(kwargs.get("n_rollouts", 8))
+    augment = kwargs.get("augment", 1)
+    if want > n_areas:
+        notes.append(f"baseline_kwargs.n_rollouts {want} -> {n_areas} (n_areas)")
+        want = kwargs["n_rollouts"] = n_areas
+    if not isinstance(augment, int) or augment < 1:
+        return
+    least = 2 if augment == 1 else 1
+    fits = [d for d in range(least, want + 1) if n_envs % (d * augment) == 0]
+    if fits and fits[-1] != want:
+        notes.append(
+            f"baseline_kwargs.n_rollouts {want} -> {fits[-1]} (n_rollouts * augment={augment} rows "
+            f"per mission must divide n_envs={n_envs})"
+        )
+        kwargs["n_rollouts"] = fits[-1]
+
+
 def _fit_reinforce(
     config: dict[str, Any], n_areas: int, chunk_steps: int, fixed: Mapping[str, Any], notes: list[str]
 ) -> None:
@@ -48,11 +70,10 @@ def _fit_reinforce(
         if dropped:
             notes.append(f"baseline_kwargs {dropped} dropped: not options of the {baseline!r} baseline")
             kwargs = {k: v for k, v in kwargs.items() if k not in dropped}
-    if baseline == "shared" and int(kwargs.get("n_rollouts", 8)) > n_areas:
-        notes.append(f"baseline_kwargs.n_rollouts {kwargs.get('n_rollouts', 8)} -> {n_areas} (n_areas)")
-        kwargs["n_rollouts"] = n_areas
-    config["baseline_kwargs"] = kwargs
     n_envs = int(config.get("n_envs", 1))
+    if baseline == "shared":
+        _fit_shared(kwargs, n_areas, n_envs, notes)
+    config["baseline_kwargs"] = kwargs
     if "epoch_size" not in fixed:
         epoch = max(n_envs, (chunk_steps // n_areas) // n_envs * n_envs)
         if config.get("epoch_size") != epoch:

@@ -6,7 +6,7 @@ sets, so a user's fixed hyper-parameter pins the dimension of the same path
 (:class:`tuning.params.PinnedTrial`).
 
 ================  ==========================================================================
-REINFORCE         ``learning_rate`` (log 1e-5..1e-3), ``n_envs`` (missions per update: 32, 64,
+REINFORCE         ``learning_rate`` (log 1e-5..1e-3), ``n_envs`` (env rows per update: 32, 64,
                   128, 256), ``baseline`` (rollout, critic, shared, exponential) and its options
                   (rollout: ``alpha``, ``warmup_epochs``, ``warmup_beta``; critic:
                   ``learning_rate``; shared: ``n_rollouts``; exponential: ``beta``)
