@@ -69,11 +69,16 @@ class Stage:
 
 @dataclass(frozen=True)
 class Recipe:
-    """A named training recipe: its stages, run in order within the recipe's budget."""
+    """A named training recipe: its stages, run in order within the recipe's budget.
+
+    :param episodes_per_mission: episodes each drawn mission is played as (POMO's shared baseline:
+        starts × symmetries), so that ``missions`` counts distinct training missions
+    """
 
     name: str
     what: str
     stages: tuple[Stage, ...] = field(default_factory=tuple)
+    episodes_per_mission: int = 1
 
 
 RECIPES: dict[str, Recipe] = {
@@ -85,9 +90,9 @@ RECIPES: dict[str, Recipe] = {
                (Stage("reinforce", ("learning_rate:0.0003", "epoch_size:12800",
                                     "baseline_kwargs:{warmup_epochs: 0, n_eval: 512}")),)),
         Recipe("pomo", "REINFORCE with POMO's shared baseline (8 first areas per mission, 16 missions x 8)",
-               (Stage("reinforce", conf="zoo_configs/reinforce_pomo.yml"),)),
+               (Stage("reinforce", conf="zoo_configs/reinforce_pomo.yml"),), episodes_per_mission=8),
         Recipe("pomo_aug8", "POMO's shared baseline with x8 symmetry augmentation (2 missions x 8 starts x 8 symmetries)",
-               (Stage("reinforce", conf="zoo_configs/reinforce_pomo_aug8.yml"),)),
+               (Stage("reinforce", conf="zoo_configs/reinforce_pomo_aug8.yml"),), episodes_per_mission=64),
         Recipe("imitation", "behaviour cloning of two_stage plans (teacher forcing, random tour rotation)",
                (Stage("imitation", ("n_workers:0",)),)),
         Recipe("imitation_then_reinforce", "imitation for half the budget, then REINFORCE (lr 1e-4, rollout) from it",
@@ -166,7 +171,8 @@ def train(args: argparse.Namespace) -> None:
 
 
 def checkpoints(out: Path, recipe: Recipe) -> list[dict]:
-    """Every checkpoint of a recipe with its CPU-minutes and training missions (cumulative over stages)."""
+    """Every checkpoint of a recipe with its CPU-minutes and distinct training missions (cumulative
+    over stages; a mission played as several episodes counts once)."""
     rows, cpu_before, missions_before = [], 0.0, 0
     for k in range(len(recipe.stages)):
         d = stage_dir(out, recipe.name, k)
@@ -182,7 +188,7 @@ def checkpoints(out: Path, recipe: Recipe) -> list[dict]:
         if final and int(final.group(1)) not in {steps for _, steps in points}:
             points.append((d / "final.zip", int(final.group(1))))  # the end of the budget
         for path, steps in sorted(points, key=lambda q: q[1]):
-            missions = steps // N_AREAS
+            missions = steps // N_AREAS // recipe.episodes_per_mission
             stage_missions = max(stage_missions, missions)
             cpu_min = cpu_before + (path.stat().st_mtime - manifest["start"]) * ratio / 60
             rows.append(
@@ -224,20 +230,25 @@ def evaluate(args: argparse.Namespace) -> None:
     missions = envs.make_missions("paper", N_AREAS, args.val, seed=VAL_SEED)
     ref = reference_costs(missions, "local_search")
     path = args.out / "validation.json"
-    results = {"val": args.val, "seed": VAL_SEED, "load": [os.getloadavg()[0]], "recipes": {}}
-    if path.is_file():  # evaluating some recipes keeps the others' rows (same validation set only)
-        before = json.loads(path.read_text())
-        if (before.get("val"), before.get("seed")) == (args.val, VAL_SEED):
-            results["recipes"] = {k: v for k, v in before["recipes"].items() if k in RECIPES}
-            results["load"] = [*before.get("load", []), *results["load"]]
+    load = [os.getloadavg()[0]]
+    fresh = {}
     for name in args.recipes:
         rows = checkpoints(args.out, RECIPES[name])
         for row in rows:
             row["val"] = plan_gaps(row["path"], missions, ref)
             print(f"{name} {Path(row['path']).name}: {row['val'][RULE]['mean']:.4f}", flush=True)
-        results["recipes"][name] = rows
-    results["load"].append(os.getloadavg()[0])
-    tmp = path.with_suffix(".json.tmp")
+        fresh[name] = rows
+    load.append(os.getloadavg()[0])
+    # Evaluating some recipes keeps every other recipe's rows (same validation set only), read
+    # just before writing: another evaluate may have written its own since this one started.
+    results = {"val": args.val, "seed": VAL_SEED, "load": load, "recipes": {}}
+    if path.is_file():
+        before = json.loads(path.read_text())
+        if (before.get("val"), before.get("seed")) == (args.val, VAL_SEED):
+            results["recipes"] = dict(before["recipes"])
+            results["load"] = [*before.get("load", []), *load]
+    results["recipes"].update(fresh)
+    tmp = path.with_suffix(f".json.{os.getpid()}.tmp")
     tmp.write_text(json.dumps(results, indent=1))
     tmp.replace(path)
 
@@ -254,6 +265,8 @@ def report(args: argparse.Namespace) -> str:
 
     th.set_num_threads(1)
     val = json.loads((args.out / "validation.json").read_text())
+    others = sorted(set(val["recipes"]) - set(RECIPES))  # evaluated by a checkout with more recipes
+    val["recipes"] = {k: v for k, v in val["recipes"].items() if k in RECIPES}
     missions = eval_set("paper_n20").missions(args.eval)
     ref = reference_costs(missions, "local_search")
     load0 = os.getloadavg()[0]
@@ -289,6 +302,8 @@ def report(args: argparse.Namespace) -> str:
         )
     load1 = os.getloadavg()[0]
     what = "\n".join(f"- `{r}`: {RECIPES[r].what}" for r in val["recipes"])
+    if others:
+        what += f"\n- not shown (in validation.json, not defined in this checkout): {', '.join(others)}"
     body = "\n".join(
         [
             f"Regenerated {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())} by "
@@ -297,7 +312,8 @@ def report(args: argparse.Namespace) -> str:
             f"by the lowest symmetry + mode_dp gap on {val['val']} validation missions (seed {val['seed']}). "
             f"Model planning batched (64), 1 torch thread. The runs' CPU-minutes differ (the machine's load "
             f"varied), so `val sym+dp at {common:.1f} CPU-min` compares them at the smallest budget any "
-            "recipe got: the best validation checkpoint within it. Shared 2-core machine: load "
+            "recipe got: the best validation checkpoint within it. `missions` counts distinct training "
+            "missions (the POMO recipes play each as 8 or 64 episodes). Shared 2-core machine: load "
             f"{min(val['load'] + [load0]):.1f}-{max(val['load'] + [load1]):.1f} while evaluating.",
             "",
             what,

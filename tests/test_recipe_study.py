@@ -84,3 +84,34 @@ def test_write_section_replaces_between_markers_and_keeps_the_rest(tmp_path: Pat
     assert text.startswith("# Title\n\nintro\n") and text.count(rs.BEGIN) == 1
     assert "second table" in text and "first table" not in text
     assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_pomo_recipes_count_distinct_missions(tmp_path: Path) -> None:
+    """A POMO row's episodes are starts x symmetries of one drawn mission: counted once."""
+    recipe = rs.RECIPES["pomo_aug8"]
+    assert recipe.episodes_per_mission == 64 and rs.RECIPES["pomo"].episodes_per_mission == 8
+    _stage(tmp_path, recipe.name, 0, 1000.0, 60.0, 60.0, {"reinforce": (128 * 20 * 10, 30.0)}, 128 * 20 * 20)
+    assert [r["missions"] for r in rs.checkpoints(tmp_path, recipe)] == [20, 40]  # 2 missions per update
+
+
+def test_evaluate_keeps_rows_written_by_another_evaluate_meanwhile(tmp_path: Path, monkeypatch) -> None:
+    _stage(tmp_path, "pomo", 0, 1000.0, 60.0, 60.0, {}, 2000)
+    path = tmp_path / "validation.json"
+    old = {"val": 4, "seed": rs.VAL_SEED, "load": [1.0], "recipes": {"stale": [], "pomo": [{"old": 1}]}}
+    path.write_text(json.dumps(old))
+    gaps = {label: {"mean": 0.1, "max": 0.2, "ms": 1.0} for label in rs.DECODES}
+
+    def plan_gaps(*_args):  # meanwhile another checkout's evaluate writes its recipe
+        path.write_text(json.dumps({**old, "recipes": {**old["recipes"], "solved_heads": [{"x": 1}]}}))
+        return gaps
+
+    monkeypatch.setattr(rs, "plan_gaps", plan_gaps)
+    monkeypatch.setattr(rs, "reference_costs", lambda missions, solver: None)
+    monkeypatch.setattr("envs.make_missions", lambda *a, **k: [])
+    rs.evaluate(
+        rs.build_parser().parse_args(["evaluate", "--recipes", "pomo", "--val", "4", "--out", str(tmp_path)])
+    )
+    after = json.loads(path.read_text())
+    assert after["recipes"]["solved_heads"] == [{"x": 1}] and after["recipes"]["stale"] == []
+    assert [r["val"] for r in after["recipes"]["pomo"]] == [gaps]
+    assert not list(tmp_path.glob("*.tmp"))
