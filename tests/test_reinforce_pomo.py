@@ -216,3 +216,33 @@ def test_tuning_fits_n_rollouts_so_the_groups_divide_n_envs() -> None:
     )
     plain, _ = fit_config("reinforce", {**config, "baseline_kwargs": {"n_rollouts": 8}}, 5, 2000, {})
     assert plain["baseline_kwargs"] == {"n_rollouts": 4}  # at most n_areas, then a divisor of 32
+
+
+def test_rows_of_one_frame_share_one_encoding_and_play_the_same_episodes(monkeypatch) -> None:
+    """A mission frame's starts are encoded once; the episodes, their costs, log-probabilities and
+    gradients are those of encoding every row (rows that are copies)."""
+    import copy
+
+    algo = make_algo(num_envs=32, n_rollouts=2, augment=8)
+    algo.policy.set_training_mode(True)
+    rows = algo.baseline.expand(algo.draw_missions(2))
+    first = algo.baseline.first_areas(2, 5)
+    batches: list[int] = []
+    encode = algo.policy.encode
+    monkeypatch.setattr(algo.policy, "encode", lambda obs: batches.append(len(obs["corners"])) or encode(obs))
+    results = []
+    for played in (rows, [copy.copy(m) for m in rows]):
+        th.manual_seed(3)
+        costs, log_prob, _, obs = algo.play(algo.policy, played, deterministic=False, first_areas=first)
+        algo.policy.zero_grad()
+        log_prob.mean().backward()
+        grads = [p.grad.clone() for p in algo.policy.parameters() if p.grad is not None]
+        results.append((costs.detach(), log_prob.detach(), obs["corners"], grads))
+    assert batches == [16, 32]  # 2 missions x 8 frames, then all 32 rows
+    (c1, l1, o1, g1), (c2, l2, o2, g2) = results
+    th.testing.assert_close(c1, c2)
+    th.testing.assert_close(l1, l2)
+    th.testing.assert_close(o1, o2)  # the returned observation has every row
+    assert len(g1) == len(g2) > 0
+    for a, b in zip(g1, g2):
+        th.testing.assert_close(a, b, rtol=1e-3, atol=1e-5)  # summation order differs

@@ -30,6 +30,16 @@ from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 SelfREINFORCE = TypeVar("SelfREINFORCE", bound="REINFORCE")
 
 
+def _runs_of_the_same_mission(missions: list[Mission]) -> tuple[list[Mission], th.Tensor | None]:
+    """The first mission of each run of consecutive rows holding the same ``Mission`` object, and
+    the ``(len(missions),)`` index of each row's run (``None`` when every row is its own run)."""
+    starts = [i for i in range(len(missions)) if i == 0 or missions[i] is not missions[i - 1]]
+    if len(starts) == len(missions):
+        return missions, None
+    lengths = th.diff(th.tensor([*starts, len(missions)]))
+    return [missions[i] for i in starts], th.repeat_interleave(th.arange(len(starts)), lengths)
+
+
 class REINFORCE(BaseAlgorithm):
     """
     REINFORCE (Williams, 1992) for coverage routing, with the baselines of the RouteFormer paper.
@@ -268,6 +278,11 @@ class REINFORCE(BaseAlgorithm):
         ``callback.on_step`` is called once per decoder step after the episode, the last call
         with ``infos`` holding each mission's ``"episode"`` record (``r`` = −cost, ``l`` = areas).
 
+        Consecutive rows holding the same ``Mission`` object (a mission's starts, as
+        :meth:`Baseline.expand` gives them) share one encoder pass: the policy encodes each run
+        once and the rows reuse its encoding (as POMO's reference code does), which plays the
+        same episodes as encoding every row.
+
         Entropy: with ``ent_coef != 0`` the exact per-step joint entropies are summed (with
         gradients); otherwise the plan's ``−log p`` is returned, an unbiased estimate of the
         same quantity (the expected sum of per-step entropies is the plan distribution's
@@ -282,10 +297,20 @@ class REINFORCE(BaseAlgorithm):
             observation tensors; ``None`` when the callback stopped training
         """
         player = self.player_for(policy)
-        obs = player.observe(missions)
+        distinct, repeat = _runs_of_the_same_mission(missions)
+        obs = player.observe(distinct)
+        encoding = None
+        if repeat is not None:  # one encoding per run of rows of the same mission
+            repeat = repeat.to(self.device)
+            encoding = policy.encode(obs).index(repeat)
+            obs = {key: value[repeat] for key, value in obs.items()}
         exact_entropy = callback is not None and self.ent_coef != 0 and th.is_grad_enabled()
         ep = player.play(
-            obs, deterministic=deterministic, first_areas=first_areas, with_entropy=exact_entropy
+            obs,
+            deterministic=deterministic,
+            first_areas=first_areas,
+            with_entropy=exact_entropy,
+            encoding=encoding,
         )
         entropy = ep.entropy.sum(dim=1) if ep.entropy is not None else -ep.log_prob.detach()
         if callback is not None:
