@@ -30,6 +30,16 @@ from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 SelfREINFORCE = TypeVar("SelfREINFORCE", bound="REINFORCE")
 
 
+def _runs_of_the_same_mission(missions: list[Mission]) -> tuple[list[Mission], th.Tensor | None]:
+    """The first mission of each run of consecutive rows holding the same ``Mission`` object, and
+    the ``(len(missions),)`` index of each row's run (``None`` when every row is its own run)."""
+    starts = [i for i in range(len(missions)) if i == 0 or missions[i] is not missions[i - 1]]
+    if len(starts) == len(missions):
+        return missions, None
+    lengths = th.diff(th.tensor([*starts, len(missions)]))
+    return [missions[i] for i in starts], th.repeat_interleave(th.arange(len(starts)), lengths)
+
+
 class REINFORCE(BaseAlgorithm):
     """
     REINFORCE (Williams, 1992) for coverage routing, with the baselines of the RouteFormer paper.
@@ -48,15 +58,17 @@ class REINFORCE(BaseAlgorithm):
     :param policy: the policy model (``"RouteFormerPolicy"`` or a subclass)
     :param env: the VecEnv (``CoverageRoutingVecEnv``, or any VecEnv of ``CoverageRoutingEnv``
         in joint mode), or the gym id ``"RouteFormer/CoverageRouting-v0"`` to build a batched
-        VecEnv of ``batch_size * n_rollouts`` missions with ``env_kwargs``
+        VecEnv of ``batch_size * rows_per_mission`` rows with ``env_kwargs``
     :param learning_rate: Adam learning rate (constant or schedule)
-    :param batch_size: missions per update. With an env given it is ``env.num_envs // n_rollouts``
-        and may be left ``None``; a different value raises ``ValueError``. With the gym id form
-        of ``env`` it sizes the env (default 128)
+    :param batch_size: distinct missions drawn per update. Each is played as the baseline's
+        ``rows_per_mission`` rows (1; the shared baseline: ``n_rollouts`` starts × ``augment``
+        symmetries), so with an env given it is ``env.num_envs // rows_per_mission`` and may be
+        left ``None``; a different value raises ``ValueError``. With the gym id form of ``env``
+        it sizes the env (default 128)
     :param epoch_size: missions per epoch (the baseline's test at each epoch end)
     :param baseline: ``"rollout"``, ``"critic"``, ``"shared"``, ``"exponential"`` or ``"none"``
     :param baseline_kwargs: the baseline's options (``n_eval``, ``alpha``, ``warmup_epochs``,
-        ``warmup_beta`` for rollout; ``learning_rate`` for critic; ``n_rollouts`` for shared;
+        ``warmup_beta`` for rollout; ``learning_rate`` for critic; ``n_rollouts`` and ``augment`` for shared;
         ``beta`` for exponential)
     :param max_grad_norm: gradient-norm clipping
     :param ent_coef: entropy bonus coefficient
@@ -112,8 +124,8 @@ class REINFORCE(BaseAlgorithm):
         self.baseline_name = baseline
         self.baseline_kwargs = dict(baseline_kwargs or {})
         self.baseline: Baseline = make_baseline(baseline, **self.baseline_kwargs)
-        n_rollouts = self.baseline.n_rollouts
-        env = env_from_id(env, "REINFORCE", (batch_size or 128) * n_rollouts, seed, env_kwargs)
+        per_mission = self.baseline.rows_per_mission
+        env = env_from_id(env, "REINFORCE", (batch_size or 128) * per_mission, seed, env_kwargs)
         super().__init__(
             policy,
             env,
@@ -129,16 +141,12 @@ class REINFORCE(BaseAlgorithm):
             supported_action_spaces=(spaces.MultiDiscrete,),
         )
         if self.env is not None:
-            if self.env.num_envs % n_rollouts:
-                raise ValueError(
-                    f"env.num_envs={self.env.num_envs} is not a multiple of n_rollouts={n_rollouts}"
-                )
-            rows = self.env.num_envs // n_rollouts
+            rows = self.missions_per_update(self.env.num_envs, self.baseline)
             if batch_size is not None and batch_size != rows:
                 raise ValueError(
                     f"batch_size={batch_size} conflicts with the env: {self.env.num_envs} env rows / "
-                    f"n_rollouts={n_rollouts} give {rows} missions per update (leave batch_size "
-                    f"unset, or give an env of batch_size * n_rollouts rows)"
+                    f"{self._rows_text(self.baseline)} give {rows} missions per update (leave "
+                    f"batch_size unset, or give an env of batch_size * {per_mission} rows)"
                 )
             batch_size = rows
         elif batch_size is None:
@@ -208,6 +216,29 @@ class REINFORCE(BaseAlgorithm):
             self.episode_kwargs = {"cost_model": cfg.cost_model, "fixed_heads": dict(cfg.fixed_heads)}
         self.baseline.setup(self)  # REINFORCE is the baseline's context (policy, player, draw_missions)
 
+    @staticmethod
+    def _rows_text(baseline: Baseline) -> str:
+        if baseline.augment > 1:
+            return (
+                f"(n_rollouts={baseline.n_rollouts} starts x augment={baseline.augment} symmetries "
+                f"= {baseline.rows_per_mission} rows per mission)"
+            )
+        return f"n_rollouts={baseline.n_rollouts}"
+
+    @classmethod
+    def missions_per_update(cls, num_envs: int, baseline: Baseline) -> int:
+        """Distinct missions per update of an env of ``num_envs`` rows: ``num_envs`` is
+        missions × starts × symmetries (``baseline.rows_per_mission``).
+
+        :raises ValueError: ``num_envs`` is not a multiple of ``baseline.rows_per_mission``
+        """
+        if num_envs % baseline.rows_per_mission:
+            raise ValueError(
+                f"env.num_envs={num_envs} is not a multiple of {cls._rows_text(baseline)}: "
+                f"n_envs counts rows, missions x starts x symmetries"
+            )
+        return num_envs // baseline.rows_per_mission
+
     def _env_config(self) -> Any:
         """The ``envs.config.EnvConfig`` of the env (batched or a VecEnv of single envs)."""
         return self.env.get_attr("config", indices=[0])[0]
@@ -247,6 +278,11 @@ class REINFORCE(BaseAlgorithm):
         ``callback.on_step`` is called once per decoder step after the episode, the last call
         with ``infos`` holding each mission's ``"episode"`` record (``r`` = −cost, ``l`` = areas).
 
+        Consecutive rows holding the same ``Mission`` object (a mission's starts, as
+        :meth:`Baseline.expand` gives them) share one encoder pass: the policy encodes each run
+        once and the rows reuse its encoding (as POMO's reference code does), which plays the
+        same episodes as encoding every row.
+
         Entropy: with ``ent_coef != 0`` the exact per-step joint entropies are summed (with
         gradients); otherwise the plan's ``−log p`` is returned, an unbiased estimate of the
         same quantity (the expected sum of per-step entropies is the plan distribution's
@@ -261,10 +297,20 @@ class REINFORCE(BaseAlgorithm):
             observation tensors; ``None`` when the callback stopped training
         """
         player = self.player_for(policy)
-        obs = player.observe(missions)
+        distinct, repeat = _runs_of_the_same_mission(missions)
+        obs = player.observe(distinct)
+        encoding = None
+        if repeat is not None:  # one encoding per run of rows of the same mission
+            repeat = repeat.to(self.device)
+            encoding = policy.encode(obs).index(repeat)
+            obs = {key: value[repeat] for key, value in obs.items()}
         exact_entropy = callback is not None and self.ent_coef != 0 and th.is_grad_enabled()
         ep = player.play(
-            obs, deterministic=deterministic, first_areas=first_areas, with_entropy=exact_entropy
+            obs,
+            deterministic=deterministic,
+            first_areas=first_areas,
+            with_entropy=exact_entropy,
+            encoding=encoding,
         )
         entropy = ep.entropy.sum(dim=1) if ep.entropy is not None else -ep.log_prob.detach()
         if callback is not None:
@@ -320,8 +366,7 @@ class REINFORCE(BaseAlgorithm):
 
     def _one_update(self, callback: BaseCallback) -> bool:
         missions = self.draw_missions(self.batch_size)
-        rollouts = self.baseline.n_rollouts
-        rows = [m for m in missions for _ in range(rollouts)]
+        rows = self.baseline.expand(missions)  # the shared baseline: starts x symmetries per mission
         first = self.baseline.first_areas(len(missions), min(m.n_areas for m in missions))
         self.policy.set_training_mode(True)
         callback.on_rollout_start()
@@ -544,12 +589,7 @@ class REINFORCE(BaseAlgorithm):
         finally:
             set_global_rng_states(states)
         if model.env is not None:
-            rollouts = model.baseline.n_rollouts
-            if model.env.num_envs % rollouts:
-                raise ValueError(
-                    f"env.num_envs={model.env.num_envs} is not a multiple of n_rollouts={rollouts}"
-                )
-            model.batch_size = model.env.num_envs // rollouts
+            model.batch_size = model.missions_per_update(model.env.num_envs, model.baseline)
         return model
 
     def set_parameters(
