@@ -31,6 +31,7 @@ _LAZY = {
     "HEADS": "envs.heads",
     "register_head": "envs.heads",
     "head_position": "envs.heads",
+    "head_kind": "envs.heads",
 }
 
 
@@ -57,6 +58,7 @@ __all__ = [
     "Mission",
     "Plan",
     "coverage_waypoints",
+    "head_kind",
     "head_position",
     "load_missions",
     "make_corners",

@@ -19,8 +19,9 @@ import numpy as np
 from envs.actions import as_actions, check_actions, describe_action
 from envs.config import EnvConfig, table_shape
 from envs.costs import PENALTY_KEY, norm2, remember_modes
-from envs.episodes import finished_plans, row_mission
+from envs.episodes import cost_parts, finished_plans, row_mission
 from envs.generators import make_corners
+from envs.geometry import N_PATTERNS
 from envs.heads import head_position
 from envs.mission import Mission
 from envs.plan import Plan
@@ -59,6 +60,10 @@ class CoverageBatch:
         self.names = tuple(h.name for h in self.heads)
         self.sizes = np.array([h.n_actions() for h in self.heads], dtype=np.int64)
         self.fixed = {head_position(k, self.names): v for k, v in config.fixed_heads.items()}
+        # solved heads act as heads fixed to 0 during the episode; the mode DP decides them at its end
+        self.solved = [head_position(k, self.names) for k in config.solved_heads]
+        self.fixed.update({h: 0 for h in self.solved})
+        self._solved_tables: dict[str, np.ndarray] = {}  # head -> its table before the placeholder 0
         self.free = [h for h in range(len(self.heads)) if h not in self.fixed]
         # next free cycle position after each position (len(heads): the cycle is complete)
         self._next_free = [
@@ -156,6 +161,10 @@ class CoverageBatch:
             table = np.broadcast_to(head.table(s, rows, shape), shape)
             real = area_mask.reshape(area_mask.shape + (1,) * (len(shape) - 2))
             table = table & real
+            if h in self.solved:
+                if head.name not in self._solved_tables:
+                    self._solved_tables[head.name] = np.zeros((self.num, *shape[1:]), dtype=bool)
+                self._solved_tables[head.name][sel] = table
             if h in self.fixed:
                 only = np.zeros(shape[-1], dtype=bool)
                 only[self.fixed[h]] = True
@@ -365,10 +374,59 @@ class CoverageBatch:
         for h, union in self._union.items():
             self._counts[h][sel] -= union[rows, a]
         done = st + 1 == s.n[sel]
+        if self.solved:  # nothing is paid until the mode DP has priced the whole order
+            rewards = np.zeros(rows.size)
+            if done.any():
+                rewards[done] = -self.solve_modes(rows[done])
+            return rewards, done
         if done.any():
             closing = norm2(s.first_entry[sel] - exit_)
             rewards = np.where(done, rewards - closing, rewards)
         return rewards, done
+
+    def solve_modes(self, rows: np.ndarray) -> np.ndarray:
+        """Decide the solved heads of the complete rows ``rows`` with the mode DP (``envs.mode_dp``).
+
+        The best modes for each row's order, among those its tables and its learned or fixed
+        choices allow, replace the placeholder 0 of the solved heads in ``state.decisions``.
+
+        :param rows: ``(R,)`` rows whose every area is visited
+        :return: ``(R,)`` the cost of each row's plan, as :func:`envs.episodes.finished_plans` prices it
+        """
+        from envs.mode_dp import visits_mode_dp
+
+        s = self.state
+        n_max, k, p = s.exit_points.shape[1], s.exit_points.shape[2], N_PATTERNS
+        real = np.arange(n_max) < s.n[rows][:, None]
+        area, start, pattern = (head_position(h, self.names) for h in ("area", "start", "pattern"))
+        dec = s.decisions[rows]
+        order = np.where(real, dec[..., area], 0)
+        allowed = np.ones((rows.size, n_max, k, p), dtype=bool)
+        vr, vt = np.nonzero(real)  # the real visits: row, step
+        for h, name in ((start, "start"), (pattern, "pattern")):
+            table = self._solved_tables.get(name)
+            if table is not None:  # solved: the head's own table
+                allowed &= table[rows].reshape(rows.size, n_max, *table.shape[2:], *(1,) * (4 - table.ndim))
+            else:  # learned or fixed: only the value chosen at the area's visit
+                chosen = np.zeros((rows.size, n_max, k if name == "start" else p), dtype=bool)
+                chosen[vr, order[vr, vt], dec[vr, vt, h]] = True
+                allowed &= chosen[:, :, :, None] if name == "start" else chosen[:, :, None, :]
+        entries = np.broadcast_to(s.entry_points[rows][:, :, :, None, :], (rows.size, n_max, k, p, 2))
+        extra = np.zeros((rows.size, n_max, k * p)) if s.mode_costs is None else s.mode_costs[rows]
+        _, modes = visits_mode_dp(
+            np.ascontiguousarray(entries).reshape(rows.size, n_max, k * p, 2),
+            np.ascontiguousarray(s.exit_points[rows]).reshape(rows.size, n_max, k * p, 2),
+            np.ascontiguousarray(extra, dtype=np.float64).reshape(rows.size, n_max, k * p),
+            np.ascontiguousarray(allowed).reshape(rows.size, n_max, k * p),
+            np.ascontiguousarray(order, dtype=np.int64),
+            s.n[rows].astype(np.int64),
+        )
+        corner, pat = np.where(real, modes // p, 0), np.where(real, modes % p, 0)
+        for h in self.solved:
+            s.decisions[rows[:, None], np.arange(n_max)[None], h] = np.where(
+                real, corner if h == start else pat, -1
+            )
+        return cost_parts(s, rows, order, corner, pat)[0]
 
     # ================================================================== finished episodes
     def mission(self, row: int) -> Mission:

@@ -20,7 +20,7 @@ from gymnasium import spaces
 from envs.costs import PENALTY_KEY, get_cost_model
 from envs.generators import REGIMES
 from envs.geometry import N_PATTERNS
-from envs.heads import DEFAULT_CYCLE, Head, Layout, resolve_cycle
+from envs.heads import DEFAULT_CYCLE, SOLVABLE_HEADS, Head, Layout, resolve_cycle
 
 MODES: tuple[str, ...] = ("joint", "sequential")
 INVALID_ACTIONS: tuple[str, ...] = ("raise", "penalize")
@@ -73,7 +73,13 @@ class EnvConfig:
     the value to store (defaults filled in: ``max_areas=None`` is ``n_areas``, ``cost_model=None``
     is ``"tsp"`` with ``tsp_mode`` and ``"transit"`` otherwise, ``max_steps=None`` in
     ``"penalize"`` mode is ``4 * max_areas`` per free decision, TSP mode fixes ``start`` and
-    ``pattern`` to 0).
+    ``pattern`` to 0 unless they are solved).
+
+    A head is of one of three kinds (:func:`envs.heads.head_kind`): *learned* (the agent picks it),
+    *fixed* (``fixed_heads``: a constant) or *solved* (``solved_heads``: decided exactly by the mode
+    DP, :mod:`envs.mode_dp`, for the whole order at episode end; during the episode its mask allows
+    only action 0, like a head fixed to 0). ``solved_heads`` is validated before ``fixed_heads``,
+    which then refuses a head that is both.
 
     ``action_mode`` is how an action is taken (``"joint"``: one area per step, ``"sequential"``: one
     head per step), not a coverage mode (an area's ``(corner, pattern)``); its old name ``mode`` is
@@ -91,6 +97,7 @@ class EnvConfig:
     tsp_mode: bool = False
     cost_model: str | None = None
     heads: Sequence[str] = DEFAULT_CYCLE
+    solved_heads: Sequence[str] | None = ()
     fixed_heads: Mapping[str, int] | None = field(default_factory=dict)
     max_steps: int | None = None
     n_corners: int = field(default=N_CORNERS, init=False)
@@ -164,11 +171,38 @@ class EnvConfig:
         resolve_cycle(heads, self.layout)
         return heads
 
+    def _valid_solved_heads(self, value: object) -> tuple[str, ...]:
+        if value is None:
+            return ()
+        if isinstance(value, str) or not isinstance(value, Sequence):
+            raise ValueError(
+                f"solved_heads must be a sequence of head names, e.g. ('start', 'pattern'), got {value!r}"
+            )
+        solved = tuple(value)
+        for name in solved:
+            if not isinstance(name, str) or name not in self.heads:
+                raise ValueError(f"solved_heads: unknown head {name!r}; the cycle is {list(self.heads)}")
+            if name == self.heads[0]:
+                raise ValueError(f"solved_heads: head {name!r} (the first of the cycle) cannot be solved")
+            if name not in SOLVABLE_HEADS:
+                raise ValueError(
+                    f"solved_heads: head {name!r} cannot be solved; the mode DP decides only an area's "
+                    f"mode, heads {list(SOLVABLE_HEADS)}"
+                )
+        if len(set(solved)) != len(solved):
+            raise ValueError(f"solved_heads must not repeat a head, got {list(solved)}")
+        return tuple(h for h in self.heads if h in solved)  # cycle order
+
     def _valid_fixed_heads(self, value: object) -> dict[str, int]:
         sizes = {h.name: h.n_actions() for h in self.make_heads()}
         fixed = dict(value or {})  # type: ignore[call-overload]
+        for name in fixed:
+            if name in self.solved_heads:
+                raise ValueError(f"head {name!r} is in both fixed_heads and solved_heads; give it one kind")
         if self.tsp_mode:
             for name in ("start", "pattern"):
+                if name in self.solved_heads:
+                    continue  # the mode DP picks mode 0 where every mode costs the same
                 if fixed.get(name, 0) != 0:
                     raise ValueError(
                         f"tsp_mode fixes head {name!r} to 0, got fixed_heads[{name!r}]={fixed[name]}"
@@ -187,7 +221,7 @@ class EnvConfig:
     def _valid_max_steps(self, value: object) -> int | None:
         if value is None and self.invalid_action == "penalize":
             free = (
-                sum(1 for h in self.heads if h not in self.fixed_heads)
+                sum(1 for h in self.heads if h not in self.fixed_heads and h not in self.solved_heads)
                 if self.action_mode == "sequential"
                 else 1
             )
@@ -214,6 +248,7 @@ class EnvConfig:
         """The keyword arguments that rebuild this configuration (``tsp_mode`` is in ``cost_model``)."""
         out = {f.name: getattr(self, f.name) for f in fields(self) if f.init and f.name != "tsp_mode"}
         out["fixed_heads"] = dict(self.fixed_heads)  # type: ignore[arg-type]
+        out["solved_heads"] = tuple(self.solved_heads)  # type: ignore[arg-type]
         return out
 
 

@@ -24,16 +24,21 @@ class CoverageRoutingEnv(gym.Env):
     (joint mode) or takes one decision of the visit (sequential mode): which area (head ``area``),
     which corner to enter by (head ``start``) and which coverage pattern to fly (head ``pattern``,
     ``0 = lawnmower_v``, ``1 = lawnmower_h``, ``2 = spiral``), which fixes where the drone leaves
-    the area. The heads are a registry (``envs.heads``); heads can be fixed (``fixed_heads``,
-    ``tsp_mode``) and new ones added. Missions are padded to ``max_areas`` so that one policy
+    the area. The heads are a registry (``envs.heads``); a head is learned, fixed (``fixed_heads``,
+    ``tsp_mode``) or solved (``solved_heads``: the mode DP decides it at episode end;
+    ``envs.heads.head_kind``), and new ones can be added. Missions are padded to ``max_areas`` so that one policy
     serves every ``n <= max_areas``.
 
     ## Action Space
 
     Joint mode: ``MultiDiscrete([N, K, P])`` (``N = max_areas``, ``K = 4``, ``P = 3``), the action
     ``(area, corner, pattern)``. A fixed head keeps its dimension but its mask allows only the fixed
-    value. Sequential mode: ``Discrete(max(N, K, P))``, the decision of the current head (the
-    observation's ``head`` key says which); fixed heads are skipped. ``action_masks()`` returns the
+    value. A solved head (``solved_heads``) keeps its dimension too; during the episode its mask
+    allows only action 0 (a placeholder: the observation's ``current`` is the exit of that
+    placeholder mode), and at the last step the mode DP (``envs.mode_dp``) replaces it, for the
+    whole order at once, with the exact best value. Sequential mode: ``Discrete(max(N, K, P))``,
+    the decision of the current head (the observation's ``head`` key says which); fixed and solved
+    heads are skipped. ``action_masks()`` returns the
     mask sb3-contrib expects (joint: the flat ``[area | corner | pattern]`` mask, ``(N + K + P,)``
     bool; sequential: ``(max(N, K, P),)`` bool for the current head).
 
@@ -54,8 +59,11 @@ class CoverageRoutingEnv(gym.Env):
     Minus the transit leg from the current position to the chosen entry corner (none at the first
     area), minus the chosen mode's cost in the cost model (``envs.mode_costs``: its coverage length
     in ``"mission"``, nothing in ``"transit"`` and ``"tsp"``), and at the last area minus the closing leg back to the first entry: the episode return is ``-plan_cost``. In
-    sequential mode the visit is paid at the step that completes it (0 before). With
-    ``invalid_action="penalize"``, an invalid action costs ``invalid_penalty`` and changes nothing.
+    sequential mode the visit is paid at the step that completes it (0 before). With solved
+    heads every step pays 0 and the last step pays minus the cost of the finished plan (its order
+    with the DP's modes), so the return is again ``-plan_cost`` of ``info["plan"]``: the agent is
+    scored on the cost its order really gets. With ``invalid_action="penalize"``, an invalid action
+    costs ``invalid_penalty`` and changes nothing.
 
     ## Starting State
 
@@ -65,7 +73,7 @@ class CoverageRoutingEnv(gym.Env):
     ## Episode End
 
     Terminates when every real area is visited; ``info["plan"]`` (an ``envs.Plan`` whose cost is
-    recomputed from the geometry) and ``info["mission"]`` come with the last step. Truncates after
+    recomputed from the geometry; with solved heads it holds the DP's corners and patterns) and ``info["mission"]`` come with the last step. Truncates after
     ``max_steps`` steps (default: none in ``"raise"`` mode, ``4 * max_areas`` decisions per area
     decision in ``"penalize"`` mode, so that episodes of an agent without masks end).
 
@@ -88,6 +96,9 @@ class CoverageRoutingEnv(gym.Env):
     :param invalid_penalty: cost of an invalid action in ``"penalize"`` mode
     :param max_steps: truncation limit in env steps (``None``: the default above)
     :param fixed_heads: head name -> fixed action, e.g. ``{"pattern": 0}`` (the paper without Network III)
+    :param solved_heads: heads decided exactly by the mode DP at episode end for the order chosen,
+        e.g. ``("start", "pattern")`` (only these two can be; not the first head, not a fixed one;
+        with a learned or fixed ``start``, ``("pattern",)`` solves the pattern given each corner)
     :param tsp_mode: deprecated (a ``DeprecationWarning``): ``cost_model="tsp"``, which fixes ``start``
         and ``pattern`` to 0
     :param heads: the decision cycle (registered head names; must contain area, start, pattern in order)

@@ -42,7 +42,7 @@ def row_missions(state: BatchState, rows: np.ndarray, sizes: list[int]) -> list[
     return out
 
 
-def _cost_parts(
+def cost_parts(
     state: BatchState, rows: np.ndarray, order: np.ndarray, corner: np.ndarray, pattern: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``cost, transit, coverage (E,)`` of the decided tours (:func:`envs.costs.tour_cost_parts`)."""
@@ -75,7 +75,7 @@ def finished_plans(state: BatchState, rows: np.ndarray) -> list[tuple[Plan, Miss
     order, corner, pattern = (
         np.where(real, dec[..., head_position(k, state.cycle)], 0) for k in ("area", "start", "pattern")
     )
-    cost, transit, coverage = _cost_parts(state, rows, order, corner, pattern)
+    cost, transit, coverage = cost_parts(state, rows, order, corner, pattern)
     fields = np.stack([order, corner, pattern])  # (3, E, N), read-only views per plan
     fields.setflags(write=False)
     sizes = n.tolist()

@@ -195,6 +195,11 @@ class PatternHead(Head):
 HEADS: dict[str, type[Head]] = {}
 DEFAULT_CYCLE: tuple[str, ...] = ("area", "start", "pattern")
 REQUIRED_HEADS: tuple[str, ...] = DEFAULT_CYCLE  # a Plan needs an order, corners and patterns
+#: heads the mode DP can decide (an area's mode is its entry corner and pattern: ``envs.mode_dp``)
+SOLVABLE_HEADS: tuple[str, ...] = ("start", "pattern")
+#: the kinds of a head: the agent picks it, it is a constant (``fixed_heads``), or the mode DP
+#: decides it for the whole order at episode end (``solved_heads``)
+HEAD_KINDS: tuple[str, ...] = ("learned", "fixed", "solved")
 
 
 def register_head(cls: type[Head], replace: bool = False) -> type[Head]:
@@ -216,6 +221,22 @@ def register_head(cls: type[Head], replace: bool = False) -> type[Head]:
 
 for _cls in (AreaHead, StartHead, PatternHead):
     register_head(_cls)
+
+
+def head_kind(config: Any, name: str) -> str:
+    """The kind of head ``name`` in an env configuration: ``"learned"``, ``"fixed"`` or ``"solved"``.
+
+    :param config: an ``envs.config.EnvConfig`` (anything with ``heads``, ``fixed_heads`` and
+        ``solved_heads``)
+    :param name: a head of the configuration's cycle
+    :raises ValueError: naming the head when it is not in the cycle
+    """
+    head_position(name, config.heads)
+    if name in getattr(config, "solved_heads", ()):
+        return "solved"
+    if name in config.fixed_heads:
+        return "fixed"
+    return "learned"
 
 
 def head_position(name: str, cycle: Sequence[str] = DEFAULT_CYCLE) -> int:
