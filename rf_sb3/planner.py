@@ -19,6 +19,10 @@ Decoding (model planners):
   (:mod:`rf_sb3.symmetry`: the mission is transformed, decisions are mapped back by geometry),
   the cheapest kept; ``samples=k`` adds ``k`` sampled rollouts per symmetry.
 
+A model trained with solved heads (the env's ``solved_heads``: the mode DP decides the entry
+corner and pattern for the order the policy chose) plans with the exact modes of each decoded
+order whatever the ``decode``, so ``refine="mode_dp"`` changes nothing for it.
+
 Refinement (any planner): ``"mode_dp"`` re-solves the modes of a plan's order exactly;
 ``"local_search"`` runs the solvers' local search from its order. With several candidates
 (``"sample"``, ``"symmetry"``) every candidate is refined and then the cheapest is kept. A
@@ -119,8 +123,9 @@ class Planner:
             ``.zip``: a ``MaskablePPO`` / ``REINFORCE`` checkpoint or a weights-only zip
         :param algo: ``"maskable_ppo"`` or ``"reinforce"`` (default: detected)
         :param device: torch device (``"cpu"``, ``"cuda"``, ``"auto"``)
-        :param env_kwargs: env keyword arguments the model was trained with (e.g. ``fixed_heads``);
-            default: those stored with a weights-only model, else none
+        :param env_kwargs: env keyword arguments the model was trained with (e.g. ``fixed_heads``,
+            ``solved_heads``); default: those stored with a weights-only model, else the episode
+            options a REINFORCE / Imitation checkpoint saved, else none
         :param cost_model: see the class
         :param seed: see the class
         :param max_areas: plan missions of up to this many areas with the same weights (e.g. a
@@ -130,8 +135,8 @@ class Planner:
         :raises ValueError: for a ``max_areas`` that is not a positive integer
         """
         model = load_model(path, algo=algo, device=device, max_areas=max_areas)
-        if env_kwargs is None:
-            env_kwargs = getattr(model, "env_kwargs", None)
+        if env_kwargs is None:  # a weights-only model's, else what an algorithm saved of its env
+            env_kwargs = getattr(model, "env_kwargs", None) or getattr(model, "episode_kwargs", None)
         backend = SB3PolicyBackend(model, env_kwargs=env_kwargs)
         return cls(backend=backend, cost_model=cost_model, seed=seed)
 
@@ -258,9 +263,16 @@ class Planner:
             )
             info = {"method": "policy", "decode": decode, "transform": name, "greedy": greedy}
             candidates[b].append(make_plan(missions[b], order, corners, patterns, self.cost_model, info=info))
+        # a model with solved heads: every candidate's modes are the exact DP's for its order
+        exact_modes = bool(getattr(self.backend, "solved_heads", ()))
         out = []
         for b, m in enumerate(missions):
-            cands = candidates[b] if refine is None else self._refine_all(m, candidates[b], refine)
+            cands = self._refine_all(m, candidates[b], "mode_dp") if exact_modes else candidates[b]
+            cands = (
+                cands
+                if refine is None or (exact_modes and refine == "mode_dp")
+                else self._refine_all(m, cands, refine)
+            )
             plan = min(cands, key=lambda p: p.cost)  # the first of equal costs, in job order
             info = {**plan.info, "candidates": len(cands)}
             if decode != "symmetry":

@@ -184,7 +184,8 @@ class SB3PolicyBackend:
     :param model: an SB3 algorithm with a ``Dict`` observation space as in ``docs/observation.md``
         and a ``RouteFormerPolicy``
     :param env_kwargs: keyword arguments of the env the model was trained with that change the
-        episode (``cost_model``, ``tsp_mode``, ``fixed_heads``); others are accepted and unused
+        episode (``cost_model``, ``tsp_mode``, ``fixed_heads``, ``solved_heads``); others are accepted
+        and unused
     :param batch_size: missions decoded together
     """
 
@@ -212,7 +213,8 @@ class SB3PolicyBackend:
         self.max_areas = int(spaces["area_mask"].shape[0])
         self.n_corners = int(spaces["corners"].shape[1])
         self.env_kwargs = dict(env_kwargs or {})
-        keep = {k: v for k, v in self.env_kwargs.items() if k in ("cost_model", "tsp_mode", "fixed_heads")}
+        kept = ("cost_model", "tsp_mode", "fixed_heads", "solved_heads")
+        keep = {k: v for k, v in self.env_kwargs.items() if k in kept}
         try:
             cfg = EnvConfig.make(
                 n_areas=self.max_areas, max_areas=self.max_areas, action_mode="joint", **keep
@@ -220,6 +222,8 @@ class SB3PolicyBackend:
         except TypeError as exc:
             raise ValueError(f"bad env_kwargs {sorted(self.env_kwargs)}: {exc}") from exc
         self.player = EpisodePlayer.for_env_config(policy, cfg, batch_size=batch_size)
+        #: heads the mode DP decides for each decoded order (the planner refines them exactly)
+        self.solved_heads: tuple[str, ...] = tuple(cfg.solved_heads)
         policy.set_training_mode(False)  # planning is inference (SB3's predict does the same)
 
     def rollout(self, missions: Sequence[Mission], deterministic: bool) -> list[Decisions]:
@@ -242,7 +246,7 @@ class SB3PolicyBackend:
                 for s in range(0, len(missions), self.player.batch_size):
                     chunk = list(missions[s : s + self.player.batch_size])
                     ep = self.player.play(self.player.observe(chunk), deterministic=deterministic)
-                    actions = ep.actions.cpu().numpy().astype(np.int64)
+                    actions = ep.plan_actions.cpu().numpy().astype(np.int64)
                     n_steps = ep.n_steps.cpu().numpy()
                     for b, m in enumerate(chunk):
                         if n_steps[b] != m.n_areas:

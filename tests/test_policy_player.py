@@ -15,7 +15,7 @@ SMALL = {"embed_dim": 32, "n_layers": 2, "n_attention_heads": 4, "mode_dim": 16}
 N_MAX = 7
 
 #: (env keyword arguments, player keyword arguments): learned heads under each cost model, a
-#: fixed pattern head, and TSP mode (areas as points, start and pattern fixed to 0)
+#: fixed pattern head, TSP mode (areas as points, start and pattern fixed to 0) and solved heads
 CONFIGS = {
     "learned-transit": ({"cost_model": "transit"}, {"cost_model": "transit"}),
     "learned-mission": ({"cost_model": "mission"}, {"cost_model": "mission"}),
@@ -24,6 +24,15 @@ CONFIGS = {
         {"cost_model": "mission", "fixed_heads": {"pattern": 2}},
     ),
     "tsp-mode": ({"tsp_mode": True}, {"cost_model": "tsp"}),
+    # solved heads (the mode DP at episode end): both, and the pattern given a learned corner
+    "solved-start-pattern-mission": (
+        {"cost_model": "mission", "solved_heads": ("start", "pattern")},
+        {"cost_model": "mission", "solved_heads": ("start", "pattern")},
+    ),
+    "solved-pattern-transit": (
+        {"cost_model": "transit", "solved_heads": ("pattern",)},
+        {"cost_model": "transit", "solved_heads": ("pattern",)},
+    ),
 }
 
 

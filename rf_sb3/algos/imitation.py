@@ -190,7 +190,11 @@ class Imitation(BaseAlgorithm):
                 raise ValueError(
                     f"Imitation learns every head from the solver's plan; the env fixes {dict(cfg.fixed_heads)}"
                 )
-            self.episode_kwargs = {"cost_model": cfg.cost_model, "fixed_heads": dict(cfg.fixed_heads)}
+            self.episode_kwargs = {
+                "cost_model": cfg.cost_model,
+                "fixed_heads": dict(cfg.fixed_heads),
+                "solved_heads": tuple(cfg.solved_heads),
+            }
             self.label_source = self._make_label_source()  # checks the solver or the label file now
             if isinstance(self.val_missions, int):
                 self._setup_validation(self.val_missions)

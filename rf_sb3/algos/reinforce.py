@@ -205,7 +205,11 @@ class REINFORCE(BaseAlgorithm):
             self.val_missions = self.draw_missions(self.val_missions)
         if self.env is not None:  # saved with the model, so a model loaded without an env plays the same
             cfg = self._env_config()
-            self.episode_kwargs = {"cost_model": cfg.cost_model, "fixed_heads": dict(cfg.fixed_heads)}
+            self.episode_kwargs = {
+                "cost_model": cfg.cost_model,
+                "fixed_heads": dict(cfg.fixed_heads),
+                "solved_heads": tuple(cfg.solved_heads),
+            }
         self.baseline.setup(self)  # REINFORCE is the baseline's context (policy, player, draw_missions)
 
     def _env_config(self) -> Any:

@@ -19,7 +19,10 @@ from envs.mission import Mission
 
 
 def env_config(
-    max_areas: int, cost_model: str = "transit", fixed_heads: Mapping[str, int] | None = None
+    max_areas: int,
+    cost_model: str = "transit",
+    fixed_heads: Mapping[str, int] | None = None,
+    solved_heads: Sequence[str] = (),
 ) -> EnvConfig:
     """The joint-mode env configuration of a policy serving missions of up to ``max_areas`` areas."""
     return EnvConfig.make(
@@ -28,6 +31,7 @@ def env_config(
         action_mode="joint",
         cost_model=cost_model,
         fixed_heads=fixed_heads,
+        solved_heads=tuple(solved_heads),
     )
 
 
@@ -36,6 +40,7 @@ def reset_observation(
     max_areas: int | None = None,
     cost_model: str = "transit",
     fixed_heads: Mapping[str, int] | None = None,
+    solved_heads: Sequence[str] = (),
 ) -> dict[str, np.ndarray]:
     """The step-0 observation of each mission, stacked into ``(B, ...)`` arrays.
 
@@ -43,11 +48,12 @@ def reset_observation(
     :param max_areas: padding size ``N`` (default: the largest mission)
     :param cost_model: ``"transit"``, ``"mission"`` or ``"tsp"``
     :param fixed_heads: e.g. ``{"pattern": 0}``: that head's mask allows only the given value
+    :param solved_heads: e.g. ``("start", "pattern")``: their masks allow only the placeholder 0
     """
     if not missions:
         raise ValueError("reset_observation needs at least one mission")
     n = max(m.n_areas for m in missions) if max_areas is None else int(max_areas)
-    batch = CoverageBatch(len(missions), env_config(n, cost_model, fixed_heads))
+    batch = CoverageBatch(len(missions), env_config(n, cost_model, fixed_heads, solved_heads))
     batch.load_missions(np.arange(len(missions)), missions)
     return batch.observe()
 

@@ -34,8 +34,9 @@ import torch as th
 from envs import Mission
 from envs.costs import check_cost_model
 from rf_sb3.policy.fast_decode import fast_decode, fast_decode_applies
-from rf_sb3.policy.observation import reset_observation, to_tensors
+from rf_sb3.policy.observation import env_config, reset_observation, to_tensors
 from rf_sb3.policy.rollout import Rollout, tour_cost
+from rf_sb3.policy.solved import placeholder_actions, solve_modes
 from rf_sb3.policy.state import DecodeState, Encoding
 from rf_sb3.policy.teacher import batched_log_probs_apply, episode_log_probs
 
@@ -149,6 +150,11 @@ class EpisodePlayer:
     :param fixed_heads: e.g. ``{"pattern": 0}``: that head's mask allows only the given value (as
         the env's ``fixed_heads``; TSP mode fixes ``start`` and ``pattern`` to 0)
     :param batch_size: missions per batch of :meth:`greedy`, :meth:`greedy_costs` and :meth:`sample`
+    :param solved_heads: e.g. ``("start", "pattern")``: decided by the mode DP for each decoded order
+        (as the env's ``solved_heads``, :mod:`rf_sb3.policy.solved`): the policy decodes the
+        placeholder 0 for them, so only the learned heads enter ``log_prob`` and ``entropy``; the
+        episode's ``costs`` are those of the solved plans (``Rollout.solved_actions``), and
+        teacher-forced ``actions`` force the learned heads only
     """
 
     def __init__(
@@ -157,29 +163,37 @@ class EpisodePlayer:
         cost_model: str = "transit",
         fixed_heads: Mapping[str, int] | None = None,
         batch_size: int = 1024,
+        solved_heads: Sequence[str] | None = None,
     ) -> None:
         check_cost_model(cost_model)
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
         fixed = dict(fixed_heads or {})  # cost_model "tsp" fixes start and pattern itself (TSP mode)
+        solved = tuple(solved_heads or ())
+        if solved:  # the env's validation (names, kinds, conflicts), so the player and the env agree
+            env_config(int(policy.observation_space["area_mask"].shape[0]), cost_model, fixed or None, solved)
         self.policy = policy
         self.cost_model = cost_model
         self.fixed_heads = fixed
+        self.solved_heads = solved
         self.batch_size = int(batch_size)
 
     @classmethod
     def for_env_config(cls, policy: RouteFormerPolicy, config: object, **kwargs: object) -> EpisodePlayer:
-        """The player of an ``envs.config.EnvConfig`` (its cost model and fixed heads)."""
+        """The player of an ``envs.config.EnvConfig`` (its cost model, fixed and solved heads)."""
         return cls(
             policy,
             cost_model=config.cost_model,  # type: ignore[attr-defined]
             fixed_heads=config.fixed_heads,  # type: ignore[attr-defined]
+            solved_heads=getattr(config, "solved_heads", ()),
             **kwargs,  # type: ignore[arg-type]
         )
 
     def with_policy(self, policy: RouteFormerPolicy) -> EpisodePlayer:
-        """A player of another policy with the same cost model, fixed heads and batch size."""
-        return EpisodePlayer(policy, self.cost_model, self.fixed_heads, self.batch_size)
+        """A player of another policy with the same cost model, fixed and solved heads and batch size."""
+        return EpisodePlayer(
+            policy, self.cost_model, self.fixed_heads, self.batch_size, solved_heads=self.solved_heads
+        )
 
     @property
     def max_areas(self) -> int:
@@ -202,7 +216,9 @@ class EpisodePlayer:
                 raise ValueError(
                     f"mission {b} has {m.n_corners}-corner areas; the policy takes {k}-corner areas"
                 )
-        obs = reset_observation(missions, self.max_areas, self.cost_model, self.fixed_heads or None)
+        obs = reset_observation(
+            missions, self.max_areas, self.cost_model, self.fixed_heads or None, self.solved_heads
+        )
         return to_tensors(obs, self.policy.device)
 
     # ------------------------------------------------------------------ episodes
@@ -237,8 +253,11 @@ class EpisodePlayer:
                 acts, _, live, _ = decode(self.policy, enc, state, first_areas=first_areas)
             forced = None if first_areas is None else th.as_tensor(first_areas, device=acts.device)
             lps = episode_log_probs(self.policy, enc, state, acts, live, forced)
-            costs = tour_cost(enc.mission, acts, live, self.cost_model)
-            return Rollout(acts, lps, live, None, enc, costs)
+            return self._finish(Rollout(acts, lps, live, None, enc))
+        if actions is not None and self.solved_heads:
+            actions = placeholder_actions(
+                th.as_tensor(actions, device=state.visited.device), self.solved_heads
+            )
         acts, lps, live, ents = decode(
             self.policy,
             enc,
@@ -248,8 +267,17 @@ class EpisodePlayer:
             first_areas=first_areas,
             with_entropy=with_entropy,
         )
-        costs = tour_cost(enc.mission, acts, live, self.cost_model)
-        return Rollout(acts, lps, live, ents, enc, costs)
+        return self._finish(Rollout(acts, lps, live, ents, enc))
+
+    def _finish(self, ep: Rollout) -> Rollout:
+        """``ep`` with its costs (and, with solved heads, the mode DP's plans: ``solved_actions``)."""
+        if self.solved_heads:
+            ep.costs, ep.solved_actions = solve_modes(
+                ep.encoding.mission, ep.actions, ep.live, self.cost_model, self.solved_heads
+            )
+        else:
+            ep.costs = tour_cost(ep.encoding.mission, ep.actions, ep.live, self.cost_model)
+        return ep
 
     def _batches(self, missions: Sequence[Mission]) -> list[list[Mission]]:
         missions = list(missions)

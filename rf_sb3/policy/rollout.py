@@ -24,6 +24,9 @@ class Rollout:
     :param encoding: the encoding that was decoded
     :param costs: ``(B,)`` closed-tour cost of each episode (set by the
         :class:`~rf_sb3.policy.player.EpisodePlayer`, which knows the cost model), or ``None``
+    :param solved_actions: ``(B, T, H)`` with solved heads (``rf_sb3.policy.solved``): ``actions``
+        with the solved heads' placeholder 0 replaced by the mode DP's values (the plan that
+        ``costs`` prices); ``None`` without solved heads (the plan is ``actions``)
     """
 
     actions: th.Tensor
@@ -32,6 +35,12 @@ class Rollout:
     entropy: th.Tensor | None
     encoding: Encoding
     costs: th.Tensor | None = None
+    solved_actions: th.Tensor | None = None
+
+    @property
+    def plan_actions(self) -> th.Tensor:
+        """``(B, T, H)`` the plans' decisions: :attr:`solved_actions` when heads are solved, else :attr:`actions`."""
+        return self.actions if self.solved_actions is None else self.solved_actions
 
     @property
     def log_prob(self) -> th.Tensor:
@@ -46,7 +55,7 @@ class Rollout:
     def decisions(self, row: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(order, corners, patterns)`` of one row as ``int64`` arrays of its mission's length."""
         n = int(self.live[row].sum())
-        a = self.actions[row, :n].cpu().numpy().astype(np.int64)
+        a = self.plan_actions[row, :n].cpu().numpy().astype(np.int64)
         return tuple(c.copy() for c in required_choices(a))  # type: ignore[return-value]
 
 
