@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch as th
+from test_cost_models import turns  # noqa: F401  (the test-only cost model with a penalty)
 
 import envs
 from envs import CoverageRoutingEnv, make_missions, plan_cost
@@ -17,7 +18,6 @@ from rf_sb3.planner import Planner
 from rf_sb3.policy import EpisodePlayer, RouteFormerPolicy
 from rf_sb3.policy.observation import action_space, observation_space
 from rf_sb3.solvers import solve
-from test_cost_models import turns  # noqa: F401  (the test-only cost model with a penalty)
 
 th.set_num_threads(1)
 TINY = dict(embed_dim=16, n_attention_heads=2, n_layers=2)
@@ -125,7 +125,7 @@ def test_vec_env_and_sequential_mode_agree_with_the_single_env() -> None:
         seq.reset(options={"mission": mission})
         seq_total = 0.0
         for a in orders[b]:  # one decision per area: the solved heads are skipped
-            obs, r, term, _, seq_info = seq.step(int(a))
+            _, r, term, _, seq_info = seq.step(int(a))
             seq_total += r
         assert term and seq_total == total
         assert np.array_equal(seq_info["plan"].corners, plan.corners)
