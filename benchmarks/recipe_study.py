@@ -58,6 +58,7 @@ class Stage:
     :param share: fraction of the recipe's minutes
     :param init_from_previous: warm start from the previous stage's final model
     :param conf: ``--conf`` (a YAML of ``zoo_configs/``; default the algorithm's own)
+    :param env_kwargs: more ``--env-kwargs`` (beside ``n_areas``)
     """
 
     algo: str
@@ -65,6 +66,7 @@ class Stage:
     share: float = 1.0
     init_from_previous: bool = False
     conf: str | None = None
+    env_kwargs: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -94,6 +96,11 @@ RECIPES: dict[str, Recipe] = {
                       share=0.5, init_from_previous=True))),
         Recipe("imitation_small", "imitation with a smaller encoder for CPU (d = 64, 2 layers)",
                (Stage("imitation", ("n_workers:0", "policy_kwargs:{embed_dim: 64, n_layers: 2}")),)),
+        Recipe("solved_heads", "REINFORCE with solved heads (start and pattern by the mode DP at episode end, the "
+               "policy learns the order; zoo_configs/reinforce_solved.yml: lr 3e-4, rollout, 12,800-mission epochs)",
+               (Stage("reinforce", conf="zoo_configs/reinforce_solved.yml"),)),
+        Recipe("imitation_solved", "imitation of two_stage plans' order only (solved heads: the loss is on the area head)",
+               (Stage("imitation", ("n_workers:0",), env_kwargs=("solved_heads:[start,pattern]",)),)),
     )
 }  # fmt: skip
 
@@ -114,7 +121,7 @@ def train_command(
     budget = minutes * stage.share
     return [
         sys.executable, "-m", "rf_sb3", "train", "--algo", stage.algo, *(["--conf", stage.conf] if stage.conf else []),
-        "--env-kwargs", f"n_areas:{N_AREAS}", "--params", *params,
+        "--env-kwargs", f"n_areas:{N_AREAS}", *stage.env_kwargs, "--params", *params,
         "-n", str(10**10), "--max-minutes", f"{budget:.4f}",
         "--checkpoint-minutes", f"{budget / max(1, round(points * stage.share)):.4f}",
         "--log-dir", str(d), "--out", str(d / "final.zip"), "--seed", str(seed),
