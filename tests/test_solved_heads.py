@@ -191,6 +191,15 @@ def test_reinforce_trains_with_solved_heads_and_the_planner_plans_exact_modes(tm
     searched = planner.plan(missions, refine="local_search")
     assert all(s.cost <= p.cost + 1e-12 for s, p in zip(searched, planner.plan(missions)))
 
+    # a weights-only export keeps the solved heads in its metadata (the planner must solve them too)
+    from rf_sb3.models.registry import ModelInfo
+    from rf_sb3.models.weights import export_checkpoint
+
+    weights = export_checkpoint(tmp_path / "solved.zip", tmp_path / "w.zip", ModelInfo(name="w"))
+    shipped = Planner.load(weights)
+    assert shipped.backend.solved_heads == BOTH
+    assert [p.cost for p in shipped.plan(missions)] == [p.cost for p in planner.plan(missions)]
+
 
 def test_imitation_forces_the_order_only() -> None:
     env = CoverageRoutingVecEnv(4, n_areas=5, seed=0, solved_heads=BOTH)

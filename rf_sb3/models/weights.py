@@ -190,7 +190,8 @@ def export_checkpoint(
 
     :param checkpoint: the checkpoint (``model.save`` of ``REINFORCE`` or ``MaskablePPO``)
     :param out: destination ``.zip``
-    :param info: metadata (``algo`` and ``source`` are filled in when empty)
+    :param info: metadata (``algo`` and ``source`` are filled in when empty; a checkpoint trained
+        with solved heads adds its ``solved_heads`` to ``env_kwargs`` unless they are given there)
     :param algo: the checkpoint's algorithm (default: detected)
     """
     from rf_sb3.policy_backend import detect_algo, load_model
@@ -201,4 +202,7 @@ def export_checkpoint(
     meta = info.to_dict()
     meta["algo"] = meta["algo"] or algo
     meta["source"] = meta["source"] or {"checkpoint": checkpoint.name, "sha256": file_sha256(checkpoint)}
+    solved = (getattr(model, "episode_kwargs", None) or {}).get("solved_heads")
+    if solved and "solved_heads" not in meta["env_kwargs"]:  # the planner must solve them too
+        meta["env_kwargs"] = {**meta["env_kwargs"], "solved_heads": list(solved)}
     return save_weights(model, out, ModelInfo.from_dict(meta))
