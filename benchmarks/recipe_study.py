@@ -97,9 +97,11 @@ RECIPES: dict[str, Recipe] = {
         Recipe("imitation_small", "imitation with a smaller encoder for CPU (d = 64, 2 layers)",
                (Stage("imitation", ("n_workers:0", "policy_kwargs:{embed_dim: 64, n_layers: 2}")),)),
         Recipe("solved_heads", "REINFORCE with solved heads (start and pattern by the mode DP at episode end, the "
-               "policy learns the order; zoo_configs/reinforce_solved.yml: lr 3e-4, rollout, 12,800-mission epochs)",
+               "policy learns the order; zoo_configs/reinforce_solved.yml: lr 3e-4, rollout, 12,800-mission epochs); "
+               "its greedy column already has the exact modes (= greedy + mode_dp)",
                (Stage("reinforce", conf="zoo_configs/reinforce_solved.yml"),)),
-        Recipe("imitation_solved", "imitation of two_stage plans' order only (solved heads: the loss is on the area head)",
+        Recipe("imitation_solved", "imitation of two_stage plans' order only (solved heads: the loss is on the area "
+               "head); greedy already has the exact modes",
                (Stage("imitation", ("n_workers:0",), env_kwargs=("solved_heads:[start,pattern]",)),)),
     )
 }  # fmt: skip
