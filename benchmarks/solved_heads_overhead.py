@@ -7,8 +7,10 @@ One process, 1 torch thread, the paper's policy (L = 3, d = 128, 8 attention hea
 ``--updates`` times after a warm-up: a training episode with learned heads (sampled, log-probs
 with autograd, backward) and the same with ``solved_heads=("start", "pattern")`` (the policy
 decodes the placeholder 0 for them, the mode DP solves each order), and the DP alone
-(:func:`rf_sb3.policy.solved.solve_modes` on the sampled episode). The best round of each is
-kept; the 1-minute load average of each round is written beside the figures (shared cores).
+(:func:`rf_sb3.policy.solved.solve_modes` on the sampled episode); then planning the same
+missions with the :class:`~rf_sb3.planner.Planner` (batched, greedy and greedy + ``mode_dp``) with
+the same weights as a learned-heads and as a solved-heads model. The best round of each is kept;
+the 1-minute load average of each round is written beside the figures (shared cores).
 Writes ``results/solved_heads_overhead.md`` and the subsection of ``docs/benchmarks.md``.
 """
 
@@ -73,7 +75,33 @@ def main(argv: list[str] | None = None) -> int:
     def dp_only() -> None:
         solve_modes(sampled.encoding.mission, sampled.actions, sampled.live, "transit", ("start", "pattern"))
 
-    jobs = {"learned": lambda: episode("learned"), "solved": lambda: episode("solved"), "dp": dp_only}
+    from rf_sb3.models.registry import ModelInfo
+    from rf_sb3.models.weights import WeightsOnlyModel
+    from rf_sb3.planner import Planner
+    from rf_sb3.policy_backend import SB3PolicyBackend
+
+    model = WeightsOnlyModel(policy, ModelInfo(name="benchmark"))
+    planners = {
+        kind: Planner(backend=SB3PolicyBackend(model, env_kwargs=kw))
+        for kind, kw in (("learned", {}), ("solved", {"solved_heads": ["start", "pattern"]}))
+    }
+    policy.set_training_mode(True)  # the backends set eval mode; the training episodes need train mode
+
+    def plan(kind: str, refine: str | None) -> None:
+        policy.set_training_mode(False)
+        try:
+            planners[kind].plan(missions, refine=refine)
+        finally:
+            policy.set_training_mode(True)
+
+    jobs = {
+        "learned": lambda: episode("learned"),
+        "solved": lambda: episode("solved"),
+        "dp": dp_only,
+        "plan learned": lambda: plan("learned", None),
+        "plan learned+dp": lambda: plan("learned", "mode_dp"),
+        "plan solved": lambda: plan("solved", None),
+    }
     best = {k: float("inf") for k in jobs}
     loads = []
     for job in jobs.values():  # warm-up (numba compile, allocator)
@@ -102,7 +130,17 @@ def main(argv: list[str] | None = None) -> int:
             f"| training episode, learned heads | {ms['learned']:.0f} | 1.00 |",
             f'| training episode, `solved_heads=("start", "pattern")` | {ms["solved"]:.0f} | '
             f"{ms['solved'] / ms['learned']:.2f} |",
-            f"| of which the mode DP (`solve_modes`, numba, CPU) | {ms['dp']:.1f} | {ms['dp'] / ms['learned']:.3f} |",
+            f"| the mode DP alone (`solve_modes` on a sampled episode, numba, CPU) | {ms['dp']:.1f} | {ms['dp'] / ms['learned']:.3f} |",
+            "",
+            f"Planning the same {args.batch} missions with the same weights (`Planner.plan`, batched, eval mode):",
+            "",
+            "| model | ms per mission | vs learned greedy + mode_dp |",
+            "|---|---:|---:|",
+            f"| learned heads, greedy | {ms['plan learned'] / args.batch:.2f} | "
+            f"{ms['plan learned'] / ms['plan learned+dp']:.2f} |",
+            f"| learned heads, greedy + `mode_dp` | {ms['plan learned+dp'] / args.batch:.2f} | 1.00 |",
+            f"| solved heads, greedy (the exact modes included) | {ms['plan solved'] / args.batch:.2f} | "
+            f"{ms['plan solved'] / ms['plan learned+dp']:.2f} |",
             "",
             "With solved heads the policy still evaluates only the area head's distribution at each step "
             "(the solved heads' masks allow one value, so their decoders are skipped), and the DP runs once "
