@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{args.updates} --rounds {args.rounds}` ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}): "
             f"one training episode of {args.batch} paper-regime missions of {args.n} areas (sampled, "
             "log-probabilities with autograd, backward; paper policy, untrained, 1 torch thread), best of "
-            f"{args.rounds} rounds of {args.updates}, the three measured alternately in one process. 1-minute "
+            f"{args.rounds} rounds of {args.updates}, all measured alternately in one process. 1-minute "
             f"load average per round: {', '.join(f'{x:.2f}' for x in loads)} (2 shared cores: absolute "
             "times are inflated by other jobs; the ratios are measured under the same load).",
             "",
