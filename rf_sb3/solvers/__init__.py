@@ -11,13 +11,14 @@ are the keyword arguments of each ``solve_*`` function. The solvers import only 
 own kernels — never the policy or the algorithms.
 
 Each solver's numba kernels sit beside it (``_mode_dp_kernels``: the mode DP and tour cost every
-solver uses; ``_held_karp_kernels``: ``exact``; ``_nearest_kernels``: ``nearest``;
+solver uses, defined in ``envs/mode_dp.py`` because the env's solved heads use them too;
+``_held_karp_kernels``: ``exact``; ``_nearest_kernels``: ``nearest``;
 ``_exact_polish_kernels``, ``_insertion_scoring``, ``_move_eval_kernels`` and
 ``_fast_descent_kernels``: ``local_search``), built from the min-plus products of ``_minplus``.
 They are compiled on first use and cached (``cache=True``); numba's cache checks only the file of
 the cached kernel itself, so after editing a kernel module that others call (``_minplus``,
-``_mode_dp_kernels``, ``_move_eval_kernels``, ``_insertion_scoring``) delete
-``rf_sb3/solvers/__pycache__``.
+``envs/mode_dp.py``, ``_move_eval_kernels``, ``_insertion_scoring``) delete
+``rf_sb3/solvers/__pycache__`` (and ``envs/__pycache__``).
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
 """The solvers' numba kernels under their former module name; each now lives next to its solver.
 
-* :mod:`rf_sb3.solvers._mode_dp_kernels`: :func:`tour_cost`, :func:`mode_dp` (every solver);
+* :mod:`rf_sb3.solvers._mode_dp_kernels` (defined in :mod:`envs.mode_dp`): :func:`tour_cost`,
+  :func:`mode_dp` (every solver);
 * :mod:`rf_sb3.solvers._held_karp_kernels`: :func:`held_karp_class` (``exact``);
 * :mod:`rf_sb3.solvers._nearest_kernels`: :func:`nearest_neighbour` (``nearest``);
 * :mod:`rf_sb3.solvers._exact_polish_kernels`: :func:`descent` (``local_search``'s exact polish),
