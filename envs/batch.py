@@ -19,12 +19,12 @@ import numpy as np
 from envs.actions import as_actions, check_actions, describe_action
 from envs.config import EnvConfig, table_shape
 from envs.costs import PENALTY_KEY, norm2, remember_modes
-from envs.episodes import cost_parts, finished_plans, row_mission
+from envs.episodes import finished_plans, row_mission
 from envs.generators import make_corners
-from envs.geometry import N_PATTERNS
 from envs.heads import head_position
 from envs.mission import Mission
 from envs.plan import Plan
+from envs.solved import solve_rows
 from envs.state import BatchState
 
 
@@ -63,7 +63,8 @@ class CoverageBatch:
         # solved heads act as heads fixed to 0 during the episode; the mode DP decides them at its end
         self.solved = [head_position(k, self.names) for k in config.solved_heads]
         self.fixed.update({h: 0 for h in self.solved})
-        self._solved_tables: dict[str, np.ndarray] = {}  # head -> its table before the placeholder 0
+        #: solved head -> its mask table before the placeholder restriction (what the DP may choose)
+        self.solved_tables: dict[str, np.ndarray] = {}
         self.free = [h for h in range(len(self.heads)) if h not in self.fixed]
         # next free cycle position after each position (len(heads): the cycle is complete)
         self._next_free = [
@@ -162,9 +163,9 @@ class CoverageBatch:
             real = area_mask.reshape(area_mask.shape + (1,) * (len(shape) - 2))
             table = table & real
             if h in self.solved:
-                if head.name not in self._solved_tables:
-                    self._solved_tables[head.name] = np.zeros((self.num, *shape[1:]), dtype=bool)
-                self._solved_tables[head.name][sel] = table
+                if head.name not in self.solved_tables:
+                    self.solved_tables[head.name] = np.zeros((self.num, *shape[1:]), dtype=bool)
+                self.solved_tables[head.name][sel] = table
             if h in self.fixed:
                 only = np.zeros(shape[-1], dtype=bool)
                 only[self.fixed[h]] = True
@@ -385,48 +386,8 @@ class CoverageBatch:
         return rewards, done
 
     def solve_modes(self, rows: np.ndarray) -> np.ndarray:
-        """Decide the solved heads of the complete rows ``rows`` with the mode DP (``envs.mode_dp``).
-
-        The best modes for each row's order, among those its tables and its learned or fixed
-        choices allow, replace the placeholder 0 of the solved heads in ``state.decisions``.
-
-        :param rows: ``(R,)`` rows whose every area is visited
-        :return: ``(R,)`` the cost of each row's plan, as :func:`envs.episodes.finished_plans` prices it
-        """
-        from envs.mode_dp import visits_mode_dp
-
-        s = self.state
-        n_max, k, p = s.exit_points.shape[1], s.exit_points.shape[2], N_PATTERNS
-        real = np.arange(n_max) < s.n[rows][:, None]
-        area, start, pattern = (head_position(h, self.names) for h in ("area", "start", "pattern"))
-        dec = s.decisions[rows]
-        order = np.where(real, dec[..., area], 0)
-        allowed = np.ones((rows.size, n_max, k, p), dtype=bool)
-        vr, vt = np.nonzero(real)  # the real visits: row, step
-        for h, name in ((start, "start"), (pattern, "pattern")):
-            table = self._solved_tables.get(name)
-            if table is not None:  # solved: the head's own table
-                allowed &= table[rows].reshape(rows.size, n_max, *table.shape[2:], *(1,) * (4 - table.ndim))
-            else:  # learned or fixed: only the value chosen at the area's visit
-                chosen = np.zeros((rows.size, n_max, k if name == "start" else p), dtype=bool)
-                chosen[vr, order[vr, vt], dec[vr, vt, h]] = True
-                allowed &= chosen[:, :, :, None] if name == "start" else chosen[:, :, None, :]
-        entries = np.broadcast_to(s.entry_points[rows][:, :, :, None, :], (rows.size, n_max, k, p, 2))
-        extra = np.zeros((rows.size, n_max, k * p)) if s.mode_costs is None else s.mode_costs[rows]
-        _, modes = visits_mode_dp(
-            np.ascontiguousarray(entries).reshape(rows.size, n_max, k * p, 2),
-            np.ascontiguousarray(s.exit_points[rows]).reshape(rows.size, n_max, k * p, 2),
-            np.ascontiguousarray(extra, dtype=np.float64).reshape(rows.size, n_max, k * p),
-            np.ascontiguousarray(allowed).reshape(rows.size, n_max, k * p),
-            np.ascontiguousarray(order, dtype=np.int64),
-            s.n[rows].astype(np.int64),
-        )
-        corner, pat = np.where(real, modes // p, 0), np.where(real, modes % p, 0)
-        for h in self.solved:
-            s.decisions[rows[:, None], np.arange(n_max)[None], h] = np.where(
-                real, corner if h == start else pat, -1
-            )
-        return cost_parts(s, rows, order, corner, pat)[0]
+        """:func:`envs.solved.solve_rows`: decide the solved heads of the complete ``rows``; their plans' costs."""
+        return solve_rows(self, rows)
 
     # ================================================================== finished episodes
     def mission(self, row: int) -> Mission:

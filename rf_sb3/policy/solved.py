@@ -22,7 +22,7 @@ import torch as th
 
 from envs.costs import PENALTY_KEY, get_cost_model
 from envs.heads import head_position
-from envs.mode_dp import visits_mode_dp
+from envs.solved import solve_orders
 from rf_sb3.policy.rollout import tour_cost
 from rf_sb3.policy.state import MissionTensors
 
@@ -67,38 +67,29 @@ def solve_modes(
         each row's last step)
     """
     model = get_cost_model(cost_model)
-    bsz, steps = live.shape
     n_max, k, p = mission.exits.shape[1:4]
-    m = k * p
     a_pos, k_pos, z_pos = (head_position(h) for h in ("area", "start", "pattern"))
     act = actions.detach().cpu().numpy().astype(np.int64)
     real = live.detach().cpu().numpy().astype(bool)
-    sizes = real.sum(axis=1).astype(np.int64)
-    order = np.where(real, act[..., a_pos], 0)
-    if model.points:
-        centers = _numpy(mission.centers)[:, :, None, :]
-        entries = exits = np.ascontiguousarray(np.broadcast_to(centers, (bsz, n_max, m, 2)))
+    if model.points:  # as the env: every mode enters at the center (the observation's exits are centers)
+        entries = np.broadcast_to(_numpy(mission.centers)[:, :, None, :], (real.shape[0], n_max, k, 2))
     else:
-        entries = np.broadcast_to(_numpy(mission.corners)[:, :, :, None, :], (bsz, n_max, k, p, 2))
-        entries = np.ascontiguousarray(entries).reshape(bsz, n_max, m, 2)
-        exits = np.ascontiguousarray(_numpy(mission.exits)).reshape(bsz, n_max, m, 2)
+        entries = _numpy(mission.corners)
     per_mode = model.mode_cost(mission.lengths, mission.extra.get(PENALTY_KEY))
-    extra = np.zeros((bsz, n_max, m)) if per_mode is None else _numpy(per_mode).reshape(bsz, n_max, m)
-    allowed = np.broadcast_to(_numpy(mission.area_mask)[:, :, None, None] > 0, (bsz, n_max, k, p)).copy()
-    vr, vt = np.nonzero(real)
-    for pos, name, size in ((k_pos, "start", k), (z_pos, "pattern", p)):
-        if name in solved_heads:
-            continue
-        chosen = np.zeros((bsz, n_max, size), dtype=bool)
-        chosen[vr, order[vr, vt], act[vr, vt, pos]] = True
-        allowed &= chosen[:, :, :, None] if name == "start" else chosen[:, :, None, :]
-    _, modes = visits_mode_dp(
-        entries, exits, np.ascontiguousarray(extra), allowed.reshape(bsz, n_max, m), order, sizes
+    allowed = np.broadcast_to(_numpy(mission.area_mask)[:, :, None, None] > 0, (real.shape[0], n_max, k, p))
+    corner, pattern = solve_orders(
+        entries,
+        _numpy(mission.exits),
+        None if per_mode is None else _numpy(per_mode),
+        allowed,
+        act[..., a_pos],
+        real,
+        start=None if "start" in solved_heads else act[..., k_pos],
+        pattern=None if "pattern" in solved_heads else act[..., z_pos],
     )
-    out = act.copy()
     if "start" in solved_heads:
-        out[..., k_pos] = np.where(real, modes[:, :steps] // p, 0)
+        act[..., k_pos] = corner
     if "pattern" in solved_heads:
-        out[..., z_pos] = np.where(real, modes[:, :steps] % p, 0)
-    solved = th.as_tensor(out, device=actions.device)
+        act[..., z_pos] = pattern
+    solved = th.as_tensor(act, device=actions.device)
     return tour_cost(mission, solved, live, cost_model), solved
