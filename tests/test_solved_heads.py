@@ -16,7 +16,6 @@ from envs.vec_env import CoverageRoutingVecEnv
 from rf_sb3 import REINFORCE, Imitation
 from rf_sb3.planner import Planner
 from rf_sb3.policy import EpisodePlayer, RouteFormerPolicy
-from rf_sb3.policy.observation import action_space, observation_space
 from rf_sb3.solvers import solve
 
 th.set_num_threads(1)
@@ -132,19 +131,24 @@ def test_vec_env_and_sequential_mode_agree_with_the_single_env() -> None:
 
 
 # ----------------------------------------------------------------------------------- player
-def make_policy(n: int = 7, seed: int = 0) -> RouteFormerPolicy:
+def make_policy(n: int = 7, seed: int = 0, cost_model: str = "transit") -> RouteFormerPolicy:
+    """A tiny policy on the env's spaces for ``cost_model`` (a penalty adds an observation key)."""
     th.manual_seed(seed)
-    return RouteFormerPolicy(observation_space(n), action_space(n), lambda _: 1e-3, **TINY)
+    env = CoverageRoutingEnv(n_areas=n, cost_model=cost_model)
+    return RouteFormerPolicy(env.observation_space, env.action_space, lambda _: 1e-3, **TINY)
 
 
-def test_player_scores_the_order_with_the_dp_and_learns_only_the_order() -> None:
+@pytest.mark.parametrize("cost_model", ["mission", "tsp", "turns"])
+def test_player_scores_the_order_with_the_dp_and_learns_only_the_order(cost_model: str, request) -> None:
     """Log-probabilities and entropies are those of the area head alone (as with start and pattern
     fixed to 0), the cost is the DP plan's (never above the placeholder plan's), teacher forcing
     forces the order only, and the plans are those of the env."""
+    if cost_model == "turns":
+        request.getfixturevalue("turns")
     missions = make_missions("paper", 7, 3, seed=2) + make_missions("paper", 4, 1, seed=3)
-    policy = make_policy()
-    solved = EpisodePlayer(policy, cost_model="mission", solved_heads=BOTH)
-    fixed = EpisodePlayer(policy, cost_model="mission", fixed_heads={"start": 0, "pattern": 0})
+    policy = make_policy(cost_model=cost_model)
+    solved = EpisodePlayer(policy, cost_model=cost_model, solved_heads=BOTH)
+    fixed = EpisodePlayer(policy, cost_model=cost_model, fixed_heads={"start": 0, "pattern": 0})
     obs = solved.observe(missions)
     with th.no_grad():
         ep = solved.play(obs, with_entropy=True)
@@ -156,7 +160,7 @@ def test_player_scores_the_order_with_the_dp_and_learns_only_the_order() -> None
     assert (ep.costs <= ref.costs + 1e-6).all()
     for b, m in enumerate(missions):
         order, corners, patterns = ep.decisions(b)
-        env = CoverageRoutingEnv(n_areas=m.n_areas, max_areas=7, cost_model="mission", solved_heads=BOTH)
+        env = CoverageRoutingEnv(n_areas=m.n_areas, max_areas=7, cost_model=cost_model, solved_heads=BOTH)
         total, plan, _ = play_env(env, m, order, 0, 0)
         assert np.array_equal(plan.corners, corners) and np.array_equal(plan.patterns, patterns)
         assert float(ep.costs[b]) == pytest.approx(-total, rel=1e-5)
