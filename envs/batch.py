@@ -24,6 +24,7 @@ from envs.generators import make_corners
 from envs.heads import head_position
 from envs.mission import Mission
 from envs.plan import Plan
+from envs.solved import solve_rows
 from envs.state import BatchState
 
 
@@ -59,6 +60,11 @@ class CoverageBatch:
         self.names = tuple(h.name for h in self.heads)
         self.sizes = np.array([h.n_actions() for h in self.heads], dtype=np.int64)
         self.fixed = {head_position(k, self.names): v for k, v in config.fixed_heads.items()}
+        # solved heads act as heads fixed to 0 during the episode; the mode DP decides them at its end
+        self.solved = [head_position(k, self.names) for k in config.solved_heads]
+        self.fixed.update({h: 0 for h in self.solved})
+        #: solved head -> its mask table before the placeholder restriction (what the DP may choose)
+        self.solved_tables: dict[str, np.ndarray] = {}
         self.free = [h for h in range(len(self.heads)) if h not in self.fixed]
         # next free cycle position after each position (len(heads): the cycle is complete)
         self._next_free = [
@@ -156,6 +162,10 @@ class CoverageBatch:
             table = np.broadcast_to(head.table(s, rows, shape), shape)
             real = area_mask.reshape(area_mask.shape + (1,) * (len(shape) - 2))
             table = table & real
+            if h in self.solved:
+                if head.name not in self.solved_tables:
+                    self.solved_tables[head.name] = np.zeros((self.num, *shape[1:]), dtype=bool)
+                self.solved_tables[head.name][sel] = table
             if h in self.fixed:
                 only = np.zeros(shape[-1], dtype=bool)
                 only[self.fixed[h]] = True
@@ -365,10 +375,19 @@ class CoverageBatch:
         for h, union in self._union.items():
             self._counts[h][sel] -= union[rows, a]
         done = st + 1 == s.n[sel]
+        if self.solved:  # nothing is paid until the mode DP has priced the whole order
+            rewards = np.zeros(rows.size)
+            if done.any():
+                rewards[done] = -self.solve_modes(rows[done])
+            return rewards, done
         if done.any():
             closing = norm2(s.first_entry[sel] - exit_)
             rewards = np.where(done, rewards - closing, rewards)
         return rewards, done
+
+    def solve_modes(self, rows: np.ndarray) -> np.ndarray:
+        """:func:`envs.solved.solve_rows`: decide the solved heads of the complete ``rows``; their plans' costs."""
+        return solve_rows(self, rows)
 
     # ================================================================== finished episodes
     def mission(self, row: int) -> Mission:
