@@ -19,6 +19,7 @@ from envs import Mission, make_corners
 from envs.heads import DEFAULT_CYCLE
 from rf_sb3.algos.batched_env import env_from_id
 from rf_sb3.algos.labels import FileLabels, LabelBatch, LabelSource, SolverLabels, check_solver
+from rf_sb3.algos.warm_start import init_policy_from
 from rf_sb3.policy.legacy_names import translate_policy_kwargs
 from rf_sb3.policy.player import EpisodePlayer
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
@@ -163,7 +164,7 @@ class Imitation(BaseAlgorithm):
         if _init_setup_model:
             self._setup_model()
             if init_from is not None:
-                init_policy_from(self, init_from)
+                init_policy_from(self, init_from, what="init_from")
 
     # ------------------------------------------------------------------ setup
     def _setup_model(self) -> None:
@@ -424,51 +425,4 @@ class Imitation(BaseAlgorithm):
         return ["policy", "policy.optimizer"], []
 
 
-def init_policy_from(model: BaseAlgorithm, source: BaseAlgorithm | str | Path) -> None:
-    """Warm start: copy the policy weights of ``source`` (a model, or a saved model's zip, e.g.
-    an :class:`Imitation` model) into ``model``'s policy, keeping ``model``'s optimizer. A
-    REINFORCE model's baseline is rebound afterwards, so a rollout baseline starts from the
-    copied weights too::
-
-        bc = Imitation("RouteFormerPolicy", env).learn(...)
-        rl = REINFORCE("RouteFormerPolicy", env, policy_kwargs=same_kwargs)
-        init_policy_from(rl, bc)          # or init_policy_from(rl, "imitation.zip")
-        rl.learn(...)
-
-    :param model: the model to start (its policy must have the same architecture)
-    :param source: the model or zip whose policy weights are copied
-    :raises ValueError: naming the source when its policy does not fit ``model``'s
-    """
-    if isinstance(source, BaseAlgorithm):
-        state = source.policy.state_dict()
-        name = type(source).__name__
-    else:
-        from stable_baselines3.common.save_util import load_from_zip_file
-
-        path = Path(source)
-        if not path.is_file():
-            raise ValueError(f"warm start: model file {path} does not exist")
-        try:
-            _, params, _ = load_from_zip_file(path, device=model.device)
-        except Exception as exc:
-            raise ValueError(f"warm start: {path} is not a saved SB3 model: {exc}") from exc
-        if not params or "policy" not in params:
-            raise ValueError(f"warm start: {path} holds no policy weights")
-        state, name = params["policy"], str(path)
-    own = model.policy.state_dict()
-    missing = sorted(set(own) - set(state))
-    unexpected = sorted(set(state) - set(own))
-    shapes = sorted(k for k in set(own) & set(state) if tuple(own[k].shape) != tuple(state[k].shape))
-    if missing or unexpected or shapes:  # checked before copying anything: no half-copied policy
-        raise ValueError(
-            f"warm start: the policy of {name} does not fit this model's policy (same policy_kwargs "
-            f"and max_areas needed): missing {missing[:3]}, unexpected {unexpected[:3]}, "
-            f"other shapes {shapes[:3]}"
-        )
-    model.policy.load_state_dict(state)
-    baseline = getattr(model, "baseline", None)
-    if baseline is not None and hasattr(baseline, "setup"):
-        baseline.setup(model)
-
-
-__all__ = ["Imitation", "init_policy_from"]
+__all__ = ["Imitation"]

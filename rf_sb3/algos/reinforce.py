@@ -22,6 +22,7 @@ from rf_sb3.algos.baselines import Baseline, make_baseline
 from rf_sb3.algos.batched_env import env_from_id
 from rf_sb3.algos.mission_arrays import arrays_for_missions, missions_for_arrays
 from rf_sb3.algos.rng_state import global_rng_states, set_global_rng_states
+from rf_sb3.algos.warm_start import init_policy_from
 from rf_sb3.callbacks import TimeBudgetCallback, call_update_end
 from rf_sb3.policy.legacy_names import translate_policy_kwargs
 from rf_sb3.policy.player import EpisodePlayer
@@ -175,7 +176,7 @@ class REINFORCE(BaseAlgorithm):
         if _init_setup_model:
             self._setup_model()
             if init_from is not None:
-                self._warm_start(init_from)
+                init_policy_from(self, init_from, what="init_from")
 
     # ------------------------------------------------------------------ setup
     def _setup_model(self) -> None:
@@ -621,22 +622,6 @@ class REINFORCE(BaseAlgorithm):
         if wanted and not wanted & set(params):
             self.baseline = make_baseline(self.baseline_name, **self.baseline_kwargs)
             self.baseline.setup(self)
-
-    def _warm_start(self, path: str | Path) -> None:
-        """Load only the policy weights of a saved model (``init_from``), rebuilding the baseline."""
-        path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"init_from: {path} does not exist")
-        try:
-            _, params, _ = load_from_zip_file(path, device=self.device, load_data=False)
-        except Exception as exc:
-            raise ValueError(f"init_from: {path} is not a readable SB3 model zip ({exc})") from exc
-        if not params or "policy" not in params:
-            raise ValueError(f"init_from: {path} holds no policy weights")
-        try:
-            self.set_parameters({"policy": params["policy"]}, exact_match=False, device=self.device)
-        except RuntimeError as exc:
-            raise ValueError(f"init_from: {path}: its policy does not fit this architecture ({exc})") from exc
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "baseline", "_train_logs", "_pending_rng_state"]
