@@ -130,14 +130,10 @@ def alone_parts(player, missions: list, repeats: int) -> dict[str, float]:
     policy = player.policy
     obs = [player.observe([m]) for m in missions]
 
+    from policy_common import best_cpu_seconds
+
     def cpu(fn) -> float:
-        fn()
-        times = []
-        for _ in range(repeats):
-            t0 = time.process_time()
-            fn()
-            times.append(time.process_time() - t0)
-        return min(times) / len(missions) * 1e3
+        return best_cpu_seconds(fn, repeats) / len(missions) * 1e3
 
     with th.inference_mode():
         encs = [policy.encode(o) for o in obs]

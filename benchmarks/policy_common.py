@@ -8,7 +8,8 @@ file is left as it is.
 from __future__ import annotations
 
 import platform
-from collections.abc import Sequence
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,17 @@ from rf_sb3.policy import EpisodePlayer, RouteFormerPolicy
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 SECTION = "## Policy"
+
+
+def best_cpu_seconds(fn: Callable[[], object], repeats: int) -> float:
+    """The smallest process CPU time of ``repeats`` calls of ``fn``, after one untimed warm-up call."""
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.process_time()
+        fn()
+        times.append(time.process_time() - t0)
+    return min(times)
 
 
 def machine() -> str:

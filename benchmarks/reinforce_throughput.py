@@ -215,14 +215,10 @@ def encoder_bound(n: int, batch: int, repeats: int = 3) -> dict[str, float]:
     with Count():
         fwd_bwd()
 
+    from policy_common import best_cpu_seconds
+
     def best(fn) -> float:  # CPU time of this process, as the profile
-        fn()
-        times = []
-        for _ in range(repeats):
-            t0 = time.process_time()
-            fn()
-            times.append(time.process_time() - t0)
-        return min(times)
+        return best_cpu_seconds(fn, repeats)
 
     x = th.randn(edge // d, d)
     w = th.randn(d, d)
