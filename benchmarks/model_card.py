@@ -134,6 +134,13 @@ def run_card(args: argparse.Namespace) -> str:
     out = Path(args.out)
     load = []
     notes: list[str] = []
+    solved = model_methods[0].planner("transit").backend.solved_heads
+    if solved:
+        notes.append(
+            f"solved heads {list(solved)}: the model decodes the order only and the Planner chooses those "
+            "heads exactly by the mode DP, so `routeformer greedy` already has the exact modes "
+            "(it equals greedy + mode_dp)"
+        )
     rows = [
         "| set | method | mean cost | gap mean | gap max | = best | time / mission |",
         "|---|---|---:|---:|---:|---:|---:|",
