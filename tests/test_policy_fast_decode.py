@@ -89,6 +89,34 @@ def test_shipped_model_plans_identically_on_both_paths(monkeypatch: pytest.Monke
         assert th.equal(alone.actions[0], fast[4].actions[row])
 
 
+@pytest.mark.parametrize(
+    "heads",
+    [
+        {"solved_heads": ("start", "pattern")},
+        {"solved_heads": ("pattern",)},
+        {"cost_model": "tsp"},
+        {"fixed_heads": {"pattern": 1}},
+    ],
+)
+@pytest.mark.parametrize("deterministic", [True, False])
+def test_fixed_and_solved_heads_take_the_fast_path_with_the_general_loops_results(
+    monkeypatch: pytest.MonkeyPatch, heads: dict, deterministic: bool
+) -> None:
+    """A head whose mask allows one value gets probability 1 (log-probability exactly 0) there on
+    both paths, so fixed and solved heads decode bit-identically without the general loop."""
+    player = EpisodePlayer(make_policy(7), **heads)
+    missions = make_missions("paper", 7, 3, seed=4)
+    with th.inference_mode():
+        obs = player.observe(missions)
+        assert fast_decode_applies(player.policy, player.policy.encode(obs), DecodeState.from_obs(obs)) == 7
+        th.manual_seed(0)
+        fast = player.play(missions, deterministic=deterministic)
+        general(monkeypatch)
+        th.manual_seed(0)
+        slow = player.play(missions, deterministic=deterministic)
+    assert_same(fast, slow)
+
+
 def test_the_general_loop_is_used_where_the_fast_path_does_not_apply() -> None:
     policy = make_policy(7)
     mixed = make_missions("paper", 5, 2, seed=2) + make_missions("paper", 7, 1, seed=2)
@@ -97,10 +125,6 @@ def test_the_general_loop_is_used_where_the_fast_path_does_not_apply() -> None:
         assert (
             fast_decode_applies(policy, policy.encode(obs), DecodeState.from_obs(obs)) is None
         )  # sizes differ
-        tsp = EpisodePlayer(policy, cost_model="tsp").observe(make_missions("paper", 7, 2, seed=2))
-        assert (
-            fast_decode_applies(policy, policy.encode(tsp), DecodeState.from_obs(tsp)) is None
-        )  # fixed heads
     obs = EpisodePlayer(policy).observe(make_missions("paper", 7, 2, seed=2))
     enc = policy.encode(obs)
     assert fast_decode_applies(policy, enc, DecodeState.from_obs(obs)) is None  # autograd on

@@ -48,12 +48,15 @@ if TYPE_CHECKING:
 def fast_decode_applies(policy: RouteFormerPolicy, encoding: Encoding, state: DecodeState) -> int | None:
     """The number of steps every row takes if :func:`fast_decode` applies, else ``None``.
 
-    Needs: no autograd, the default heads with their own decoder classes, no fixed head, no row
-    finished, the same number of areas left in every row, and every row started or none.
+    Needs: no autograd, the default heads with their own decoder classes, no row finished, the same
+    number of areas left in every row, and every row started or none. Fixed and solved heads
+    (masks that allow one value: ``fixed_heads``, TSP mode, ``solved_heads``) need nothing more:
+    their masked softmax puts probability 1 (log-probability exactly 0) on that value, as the
+    general loop does.
     """
     if th.is_grad_enabled() or not are_default_decoders(policy.decoders):
         return None
-    if any(encoding.fixed.get(name, False) for name in policy.decoders):
+    if any(name not in encoding.cache for name in policy.decoders):  # encoded with gradients on
         return None
     left = state.area_valid.sum(-1)
     if not bool((left > 0).all()) or not bool((left == left[0]).all()):
