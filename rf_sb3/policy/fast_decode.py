@@ -56,8 +56,6 @@ def fast_decode_applies(policy: RouteFormerPolicy, encoding: Encoding, state: De
     """
     if th.is_grad_enabled() or not are_default_decoders(policy.decoders):
         return None
-    if any(name not in encoding.cache for name in policy.decoders):  # encoded with gradients on
-        return None
     left = state.area_valid.sum(-1)
     if not bool((left > 0).all()) or not bool((left == left[0]).all()):
         return None
@@ -181,6 +179,9 @@ def fast_decode(
     """
     area_dec = policy.decoders["area"]
     enc, ms = encoding, encoding.mission
+    for name, dec in policy.decoders.items():  # encode() skips fixed (and solved) heads' tensors
+        if name not in enc.cache:
+            enc.cache[name] = dec.precompute(enc)
     area, start = enc.cache["area"], enc.cache["start"]
     actions, step_lp = decode_kernel()(
         area["q_graph"],

@@ -251,8 +251,7 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         enc = Encoding(nodes=nodes, graph=graph, mission=mission, cache={})
         for name, dec in self.decoders.items():
             enc.fixed[name] = dec.is_fixed(enc)
-            # a fixed (or solved) head's tensors too when no gradients flow: the fast decode uses them
-            if precompute and (not enc.fixed[name] or not th.is_grad_enabled()):
+            if precompute and not enc.fixed[name]:
                 enc.cache[name] = dec.precompute(enc)
         return enc
 
