@@ -257,9 +257,9 @@ def evaluate(args: argparse.Namespace) -> None:
             results["recipes"] = dict(before["recipes"])
             results["load"] = [*before.get("load", []), *load]
     results["recipes"].update(fresh)
-    tmp = path.with_suffix(f".json.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(results, indent=1))
-    tmp.replace(path)
+    from rf_sb3.io.atomic import write_text_atomic
+
+    write_text_atomic(path, json.dumps(results, indent=1))
 
 
 def pct(x: float) -> str:

@@ -160,7 +160,6 @@ class Imitation(BaseAlgorithm):
         self._label_position = 0
         self._missions_done = 0
         self.label_source: LabelSource | None = None
-        self.init_from = None if init_from is None else str(init_from)
         if _init_setup_model:
             self._setup_model()
             if init_from is not None:
