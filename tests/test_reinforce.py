@@ -215,24 +215,6 @@ def test_conflicting_batch_size_raises():
     assert REINFORCE("RouteFormerPolicy", env, policy_kwargs=TINY).batch_size == 8
 
 
-def test_load_leaves_the_global_rng_alone(tmp_path):
-    import random
-
-    algo = make_algo("exponential")
-    algo.learn(6 * 16)
-    algo.save(tmp_path / "m.zip")
-    th.manual_seed(123)
-    np.random.seed(123)  # noqa: NPY002 (the global state is what is checked)
-    random.seed(123)
-    expected = (th.rand(3), np.random.rand(3), random.random())  # noqa: NPY002
-    th.manual_seed(123)
-    np.random.seed(123)  # noqa: NPY002
-    random.seed(123)
-    REINFORCE.load(tmp_path / "m.zip", env=CoverageRoutingVecEnv(16, n_areas=6, seed=0))
-    got = (th.rand(3), np.random.rand(3), random.random())  # noqa: NPY002
-    assert th.equal(expected[0], got[0]) and np.array_equal(expected[1], got[1]) and expected[2] == got[2]
-
-
 def _capture_format():
     from stable_baselines3.common.logger import KVWriter
 

@@ -4,14 +4,12 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any, ClassVar, TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from torch import nn
 
@@ -19,9 +17,9 @@ from envs import Mission, make_corners
 from envs.heads import DEFAULT_CYCLE
 from rf_sb3.algos.batched_env import env_from_id
 from rf_sb3.algos.labels import FileLabels, LabelBatch, LabelSource, SolverLabels, check_solver
+from rf_sb3.algos.route_algorithm import RouteFormerAlgorithm
 from rf_sb3.algos.warm_start import init_policy_from
 from rf_sb3.policy.legacy_names import translate_policy_kwargs
-from rf_sb3.policy.player import EpisodePlayer
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 
 SelfImitation = TypeVar("SelfImitation", bound="Imitation")
@@ -32,7 +30,7 @@ _clock = time.perf_counter
 _VAL_STREAM = (2**32 - 1, 7)
 
 
-class Imitation(BaseAlgorithm):
+class Imitation(RouteFormerAlgorithm):
     """
     Imitation learning for coverage routing: behaviour cloning of a learning-free solver.
 
@@ -85,9 +83,6 @@ class Imitation(BaseAlgorithm):
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
     :param _init_setup_model: build the network at creation
     """
-
-    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"RouteFormerPolicy": RouteFormerPolicy}
-    policy: RouteFormerPolicy
 
     def __init__(
         self,
@@ -167,41 +162,21 @@ class Imitation(BaseAlgorithm):
 
     # ------------------------------------------------------------------ setup
     def _setup_model(self) -> None:
-        self._setup_lr_schedule()
-        self.set_random_seed(self.seed)
-        # a model saved before a policy keyword was renamed: translated silently (and saved renamed)
-        self.policy_kwargs = translate_policy_kwargs(self.policy_kwargs)
-        self.policy = self.policy_class(  # type: ignore[assignment]
-            self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
-        )
-        self.policy = self.policy.to(self.device)
-        if not isinstance(self.policy, RouteFormerPolicy):
-            raise TypeError(f"Imitation needs a RouteFormerPolicy, got {type(self.policy).__name__}")
+        self._build_policy()
         if tuple(self.policy.heads) != DEFAULT_CYCLE:
             raise ValueError(
                 f"Imitation learns the heads {DEFAULT_CYCLE} of a solver plan; the policy has {self.policy.heads}"
             )
-        rng_state = self.__dict__.pop("_torch_rng_state", None)
-        if rng_state is not None:
-            th.set_rng_state(rng_state)
-        if self.env is not None:  # saved with the model, so a model loaded without an env plays the same
-            cfg = self._env_config()
+        self._take_saved_rng_state()  # applied when it learns: ``load`` leaves the global RNG alone
+        if self.env is not None:
+            cfg = self._set_episode_kwargs()
             if cfg.fixed_heads and cfg.cost_model != "tsp":
                 raise ValueError(
                     f"Imitation learns every head from the solver's plan; the env fixes {dict(cfg.fixed_heads)}"
                 )
-            self.episode_kwargs = {
-                "cost_model": cfg.cost_model,
-                "fixed_heads": dict(cfg.fixed_heads),
-                "solved_heads": tuple(cfg.solved_heads),
-            }
             self.label_source = self._make_label_source()  # checks the solver or the label file now
             if isinstance(self.val_missions, int):
                 self._setup_validation(self.val_missions)
-
-    def _env_config(self) -> Any:
-        """The ``envs.config.EnvConfig`` of the env (batched or a VecEnv of single envs)."""
-        return self.env.get_attr("config", indices=[0])[0]
 
     def _make_label_source(self) -> LabelSource:
         cfg = self._env_config()
@@ -253,11 +228,6 @@ class Imitation(BaseAlgorithm):
             )
 
     # ------------------------------------------------------------- episodes
-    @property
-    def player(self) -> EpisodePlayer:
-        """The :class:`EpisodePlayer` of the trained policy with the env's cost model."""
-        return EpisodePlayer(self.policy, **getattr(self, "episode_kwargs", {}))
-
     def teacher_forced(self, labels: LabelBatch, sweep_width: float) -> tuple[th.Tensor, th.Tensor]:
         """Log-probabilities and costs of the expert plans under the policy (gradients flow when
         grad is enabled).
@@ -327,11 +297,7 @@ class Imitation(BaseAlgorithm):
         return True
 
     def _evaluate(self) -> dict[str, float]:
-        val = self.greedy_costs(self.val_missions)  # type: ignore[arg-type]
-        logs = {"eval/val_cost": float(val.mean())}
-        if self.reference_costs is not None:
-            logs["eval/val_gap"] = float((val / self.reference_costs - 1.0).mean())
-        return logs
+        return self._greedy_gap_logs(self.greedy_costs(self.val_missions))  # type: ignore[arg-type]
 
     def learn(
         self: SelfImitation,
@@ -353,12 +319,8 @@ class Imitation(BaseAlgorithm):
         :param reset_num_timesteps: start the step count at zero
         :param progress_bar: show a progress bar
         """
-        if self.val_missions and self.reference_costs is not None:
-            if len(self.reference_costs) != len(self.val_missions):  # type: ignore[arg-type]
-                raise ValueError(
-                    f"reference_costs has {len(self.reference_costs)} entries for "
-                    f"{len(self.val_missions)} val_missions"  # type: ignore[arg-type]
-                )
+        self._check_reference_costs()
+        self._apply_saved_rng_state()
         total_timesteps, callback = self._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
@@ -386,14 +348,7 @@ class Imitation(BaseAlgorithm):
                     for key, value in self._evaluate().items():
                         self.logger.record(key, value)
                 if evaluated or (log_interval and self._n_updates % log_interval == 0):
-                    elapsed = max(_clock() - t_start, 1e-9)
-                    self.logger.record("time/fps", int((self.num_timesteps - steps_start) / elapsed))
-                    self.logger.record(
-                        "time/missions_per_s", (self._missions_done - missions_start) / elapsed
-                    )
-                    self.logger.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
-                    self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
-                    self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+                    self._record_time_logs(steps_start, missions_start, _clock() - t_start)
                     self.logger.dump(step=self.num_timesteps)
         finally:
             self.label_source.close()
@@ -401,24 +356,17 @@ class Imitation(BaseAlgorithm):
         return self
 
     # ------------------------------------------------------------ save/load
-    def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
-        """Save policy, optimizer, label position and torch RNG (a loaded model resumes)."""
-        self._torch_rng_state = th.get_rng_state()
-        try:
-            super().save(path, exclude=exclude, include=include)
-        finally:
-            del self._torch_rng_state
-
     @classmethod
     def load(cls: type[SelfImitation], *args: Any, **kwargs: Any) -> SelfImitation:  # type: ignore[override]
-        """SB3's ``load``; ``max_minutes`` is one call's budget, not a property of the run, so it is
+        """:meth:`RouteFormerAlgorithm.load` (the caller's global RNG states are left alone; the
+        saved policy, optimizer, label position and torch RNG state resume the run); ``max_minutes`` is one call's budget, not a property of the run, so it is
         cleared: a resumed run gets only the budget its own call sets (``rf-sb3 train --max-minutes``)."""
         model = super().load(*args, **kwargs)
         model.max_minutes = None
         return model
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "label_source", "_train_logs"]
+        return [*super()._excluded_save_params(), "label_source"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], []

@@ -9,9 +9,7 @@ from typing import Any, ClassVar, TypeVar
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule, TensorDict
 from stable_baselines3.common.utils import safe_mean
@@ -21,11 +19,10 @@ from envs import Mission, make_corners
 from rf_sb3.algos.baselines import Baseline, make_baseline
 from rf_sb3.algos.batched_env import env_from_id
 from rf_sb3.algos.mission_arrays import arrays_for_missions, missions_for_arrays
-from rf_sb3.algos.rng_state import global_rng_states, set_global_rng_states
+from rf_sb3.algos.route_algorithm import RouteFormerAlgorithm
 from rf_sb3.algos.warm_start import init_policy_from
 from rf_sb3.callbacks import TimeBudgetCallback, call_update_end
 from rf_sb3.policy.legacy_names import translate_policy_kwargs
-from rf_sb3.policy.player import EpisodePlayer
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 
 SelfREINFORCE = TypeVar("SelfREINFORCE", bound="REINFORCE")
@@ -41,7 +38,7 @@ def _runs_of_the_same_mission(missions: list[Mission]) -> tuple[list[Mission], t
     return [missions[i] for i in starts], th.repeat_interleave(th.arange(len(starts)), lengths)
 
 
-class REINFORCE(BaseAlgorithm):
+class REINFORCE(RouteFormerAlgorithm):
     """
     REINFORCE (Williams, 1992) for coverage routing, with the baselines of the RouteFormer paper.
 
@@ -92,8 +89,6 @@ class REINFORCE(BaseAlgorithm):
     :param _init_setup_model: build the network at creation
     """
 
-    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"RouteFormerPolicy": RouteFormerPolicy}
-    policy: RouteFormerPolicy
     #: ``learn`` calls ``rf_sb3.callbacks.call_update_end`` after every update
     calls_update_end: ClassVar[bool] = True
 
@@ -167,8 +162,6 @@ class REINFORCE(BaseAlgorithm):
         self.reference_costs = (
             None if reference_costs is None else np.asarray(reference_costs, dtype=np.float64)
         )
-        #: ``(cpu, cuda or None)`` torch RNG states of a loaded model, applied when it learns
-        self._pending_rng_state: tuple[th.Tensor, th.Tensor | None] | None = None
         self._n_updates = 0
         self._epoch = 0
         self._missions_done = 0
@@ -180,16 +173,7 @@ class REINFORCE(BaseAlgorithm):
 
     # ------------------------------------------------------------------ setup
     def _setup_model(self) -> None:
-        self._setup_lr_schedule()
-        self.set_random_seed(self.seed)
-        # a model saved before a policy keyword was renamed: translated silently (and saved renamed)
-        self.policy_kwargs = translate_policy_kwargs(self.policy_kwargs)
-        self.policy = self.policy_class(  # type: ignore[assignment]
-            self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
-        )
-        self.policy = self.policy.to(self.device)
-        if not isinstance(self.policy, RouteFormerPolicy):
-            raise TypeError(f"REINFORCE needs a RouteFormerPolicy, got {type(self.policy).__name__}")
+        self._build_policy()
         # The baseline is built once, in __init__; a load replaces the pickled attributes
         # (baseline_name, baseline_kwargs) after __init__ ran with the defaults, so it is rebuilt
         # only when those differ from what it was built from.
@@ -205,20 +189,11 @@ class REINFORCE(BaseAlgorithm):
             # Saved models hold missions as arrays; rebuild them.
             self.baseline.set_state(missions_for_arrays(saved))
         self.val_missions = missions_for_arrays(self.val_missions)
-        # A loaded model's torch RNG state is applied when it learns (``load`` leaves the caller's
-        # global RNG state alone).
-        cpu_state = self.__dict__.pop("_torch_rng_state", None)
-        cuda_state = self.__dict__.pop("_cuda_rng_state", None)
-        self._pending_rng_state = None if cpu_state is None else (cpu_state, cuda_state)
+        self._take_saved_rng_state()  # applied when it learns: ``load`` leaves the global RNG alone
         if isinstance(self.val_missions, int) and self.env is not None:
             self.val_missions = self.draw_missions(self.val_missions)
-        if self.env is not None:  # saved with the model, so a model loaded without an env plays the same
-            cfg = self._env_config()
-            self.episode_kwargs = {
-                "cost_model": cfg.cost_model,
-                "fixed_heads": dict(cfg.fixed_heads),
-                "solved_heads": tuple(cfg.solved_heads),
-            }
+        if self.env is not None:
+            self._set_episode_kwargs()
         self.baseline.setup(self)  # REINFORCE is the baseline's context (policy, player, draw_missions)
 
     @staticmethod
@@ -244,10 +219,6 @@ class REINFORCE(BaseAlgorithm):
             )
         return num_envs // baseline.rows_per_mission
 
-    def _env_config(self) -> Any:
-        """The ``envs.config.EnvConfig`` of the env (batched or a VecEnv of single envs)."""
-        return self.env.get_attr("config", indices=[0])[0]
-
     def draw_missions(self, count: int) -> list[Mission]:
         """Draw ``count`` missions of the env's regime and size (seeded by the algorithm's seed).
 
@@ -258,15 +229,6 @@ class REINFORCE(BaseAlgorithm):
         return [Mission(c, sweep_width=cfg.sweep_width, validate=False) for c in corners]
 
     # ------------------------------------------------------------- episodes
-    @property
-    def player(self) -> EpisodePlayer:
-        """The :class:`EpisodePlayer` of the trained policy (part of the baselines' context)."""
-        return self.player_for(self.policy)
-
-    def player_for(self, policy: RouteFormerPolicy) -> EpisodePlayer:
-        """The :class:`EpisodePlayer` of ``policy`` with the env's cost model and fixed heads."""
-        return EpisodePlayer(policy, **getattr(self, "episode_kwargs", {}))
-
     def play(
         self,
         policy: RouteFormerPolicy,
@@ -417,11 +379,7 @@ class REINFORCE(BaseAlgorithm):
         """Greedy decode of ``val_missions``: ``eval/val_cost`` (and ``eval/val_gap``)."""
         if not self.val_missions:
             return {}
-        val = self.greedy_costs(self.policy, self.val_missions)
-        logs = {"eval/val_cost": float(val.mean())}
-        if self.reference_costs is not None:
-            logs["eval/val_gap"] = float((val / self.reference_costs - 1.0).mean())
-        return logs
+        return self._greedy_gap_logs(self.greedy_costs(self.policy, self.val_missions))
 
     def _record_train_logs(self) -> None:
         """One update's values: ours under their names, plus SB3's standard names."""
@@ -432,18 +390,11 @@ class REINFORCE(BaseAlgorithm):
 
     def _dump_logs(self, m_start: int, t_start: float) -> None:
         """SB3's standard keys (``rollout/``, ``time/``, ``train/n_updates``) and ours, then dump."""
-        elapsed_ns = max(time.time_ns() - self.start_time, 1)
-        fps = int((self.num_timesteps - self._num_timesteps_at_start) / (elapsed_ns / 1e9))
         if self.ep_info_buffer:
             self.logger.record("rollout/ep_rew_mean", safe_mean([ep["r"] for ep in self.ep_info_buffer]))
             self.logger.record("rollout/ep_len_mean", safe_mean([ep["l"] for ep in self.ep_info_buffer]))
-        self.logger.record("time/fps", fps)
-        self.logger.record("time/time_elapsed", int(elapsed_ns / 1e9), exclude="tensorboard")
-        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
-        elapsed = max(time.perf_counter() - t_start, 1e-9)
-        self.logger.record("time/missions_per_s", (self._missions_done - m_start) / elapsed)
+        self._record_time_logs(self._num_timesteps_at_start, m_start, time.perf_counter() - t_start)
         self.logger.record("time/epoch", self._epoch)
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.dump(step=self.num_timesteps)
 
     def learn(
@@ -470,12 +421,7 @@ class REINFORCE(BaseAlgorithm):
         :param max_minutes: wall-clock budget; training stops after the update in progress
             when it is spent (``rf_sb3.callbacks.TimeBudgetCallback``)
         """
-        if self.val_missions is not None and self.reference_costs is not None:
-            if len(self.reference_costs) != len(self.val_missions):
-                raise ValueError(
-                    f"reference_costs has {len(self.reference_costs)} entries for "
-                    f"{len(self.val_missions)} val_missions"
-                )
+        self._check_reference_costs()
         if log_interval < 0:
             raise ValueError(f"log_interval must be >= 0 updates, got {log_interval}")
         if max_minutes is not None:
@@ -486,12 +432,7 @@ class REINFORCE(BaseAlgorithm):
                 callback = [*callback, budget]
             else:
                 callback = [callback, budget]
-        if self._pending_rng_state is not None:  # a loaded model continues its own random stream
-            cpu_state, cuda_state = self._pending_rng_state
-            th.set_rng_state(cpu_state)
-            if cuda_state is not None and self.device.type == "cuda":
-                th.cuda.set_rng_state(cuda_state, self.device)
-            self._pending_rng_state = None
+        self._apply_saved_rng_state()
         total_timesteps, callback = self._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
@@ -550,18 +491,13 @@ class REINFORCE(BaseAlgorithm):
         arrays, not pickled ``Mission`` objects.
         """
         self._baseline_state = arrays_for_missions(self.baseline.get_state())
-        if self._pending_rng_state is not None:  # loaded and not trained since: its own states
-            self._torch_rng_state, self._cuda_rng_state = self._pending_rng_state
-        else:
-            self._torch_rng_state = th.get_rng_state()
-            self._cuda_rng_state = th.cuda.get_rng_state(self.device) if self.device.type == "cuda" else None
         val_missions = self.val_missions
         self.val_missions = arrays_for_missions(val_missions)
         try:
             super().save(path, exclude=exclude, include=include)
         finally:
             self.val_missions = val_missions
-            del self._baseline_state, self._torch_rng_state, self._cuda_rng_state
+            del self._baseline_state
 
     @classmethod
     def load(  # type: ignore[override]
@@ -574,25 +510,19 @@ class REINFORCE(BaseAlgorithm):
         force_reset: bool = True,
         **kwargs: Any,
     ) -> SelfREINFORCE:
-        """SB3's ``load``; the caller's global python/numpy/torch RNG states are left as they were.
-
-        The saved torch RNG state is applied when the loaded model starts to ``learn``, so a run
-        saved between two updates continues with the identical next update. With ``env`` given,
-        ``batch_size`` follows its number of rows.
+        """:meth:`RouteFormerAlgorithm.load` (the caller's global RNG states are left alone; a
+        resumed run continues with the identical next update); with ``env`` given, ``batch_size``
+        follows its number of rows.
         """
-        states = global_rng_states()
-        try:
-            model = super().load(
-                path,
-                env=env,
-                device=device,
-                custom_objects=custom_objects,
-                print_system_info=print_system_info,
-                force_reset=force_reset,
-                **kwargs,
-            )
-        finally:
-            set_global_rng_states(states)
+        model = super().load(
+            path,
+            env=env,
+            device=device,
+            custom_objects=custom_objects,
+            print_system_info=print_system_info,
+            force_reset=force_reset,
+            **kwargs,
+        )
         if model.env is not None:
             model.batch_size = model.missions_per_update(model.env.num_envs, model.baseline)
         return model
@@ -624,7 +554,7 @@ class REINFORCE(BaseAlgorithm):
             self.baseline.setup(self)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "baseline", "_train_logs", "_pending_rng_state"]
+        return [*super()._excluded_save_params(), "baseline"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         names = ["policy", "policy.optimizer"]

@@ -1,0 +1,58 @@
+"""What REINFORCE and Imitation share (``rf_sb3.algos.route_algorithm``): ``load`` leaves the
+caller's global RNG states alone, a loaded model continues its own torch random stream when it
+learns, and a model saved again before learning keeps the state it was loaded with."""
+
+from __future__ import annotations
+
+import random
+
+import numpy as np
+import pytest
+import torch as th
+
+from envs.vec_env import CoverageRoutingVecEnv
+from rf_sb3 import REINFORCE, Imitation
+
+TINY = dict(embed_dim=16, n_heads=2, n_layers=2)
+N, ROWS = 5, 8
+
+
+def _make(algo: str):
+    env = CoverageRoutingVecEnv(ROWS, n_areas=N, seed=0)
+    if algo == "reinforce":
+        return REINFORCE(
+            "RouteFormerPolicy", env, baseline="exponential", epoch_size=4 * ROWS, policy_kwargs=TINY, seed=0
+        )
+    return Imitation(
+        "RouteFormerPolicy", env, n_workers=0, val_missions=0, eval_freq=0, policy_kwargs=TINY, seed=0
+    )
+
+
+def _seed_globals(seed: int) -> None:
+    th.manual_seed(seed)
+    np.random.seed(seed)  # noqa: NPY002 (the global state is what is checked)
+    random.seed(seed)
+
+
+def _draw_globals() -> tuple:
+    return th.rand(3), np.random.rand(3), random.random()  # noqa: NPY002
+
+
+@pytest.mark.parametrize("algo", ["reinforce", "imitation"])
+def test_load_leaves_the_global_rng_alone_and_learn_applies_the_saved_one(tmp_path, algo):
+    cls = REINFORCE if algo == "reinforce" else Imitation
+    model = _make(algo)
+    model.learn(2 * ROWS * N)
+    model.save(tmp_path / "m.zip")
+    saved_stream = th.rand(4)  # what the global torch stream gave right after the save
+    _seed_globals(123)
+    expected = _draw_globals()
+    _seed_globals(123)
+    loaded = cls.load(tmp_path / "m.zip", env=CoverageRoutingVecEnv(ROWS, n_areas=N, seed=0))
+    got = _draw_globals()
+    assert th.equal(expected[0], got[0]) and np.array_equal(expected[1], got[1]) and expected[2] == got[2]
+
+    loaded.save(tmp_path / "again.zip")  # not trained since the load: the file keeps the loaded state
+    again = cls.load(tmp_path / "again.zip", env=CoverageRoutingVecEnv(ROWS, n_areas=N, seed=0))
+    again.learn(0, reset_num_timesteps=False)  # learning starts from the saved stream
+    assert th.equal(th.rand(4), saved_stream)
