@@ -11,7 +11,7 @@ from _env_helpers import small_policy as make_policy
 import rf_sb3.policy.player as player_module
 from envs import make_missions
 from rf_sb3.policy import DecodeState, EpisodePlayer
-from rf_sb3.policy.decoders import MASKED_LOGIT, masked
+from rf_sb3.policy.attention_ops import MASKED_LOGIT, masked
 from rf_sb3.policy.fast_decode import fast_decode_applies
 from rf_sb3.policy.player import decode
 from rf_sb3.policy_backend import load_model

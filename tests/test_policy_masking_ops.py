@@ -7,7 +7,7 @@ import torch as th
 
 from envs import make_missions
 from rf_sb3.policy import EpisodePlayer, RouteFormerPolicy
-from rf_sb3.policy.decoders import _dot, attention
+from rf_sb3.policy.attention_ops import _dot, attention
 from rf_sb3.policy.observation import action_space, observation_space
 from rf_sb3.policy.state import DecodeState
 

@@ -11,7 +11,7 @@ from sb3_contrib import MaskablePPO
 from envs import CoverageRoutingEnv
 from envs.heads import HEADS, register_head
 from rf_sb3.policy import DECODERS, HeadDecoder, RouteFormerPolicy, register_decoder
-from rf_sb3.policy.decoders import gather_rows
+from rf_sb3.policy.attention_ops import gather_rows
 
 th.set_num_threads(1)
 CYCLE = ("area", "start", "pattern", "direction")

@@ -24,7 +24,8 @@ import numpy as np
 import torch as th
 from sb3_contrib.common.maskable.distributions import MaskableDistribution
 
-from rf_sb3.policy.decoders import MASKED_LOGIT, HeadDecoder, masked
+from rf_sb3.policy.attention_ops import MASKED_LOGIT, masked
+from rf_sb3.policy.decoders import HeadDecoder
 from rf_sb3.policy.state import DecodeState, Encoding
 
 _MASKED = MASKED_LOGIT

@@ -31,13 +31,8 @@ from typing import TYPE_CHECKING
 
 import torch as th
 
-from rf_sb3.policy.decoders import (
-    are_default_decoders,
-    clipped_compatibility,
-    filled_attention,
-    masked_value,
-    moved_query,
-)
+from rf_sb3.policy.attention_ops import clipped_compatibility, filled_attention, masked_value, moved_query
+from rf_sb3.policy.decoders import are_default_decoders
 from rf_sb3.policy.scripting import scripted
 from rf_sb3.policy.state import DecodeState, Encoding
 

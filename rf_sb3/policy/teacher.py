@@ -18,7 +18,8 @@ from typing import TYPE_CHECKING
 import torch as th
 
 from envs.heads import required_choices
-from rf_sb3.policy.decoders import AreaDecoder, are_default_decoders, gather_rows, gather_rows2, masked
+from rf_sb3.policy.attention_ops import gather_rows, gather_rows2, masked
+from rf_sb3.policy.decoders import AreaDecoder, are_default_decoders
 from rf_sb3.policy.state import DecodeState, Encoding
 
 if TYPE_CHECKING:
