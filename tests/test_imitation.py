@@ -206,6 +206,12 @@ def test_callbacks_and_max_minutes_stop_training(monkeypatch):
     algo = make_algo(max_minutes=1.0)
     algo.learn(100 * 8 * N)  # start 0 s, checks at 20 s and 40 s pass, 60 s stops
     assert algo._n_updates == 2
+    clock = iter(range(0, 10**6, 20))
+    algo = make_algo()  # the same budget given to learn, as REINFORCE.learn takes it
+    algo.learn(100 * 8 * N, max_minutes=1.0)
+    assert algo._n_updates == 2
+    with pytest.raises(ValueError, match="max_minutes must be positive"):
+        algo.learn(8 * N, max_minutes=0)
 
 
 def test_warm_start_reinforce_from_imitation(tmp_path):

@@ -307,9 +307,10 @@ class Imitation(RouteFormerAlgorithm):
         tb_log_name: str = "Imitation",
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
+        max_minutes: float | None = None,
     ) -> SelfImitation:
         """Train for ``total_timesteps`` env steps (one step = one area decision of one mission),
-        or until ``max_minutes`` have passed. Background label workers run during the call and are
+        or until the time budget has passed. Background label workers run during the call and are
         shut down when it returns (or raises).
 
         :param total_timesteps: env steps to train for
@@ -318,7 +319,12 @@ class Imitation(RouteFormerAlgorithm):
         :param tb_log_name: tensorboard run name
         :param reset_num_timesteps: start the step count at zero
         :param progress_bar: show a progress bar
+        :param max_minutes: this call's wall-clock budget (as ``REINFORCE.learn``'s); ``None``: the
+            constructor's ``max_minutes``
         """
+        if max_minutes is not None and not max_minutes > 0:
+            raise ValueError(f"max_minutes must be positive or None, got {max_minutes!r}")
+        budget = self.max_minutes if max_minutes is None else max_minutes
         self._check_reference_costs()
         self._apply_saved_rng_state()
         total_timesteps, callback = self._setup_learn(
@@ -328,7 +334,7 @@ class Imitation(RouteFormerAlgorithm):
             self.label_source = self._make_label_source()
         callback.on_training_start(locals(), globals())
         t_start = _clock()
-        deadline = None if self.max_minutes is None else t_start + 60.0 * self.max_minutes
+        deadline = None if budget is None else t_start + 60.0 * budget
         steps_start, missions_start = self.num_timesteps, self._missions_done
         try:
             if isinstance(self.label_source, SolverLabels):
@@ -359,8 +365,10 @@ class Imitation(RouteFormerAlgorithm):
     @classmethod
     def load(cls: type[SelfImitation], *args: Any, **kwargs: Any) -> SelfImitation:  # type: ignore[override]
         """:meth:`RouteFormerAlgorithm.load` (the caller's global RNG states are left alone; the
-        saved policy, optimizer, label position and torch RNG state resume the run); ``max_minutes`` is one call's budget, not a property of the run, so it is
-        cleared: a resumed run gets only the budget its own call sets (``rf-sb3 train --max-minutes``)."""
+        saved policy, optimizer, label position and torch RNG state resume the run). The
+        constructor's ``max_minutes`` is one call's budget, not a property of the run, so it is
+        cleared: a resumed run gets only the budget its own call sets (``learn(max_minutes=...)``,
+        ``rf-sb3 train --max-minutes``)."""
         model = super().load(*args, **kwargs)
         model.max_minutes = None
         return model
