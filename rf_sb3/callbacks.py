@@ -1,9 +1,9 @@
 """Callbacks for long training runs: atomic checkpoints, save-on-signal, a wall-clock budget.
 
 They work with any SB3 algorithm. An *update* is one gradient update of the algorithm: for
-REINFORCE one played batch and its gradient step, for on-policy algorithms (MaskablePPO, PPO,
-A2C) one rollout and its training phase. REINFORCE calls :meth:`UpdateEndCallback.on_update_end`
-after every update, so checkpoints and stops land exactly between two updates and a run resumed
+REINFORCE one played batch and its gradient step, for Imitation one label batch and its gradient
+step, for on-policy algorithms (MaskablePPO, PPO, A2C) one rollout and its training phase.
+REINFORCE and Imitation call :meth:`UpdateEndCallback.on_update_end` after every update, so checkpoints and stops land exactly between two updates and a run resumed
 from a checkpoint continues with the identical next update. Other algorithms have no such hook:
 their boundary is the start of the next rollout (``on_rollout_start``), and a stop requested by a
 signal or the budget takes effect at the next env step.
@@ -35,7 +35,7 @@ _CHECKPOINT_RE = re.compile(r"^(?P<prefix>.+)_(?P<steps>\d+)_steps\.zip$")
 class UpdateEndCallback(BaseCallback):
     """A callback with an extra hook that algorithms call between two gradient updates.
 
-    Algorithms that support it (``REINFORCE``: class attribute ``calls_update_end = True``) call
+    Algorithms that support it (``REINFORCE``, ``Imitation``: class attribute ``calls_update_end = True``) call
     :func:`call_update_end` after every update; a ``False`` from any callback stops training there.
     """
 

@@ -284,12 +284,12 @@ def build_model(
 
 
 def steps_per_update(model: Any) -> int:
-    """Env steps one update of ``model`` takes: a REINFORCE batch played to the end (rows ×
-    areas), or an on-policy rollout (``n_steps × num_envs``); 1 when unknown."""
+    """Env steps one update of ``model`` takes: a REINFORCE or Imitation batch played to the end
+    (rows × areas), or an on-policy rollout (``n_steps × num_envs``); 1 when unknown."""
     env = model.get_env()
     if env is None:
         return 1
-    if getattr(model, "calls_update_end", False):  # REINFORCE: one decision per area and row
+    if getattr(model, "calls_update_end", False):  # REINFORCE, Imitation: one decision per area and row
         return env.num_envs * int(env.get_attr("config", indices=[0])[0].n_areas)
     n_steps = getattr(model, "n_steps", None)
     return int(n_steps) * env.num_envs if isinstance(n_steps, int) else 1

@@ -1,17 +1,22 @@
 """What REINFORCE and Imitation share (``rf_sb3.algos.route_algorithm``): ``load`` leaves the
 caller's global RNG states alone, a loaded model continues its own torch random stream when it
-learns, and a model saved again before learning keeps the state it was loaded with."""
+learns, a model saved again before learning keeps the state it was loaded with, and signals and
+time budgets stop training between two updates (one checkpoint, whole updates counted)."""
 
 from __future__ import annotations
 
+import os
 import random
+import signal
 
 import numpy as np
 import pytest
 import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
 
 from envs.vec_env import CoverageRoutingVecEnv
 from rf_sb3 import REINFORCE, Imitation
+from rf_sb3.callbacks import CheckpointCallback, TimeBudgetCallback
 
 TINY = dict(embed_dim=16, n_heads=2, n_layers=2)
 N, ROWS = 5, 8
@@ -56,3 +61,34 @@ def test_load_leaves_the_global_rng_alone_and_learn_applies_the_saved_one(tmp_pa
     again = cls.load(tmp_path / "again.zip", env=CoverageRoutingVecEnv(ROWS, n_areas=N, seed=0))
     again.learn(0, reset_num_timesteps=False)  # learning starts from the saved stream
     assert th.equal(th.rand(4), saved_stream)
+
+
+class _SignalAt(BaseCallback):
+    """Sends the process SIGTERM at its ``at``-th env step (mid-update for REINFORCE and Imitation)."""
+
+    def __init__(self, at: int) -> None:
+        super().__init__()
+        self.at = at
+
+    def _on_step(self) -> bool:
+        if self.n_calls == self.at:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return True
+
+
+@pytest.mark.parametrize("algo", ["reinforce", "imitation"])
+def test_signal_and_time_budget_stop_between_two_updates(tmp_path, algo, monkeypatch):
+    per_update = ROWS * N  # env steps of one update (one decision per area and row)
+    model = _make(algo)
+    checkpoints = CheckpointCallback(tmp_path / "ck", name_prefix=algo)
+    model.learn(50 * per_update, callback=[checkpoints, _SignalAt(2 * N + 2)])  # mid third update
+    assert checkpoints.received_signal == signal.SIGTERM
+    assert model._n_updates == 3 and model.num_timesteps == 3 * per_update  # the update finished
+    assert [p.name for p in checkpoints.saved] == [f"{algo}_{3 * per_update}_steps.zip"]  # saved once
+
+    ticks = iter(range(0, 10**6, 20))  # every reading of the budget's clock is 20 s after the last
+    monkeypatch.setattr("rf_sb3.callbacks.time.monotonic", lambda: float(next(ticks)))
+    model = _make(algo)
+    budget = TimeBudgetCallback(1.0)  # start 0 s, update ends at 20 and 40 s pass, 60 s stops
+    model.learn(50 * per_update, callback=budget)
+    assert budget.stopped and model.num_timesteps == 3 * per_update

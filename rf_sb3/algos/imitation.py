@@ -19,6 +19,7 @@ from rf_sb3.algos.batched_env import env_from_id
 from rf_sb3.algos.labels import FileLabels, LabelBatch, LabelSource, SolverLabels, check_solver
 from rf_sb3.algos.route_algorithm import RouteFormerAlgorithm
 from rf_sb3.algos.warm_start import init_policy_from
+from rf_sb3.callbacks import call_update_end
 from rf_sb3.policy.legacy_names import translate_policy_kwargs
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 
@@ -356,6 +357,8 @@ class Imitation(RouteFormerAlgorithm):
                 if evaluated or (log_interval and self._n_updates % log_interval == 0):
                     self._record_time_logs(steps_start, missions_start, _clock() - t_start)
                     self.logger.dump(step=self.num_timesteps)
+                if not call_update_end(callback):  # checkpoints, signals, budgets: between updates
+                    break
         finally:
             self.label_source.close()
         callback.on_training_end()

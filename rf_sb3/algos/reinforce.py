@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any, ClassVar, TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 import torch as th
@@ -88,9 +88,6 @@ class REINFORCE(RouteFormerAlgorithm):
     :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``
     :param _init_setup_model: build the network at creation
     """
-
-    #: ``learn`` calls ``rf_sb3.callbacks.call_update_end`` after every update
-    calls_update_end: ClassVar[bool] = True
 
     def __init__(
         self,

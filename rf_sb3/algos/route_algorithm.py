@@ -39,6 +39,9 @@ class RouteFormerAlgorithm(BaseAlgorithm):
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"RouteFormerPolicy": RouteFormerPolicy}
     policy: RouteFormerPolicy
+    #: ``learn`` calls ``rf_sb3.callbacks.call_update_end`` after every update, so checkpoints,
+    #: signals and time budgets land exactly between two updates
+    calls_update_end: ClassVar[bool] = True
     #: ``(cpu, cuda or None)`` torch RNG states of a loaded model, applied when it learns
     _pending_rng_state: tuple[th.Tensor, th.Tensor | None] | None = None
 
