@@ -498,28 +498,13 @@ class REINFORCE(RouteFormerAlgorithm):
 
     @classmethod
     def load(  # type: ignore[override]
-        cls: type[SelfREINFORCE],
-        path: Any,
-        env: GymEnv | None = None,
-        device: th.device | str = "auto",
-        custom_objects: dict[str, Any] | None = None,
-        print_system_info: bool = False,
-        force_reset: bool = True,
-        **kwargs: Any,
+        cls: type[SelfREINFORCE], path: Any, env: GymEnv | None = None, **kwargs: Any
     ) -> SelfREINFORCE:
-        """:meth:`RouteFormerAlgorithm.load` (the caller's global RNG states are left alone; a
-        resumed run continues with the identical next update); with ``env`` given, ``batch_size``
-        follows its number of rows.
+        """:meth:`RouteFormerAlgorithm.load` (SB3's keywords; the caller's global RNG states are left
+        alone; a resumed run continues with the identical next update); with ``env`` given,
+        ``batch_size`` follows its number of rows.
         """
-        model = super().load(
-            path,
-            env=env,
-            device=device,
-            custom_objects=custom_objects,
-            print_system_info=print_system_info,
-            force_reset=force_reset,
-            **kwargs,
-        )
+        model = super().load(path, env=env, **kwargs)
         if model.env is not None:
             model.batch_size = model.missions_per_update(model.env.num_envs, model.baseline)
         return model
