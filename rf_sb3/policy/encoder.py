@@ -28,6 +28,7 @@ from collections.abc import Callable
 import torch as th
 from torch import nn
 
+from rf_sb3.policy.fused_edge import fused_edge_applies, fused_edge_update
 from rf_sb3.policy.gated_sum import gated_sum
 from rf_sb3.policy.norm import MaskedBatchNorm, MaskedNorm, check_norm
 from rf_sb3.policy.scripting import scripted
@@ -230,6 +231,14 @@ class GatedGCNLayer(nn.Module):
         # norm's outputs are views): autograd would record each as a CopySlices, whose backward
         # clones and copies the whole edge-sized gradient (about 80 of the encoder's ~180 passes
         # over edge-sized memory). The node parts are summed first (small), then added once.
+        if nbr is None and not plain and fused_edge_applies(self.norm_e, e):  # fused CPU kernels
+            if rank1 is not None:
+                dist, w, b = rank1
+                a = (self.A.weight @ w, self.A(b))
+                return h_new, fused_edge_update(
+                    self.norm_e, e, self.B(h) + a[1], self.C(h), edge_mask, rank1=(dist, a[0])
+                )
+            return h_new, fused_edge_update(self.norm_e, e, self.B(h), self.C(h), edge_mask, linear=self.A)
         node_parts = self._neighbours(self.C(h), nbr) + self.B(h)[:, :, None]
         if rank1 is not None:
             dist, w, b = rank1

@@ -1,0 +1,410 @@
+"""The encoder's training edge update ``e' = e + ReLU(BN(A e + B h_i + C h_j))`` as fused CPU kernels.
+
+With autograd's own graph this update costs about forty passes over memory of the dense edge
+tensor's size ``(B, N, N, d)`` per layer (the matrix product's output, the broadcast node parts, the
+masked BatchNorm's centring, squaring, scaling and shifting, the ReLU, the residual; backward the
+same again, and the gradients of ``e`` from its three uses summed); at the paper's sizes (128
+missions of 20 areas, ``d = 128``) one such tensor is 26 MB, beyond the core's caches.
+:class:`FusedEdgeUpdate` does, per layer:
+
+* forward: the matrix product ``A e`` (torch, one read of ``e``, one write of ``pre``); one numba
+  pass reading ``pre`` for the BatchNorm statistics (the node parts ``B h_i + C h_j`` are added on
+  the fly, the sums kept in float64); one pass reading ``pre`` and ``e`` and writing ``e'``. Only
+  ``pre`` is kept for the backward (the normalized value and the ReLU's mask are recomputed from it);
+* backward: one pass reading the gradient and ``pre`` for the BatchNorm's two gradient sums, one
+  writing the gradient of ``pre`` (summing the node parts' gradients on the way), then the two
+  matrix products of ``A``'s backward, the residual's gradient added by the product itself
+  (``addmm``).
+
+Layer 0's ``A e^0`` has the rank-1 form ``dist · a + c`` (``e^0 = dist · w + b``, ``a = A w``,
+``c = A b``): :class:`FusedRank1EdgeUpdate` never forms ``pre`` (forward reads ``e^0`` and writes
+``e^1``; backward reads the gradient twice and returns it as ``e^0``'s).
+
+Statistics over the real edges only (``edge_mask``), the normalization applied to every edge (padded
+ones too), as :class:`rf_sb3.policy.norm.MaskedBatchNorm` with batch statistics; running statistics
+are updated the same way. The results equal the eager layer's to float rounding (tested, with
+``torch.autograd.gradcheck`` in float64, in ``tests/test_fused_edge.py``).
+
+Used by :meth:`rf_sb3.policy.encoder.GatedGCNLayer.forward` when :func:`fused_edge_applies`
+(CPU tensors, gradients recorded, BatchNorm with batch statistics, numba importable, dense graph);
+otherwise, and on CUDA, the eager code runs. :data:`ENABLED` switches it off.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+
+from rf_sb3.policy.norm import MaskedBatchNorm, MaskedNorm
+
+try:
+    from numba import njit
+except ImportError:  # pragma: no cover - numba is a dependency; the eager path runs without it
+    njit = None
+
+#: use the fused kernels where they apply (tests and benchmarks switch it off for the eager reference)
+ENABLED = True
+
+
+def fused_edge_applies(norm: MaskedNorm, e: th.Tensor) -> bool:
+    """Whether the fused training edge update handles this layer's call.
+
+    :param norm: the layer's edge norm
+    :param e: ``(B, N, N, d)`` edge embeddings (dense graph)
+    :return: true for CPU float32/float64 tensors with gradients recorded and a BatchNorm that
+        normalizes with batch statistics in the current mode, numba importable and :data:`ENABLED`
+    """
+    layer = norm.layer
+    return (
+        ENABLED
+        and njit is not None
+        and th.is_grad_enabled()
+        and e.device.type == "cpu"
+        and e.dtype in (th.float32, th.float64)
+        and isinstance(layer, MaskedBatchNorm)
+        and (layer.training or not layer.track_running_stats)
+    )
+
+
+if njit is not None:
+
+    @njit(cache=True)
+    def _stats(pre, dist, a, bh, ch, mask, s1, s2):  # pragma: no cover - compiled
+        """Sums of ``x`` and ``x²`` (float64, per channel) over the real edges; returns their count.
+        ``x = pre + bh_i + ch_j`` (``pre`` ``(B, N, N, d)``), or ``dist · a + bh_i + ch_j`` when
+        ``pre`` is empty (rank-1); ``mask`` ``(B, N, N)`` uint8 or empty (all real)."""
+        nb, n, d = bh.shape
+        rank1 = pre.shape[0] == 0
+        masked = mask.shape[0] > 0
+        count = 0
+        for b in range(nb):
+            for i in range(n):
+                for j in range(n):
+                    if masked and mask[b, i, j] == 0:
+                        continue
+                    count += 1
+                    if rank1:
+                        dj = dist[b, i, j]
+                        for c in range(d):
+                            x = np.float64(dj * a[c] + bh[b, i, c] + ch[b, j, c])
+                            s1[c] += x
+                            s2[c] += x * x
+                    else:
+                        for c in range(d):
+                            x = np.float64(pre[b, i, j, c] + bh[b, i, c] + ch[b, j, c])
+                            s1[c] += x
+                            s2[c] += x * x
+        return count
+
+    @njit(cache=True)
+    def _apply(pre, dist, a, bh, ch, e, mean, scale, beta, zero, out):  # pragma: no cover - compiled
+        """``out = e + ReLU((x - mean) · scale + beta)`` for every edge (``x`` as :func:`_stats`)."""
+        nb, n, d = bh.shape
+        rank1 = pre.shape[0] == 0
+        z = zero[0]
+        for b in range(nb):
+            for i in range(n):
+                for j in range(n):
+                    if rank1:
+                        dj = dist[b, i, j]
+                        for c in range(d):
+                            y = (dj * a[c] + bh[b, i, c] + ch[b, j, c] - mean[c]) * scale[c] + beta[c]
+                            out[b, i, j, c] = e[b, i, j, c] + (y if y > z else z)
+                    else:
+                        for c in range(d):
+                            y = (pre[b, i, j, c] + bh[b, i, c] + ch[b, j, c] - mean[c]) * scale[c] + beta[c]
+                            out[b, i, j, c] = e[b, i, j, c] + (y if y > z else z)
+
+    @njit(cache=True)
+    def _grad_stats(pre, dist, a, bh, ch, g, mean, rstd, scale, beta, zero, sg, sgx):  # pragma: no cover
+        """Over every edge, with ``gy = g`` where the ReLU passed and 0 elsewhere and ``xh`` the
+        normalized ``x``: ``sg += gy``, ``sgx += gy · xh`` (float64, per channel)."""
+        nb, n, d = bh.shape
+        rank1 = pre.shape[0] == 0
+        z = zero[0]
+        for b in range(nb):
+            for i in range(n):
+                for j in range(n):
+                    dj = dist[b, i, j] if rank1 else z
+                    for c in range(d):
+                        if rank1:
+                            xc = dj * a[c] + bh[b, i, c] + ch[b, j, c] - mean[c]
+                        else:
+                            xc = pre[b, i, j, c] + bh[b, i, c] + ch[b, j, c] - mean[c]
+                        y = xc * scale[c] + beta[c]
+                        gy = g[b, i, j, c] if y > z else z
+                        sg[c] += gy
+                        sgx[c] += np.float64(gy * (xc * rstd[c]))
+
+    @njit(cache=True)
+    def _grad_apply(
+        pre, dist, a, bh, ch, g, mask, mean, rstd, scale, beta, m1, m2, zero, dpre, ga, gdist, gbh, gch
+    ):  # pragma: no cover - compiled
+        """``dx = scale · gy - [real] (m1 + xh · m2)``: written to ``dpre`` (dense) or summed into
+        ``ga += dist · dx`` and ``gdist = Σ_c dx · a`` (rank-1, ``gdist`` empty when not wanted);
+        ``gbh[b, i] += dx``, ``gch[b, j] += dx`` (float64)."""
+        nb, n, d = bh.shape
+        rank1 = pre.shape[0] == 0
+        masked = mask.shape[0] > 0
+        want_dist = gdist.shape[0] > 0
+        z = zero[0]
+        for b in range(nb):
+            for i in range(n):
+                for j in range(n):
+                    real = not masked or mask[b, i, j] != 0
+                    dj = dist[b, i, j] if rank1 else z
+                    acc = 0.0
+                    for c in range(d):
+                        if rank1:
+                            xc = dj * a[c] + bh[b, i, c] + ch[b, j, c] - mean[c]
+                        else:
+                            xc = pre[b, i, j, c] + bh[b, i, c] + ch[b, j, c] - mean[c]
+                        y = xc * scale[c] + beta[c]
+                        gy = g[b, i, j, c] if y > z else z
+                        dx = scale[c] * gy
+                        if real:
+                            dx = dx - (m1[c] + (xc * rstd[c]) * m2[c])
+                        if rank1:
+                            ga[c] += np.float64(dj * dx)
+                            acc += np.float64(dx * a[c])
+                        else:
+                            dpre[b, i, j, c] = dx
+                        gbh[b, i, c] += dx
+                        gch[b, j, c] += dx
+                    if rank1 and want_dist:
+                        gdist[b, i, j] = acc
+
+
+def _np(t: th.Tensor | None, like: th.Tensor, ndim: int) -> np.ndarray:
+    """``t`` as a contiguous numpy array, or an empty one of ``like``'s dtype with ``ndim`` dims."""
+    if t is None:
+        return np.zeros((0,) * ndim, dtype=like.detach().numpy().dtype)
+    return t.detach().contiguous().numpy()
+
+
+class _EdgeNormBase(th.autograd.Function):
+    """Shared forward/backward of the two fused edge updates (``pre`` given, or its rank-1 form)."""
+
+    @staticmethod
+    def _forward(
+        ctx: Any,
+        pre: th.Tensor | None,
+        dist: th.Tensor | None,
+        a: th.Tensor | None,
+        e: th.Tensor,
+        bh: th.Tensor,
+        ch: th.Tensor,
+        gamma: th.Tensor,
+        beta: th.Tensor,
+        mask: th.Tensor | None,
+        eps: float,
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        dtype = e.dtype
+        ref = e.detach()
+        arrays = (_np(pre, ref, 4), _np(dist, ref, 3), _np(a, ref, 1), _np(bh, ref, 3), _np(ch, ref, 3))
+        mask_np = (
+            np.zeros((0, 0, 0), dtype=np.uint8) if mask is None else mask.contiguous().numpy().view(np.uint8)
+        )
+        d = e.shape[-1]
+        s1, s2 = np.zeros(d), np.zeros(d)
+        count = _stats(*arrays, mask_np, s1, s2)
+        n = max(count, 1)
+        mean64 = s1 / n
+        var64 = np.maximum(s2 / n - mean64 * mean64, 0.0)
+        mean = th.from_numpy(mean64).to(dtype)
+        var = th.from_numpy(var64).to(dtype)
+        rstd = th.rsqrt(var + eps)
+        scale = gamma.detach() * rstd
+        out = th.empty_like(ref)
+        zero = np.zeros(1, dtype=arrays[3].dtype)
+        beta_d = beta.detach()
+        _apply(*arrays, _np(e, ref, 4), mean.numpy(), scale.numpy(), beta_d.numpy(), zero, out.numpy())
+        ctx.save_for_backward(pre, dist, a, bh, ch, gamma, mask, mean, rstd, scale)
+        ctx.count = n
+        ctx.mark_non_differentiable(mean, var)
+        return out, mean, var
+
+    @staticmethod
+    def _backward(ctx: Any, grad: th.Tensor, need_dist: bool):
+        pre, dist, a, bh, ch, gamma, mask, mean, rstd, scale = ctx.saved_tensors
+        ref = grad.detach()
+        g = grad.detach().contiguous()
+        arrays = (_np(pre, ref, 4), _np(dist, ref, 3), _np(a, ref, 1), _np(bh, ref, 3), _np(ch, ref, 3))
+        d = g.shape[-1]
+        zero = np.zeros(1, dtype=arrays[3].dtype)
+        # beta only decides the ReLU's mask here; it is read from the forward's scale/shift inputs
+        beta = ctx.beta
+        sg, sgx = np.zeros(d), np.zeros(d)
+        g_np = g.numpy()
+        _grad_stats(*arrays, g_np, mean.numpy(), rstd.numpy(), scale.numpy(), beta.numpy(), zero, sg, sgx)
+        gamma64 = gamma.detach().double().numpy()
+        rstd64 = rstd.double().numpy()
+        m1 = th.from_numpy(rstd64 * gamma64 * sg / ctx.count).to(g.dtype)
+        m2 = th.from_numpy(rstd64 * gamma64 * sgx / ctx.count).to(g.dtype)
+        mask_np = (
+            np.zeros((0, 0, 0), dtype=np.uint8) if mask is None else mask.contiguous().numpy().view(np.uint8)
+        )
+        nb, n = bh.shape[:2]
+        dpre = th.empty_like(g) if pre is not None else None
+        ga = np.zeros(d)
+        gdist = th.empty(dist.shape, dtype=g.dtype) if (dist is not None and need_dist) else None
+        gbh, gch = np.zeros((nb, n, d)), np.zeros((nb, n, d))
+        _grad_apply(
+            *arrays,
+            g_np,
+            mask_np,
+            mean.numpy(),
+            rstd.numpy(),
+            scale.numpy(),
+            beta.numpy(),
+            m1.numpy(),
+            m2.numpy(),
+            zero,
+            _np(dpre, ref, 4),
+            ga,
+            _np(gdist, ref, 3),
+            gbh,
+            gch,
+        )
+        grads = {
+            "gamma": th.from_numpy(sgx).to(g.dtype),
+            "beta": th.from_numpy(sg).to(g.dtype),
+            "bh": th.from_numpy(gbh).to(g.dtype),
+            "ch": th.from_numpy(gch).to(g.dtype),
+            "a": th.from_numpy(ga).to(g.dtype),
+            "dist": gdist,
+            "dpre": dpre,
+        }
+        return g, grads
+
+
+class FusedEdgeUpdate(_EdgeNormBase):
+    """``e' = e + ReLU(BN(e Wᵀ + bias + bh_i + ch_j))`` with batch statistics over the real edges.
+
+    Inputs ``e`` ``(B, N, N, d)``, ``weight`` ``(d, d)``, ``bias`` ``(d,)`` (the layer's ``A``),
+    ``bh``, ``ch`` ``(B, N, d)`` (``B h``, ``C h`` with their biases), ``gamma``, ``beta`` ``(d,)``
+    (the norm's affine parameters), ``mask`` ``(B, N, N)`` bool real edges or ``None``, ``eps``;
+    outputs ``e'`` ``(B, N, N, d)`` and the batch ``mean``, biased ``var`` ``(d,)`` (not
+    differentiable; for the running statistics).
+    """
+
+    @staticmethod
+    def forward(
+        ctx: Any,
+        e: th.Tensor,
+        weight: th.Tensor,
+        bias: th.Tensor,
+        bh: th.Tensor,
+        ch: th.Tensor,
+        gamma: th.Tensor,
+        beta: th.Tensor,
+        mask: th.Tensor | None,
+        eps: float,
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        d = e.shape[-1]
+        ed = e.detach().contiguous()
+        pre = th.addmm(bias.detach(), ed.view(-1, d), weight.detach().t()).view(ed.shape)
+        out = _EdgeNormBase._forward(ctx, pre, None, None, ed, bh, ch, gamma, beta, mask, eps)
+        ctx.beta = beta.detach()
+        ctx.e, ctx.weight = ed, weight.detach()
+        return out
+
+    @staticmethod
+    def backward(ctx: Any, grad: th.Tensor, _gm: Any, _gv: Any) -> tuple:
+        g, gr = _EdgeNormBase._backward(ctx, grad, False)
+        d = g.shape[-1]
+        dpre = gr["dpre"].view(-1, d)
+        need = ctx.needs_input_grad
+        grad_e = th.addmm(g.view(-1, d), dpre, ctx.weight).view(g.shape) if need[0] else None
+        grad_w = dpre.t() @ ctx.e.view(-1, d) if need[1] else None
+        grad_b = gr["bh"].sum((0, 1)) if need[2] else None
+        return (grad_e, grad_w, grad_b, gr["bh"], gr["ch"], gr["gamma"], gr["beta"], None, None)
+
+
+class FusedRank1EdgeUpdate(_EdgeNormBase):
+    """:class:`FusedEdgeUpdate` with ``e Wᵀ + bias`` in the rank-1 form ``dist · a`` (the constant
+    part folded into ``bh``): inputs ``e`` ``(B, N, N, d)`` (the residual), ``dist`` ``(B, N, N)``,
+    ``a`` ``(d,)``, then ``bh``, ``ch``, ``gamma``, ``beta``, ``mask``, ``eps`` as there."""
+
+    @staticmethod
+    def forward(
+        ctx: Any,
+        e: th.Tensor,
+        dist: th.Tensor,
+        a: th.Tensor,
+        bh: th.Tensor,
+        ch: th.Tensor,
+        gamma: th.Tensor,
+        beta: th.Tensor,
+        mask: th.Tensor | None,
+        eps: float,
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        out = _EdgeNormBase._forward(
+            ctx, None, dist.detach().contiguous(), a.detach(), e.detach(), bh, ch, gamma, beta, mask, eps
+        )
+        ctx.beta = beta.detach()
+        return out
+
+    @staticmethod
+    def backward(ctx: Any, grad: th.Tensor, _gm: Any, _gv: Any) -> tuple:
+        need = ctx.needs_input_grad
+        g, gr = _EdgeNormBase._backward(ctx, grad, need[1])
+        return (
+            g if need[0] else None,
+            gr["dist"],
+            gr["a"],
+            gr["bh"],
+            gr["ch"],
+            gr["gamma"],
+            gr["beta"],
+            None,
+            None,
+        )
+
+
+def fused_edge_update(
+    norm: MaskedNorm,
+    e: th.Tensor,
+    bh: th.Tensor,
+    ch: th.Tensor,
+    edge_mask: th.Tensor | None,
+    linear: th.nn.Linear | None = None,
+    rank1: tuple[th.Tensor, th.Tensor] | None = None,
+) -> th.Tensor:
+    """The layer's edge update ``e + ReLU(norm(A e + bh_i + ch_j))`` through the fused kernels,
+    updating ``norm``'s running statistics as :class:`MaskedBatchNorm` does in training.
+
+    :param norm: the edge norm (:func:`fused_edge_applies` true)
+    :param e: ``(B, N, N, d)`` edge embeddings
+    :param bh: ``(B, N, d)`` ``B h`` (plus ``A``'s constant part in the rank-1 form)
+    :param ch: ``(B, N, d)`` ``C h``
+    :param edge_mask: ``(B, N, N)`` bool real edges, ``None`` when nothing is padded
+    :param linear: the layer's ``A`` (dense form)
+    :param rank1: ``(dist (B, N, N), a (d,))``: ``A e = dist · a`` + the constant in ``bh`` (layer 0)
+    :return: ``e'`` ``(B, N, N, d)``
+    """
+    bn = norm.layer
+    if not isinstance(bn, MaskedBatchNorm):
+        raise TypeError(f"fused_edge_update needs a MaskedBatchNorm, got {type(bn).__name__}")
+    if e.dim() != 4 or e.shape[1] != e.shape[2]:
+        raise ValueError(f"fused_edge_update needs dense edges (B, N, N, d), got shape {tuple(e.shape)}")
+    if rank1 is not None:
+        out, mean, var = FusedRank1EdgeUpdate.apply(
+            e, rank1[0], rank1[1], bh, ch, bn.weight, bn.bias, edge_mask, bn.eps
+        )
+    elif linear is not None:
+        out, mean, var = FusedEdgeUpdate.apply(
+            e, linear.weight, linear.bias, bh, ch, bn.weight, bn.bias, edge_mask, bn.eps
+        )
+    else:
+        raise ValueError("fused_edge_update needs linear (dense form) or rank1")
+    if bn.training and bn.track_running_stats:
+        count = (
+            float(edge_mask.sum()) if edge_mask is not None else float(e.shape[0] * e.shape[1] * e.shape[2])
+        )
+        with th.no_grad():
+            bn.running_mean.lerp_(mean, bn.momentum)
+            bn.running_var.lerp_(var * (count / max(count - 1.0, 1.0)), bn.momentum)
+    return out

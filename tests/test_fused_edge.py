@@ -1,0 +1,201 @@
+"""The fused training edge update (``rf_sb3/policy/fused_edge.py``) against autograd and the eager layer."""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+import torch as th
+
+from rf_sb3.policy import fused_edge
+from rf_sb3.policy.encoder import GatedGCNEncoder, GatedGCNLayer
+from rf_sb3.policy.fused_edge import (
+    FusedEdgeUpdate,
+    FusedRank1EdgeUpdate,
+    fused_edge_applies,
+    fused_edge_update,
+)
+from rf_sb3.policy.norm import MaskedNorm
+
+B, N, D = 2, 4, 3
+
+
+def _edge_mask(padded: bool) -> th.Tensor | None:
+    if not padded:
+        return None
+    area = th.ones(B, N, dtype=th.bool)
+    area[1, 2:] = False
+    return area[:, :, None] & area[:, None, :]
+
+
+def _inputs(seed: int) -> tuple[th.Tensor, ...]:
+    g = th.Generator().manual_seed(seed)
+
+    def r(*shape: int) -> th.Tensor:
+        return th.randn(*shape, generator=g, dtype=th.float64).requires_grad_()
+
+    gamma = (th.rand(D, generator=g, dtype=th.float64) + 0.5).requires_grad_()
+    return r(B, N, N, D), r(B, N, D), r(B, N, D), gamma, r(D)
+
+
+@pytest.mark.parametrize("padded", [False, True])
+def test_dense_fused_edge_update_passes_gradcheck(padded: bool) -> None:
+    e, bh, ch, gamma, beta = _inputs(0)
+    g = th.Generator().manual_seed(1)
+    weight = th.randn(D, D, generator=g, dtype=th.float64).requires_grad_()
+    bias = th.randn(D, generator=g, dtype=th.float64).requires_grad_()
+    mask = _edge_mask(padded)
+
+    def fn(*args: th.Tensor) -> th.Tensor:
+        return FusedEdgeUpdate.apply(*args, mask, 1e-5)[0]
+
+    assert th.autograd.gradcheck(fn, (e, weight, bias, bh, ch, gamma, beta))
+
+
+@pytest.mark.parametrize("padded", [False, True])
+def test_rank1_fused_edge_update_passes_gradcheck(padded: bool) -> None:
+    e, bh, ch, gamma, beta = _inputs(2)
+    g = th.Generator().manual_seed(3)
+    dist = th.rand(B, N, N, generator=g, dtype=th.float64).requires_grad_()
+    a = th.randn(D, generator=g, dtype=th.float64).requires_grad_()
+    mask = _edge_mask(padded)
+
+    def fn(*args: th.Tensor) -> th.Tensor:
+        return FusedRank1EdgeUpdate.apply(*args, mask, 1e-5)[0]
+
+    assert th.autograd.gradcheck(fn, (e, dist, a, bh, ch, gamma, beta))
+
+
+def _layer_case(
+    layer: GatedGCNLayer, fused: bool, dtype: th.dtype, padded: bool, rank1: bool, seed: int = 0
+) -> tuple[list[th.Tensor], list[th.Tensor]]:
+    """Outputs, then gradients of ``(h, e, dist, every parameter)``, of one layer call."""
+    fused_edge.ENABLED = fused
+    g = th.Generator().manual_seed(seed)
+    n, d = 5, layer.U.in_features
+    h = th.randn(3, n, d, generator=g, dtype=dtype).requires_grad_()
+    dist = th.rand(3, n, n, generator=g, dtype=dtype).requires_grad_()
+    w, b = th.randn(d, generator=g, dtype=dtype), th.randn(d, generator=g, dtype=dtype)
+    area = th.ones(3, n, dtype=th.bool)
+    if padded:
+        area[0, 3:] = False
+        area[2, 4] = False
+    pair = area[:, :, None] & area[:, None, :]
+    graph = {
+        "nbr": None,
+        "node_mask": area if padded else None,
+        "edge_mask": pair if padded else None,
+        "count": pair.sum(-1, keepdim=True).to(dtype),
+    }
+    e = (
+        (dist[..., None] * w + b)
+        if rank1
+        else th.randn(3, n, n, d, generator=g, dtype=dtype).requires_grad_()
+    )
+    h_new, e_new = layer(h, e, graph, (dist, w, b) if rank1 else None)
+    wh = th.randn(h_new.shape, generator=g, dtype=dtype)
+    we = th.randn(e_new.shape, generator=g, dtype=dtype)
+    loss = (h_new * wh).sum() + (e_new * we).sum()  # padded edges too: the eager layer gives them gradients
+    inputs = [h, dist] if rank1 else [h, e]
+    grads = th.autograd.grad(loss, inputs + list(layer.parameters()), allow_unused=True)
+    outs = [h_new.detach(), e_new.detach()] + [buf.clone() for buf in layer.buffers()]
+    return outs, [th.zeros(()) if x is None else x for x in grads]
+
+
+@pytest.fixture(autouse=True)
+def _restore_switch():
+    yield
+    fused_edge.ENABLED = True
+
+
+@pytest.mark.parametrize("norm", ["batch", "batch_stats"])
+@pytest.mark.parametrize("aggregation", ["mean", "sum", "max"])
+@pytest.mark.parametrize("padded", [False, True])
+@pytest.mark.parametrize("rank1", [False, True])
+def test_fused_layer_equals_the_eager_layer(norm: str, aggregation: str, padded: bool, rank1: bool) -> None:
+    """Values, gradients (inputs and parameters) and running statistics, float64 and float32."""
+    th.manual_seed(0)
+    layer = GatedGCNLayer(4, norm, aggregation).double()
+    layer.train()
+    assert fused_edge_applies(layer.norm_e, th.zeros(1, 1, 1, 4, dtype=th.float64))
+    for dtype, tol in ((th.float64, 1e-10), (th.float32, 1e-4)):
+        base = layer.to(dtype)
+        eager = _layer_case(copy.deepcopy(base), False, dtype, padded, rank1)
+        fused = _layer_case(copy.deepcopy(base), True, dtype, padded, rank1)
+        for ref, got in zip(eager[0] + eager[1], fused[0] + fused[1]):
+            scale = ref.abs().max().item() + 1.0
+            assert (ref - got).abs().max().item() <= tol * scale
+
+
+def test_batch_stats_norm_in_eval_mode_is_fused_and_equal() -> None:
+    th.manual_seed(1)
+    layer = GatedGCNLayer(4, "batch_stats", "mean").double().eval()
+    assert fused_edge_applies(layer.norm_e, th.zeros(1, 1, 1, 4, dtype=th.float64))
+    eager = _layer_case(copy.deepcopy(layer), False, th.float64, True, False)
+    fused = _layer_case(copy.deepcopy(layer), True, th.float64, True, False)
+    for ref, got in zip(eager[0] + eager[1], fused[0] + fused[1]):
+        assert th.allclose(ref, got, rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("norm", ["layer", "none"])
+def test_other_norms_and_modes_run_the_eager_code(norm: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """LayerNorm, no norm, running-statistics BatchNorm in eval mode, no gradients, CUDA-less switch
+    off: the fused kernel is never called."""
+    import rf_sb3.policy.encoder as encoder_module
+
+    def boom(*args: object, **kwargs: object) -> th.Tensor:
+        raise AssertionError("the fused kernel ran")
+
+    monkeypatch.setattr(encoder_module, "fused_edge_update", boom)
+    for layer in (GatedGCNLayer(4, norm, "mean").train(), GatedGCNLayer(4, "batch", "mean").eval()):
+        _layer_case(layer, True, th.float32, True, False)
+    trained = GatedGCNLayer(4, "batch", "mean").train()
+    with pytest.raises(AssertionError, match="fused kernel ran"):
+        _layer_case(trained, True, th.float32, False, False)
+    _layer_case(trained, False, th.float32, False, False)  # switched off
+    with th.no_grad():
+        h, e = th.randn(1, 3, 4), th.randn(1, 3, 3, 4)
+        graph = {"nbr": None, "node_mask": None, "edge_mask": None, "count": th.full((1, 3, 1), 3.0)}
+        trained(h, e, graph)
+    assert not fused_edge_applies(MaskedNorm("layer", 4), e)
+
+
+def test_knn_encoder_runs_the_eager_code(monkeypatch: pytest.MonkeyPatch) -> None:
+    import rf_sb3.policy.encoder as encoder_module
+
+    def boom(*args: object, **kwargs: object) -> th.Tensor:
+        raise AssertionError("the fused kernel ran")
+
+    monkeypatch.setattr(encoder_module, "fused_edge_update", boom)
+    enc = GatedGCNEncoder(4, embed_dim=8, n_layers=2, knn=2).train()
+    corners = th.rand(2, 5, 4, 2)
+    enc(corners, corners.mean(2), th.ones(2, 5, dtype=th.bool)).sum().backward()
+
+
+def test_fused_encoder_equals_eager_on_a_padded_batch() -> None:
+    """The whole encoder (3 layers, rank-1 layer 0) in training mode, float64, missions of 6 and 4 areas."""
+    th.manual_seed(3)
+    enc = GatedGCNEncoder(4, embed_dim=8, n_layers=3).double().train()
+    corners = th.rand(2, 6, 4, 2, dtype=th.float64)
+    area = th.ones(2, 6, dtype=th.bool)
+    area[1, 4:] = False
+    results = []
+    for fused in (False, True):
+        fused_edge.ENABLED = fused
+        model = copy.deepcopy(enc)
+        out = model(corners, corners.mean(2), area)
+        out.pow(2).sum().backward()
+        results.append([out.detach()] + [p.grad for p in model.parameters()] + list(model.buffers()))
+    for ref, got in zip(*results):
+        assert th.allclose(ref, got, rtol=1e-9, atol=1e-9)
+
+
+def test_fused_edge_update_rejects_what_it_does_not_handle() -> None:
+    e = th.randn(1, 3, 3, 4)
+    h = th.randn(1, 3, 4)
+    with pytest.raises(TypeError, match="MaskedBatchNorm, got LayerNorm"):
+        fused_edge_update(MaskedNorm("layer", 4), e, h, h, None, linear=th.nn.Linear(4, 4))
+    with pytest.raises(ValueError, match=r"dense edges \(B, N, N, d\), got shape \(1, 3, 2, 4\)"):
+        fused_edge_update(MaskedNorm("batch", 4), e[:, :, :2], h, h, None, linear=th.nn.Linear(4, 4))
+    with pytest.raises(ValueError, match="needs linear"):
+        fused_edge_update(MaskedNorm("batch", 4), e, h, h, None)
