@@ -58,14 +58,25 @@ def make_reinforce(n: int, batch: int, compile_encoder: bool = False) -> REINFOR
     )
 
 
+def set_fused(fused: bool) -> None:
+    """Switch the fused training edge update (``rf_sb3.policy.fused_edge.ENABLED``) of the imported
+    ``rf_sb3``; a no-op for an older commit that has none."""
+    try:
+        from rf_sb3.policy import fused_edge
+    except ImportError:
+        return
+    fused_edge.ENABLED = fused
+
+
 def reinforce_rate(
-    n: int, batch: int, updates: int, compile_encoder: bool = False
+    n: int, batch: int, updates: int, compile_encoder: bool = False, fused: bool = True
 ) -> tuple[float, float, float]:
     """Missions per second of ``updates`` REINFORCE updates after warm-up updates (one; two with
     ``compile_encoder``, whose first calls compile) of whatever ``rf_sb3`` is importable (this
     checkout, or the old commit in the subprocess): per second of wall-clock time and per second of
     this process's CPU time (less sensitive to the other jobs on the shared cores, which take turns
-    on them), and the warm-up's wall-clock seconds."""
+    on them), and the warm-up's wall-clock seconds. ``fused=False``: the eager edge update."""
+    set_fused(fused)
     algo = make_reinforce(n, batch, compile_encoder)
     t0 = time.perf_counter()
     algo.learn(n * batch * (2 if compile_encoder else 1))  # warm-up (allocations, first calls, compiling)
@@ -77,14 +88,14 @@ def reinforce_rate(
 
 
 def run_rate(
-    src: Path, n: int, batch: int, updates: int, compile_encoder: bool = False
+    src: Path, n: int, batch: int, updates: int, compile_encoder: bool = False, fused: bool = True
 ) -> tuple[float, float, float]:
     """:func:`reinforce_rate` in a fresh interpreter importing the code under ``src``."""
     env = {**os.environ, "PYTHONPATH": str(src), "OMP_NUM_THREADS": "1"}
     code = (
         f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parent)!r}); "
         f"from reinforce_throughput import reinforce_rate; import json; "
-        f"print(json.dumps(reinforce_rate({n}, {batch}, {updates}, {compile_encoder})))"
+        f"print(json.dumps(reinforce_rate({n}, {batch}, {updates}, {compile_encoder}, {fused})))"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], cwd=src, env=env, capture_output=True, text=True, check=False
@@ -105,6 +116,81 @@ def export_commit(commit: str, dest: Path) -> Path:
     with tarfile.open(archive) as tar:
         tar.extractall(src, filter="data")
     return src
+
+
+def label_file(n: int, batch: int, dest: Path) -> Path:
+    """A label file of ``2 · batch`` ``two_stage`` plans of paper-regime missions (seed 1)."""
+    from rf_sb3.algos.labels import SolverLabels, generate_labels, save_labels
+
+    path = dest / "labels.npz"
+    save_labels(
+        path, generate_labels(SolverLabels(n_areas=n, batch_size=batch, seed=1), 2 * batch), 0.01, "transit"
+    )
+    return path
+
+
+def make_imitation(n: int, batch: int, labels: Path):
+    """Imitation (teacher forcing on ``labels``) of the paper configuration, seed 0, one torch thread."""
+    import torch as th
+
+    from envs.vec_env import CoverageRoutingVecEnv
+    from rf_sb3 import Imitation
+
+    th.set_num_threads(1)
+    env = CoverageRoutingVecEnv(batch, n_areas=n, seed=0)
+    return Imitation("RouteFormerPolicy", env, label_file=str(labels), val_missions=0, eval_freq=0, seed=0)
+
+
+def imitation_rate(n: int, batch: int, updates: int, labels: Path, fused: bool) -> tuple[float, float]:
+    """Missions per second (wall clock, process CPU time) of ``updates`` imitation updates from a
+    label file after a warm-up update, in this process, with or without the fused edge update."""
+    set_fused(fused)
+    algo = make_imitation(n, batch, labels)
+    algo.learn(n * batch)
+    t0, c0 = time.perf_counter(), time.process_time()
+    algo.learn(n * batch * updates, reset_num_timesteps=False, log_interval=0)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    set_fused(True)
+    return batch * updates / wall, batch * updates / cpu
+
+
+def update_losses(algo, steps: int) -> list[float]:
+    """``train/loss`` of each of the updates of ``algo.learn(steps)``."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    losses: list[float] = []
+
+    class Losses(BaseCallback):
+        def _on_rollout_start(self) -> None:  # the previous update's logs, if any
+            logs = getattr(self.model, "_train_logs", None)
+            if logs:
+                losses.append(float(logs["train/loss"]))
+
+        def _on_step(self) -> bool:
+            return True
+
+    algo.learn(steps, callback=Losses(), log_interval=0)
+    losses.append(float(algo._train_logs["train/loss"]))
+    return losses
+
+
+def training_match(
+    n: int, batch: int, updates: int, labels: Path
+) -> dict[str, tuple[list[float], list[float]]]:
+    """Per-update losses of REINFORCE (rollout baseline) and Imitation from the same seed, fused
+    edge update against eager: ``{algo: (fused losses, eager losses)}``."""
+    out = {}
+    for name, make in (
+        ("REINFORCE", lambda: make_reinforce(n, batch)),
+        ("Imitation", lambda: make_imitation(n, batch, labels)),
+    ):
+        runs = []
+        for fused in (True, False):
+            set_fused(fused)
+            runs.append(update_losses(make(), n * batch * updates))
+        set_fused(True)
+        out[name] = (runs[0], runs[1])
+    return out
 
 
 def profile_update(n: int, batch: int, repeats: int = 3) -> list[tuple[str, float]]:
@@ -136,6 +222,13 @@ def profile_update(n: int, batch: int, repeats: int = 3) -> list[tuple[str, floa
     def encode_backward() -> None:
         policy.encode(obs).nodes.sum().backward()
 
+    def encode_backward_eager() -> None:
+        set_fused(False)
+        try:
+            encode_backward()
+        finally:
+            set_fused(True)
+
     def sampled_backward() -> None:
         ep = player.play(obs)
         (ep.costs.detach() * ep.log_prob).mean().backward()
@@ -152,7 +245,8 @@ def profile_update(n: int, batch: int, repeats: int = 3) -> list[tuple[str, floa
     return [
         ("reset observation of 128 missions (numpy, then tensors)", best(lambda: player.observe(missions))),
         ("encoder forward, no grad", best(encode_nograd)),
-        ("encoder forward + backward", best(encode_backward)),
+        ("encoder forward + backward (fused edge update)", best(encode_backward)),
+        ("encoder forward + backward, eager edge update", best(encode_backward_eager)),
         ("sampled episode (encode + 20 decoder steps, with grad) + backward", best(sampled_backward)),
         ("greedy baseline episode (frozen policy, inference mode)", best(baseline_episode)),
         ("whole update (draw, sampled episode, baseline, optimizer step)", best(whole_update)),
@@ -169,7 +263,9 @@ def encoder_bound(n: int, batch: int, repeats: int = 3) -> dict[str, float]:
     GB/s. ``ideal_ms`` is the time if the FLOPs ran at the measured matrix rate and only the
     passes a fully fused kernel needs (read ``e`` and write ``e'`` per edge layer, read ``e`` for
     the last layer's messages, the same again for the gradients) moved memory;
-    ``unfused_ms`` the same with the counted passes.
+    ``unfused_ms`` the same with the passes counted on the eager edge update, ``fused_ms`` with
+    those of the fused one (the aten operations counted, plus the numba kernels' own passes,
+    :data:`rf_sb3.policy.fused_edge.KERNEL_PASSES`, which no dispatch mode sees).
     """
     import torch as th
     from torch.utils._python_dispatch import TorchDispatchMode
@@ -212,8 +308,23 @@ def encoder_bound(n: int, batch: int, repeats: int = 3) -> dict[str, float]:
     def fwd_bwd() -> None:
         policy.encoder(m.corners, m.centers, m.area_mask).sum().backward()
 
+    def fwd_bwd_eager() -> None:
+        set_fused(False)
+        try:
+            fwd_bwd()
+        finally:
+            set_fused(True)
+
+    with Count():
+        fwd_bwd_eager()
+    eager_passes = tally["passes"]
+    tally["flops"], tally["passes"] = 0.0, 0
     with Count():
         fwd_bwd()
+    from rf_sb3.policy.fused_edge import KERNEL_PASSES
+
+    edge_layers = sum(1 for layer in policy.encoder.layers if layer.update_edges)
+    kernel_passes = KERNEL_PASSES["rank1"] + (edge_layers - 1) * KERNEL_PASSES["dense"]
 
     from policy_common import best_cpu_seconds
 
@@ -232,18 +343,23 @@ def encoder_bound(n: int, batch: int, repeats: int = 3) -> dict[str, float]:
         2 * (layers - 1) + 1
     )  # forward: e in, e' out per edge layer, e in for the last; backward alike
     compute_ms = tally["flops"] / (gflops * 1e9) * 1e3
-    measured_ms = best(fwd_bwd) * 1e3
+    pass_ms = edge * 4 / (gbps * 1e9) * 1e3
+    fused_passes = tally["passes"] + kernel_passes
     return {
-        "measured_ms": measured_ms,
+        "measured_ms": best(fwd_bwd) * 1e3,
+        "measured_eager_ms": best(fwd_bwd_eager) * 1e3,
         "gflop": tally["flops"] / 1e9,
         "gemm_gflops": gflops,
         "edge_mb": edge * 4 / 1e6,
-        "passes": float(tally["passes"]),
+        "passes": float(eager_passes),
+        "fused_passes": float(fused_passes),
+        "kernel_passes": float(kernel_passes),
         "min_passes": float(min_passes),
         "bandwidth_gbps": gbps,
         "compute_ms": compute_ms,
-        "ideal_ms": compute_ms + min_passes * edge * 4 / (gbps * 1e9) * 1e3,
-        "unfused_ms": compute_ms + tally["passes"] * edge * 4 / (gbps * 1e9) * 1e3,
+        "ideal_ms": compute_ms + min_passes * pass_ms,
+        "unfused_ms": compute_ms + eager_passes * pass_ms,
+        "fused_ms": compute_ms + fused_passes * pass_ms,
     }
 
 
@@ -259,30 +375,35 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "reinforce_throughput.md")
     parser.add_argument("--before", default=None, help="also time this commit (e.g. before a round of work)")
     parser.add_argument("--compile", action="store_true", help="also time compile_encoder=True")
+    parser.add_argument("--match-updates", type=int, default=3, help="updates of the fused/eager loss check")
     parser.add_argument("--no-write", action="store_true", help="do not edit docs/benchmarks.md")
     args = parser.parse_args()
 
     loads = [os.getloadavg()[0]]
-    engines = [("old", args.old, False)]
+    # (name, commit or None for this checkout, compile_encoder, fused edge update)
+    engines = [("old", args.old, False, True)]
     if args.before:
-        engines.append(("before", args.before, False))
-    engines.append(("new", None, False))
+        engines.append(("before", args.before, False, True))
+    engines.append(("new", None, False, True))
+    engines.append(("new, eager edge update", None, False, False))
     if args.compile:
-        engines.append(("new, compile_encoder", None, True))
-    rates: dict[str, list[float]] = {name: [] for name, _, _ in engines}
-    cpu_rates: dict[str, list[float]] = {name: [] for name, _, _ in engines}
-    warmups: dict[str, list[float]] = {name: [] for name, _, _ in engines}
+        engines.append(("new, compile_encoder", None, True, True))
+    names = [e[0] for e in engines]
+    rates: dict[str, list[float]] = {name: [] for name in names}
+    cpu_rates: dict[str, list[float]] = {name: [] for name in names}
+    warmups: dict[str, list[float]] = {name: [] for name in names}
+    imitation = {"fused": ([], []), "eager": ([], [])}
     with tempfile.TemporaryDirectory(prefix="rf_old_") as tmp:
         sources = {}
-        for name, commit, _ in engines:
+        for name, commit, _, _ in engines:
             if commit is None:
                 sources[name] = ROOT
             else:
                 (Path(tmp) / name).mkdir()
                 sources[name] = export_commit(commit, Path(tmp) / name)
         for r in range(args.rounds):
-            for name, _, compiled in engines:
-                wall, cpu, warm = run_rate(sources[name], args.n, args.batch, args.updates, compiled)
+            for name, _, compiled, fused in engines:
+                wall, cpu, warm = run_rate(sources[name], args.n, args.batch, args.updates, compiled, fused)
                 rates[name].append(wall)
                 cpu_rates[name].append(cpu)
                 warmups[name].append(warm)
@@ -292,6 +413,19 @@ def main() -> None:
                     f"{warm:.1f} s (load {loads[-1]:.2f})",
                     flush=True,
                 )
+        labels = label_file(args.n, args.batch, Path(tmp))
+        for r in range(args.rounds):
+            for kind in ("fused", "eager") if r % 2 == 0 else ("eager", "fused"):
+                wall, cpu = imitation_rate(args.n, args.batch, args.updates, labels, kind == "fused")
+                imitation[kind][0].append(wall)
+                imitation[kind][1].append(cpu)
+                loads.append(os.getloadavg()[0])
+                print(
+                    f"round {r}: imitation, {kind} {wall:.1f} missions/s, {cpu:.1f} per CPU-second",
+                    flush=True,
+                )
+        match = training_match(args.n, args.batch, args.match_updates, labels)
+        loads.append(os.getloadavg()[0])
     parts = profile_update(args.n, args.batch)
     loads.append(os.getloadavg()[0])
     bound = encoder_bound(args.n, args.batch)
@@ -300,10 +434,11 @@ def main() -> None:
     stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     fmt = ", ".join
     flags = (f" --before {args.before}" if args.before else "") + (" --compile" if args.compile else "")
-    labels = {
+    labels_ = {
         "old": f"old ({args.old})",
         "before": f"before this round ({args.before})",
-        "new": "new (this checkout)",
+        "new": "new (this checkout, fused edge update)",
+        "new, eager edge update": "new, eager edge update (`fused_edge.ENABLED = False`)",
         "new, compile_encoder": "new, `compile_encoder=True`",
     }
     lines = [
@@ -315,8 +450,9 @@ def main() -> None:
         + (f", `before` commit {args.before} the same way" if args.before else "")
         + ", `new` this checkout (the episode player: encode once, torch-side state, no env stepping; the "
         "training episode sampled without autograd and scored in one pass over its steps; the encoder's "
-        "gated message sum with a hand-written backward; the fast decode path's step loop under "
-        "TorchScript)"
+        "gated message sum with a hand-written backward; the training edge update in fused numba "
+        "kernels, `rf_sb3/policy/fused_edge.py`; the fast decode path's step loop under TorchScript), "
+        "`new, eager edge update` the same checkout with the fused kernels switched off"
         + (
             ", `compile_encoder=True` this checkout with the encoder's layers through `torch.compile` "
             "(opt-in: equal to eager only to float rounding; warm-up = its compile time, not in the rates)"
@@ -334,17 +470,47 @@ def main() -> None:
         "| best | ratio | warm-up s |",
         "|---|---|---:|---:|---|---:|---:|---:|",
     ]
-    for name, _, _ in engines:
+    for name in names:
         best_wall, best_cpu = max(rates[name]), max(cpu_rates[name])
         bold = "**" if name != "old" else ""
         lines.append(
-            f"| {labels[name]} | {fmt(f'{x:.1f}' for x in rates[name])} | {best_wall:.1f} | "
+            f"| {labels_[name]} | {fmt(f'{x:.1f}' for x in rates[name])} | {best_wall:.1f} | "
             f"{bold}{best_wall / old:.2f}×{bold} | {fmt(f'{x:.1f}' for x in cpu_rates[name])} | "
             f"{best_cpu:.1f} | {bold}{best_cpu / old_cpu:.2f}×{bold} | {min(warmups[name]):.1f} |"
         )
+    eager_cpu = max(imitation["eager"][1])
     lines += [
         "",
-        f"Where the time of one update goes in the new engine (default, eager; best of 3, ms of CPU "
+        f"Imitation updates (teacher forcing on a label file of `two_stage` plans, what trains the "
+        f"shipped models; same policy and batch, {args.updates} timed updates after a warm-up, in this "
+        "process, fused and eager alternating, best round kept):",
+        "",
+        "| imitation update | missions/s (wall), each round | best | missions per CPU-second, each round "
+        "| best | ratio (CPU) |",
+        "|---|---|---:|---|---:|---:|",
+    ]
+    for kind in ("eager", "fused"):
+        walls, cpus = imitation[kind]
+        lines.append(
+            f"| {kind} edge update | {fmt(f'{x:.1f}' for x in walls)} | {max(walls):.1f} | "
+            f"{fmt(f'{x:.1f}' for x in cpus)} | {max(cpus):.1f} | {max(cpus) / eager_cpu:.2f}× |"
+        )
+    lines += [
+        "",
+        f"Same training from the same seed (seed 0, {args.match_updates} updates of {args.batch} "
+        "missions), fused against eager edge update, `train/loss` of each update:",
+        "",
+        "| algorithm | fused | eager | largest relative difference |",
+        "|---|---|---|---:|",
+    ]
+    for name, (fused_l, eager_l) in match.items():
+        rel = max(abs(a - b) / max(abs(b), 1e-12) for a, b in zip(fused_l, eager_l))
+        lines.append(
+            f"| {name} | {fmt(f'{x:.6g}' for x in fused_l)} | {fmt(f'{x:.6g}' for x in eager_l)} | {rel:.1e} |"
+        )
+    lines += [
+        "",
+        f"Where the time of one update goes in the new engine (default; best of 3, ms of CPU "
         f"time, same run; {args.batch} missions):",
         "",
         "| part | ms | missions/s if it were alone |",
@@ -355,20 +521,25 @@ def main() -> None:
         "",
         "A bound for the encoder's forward + backward (the largest part; same run, `encoder_bound`): "
         "the matrix FLOPs and the passes over dense edge-sized tensors "
-        f"(B · N · N · d floats = {bound['edge_mb']:.1f} MB) counted over every aten operation, and "
-        "what this core does on those sizes (CPU time, as the profile).",
+        f"(B · N · N · d floats = {bound['edge_mb']:.1f} MB) counted over every aten operation (and, "
+        "fused, the numba kernels' own passes), and what this core does on those sizes (CPU time, as "
+        "the profile).",
         "",
         "| quantity | value |",
         "|---|---:|",
         f"| matrix FLOPs (forward + backward) | {bound['gflop']:.2f} GFLOP |",
         f"| this core's rate on the edge-sized matrix product | {bound['gemm_gflops']:.0f} GFLOP/s |",
         f"| → matrix products alone | {bound['compute_ms']:.0f} ms |",
-        f"| edge-sized tensors read or written (counted) | {bound['passes']:.0f} passes |",
+        f"| edge-sized tensors read or written, eager edge update (counted) | {bound['passes']:.0f} passes |",
+        f"| the same, fused edge update (counted, of them {bound['kernel_passes']:.0f} in the numba kernels) "
+        f"| {bound['fused_passes']:.0f} passes |",
         f"| fewest passes a fully fused kernel needs | {bound['min_passes']:.0f} passes |",
         f"| this core's bandwidth on an edge-sized elementwise product | {bound['bandwidth_gbps']:.1f} GB/s |",
-        f"| bound with the counted passes (matrix time + passes × size / bandwidth) | {bound['unfused_ms']:.0f} ms |",
+        f"| bound with the eager passes (matrix time + passes × size / bandwidth) | {bound['unfused_ms']:.0f} ms |",
+        f"| bound with the fused passes | {bound['fused_ms']:.0f} ms |",
         f"| bound with the fewest passes | {bound['ideal_ms']:.0f} ms |",
-        f"| measured | {bound['measured_ms']:.0f} ms |",
+        f"| measured, eager edge update | {bound['measured_eager_ms']:.0f} ms |",
+        f"| measured, fused edge update | {bound['measured_ms']:.0f} ms |",
     ]
     text = "\n".join(lines) + "\n"
     sys.path.insert(0, str(Path(__file__).resolve().parent))

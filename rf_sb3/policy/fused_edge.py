@@ -47,6 +47,11 @@ except ImportError:  # pragma: no cover - numba is a dependency; the eager path 
 #: use the fused kernels where they apply (tests and benchmarks switch it off for the eager reference)
 ENABLED = True
 
+#: passes over edge-sized memory the numba kernels make per call, forward + backward (dense: statistics
+#: 1, apply 3, gradient sums 2, gradient 3; rank-1: apply 2, gradient sums 1, gradient 1); the matrix
+#: products and allocations around them are torch operations
+KERNEL_PASSES = {"dense": 9, "rank1": 4}
+
 
 def fused_edge_applies(norm: MaskedNorm, e: th.Tensor) -> bool:
     """Whether the fused training edge update handles this layer's call.
@@ -71,70 +76,76 @@ def fused_edge_applies(norm: MaskedNorm, e: th.Tensor) -> bool:
 if njit is not None:
 
     @njit(cache=True)
+    def _pre_row(pre, dist, a, b, i, j, tmp):  # pragma: no cover - compiled
+        """Row ``(b, i, j)`` of ``A e``: a view of ``pre``, or ``dist[b, i, j] · a`` written to ``tmp``
+        when ``pre`` is empty (rank-1)."""
+        if pre.shape[0] > 0:
+            return pre[b, i, j]
+        dj = dist[b, i, j]
+        for c in range(tmp.shape[0]):
+            tmp[c] = dj * a[c]
+        return tmp
+
+    @njit(cache=True)
     def _stats(pre, dist, a, bh, ch, mask, s1, s2):  # pragma: no cover - compiled
         """Sums of ``x`` and ``x²`` (float64, per channel) over the real edges; returns their count.
         ``x = pre + bh_i + ch_j`` (``pre`` ``(B, N, N, d)``), or ``dist · a + bh_i + ch_j`` when
         ``pre`` is empty (rank-1); ``mask`` ``(B, N, N)`` uint8 or empty (all real)."""
         nb, n, d = bh.shape
-        rank1 = pre.shape[0] == 0
         masked = mask.shape[0] > 0
+        tmp = np.empty(d, dtype=bh.dtype)
         count = 0
         for b in range(nb):
             for i in range(n):
+                bhi = bh[b, i]
                 for j in range(n):
                     if masked and mask[b, i, j] == 0:
                         continue
                     count += 1
-                    if rank1:
-                        dj = dist[b, i, j]
-                        for c in range(d):
-                            x = np.float64(dj * a[c] + bh[b, i, c] + ch[b, j, c])
-                            s1[c] += x
-                            s2[c] += x * x
-                    else:
-                        for c in range(d):
-                            x = np.float64(pre[b, i, j, c] + bh[b, i, c] + ch[b, j, c])
-                            s1[c] += x
-                            s2[c] += x * x
+                    row = _pre_row(pre, dist, a, b, i, j, tmp)
+                    chj = ch[b, j]
+                    for c in range(d):
+                        x = np.float64(row[c] + bhi[c] + chj[c])
+                        s1[c] += x
+                        s2[c] += x * x
         return count
 
     @njit(cache=True)
     def _apply(pre, dist, a, bh, ch, e, mean, scale, beta, zero, out):  # pragma: no cover - compiled
         """``out = e + ReLU((x - mean) · scale + beta)`` for every edge (``x`` as :func:`_stats`)."""
         nb, n, d = bh.shape
-        rank1 = pre.shape[0] == 0
+        tmp = np.empty(d, dtype=bh.dtype)
         z = zero[0]
         for b in range(nb):
             for i in range(n):
+                bhi = bh[b, i]
                 for j in range(n):
-                    if rank1:
-                        dj = dist[b, i, j]
-                        for c in range(d):
-                            y = (dj * a[c] + bh[b, i, c] + ch[b, j, c] - mean[c]) * scale[c] + beta[c]
-                            out[b, i, j, c] = e[b, i, j, c] + (y if y > z else z)
-                    else:
-                        for c in range(d):
-                            y = (pre[b, i, j, c] + bh[b, i, c] + ch[b, j, c] - mean[c]) * scale[c] + beta[c]
-                            out[b, i, j, c] = e[b, i, j, c] + (y if y > z else z)
+                    row = _pre_row(pre, dist, a, b, i, j, tmp)
+                    chj = ch[b, j]
+                    eij = e[b, i, j]
+                    oij = out[b, i, j]
+                    for c in range(d):
+                        y = (row[c] + bhi[c] + chj[c] - mean[c]) * scale[c] + beta[c]
+                        oij[c] = eij[c] + (y if y > z else z)
 
     @njit(cache=True)
     def _grad_stats(pre, dist, a, bh, ch, g, mean, rstd, scale, beta, zero, sg, sgx):  # pragma: no cover
         """Over every edge, with ``gy = g`` where the ReLU passed and 0 elsewhere and ``xh`` the
         normalized ``x``: ``sg += gy``, ``sgx += gy · xh`` (float64, per channel)."""
         nb, n, d = bh.shape
-        rank1 = pre.shape[0] == 0
+        tmp = np.empty(d, dtype=bh.dtype)
         z = zero[0]
         for b in range(nb):
             for i in range(n):
+                bhi = bh[b, i]
                 for j in range(n):
-                    dj = dist[b, i, j] if rank1 else z
+                    row = _pre_row(pre, dist, a, b, i, j, tmp)
+                    chj = ch[b, j]
+                    gij = g[b, i, j]
                     for c in range(d):
-                        if rank1:
-                            xc = dj * a[c] + bh[b, i, c] + ch[b, j, c] - mean[c]
-                        else:
-                            xc = pre[b, i, j, c] + bh[b, i, c] + ch[b, j, c] - mean[c]
+                        xc = row[c] + bhi[c] + chj[c] - mean[c]
                         y = xc * scale[c] + beta[c]
-                        gy = g[b, i, j, c] if y > z else z
+                        gy = gij[c] if y > z else z
                         sg[c] += gy
                         sgx[c] += np.float64(gy * (xc * rstd[c]))
 
@@ -149,32 +160,42 @@ if njit is not None:
         rank1 = pre.shape[0] == 0
         masked = mask.shape[0] > 0
         want_dist = gdist.shape[0] > 0
+        tmp = np.empty(d, dtype=bh.dtype)
+        dx_tmp = np.empty(d, dtype=bh.dtype)
         z = zero[0]
         for b in range(nb):
             for i in range(n):
+                bhi = bh[b, i]
+                gbhi = gbh[b, i]
                 for j in range(n):
                     real = not masked or mask[b, i, j] != 0
-                    dj = dist[b, i, j] if rank1 else z
-                    acc = 0.0
+                    row = _pre_row(pre, dist, a, b, i, j, tmp)
+                    chj = ch[b, j]
+                    gij = g[b, i, j]
+                    gchj = gch[b, j]
+                    dx = dx_tmp if rank1 else dpre[b, i, j]
+                    if real:
+                        for c in range(d):
+                            xc = row[c] + bhi[c] + chj[c] - mean[c]
+                            y = xc * scale[c] + beta[c]
+                            gy = gij[c] if y > z else z
+                            dx[c] = scale[c] * gy - (m1[c] + (xc * rstd[c]) * m2[c])
+                    else:
+                        for c in range(d):
+                            y = (row[c] + bhi[c] + chj[c] - mean[c]) * scale[c] + beta[c]
+                            dx[c] = scale[c] * (gij[c] if y > z else z)
                     for c in range(d):
-                        if rank1:
-                            xc = dj * a[c] + bh[b, i, c] + ch[b, j, c] - mean[c]
-                        else:
-                            xc = pre[b, i, j, c] + bh[b, i, c] + ch[b, j, c] - mean[c]
-                        y = xc * scale[c] + beta[c]
-                        gy = g[b, i, j, c] if y > z else z
-                        dx = scale[c] * gy
-                        if real:
-                            dx = dx - (m1[c] + (xc * rstd[c]) * m2[c])
-                        if rank1:
-                            ga[c] += np.float64(dj * dx)
-                            acc += np.float64(dx * a[c])
-                        else:
-                            dpre[b, i, j, c] = dx
-                        gbh[b, i, c] += dx
-                        gch[b, j, c] += dx
-                    if rank1 and want_dist:
-                        gdist[b, i, j] = acc
+                        gbhi[c] += dx[c]
+                        gchj[c] += dx[c]
+                    if rank1:
+                        dj = np.float64(dist[b, i, j])
+                        for c in range(d):
+                            ga[c] += dj * dx[c]
+                        if want_dist:
+                            acc = 0.0
+                            for c in range(d):
+                                acc += np.float64(dx[c] * a[c])
+                            gdist[b, i, j] = acc
 
 
 def _np(t: th.Tensor | None, like: th.Tensor, ndim: int) -> np.ndarray:
