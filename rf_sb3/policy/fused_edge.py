@@ -87,17 +87,23 @@ if njit is not None:
         return tmp
 
     @njit(cache=True)
-    def _stats(pre, dist, a, bh, ch, mask, s1, s2):  # pragma: no cover - compiled
-        """Sums of ``x`` and ``x²`` (float64, per channel) over the real edges; returns their count.
-        ``x = pre + bh_i + ch_j`` (``pre`` ``(B, N, N, d)``), or ``dist · a + bh_i + ch_j`` when
-        ``pre`` is empty (rank-1); ``mask`` ``(B, N, N)`` uint8 or empty (all real)."""
+    def _stats(pre, dist, a, bh, ch, mask, shift, s1, s2):  # pragma: no cover - compiled
+        """Sums of ``x - shift`` and ``(x - shift)²`` (per channel) over the real edges; returns their
+        count. ``x = pre + bh_i + ch_j`` (``pre`` ``(B, N, N, d)``), or ``dist · a + bh_i + ch_j`` when
+        ``pre`` is empty (rank-1); ``mask`` ``(B, N, N)`` uint8 or empty (all real). Each row ``i``'s
+        sums are taken in the tensors' dtype and added to ``s1``, ``s2`` in float64; ``shift`` (a
+        real edge's ``x``) keeps ``Σ(x - shift)² - n·mean²`` from cancelling."""
         nb, n, d = bh.shape
         masked = mask.shape[0] > 0
         tmp = np.empty(d, dtype=bh.dtype)
+        p1 = np.empty(d, dtype=bh.dtype)
+        p2 = np.empty(d, dtype=bh.dtype)
         count = 0
         for b in range(nb):
             for i in range(n):
                 bhi = bh[b, i]
+                p1[:] = 0
+                p2[:] = 0
                 for j in range(n):
                     if masked and mask[b, i, j] == 0:
                         continue
@@ -105,10 +111,30 @@ if njit is not None:
                     row = _pre_row(pre, dist, a, b, i, j, tmp)
                     chj = ch[b, j]
                     for c in range(d):
-                        x = np.float64(row[c] + bhi[c] + chj[c])
-                        s1[c] += x
-                        s2[c] += x * x
+                        x = row[c] + bhi[c] + chj[c] - shift[c]
+                        p1[c] += x
+                        p2[c] += x * x
+                for c in range(d):
+                    s1[c] += p1[c]
+                    s2[c] += p2[c]
         return count
+
+    @njit(cache=True)
+    def _first_real(pre, dist, a, bh, ch, mask, out):  # pragma: no cover - compiled
+        """``out = x`` of the first real edge (zeros if none): :func:`_stats`'s shift."""
+        nb, n, d = bh.shape
+        masked = mask.shape[0] > 0
+        tmp = np.empty(d, dtype=bh.dtype)
+        for b in range(nb):
+            for i in range(n):
+                for j in range(n):
+                    if masked and mask[b, i, j] == 0:
+                        continue
+                    row = _pre_row(pre, dist, a, b, i, j, tmp)
+                    for c in range(d):
+                        out[c] = row[c] + bh[b, i, c] + ch[b, j, c]
+                    return
+        out[:] = 0
 
     @njit(cache=True)
     def _apply(pre, dist, a, bh, ch, e, mean, scale, beta, zero, out):  # pragma: no cover - compiled
@@ -131,13 +157,18 @@ if njit is not None:
     @njit(cache=True)
     def _grad_stats(pre, dist, a, bh, ch, g, mean, rstd, scale, beta, zero, sg, sgx):  # pragma: no cover
         """Over every edge, with ``gy = g`` where the ReLU passed and 0 elsewhere and ``xh`` the
-        normalized ``x``: ``sg += gy``, ``sgx += gy · xh`` (float64, per channel)."""
+        normalized ``x``: ``sg += gy``, ``sgx += gy · xh`` (each row ``i`` summed in the tensors'
+        dtype, then added in float64)."""
         nb, n, d = bh.shape
         tmp = np.empty(d, dtype=bh.dtype)
+        p1 = np.empty(d, dtype=bh.dtype)
+        p2 = np.empty(d, dtype=bh.dtype)
         z = zero[0]
         for b in range(nb):
             for i in range(n):
                 bhi = bh[b, i]
+                p1[:] = 0
+                p2[:] = 0
                 for j in range(n):
                     row = _pre_row(pre, dist, a, b, i, j, tmp)
                     chj = ch[b, j]
@@ -146,27 +177,32 @@ if njit is not None:
                         xc = row[c] + bhi[c] + chj[c] - mean[c]
                         y = xc * scale[c] + beta[c]
                         gy = gij[c] if y > z else z
-                        sg[c] += gy
-                        sgx[c] += np.float64(gy * (xc * rstd[c]))
+                        p1[c] += gy
+                        p2[c] += gy * (xc * rstd[c])
+                for c in range(d):
+                    sg[c] += p1[c]
+                    sgx[c] += p2[c]
 
     @njit(cache=True)
     def _grad_apply(
         pre, dist, a, bh, ch, g, mask, mean, rstd, scale, beta, m1, m2, zero, dpre, ga, gdist, gbh, gch
     ):  # pragma: no cover - compiled
         """``dx = scale · gy - [real] (m1 + xh · m2)``: written to ``dpre`` (dense) or summed into
-        ``ga += dist · dx`` and ``gdist = Σ_c dx · a`` (rank-1, ``gdist`` empty when not wanted);
-        ``gbh[b, i] += dx``, ``gch[b, j] += dx`` (float64)."""
+        ``ga += dist · dx`` (float64, row by row) and ``gdist = Σ_c dx · a`` (rank-1, ``gdist`` empty
+        when not wanted); ``gbh[b, i] += dx``, ``gch[b, j] += dx`` (the tensors' dtype)."""
         nb, n, d = bh.shape
         rank1 = pre.shape[0] == 0
         masked = mask.shape[0] > 0
         want_dist = gdist.shape[0] > 0
         tmp = np.empty(d, dtype=bh.dtype)
         dx_tmp = np.empty(d, dtype=bh.dtype)
+        pa = np.empty(d, dtype=bh.dtype)
         z = zero[0]
         for b in range(nb):
             for i in range(n):
                 bhi = bh[b, i]
                 gbhi = gbh[b, i]
+                pa[:] = 0
                 for j in range(n):
                     real = not masked or mask[b, i, j] != 0
                     row = _pre_row(pre, dist, a, b, i, j, tmp)
@@ -179,23 +215,29 @@ if njit is not None:
                             xc = row[c] + bhi[c] + chj[c] - mean[c]
                             y = xc * scale[c] + beta[c]
                             gy = gij[c] if y > z else z
-                            dx[c] = scale[c] * gy - (m1[c] + (xc * rstd[c]) * m2[c])
+                            v = scale[c] * gy - (m1[c] + (xc * rstd[c]) * m2[c])
+                            dx[c] = v
+                            gbhi[c] += v
+                            gchj[c] += v
                     else:
                         for c in range(d):
                             y = (row[c] + bhi[c] + chj[c] - mean[c]) * scale[c] + beta[c]
-                            dx[c] = scale[c] * (gij[c] if y > z else z)
-                    for c in range(d):
-                        gbhi[c] += dx[c]
-                        gchj[c] += dx[c]
+                            v = scale[c] * (gij[c] if y > z else z)
+                            dx[c] = v
+                            gbhi[c] += v
+                            gchj[c] += v
                     if rank1:
-                        dj = np.float64(dist[b, i, j])
+                        dj = dist[b, i, j]
                         for c in range(d):
-                            ga[c] += dj * dx[c]
+                            pa[c] += dj * dx[c]
                         if want_dist:
                             acc = 0.0
                             for c in range(d):
                                 acc += np.float64(dx[c] * a[c])
                             gdist[b, i, j] = acc
+                if rank1:
+                    for c in range(d):
+                        ga[c] += pa[c]
 
 
 def _np(t: th.Tensor | None, like: th.Tensor, ndim: int) -> np.ndarray:
@@ -229,11 +271,14 @@ class _EdgeNormBase(th.autograd.Function):
             np.zeros((0, 0, 0), dtype=np.uint8) if mask is None else mask.contiguous().numpy().view(np.uint8)
         )
         d = e.shape[-1]
+        shift = np.empty(d, dtype=arrays[3].dtype)
+        _first_real(*arrays, mask_np, shift)
         s1, s2 = np.zeros(d), np.zeros(d)
-        count = _stats(*arrays, mask_np, s1, s2)
+        count = _stats(*arrays, mask_np, shift, s1, s2)
         n = max(count, 1)
-        mean64 = s1 / n
-        var64 = np.maximum(s2 / n - mean64 * mean64, 0.0)
+        centred = s1 / n  # mean of x - shift
+        mean64 = centred + shift
+        var64 = np.maximum(s2 / n - centred * centred, 0.0)
         mean = th.from_numpy(mean64).to(dtype)
         var = th.from_numpy(var64).to(dtype)
         rstd = th.rsqrt(var + eps)
@@ -271,7 +316,7 @@ class _EdgeNormBase(th.autograd.Function):
         dpre = th.empty_like(g) if pre is not None else None
         ga = np.zeros(d)
         gdist = th.empty(dist.shape, dtype=g.dtype) if (dist is not None and need_dist) else None
-        gbh, gch = np.zeros((nb, n, d)), np.zeros((nb, n, d))
+        gbh, gch = np.zeros((nb, n, d), dtype=g_np.dtype), np.zeros((nb, n, d), dtype=g_np.dtype)
         _grad_apply(
             *arrays,
             g_np,
