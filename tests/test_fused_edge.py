@@ -38,32 +38,48 @@ def _inputs(seed: int) -> tuple[th.Tensor, ...]:
     return r(B, N, N, D), r(B, N, D), r(B, N, D), gamma, r(D)
 
 
+def _values(seed: int) -> th.Tensor:
+    """``v`` ``(B, 1, N, d)`` of the gated sum, zero for the padded areas of :func:`_edge_mask`."""
+    v = th.randn(B, 1, N, D, generator=th.Generator().manual_seed(seed), dtype=th.float64)
+    v[1, :, 2:] = 0.0
+    return v.requires_grad_()
+
+
 @pytest.mark.parametrize("padded", [False, True])
-def test_dense_fused_edge_update_passes_gradcheck(padded: bool) -> None:
+@pytest.mark.parametrize("with_sum", [False, True])
+@pytest.mark.parametrize("chunk", [1, 2])
+def test_dense_fused_edge_update_passes_gradcheck(padded: bool, with_sum: bool, chunk: int) -> None:
     e, bh, ch, gamma, beta = _inputs(0)
     g = th.Generator().manual_seed(1)
     weight = th.randn(D, D, generator=g, dtype=th.float64).requires_grad_()
     bias = th.randn(D, generator=g, dtype=th.float64).requires_grad_()
     mask = _edge_mask(padded)
+    inputs = (e, weight, bias, bh, ch, gamma, beta) + ((_values(4),) if with_sum else ())
 
-    def fn(*args: th.Tensor) -> th.Tensor:
-        return FusedEdgeUpdate.apply(*args, mask, 1e-5)[0]
+    def fn(*args: th.Tensor) -> tuple[th.Tensor, ...]:
+        v = args[7] if with_sum else None
+        out = FusedEdgeUpdate.apply(*args[:7], mask, 1e-5, v, chunk)
+        return out[:2] if with_sum else out[:1]
 
-    assert th.autograd.gradcheck(fn, (e, weight, bias, bh, ch, gamma, beta))
+    assert th.autograd.gradcheck(fn, inputs)
 
 
 @pytest.mark.parametrize("padded", [False, True])
-def test_rank1_fused_edge_update_passes_gradcheck(padded: bool) -> None:
+@pytest.mark.parametrize("with_sum", [False, True])
+def test_rank1_fused_edge_update_passes_gradcheck(padded: bool, with_sum: bool) -> None:
     e, bh, ch, gamma, beta = _inputs(2)
     g = th.Generator().manual_seed(3)
     dist = th.rand(B, N, N, generator=g, dtype=th.float64).requires_grad_()
     a = th.randn(D, generator=g, dtype=th.float64).requires_grad_()
     mask = _edge_mask(padded)
+    inputs = (e, dist, a, bh, ch, gamma, beta) + ((_values(5),) if with_sum else ())
 
-    def fn(*args: th.Tensor) -> th.Tensor:
-        return FusedRank1EdgeUpdate.apply(*args, mask, 1e-5)[0]
+    def fn(*args: th.Tensor) -> tuple[th.Tensor, ...]:
+        v = args[7] if with_sum else None
+        out = FusedRank1EdgeUpdate.apply(*args[:7], mask, 1e-5, v, 1)
+        return out[:2] if with_sum else out[:1]
 
-    assert th.autograd.gradcheck(fn, (e, dist, a, bh, ch, gamma, beta))
+    assert th.autograd.gradcheck(fn, inputs)
 
 
 def _layer_case(
@@ -193,9 +209,7 @@ def test_fused_encoder_equals_eager_on_a_padded_batch() -> None:
 def test_fused_edge_update_rejects_what_it_does_not_handle() -> None:
     e = th.randn(1, 3, 3, 4)
     h = th.randn(1, 3, 4)
-    with pytest.raises(TypeError, match="MaskedBatchNorm, got LayerNorm"):
-        fused_edge_update(MaskedNorm("layer", 4), e, h, h, None, linear=th.nn.Linear(4, 4))
-    with pytest.raises(ValueError, match=r"dense edges \(B, N, N, d\), got shape \(1, 3, 2, 4\)"):
-        fused_edge_update(MaskedNorm("batch", 4), e[:, :, :2], h, h, None, linear=th.nn.Linear(4, 4))
-    with pytest.raises(ValueError, match="needs linear"):
-        fused_edge_update(MaskedNorm("batch", 4), e, h, h, None)
+    with pytest.raises(TypeError, match="MaskedBatchNorm as norm_e, got LayerNorm"):
+        fused_edge_update(GatedGCNLayer(4, "layer", "mean"), h, e, None)
+    with pytest.raises(ValueError, match=r"dense edges .* got edges \(1, 3, 2, 4\) and nodes \(1, 3, 4\)"):
+        fused_edge_update(GatedGCNLayer(4, "batch", "mean"), h, e[:, :, :2], None)

@@ -199,6 +199,9 @@ class GatedGCNLayer(nn.Module):
         vj = self._neighbours(vh, nbr)
         if edge_mask is not None and nbr is not None:
             vj = vj * edge_mask[..., None].to(vj.dtype)
+        # training on CPU: the edge update (and the gated sum) in fused kernels, see fused_edge.py
+        fused = self.update_edges and nbr is None and not plain and fused_edge_applies(self.norm_e, e)
+        e_fused = None
         if self.aggregation == "max":
             gate = th.sigmoid(e)
             msg = gate.mul_(vj) if not th.is_grad_enabled() else gate * vj
@@ -207,7 +210,9 @@ class GatedGCNLayer(nn.Module):
             agg = msg.amax(dim=2)
             agg = th.where(graph["count"] > 0, agg, th.zeros_like(agg))
         else:
-            if nbr is None and plain:
+            if fused:
+                e_fused, agg = fused_edge_update(self, h, e, edge_mask, rank1, vj)
+            elif nbr is None and plain:
                 agg = (th.sigmoid(e) * vj).sum(dim=2)
             elif nbr is None:  # dense: one pass over e forward, one backward (padded j are zero in vj)
                 agg = gated_sum(e, vj)
@@ -219,6 +224,10 @@ class GatedGCNLayer(nn.Module):
         h_new = h + th.relu(self.norm_h(self.U(h) + agg, node_mask))
         if not self.update_edges:
             return h_new, None
+        if fused:  # e_fused is None with "max" aggregation (no gated sum to fuse)
+            return h_new, e_fused if e_fused is not None else fused_edge_update(self, h, e, edge_mask, rank1)[
+                0
+            ]
         if not th.is_grad_enabled():  # in place: no new edge tensors
             if rank1 is not None:
                 dist, w, b = rank1
@@ -231,14 +240,6 @@ class GatedGCNLayer(nn.Module):
         # norm's outputs are views): autograd would record each as a CopySlices, whose backward
         # clones and copies the whole edge-sized gradient (about 80 of the encoder's ~180 passes
         # over edge-sized memory). The node parts are summed first (small), then added once.
-        if nbr is None and not plain and fused_edge_applies(self.norm_e, e):  # fused CPU kernels
-            if rank1 is not None:
-                dist, w, b = rank1
-                a = (self.A.weight @ w, self.A(b))
-                return h_new, fused_edge_update(
-                    self.norm_e, e, self.B(h) + a[1], self.C(h), edge_mask, rank1=(dist, a[0])
-                )
-            return h_new, fused_edge_update(self.norm_e, e, self.B(h), self.C(h), edge_mask, linear=self.A)
         node_parts = self._neighbours(self.C(h), nbr) + self.B(h)[:, :, None]
         if rank1 is not None:
             dist, w, b = rank1

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import torch as th
 
+from rf_sb3.policy.gated_sum import chunk_rows, gated_sum_backward, gated_sum_forward
 from rf_sb3.policy.norm import MaskedBatchNorm, MaskedNorm
 
 try:
@@ -247,8 +248,17 @@ def _np(t: th.Tensor | None, like: th.Tensor, ndim: int) -> np.ndarray:
     return t.detach().contiguous().numpy()
 
 
+def _mask_np(mask: th.Tensor | None) -> np.ndarray:
+    """``mask`` ``(B, N, N)`` bool as uint8, or an empty array (all real)."""
+    if mask is None:
+        return np.zeros((0, 0, 0), dtype=np.uint8)
+    return mask.contiguous().numpy().view(np.uint8)
+
+
 class _EdgeNormBase(th.autograd.Function):
-    """Shared forward/backward of the two fused edge updates (``pre`` given, or its rank-1 form)."""
+    """Shared forward/backward of the two fused edge updates (``pre`` given, or its rank-1 form),
+    with the layer's gated sum ``Σ_j σ(e_ij) ⊙ v_j`` when ``v`` is given (so that ``e``'s three
+    gradients, from the sum, the residual and ``A e``, are summed into one buffer)."""
 
     @staticmethod
     def _forward(
@@ -263,13 +273,17 @@ class _EdgeNormBase(th.autograd.Function):
         beta: th.Tensor,
         mask: th.Tensor | None,
         eps: float,
-    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        v: th.Tensor | None,
+        chunk: int,
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
         dtype = e.dtype
         ref = e.detach()
+        if v is not None:
+            agg, gates = gated_sum_forward(ref, v.detach(), chunk)
+        else:
+            agg, gates = ref.new_zeros(0), None
         arrays = (_np(pre, ref, 4), _np(dist, ref, 3), _np(a, ref, 1), _np(bh, ref, 3), _np(ch, ref, 3))
-        mask_np = (
-            np.zeros((0, 0, 0), dtype=np.uint8) if mask is None else mask.contiguous().numpy().view(np.uint8)
-        )
+        mask_np = _mask_np(mask)
         d = e.shape[-1]
         shift = np.empty(d, dtype=arrays[3].dtype)
         _first_real(*arrays, mask_np, shift)
@@ -277,41 +291,37 @@ class _EdgeNormBase(th.autograd.Function):
         count = _stats(*arrays, mask_np, shift, s1, s2)
         n = max(count, 1)
         centred = s1 / n  # mean of x - shift
-        mean64 = centred + shift
-        var64 = np.maximum(s2 / n - centred * centred, 0.0)
-        mean = th.from_numpy(mean64).to(dtype)
-        var = th.from_numpy(var64).to(dtype)
+        mean = th.from_numpy(centred + shift).to(dtype)
+        var = th.from_numpy(np.maximum(s2 / n - centred * centred, 0.0)).to(dtype)
         rstd = th.rsqrt(var + eps)
         scale = gamma.detach() * rstd
         out = th.empty_like(ref)
         zero = np.zeros(1, dtype=arrays[3].dtype)
-        beta_d = beta.detach()
-        _apply(*arrays, _np(e, ref, 4), mean.numpy(), scale.numpy(), beta_d.numpy(), zero, out.numpy())
-        ctx.save_for_backward(pre, dist, a, bh, ch, gamma, mask, mean, rstd, scale)
-        ctx.count = n
+        _apply(*arrays, _np(e, ref, 4), mean.numpy(), scale.numpy(), beta.detach().numpy(), zero, out.numpy())
+        ctx.save_for_backward(pre, dist, a, bh, ch, gamma, beta, mask, mean, rstd, scale, gates, v)
+        ctx.count, ctx.chunk = n, chunk
         ctx.mark_non_differentiable(mean, var)
-        return out, mean, var
+        if v is None:
+            ctx.mark_non_differentiable(agg)
+        return out, agg, mean, var
 
     @staticmethod
-    def _backward(ctx: Any, grad: th.Tensor, need_dist: bool):
-        pre, dist, a, bh, ch, gamma, mask, mean, rstd, scale = ctx.saved_tensors
-        ref = grad.detach()
+    def _backward(
+        ctx: Any, grad: th.Tensor, grad_agg: th.Tensor | None, need_e: bool, need_v: bool, need_dist: bool
+    ) -> dict[str, th.Tensor | None]:
+        """Every gradient; ``"e"`` = the residual's plus the gated sum's (not yet ``A e``'s)."""
+        pre, dist, a, bh, ch, gamma, beta, mask, mean, rstd, scale, gates, v = ctx.saved_tensors
         g = grad.detach().contiguous()
-        arrays = (_np(pre, ref, 4), _np(dist, ref, 3), _np(a, ref, 1), _np(bh, ref, 3), _np(ch, ref, 3))
+        arrays = (_np(pre, g, 4), _np(dist, g, 3), _np(a, g, 1), _np(bh, g, 3), _np(ch, g, 3))
         d = g.shape[-1]
         zero = np.zeros(1, dtype=arrays[3].dtype)
-        # beta only decides the ReLU's mask here; it is read from the forward's scale/shift inputs
-        beta = ctx.beta
-        sg, sgx = np.zeros(d), np.zeros(d)
         g_np = g.numpy()
-        _grad_stats(*arrays, g_np, mean.numpy(), rstd.numpy(), scale.numpy(), beta.numpy(), zero, sg, sgx)
-        gamma64 = gamma.detach().double().numpy()
-        rstd64 = rstd.double().numpy()
-        m1 = th.from_numpy(rstd64 * gamma64 * sg / ctx.count).to(g.dtype)
-        m2 = th.from_numpy(rstd64 * gamma64 * sgx / ctx.count).to(g.dtype)
-        mask_np = (
-            np.zeros((0, 0, 0), dtype=np.uint8) if mask is None else mask.contiguous().numpy().view(np.uint8)
-        )
+        stats = (mean.numpy(), rstd.numpy(), scale.numpy(), beta.detach().numpy())
+        sg, sgx = np.zeros(d), np.zeros(d)
+        _grad_stats(*arrays, g_np, *stats, zero, sg, sgx)
+        k = rstd.double().numpy() * gamma.detach().double().numpy() / ctx.count
+        m1 = th.from_numpy(k * sg).to(g.dtype)
+        m2 = th.from_numpy(k * sgx).to(g.dtype)
         nb, n = bh.shape[:2]
         dpre = th.empty_like(g) if pre is not None else None
         ga = np.zeros(d)
@@ -320,40 +330,46 @@ class _EdgeNormBase(th.autograd.Function):
         _grad_apply(
             *arrays,
             g_np,
-            mask_np,
-            mean.numpy(),
-            rstd.numpy(),
-            scale.numpy(),
-            beta.numpy(),
+            _mask_np(mask),
+            *stats,
             m1.numpy(),
             m2.numpy(),
             zero,
-            _np(dpre, ref, 4),
+            _np(dpre, g, 4),
             ga,
-            _np(gdist, ref, 3),
+            _np(gdist, g, 3),
             gbh,
             gch,
         )
-        grads = {
+        grad_e: th.Tensor | None = g if need_e else None
+        grad_v = None
+        if v is not None and grad_agg is not None and (need_e or need_v):
+            grad_e, grad_v = gated_sum_backward(
+                gates, v, grad_agg.detach(), ctx.chunk, need_e, need_v, residual=g if need_e else None
+            )
+        return {
+            "e": grad_e,
+            "v": grad_v,
             "gamma": th.from_numpy(sgx).to(g.dtype),
             "beta": th.from_numpy(sg).to(g.dtype),
-            "bh": th.from_numpy(gbh).to(g.dtype),
-            "ch": th.from_numpy(gch).to(g.dtype),
+            "bh": th.from_numpy(gbh),
+            "ch": th.from_numpy(gch),
             "a": th.from_numpy(ga).to(g.dtype),
             "dist": gdist,
             "dpre": dpre,
         }
-        return g, grads
 
 
 class FusedEdgeUpdate(_EdgeNormBase):
-    """``e' = e + ReLU(BN(e Wᵀ + bias + bh_i + ch_j))`` with batch statistics over the real edges.
+    """``e' = e + ReLU(BN(e Wᵀ + bias + bh_i + ch_j))`` with batch statistics over the real edges,
+    and optionally the gated sum ``Σ_j σ(e_ij) ⊙ v_j``.
 
     Inputs ``e`` ``(B, N, N, d)``, ``weight`` ``(d, d)``, ``bias`` ``(d,)`` (the layer's ``A``),
     ``bh``, ``ch`` ``(B, N, d)`` (``B h``, ``C h`` with their biases), ``gamma``, ``beta`` ``(d,)``
-    (the norm's affine parameters), ``mask`` ``(B, N, N)`` bool real edges or ``None``, ``eps``;
-    outputs ``e'`` ``(B, N, N, d)`` and the batch ``mean``, biased ``var`` ``(d,)`` (not
-    differentiable; for the running statistics).
+    (the norm's affine parameters), ``mask`` ``(B, N, N)`` bool real edges or ``None``, ``eps``,
+    ``v`` ``(B, 1, N, d)`` or ``None`` and the gated sum's chunk in batch rows; outputs ``e'``
+    ``(B, N, N, d)``, the gated sum ``(B, N, d)`` (empty without ``v``) and the batch ``mean``,
+    biased ``var`` ``(d,)`` (not differentiable; for the running statistics).
     """
 
     @staticmethod
@@ -368,31 +384,49 @@ class FusedEdgeUpdate(_EdgeNormBase):
         beta: th.Tensor,
         mask: th.Tensor | None,
         eps: float,
-    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        v: th.Tensor | None = None,
+        chunk: int = 1,
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
         d = e.shape[-1]
         ed = e.detach().contiguous()
         pre = th.addmm(bias.detach(), ed.view(-1, d), weight.detach().t()).view(ed.shape)
-        out = _EdgeNormBase._forward(ctx, pre, None, None, ed, bh, ch, gamma, beta, mask, eps)
-        ctx.beta = beta.detach()
         ctx.e, ctx.weight = ed, weight.detach()
-        return out
+        return _EdgeNormBase._forward(ctx, pre, None, None, ed, bh, ch, gamma, beta, mask, eps, v, chunk)
 
     @staticmethod
-    def backward(ctx: Any, grad: th.Tensor, _gm: Any, _gv: Any) -> tuple:
-        g, gr = _EdgeNormBase._backward(ctx, grad, False)
-        d = g.shape[-1]
-        dpre = gr["dpre"].view(-1, d)
+    def backward(ctx: Any, grad: th.Tensor, grad_agg: th.Tensor, _gm: Any, _gv: Any) -> tuple:
         need = ctx.needs_input_grad
-        grad_e = th.addmm(g.view(-1, d), dpre, ctx.weight).view(g.shape) if need[0] else None
+        gr = _EdgeNormBase._backward(ctx, grad, grad_agg, need[0], need[9], False)
+        d = grad.shape[-1]
+        dpre = gr["dpre"].view(-1, d)
+        grad_e = gr["e"]
+        if grad_e is not None:
+            if grad_e is grad or grad_e.data_ptr() == grad.data_ptr():  # not ours to write into
+                grad_e = th.addmm(grad_e.reshape(-1, d), dpre, ctx.weight).view(grad.shape)
+            else:  # the gated sum's fresh buffer: A's backward adds into it
+                grad_e.view(-1, d).addmm_(dpre, ctx.weight)
         grad_w = dpre.t() @ ctx.e.view(-1, d) if need[1] else None
         grad_b = gr["bh"].sum((0, 1)) if need[2] else None
-        return (grad_e, grad_w, grad_b, gr["bh"], gr["ch"], gr["gamma"], gr["beta"], None, None)
+        return (
+            grad_e,
+            grad_w,
+            grad_b,
+            gr["bh"],
+            gr["ch"],
+            gr["gamma"],
+            gr["beta"],
+            None,
+            None,
+            gr["v"],
+            None,
+        )
 
 
 class FusedRank1EdgeUpdate(_EdgeNormBase):
     """:class:`FusedEdgeUpdate` with ``e Wᵀ + bias`` in the rank-1 form ``dist · a`` (the constant
     part folded into ``bh``): inputs ``e`` ``(B, N, N, d)`` (the residual), ``dist`` ``(B, N, N)``,
-    ``a`` ``(d,)``, then ``bh``, ``ch``, ``gamma``, ``beta``, ``mask``, ``eps`` as there."""
+    ``a`` ``(d,)``, then ``bh``, ``ch``, ``gamma``, ``beta``, ``mask``, ``eps``, ``v``, ``chunk``
+    and the outputs as there."""
 
     @staticmethod
     def forward(
@@ -406,19 +440,20 @@ class FusedRank1EdgeUpdate(_EdgeNormBase):
         beta: th.Tensor,
         mask: th.Tensor | None,
         eps: float,
-    ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-        out = _EdgeNormBase._forward(
-            ctx, None, dist.detach().contiguous(), a.detach(), e.detach(), bh, ch, gamma, beta, mask, eps
-        )
-        ctx.beta = beta.detach()
-        return out
+        v: th.Tensor | None = None,
+        chunk: int = 1,
+    ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        return _EdgeNormBase._forward(
+            ctx, None, dist.detach().contiguous(), a.detach(), e.detach().contiguous(), bh, ch, gamma, beta,
+            mask, eps, v, chunk,
+        )  # fmt: skip
 
     @staticmethod
-    def backward(ctx: Any, grad: th.Tensor, _gm: Any, _gv: Any) -> tuple:
+    def backward(ctx: Any, grad: th.Tensor, grad_agg: th.Tensor, _gm: Any, _gv: Any) -> tuple:
         need = ctx.needs_input_grad
-        g, gr = _EdgeNormBase._backward(ctx, grad, need[1])
+        gr = _EdgeNormBase._backward(ctx, grad, grad_agg, need[0], need[9], need[1])
         return (
-            g if need[0] else None,
+            gr["e"],
             gr["dist"],
             gr["a"],
             gr["bh"],
@@ -427,45 +462,52 @@ class FusedRank1EdgeUpdate(_EdgeNormBase):
             gr["beta"],
             None,
             None,
+            gr["v"],
+            None,
         )
 
 
 def fused_edge_update(
-    norm: MaskedNorm,
+    layer: th.nn.Module,
+    h: th.Tensor,
     e: th.Tensor,
-    bh: th.Tensor,
-    ch: th.Tensor,
     edge_mask: th.Tensor | None,
-    linear: th.nn.Linear | None = None,
-    rank1: tuple[th.Tensor, th.Tensor] | None = None,
-) -> th.Tensor:
-    """The layer's edge update ``e + ReLU(norm(A e + bh_i + ch_j))`` through the fused kernels,
-    updating ``norm``'s running statistics as :class:`MaskedBatchNorm` does in training.
+    rank1: tuple[th.Tensor, th.Tensor, th.Tensor] | None = None,
+    v: th.Tensor | None = None,
+) -> tuple[th.Tensor, th.Tensor | None]:
+    """A :class:`~rf_sb3.policy.encoder.GatedGCNLayer`'s edge update ``e + ReLU(norm_e(A e + B h_i +
+    C h_j))`` (and, with ``v``, its gated sum) through the fused kernels, updating ``norm_e``'s
+    running statistics as :class:`MaskedBatchNorm` does in training.
 
-    :param norm: the edge norm (:func:`fused_edge_applies` true)
+    :param layer: the layer (its ``A``, ``B``, ``C``, ``norm_e``; :func:`fused_edge_applies` true)
+    :param h: ``(B, N, d)`` node embeddings
     :param e: ``(B, N, N, d)`` edge embeddings
-    :param bh: ``(B, N, d)`` ``B h`` (plus ``A``'s constant part in the rank-1 form)
-    :param ch: ``(B, N, d)`` ``C h``
     :param edge_mask: ``(B, N, N)`` bool real edges, ``None`` when nothing is padded
-    :param linear: the layer's ``A`` (dense form)
-    :param rank1: ``(dist (B, N, N), a (d,))``: ``A e = dist · a`` + the constant in ``bh`` (layer 0)
-    :return: ``e'`` ``(B, N, N, d)``
+    :param rank1: ``(dist (B, N, N), w (d,), b (d,))`` when ``e = dist · w + b`` (layer 0)
+    :param v: ``(B, 1, N, d)`` the gated sum's values (padded ``j`` zero), or ``None``
+    :return: ``e'`` ``(B, N, N, d)`` and the gated sum ``Σ_j σ(e_ij) ⊙ v_j`` ``(B, N, d)`` (``None``
+        without ``v``)
     """
-    bn = norm.layer
+    bn = layer.norm_e.layer
     if not isinstance(bn, MaskedBatchNorm):
-        raise TypeError(f"fused_edge_update needs a MaskedBatchNorm, got {type(bn).__name__}")
-    if e.dim() != 4 or e.shape[1] != e.shape[2]:
-        raise ValueError(f"fused_edge_update needs dense edges (B, N, N, d), got shape {tuple(e.shape)}")
+        raise TypeError(f"fused_edge_update needs a MaskedBatchNorm as norm_e, got {type(bn).__name__}")
+    if e.dim() != 4 or e.shape[1] != e.shape[2] or e.shape[:2] != h.shape[:2]:
+        raise ValueError(
+            f"fused_edge_update needs dense edges (B, N, N, d) for nodes (B, N, d), got edges "
+            f"{tuple(e.shape)} and nodes {tuple(h.shape)}"
+        )
+    chunk = chunk_rows(e)
     if rank1 is not None:
-        out, mean, var = FusedRank1EdgeUpdate.apply(
-            e, rank1[0], rank1[1], bh, ch, bn.weight, bn.bias, edge_mask, bn.eps
-        )
-    elif linear is not None:
-        out, mean, var = FusedEdgeUpdate.apply(
-            e, linear.weight, linear.bias, bh, ch, bn.weight, bn.bias, edge_mask, bn.eps
-        )
+        dist, w, b = rank1
+        out, agg, mean, var = FusedRank1EdgeUpdate.apply(
+            e, dist, layer.A.weight @ w, layer.B(h) + layer.A(b), layer.C(h), bn.weight, bn.bias, edge_mask,
+            bn.eps, v, chunk,
+        )  # fmt: skip
     else:
-        raise ValueError("fused_edge_update needs linear (dense form) or rank1")
+        out, agg, mean, var = FusedEdgeUpdate.apply(
+            e, layer.A.weight, layer.A.bias, layer.B(h), layer.C(h), bn.weight, bn.bias, edge_mask, bn.eps, v,
+            chunk,
+        )  # fmt: skip
     if bn.training and bn.track_running_stats:
         count = (
             float(edge_mask.sum()) if edge_mask is not None else float(e.shape[0] * e.shape[1] * e.shape[2])
@@ -473,4 +515,4 @@ def fused_edge_update(
         with th.no_grad():
             bn.running_mean.lerp_(mean, bn.momentum)
             bn.running_var.lerp_(var * (count / max(count - 1.0, 1.0)), bn.momentum)
-    return out
+    return out, (agg if v is not None else None)

@@ -22,6 +22,60 @@ import torch as th
 CHUNK_ELEMS = 1 << 18
 
 
+def chunk_rows(e: th.Tensor) -> int:
+    """Batch rows per chunk of :class:`GatedSum` for the edge tensor ``e`` ``(B, N, N, d)``: rows
+    that stay in cache on CPU; the whole batch on CUDA (no cache to fit, fewer kernel launches)."""
+    return e.shape[0] if e.is_cuda else max(1, CHUNK_ELEMS // max(1, e[0].numel()))
+
+
+def gated_sum_forward(e: th.Tensor, v: th.Tensor, chunk: int) -> tuple[th.Tensor, th.Tensor]:
+    """:class:`GatedSum`'s forward: the sum ``(B, N, d)`` and the gates ``σ(e)`` ``(B, N, N, d)``
+    its backward needs (kept: one write instead of a second sigmoid pass).
+
+    :param e: ``(B, N, N, d)``; ``v``: ``(B, 1, N, d)``; ``chunk``: batch rows per chunk
+    """
+    out = e.new_empty((e.shape[0], e.shape[1], e.shape[3]))
+    gates = th.empty_like(e)
+    for s in range(0, e.shape[0], chunk):
+        gate = th.sigmoid(e[s : s + chunk], out=gates[s : s + chunk])
+        th.sum(gate * v[s : s + chunk], dim=2, out=out[s : s + chunk])
+    return out, gates
+
+
+def gated_sum_backward(
+    gates: th.Tensor,
+    v: th.Tensor,
+    grad: th.Tensor,
+    chunk: int,
+    need_e: bool,
+    need_v: bool,
+    residual: th.Tensor | None = None,
+) -> tuple[th.Tensor | None, th.Tensor | None]:
+    """:class:`GatedSum`'s backward: ``e``'s gradient ``grad_i ⊙ v_j ⊙ σ(e)(1 − σ(e))`` (plus
+    ``residual``, another edge-sized gradient of ``e``, added chunk by chunk while in cache) and
+    ``v``'s ``Σ_i grad_i ⊙ σ(e_ij)``.
+
+    :param gates: ``(B, N, N, d)`` from :func:`gated_sum_forward`; ``v``: ``(B, 1, N, d)``
+    :param grad: ``(B, N, d)`` the sum's gradient
+    :param residual: ``(B, N, N, d)`` or ``None``
+    :return: ``(B, N, N, d)`` (or ``None`` unless ``need_e``) and ``(B, 1, N, d)`` (or ``None``)
+    """
+    grad_e = th.empty_like(gates) if need_e else None
+    grad_v = th.empty_like(v) if need_v else None
+    for s in range(0, gates.shape[0], chunk):
+        part = slice(s, s + chunk)
+        gate = gates[part]
+        weighted = grad[part, :, None] * gate  # dL/d(message) ⊙ σ(e)
+        if need_v:
+            th.sum(weighted, dim=1, keepdim=True, out=grad_v[part])
+        if need_e:  # dL/de = dL/dmsg ⊙ v ⊙ σ(e) (1 − σ(e))
+            if residual is None:
+                th.mul(weighted.mul_(v[part]), 1.0 - gate, out=grad_e[part])
+            else:
+                th.addcmul(residual[part], weighted.mul_(v[part]), 1.0 - gate, out=grad_e[part])
+    return grad_e, grad_v
+
+
 class GatedSum(th.autograd.Function):
     """``out[b, i] = Σ_j σ(e[b, i, j]) ⊙ v[b, j]``.
 
@@ -31,11 +85,7 @@ class GatedSum(th.autograd.Function):
 
     @staticmethod
     def forward(ctx: Any, e: th.Tensor, v: th.Tensor, chunk: int) -> th.Tensor:
-        out = e.new_empty((e.shape[0], e.shape[1], e.shape[3]))
-        gates = th.empty_like(e)  # kept for backward: one write instead of a second sigmoid pass
-        for s in range(0, e.shape[0], chunk):
-            gate = th.sigmoid(e[s : s + chunk], out=gates[s : s + chunk])
-            th.sum(gate * v[s : s + chunk], dim=2, out=out[s : s + chunk])
+        out, gates = gated_sum_forward(e, v, chunk)
         ctx.save_for_backward(gates, v)
         ctx.chunk = chunk
         return out
@@ -43,18 +93,8 @@ class GatedSum(th.autograd.Function):
     @staticmethod
     def backward(ctx: Any, grad: th.Tensor) -> tuple[th.Tensor | None, th.Tensor | None, None]:
         gates, v = ctx.saved_tensors
-        chunk = ctx.chunk
         need_e, need_v = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
-        grad_e = th.empty_like(gates) if need_e else None
-        grad_v = th.empty_like(v) if need_v else None
-        for s in range(0, gates.shape[0], chunk):
-            part = slice(s, s + chunk)
-            gate = gates[part]
-            weighted = grad[part, :, None] * gate  # dL/d(message) ⊙ σ(e)
-            if need_v:
-                th.sum(weighted, dim=1, keepdim=True, out=grad_v[part])
-            if need_e:  # dL/de = dL/dmsg ⊙ v ⊙ σ(e) (1 − σ(e))
-                th.mul(weighted.mul_(v[part]), 1.0 - gate, out=grad_e[part])
+        grad_e, grad_v = gated_sum_backward(gates, v, grad, ctx.chunk, need_e, need_v)
         return grad_e, grad_v, None
 
 
@@ -67,7 +107,5 @@ def gated_sum(e: th.Tensor, v: th.Tensor) -> th.Tensor:
     :return: ``(B, N, d)``
     """
     if th.is_grad_enabled() and (e.requires_grad or v.requires_grad):
-        # CPU: chunks that stay in cache; CUDA: one chunk (no cache to fit, fewer kernel launches)
-        chunk = e.shape[0] if e.is_cuda else max(1, CHUNK_ELEMS // max(1, e[0].numel()))
-        return GatedSum.apply(e, v, chunk)
+        return GatedSum.apply(e, v, chunk_rows(e))
     return th.sigmoid(e).mul_(v).sum(dim=2)
