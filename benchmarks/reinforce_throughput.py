@@ -14,6 +14,8 @@ them. The profile times the parts of one update of this checkout (default, eager
 
 Writes ``results/reinforce_throughput.md`` and ``### Training throughput (n = 20, paper
 configuration)`` in the ``## REINFORCE`` section of ``docs/benchmarks.md`` (``--no-write``: print only).
+With ``--memory`` it measures only the resident memory of a fresh training process at its stages
+(fused and eager edge update), into ``### Peak resident memory of a training process``.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ if TYPE_CHECKING:
 
 ROOT = Path(__file__).resolve().parents[1]
 TITLE = "Training throughput (n = 20, paper configuration)"
+MEMORY_TITLE = "Peak resident memory of a training process (n = 20, paper configuration)"
 
 
 def make_reinforce(n: int, batch: int, compile_encoder: bool = False) -> REINFORCE:
@@ -363,6 +366,103 @@ def encoder_bound(n: int, batch: int, repeats: int = 3) -> dict[str, float]:
     }
 
 
+def _resident_mb() -> tuple[float, float]:
+    """This process's resident set and its peak so far (``VmRSS``, ``VmHWM`` of ``/proc/self/status``), MB."""
+    values = {}
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith(("VmRSS:", "VmHWM:")):
+                key, value = line.split(":")
+                values[key] = int(value.split()[0]) / 1024
+    return values["VmRSS"], values["VmHWM"]
+
+
+def memory_stages(n: int, batch: int, fused: bool) -> dict[str, object]:
+    """Resident memory (MB, ``(now, peak so far)``) of a fresh REINFORCE process at its stages, with
+    or without the fused edge update: constructed (rollout baseline with its default 1,024
+    evaluation missions); a greedy evaluation of 1,024 missions (what the baseline does at an epoch
+    end, in one batch of the player); one sampled training episode with autograd (and the bytes of
+    the tensors autograd saved for its backward, counted by storage); one update; an epoch end."""
+    import torch as th
+
+    from envs.vec_env import CoverageRoutingVecEnv
+    from rf_sb3 import REINFORCE
+
+    set_fused(fused)
+    th.set_num_threads(1)
+    stages: dict[str, object] = {"imports": _resident_mb()}
+    env = CoverageRoutingVecEnv(batch, n_areas=n, seed=0)
+    algo = REINFORCE("RouteFormerPolicy", env, baseline="rollout", epoch_size=batch * 2, seed=0)
+    stages["constructed"] = _resident_mb()
+    algo.player_for(algo.policy).greedy_costs(algo.draw_missions(algo.baseline.n_eval))
+    stages["greedy evaluation of 1,024 missions (one player batch)"] = _resident_mb()
+    storages: dict[int, int] = {}
+
+    def pack(t: th.Tensor) -> th.Tensor:
+        storages[t.untyped_storage().data_ptr()] = t.untyped_storage().nbytes()
+        return t
+
+    algo.policy.set_training_mode(True)
+    with th.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+        played = algo.play(algo.policy, algo.draw_missions(batch), deterministic=False)
+    stages["one sampled episode with autograd"] = _resident_mb()
+    stages["saved_mb"] = sum(storages.values()) / 2**20
+    del played
+    algo.learn(n * batch)
+    stages["after one update"] = _resident_mb()
+    algo.learn(n * batch * 2, reset_num_timesteps=False)  # the second update ends the first epoch
+    stages["after an epoch end (baseline evaluation)"] = _resident_mb()
+    return stages
+
+
+def run_memory(n: int, batch: int, fused: bool) -> dict[str, object]:
+    """:func:`memory_stages` in a fresh interpreter (its own peak)."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    code = (
+        f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parent)!r}); "
+        f"from reinforce_throughput import memory_stages; import json; "
+        f"print(json.dumps(memory_stages({n}, {batch}, {fused})))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, check=False
+    )
+    if out.returncode != 0:
+        raise RuntimeError(f"memory run failed:\n{out.stderr[-3000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def memory_report(n: int, batch: int) -> str:
+    """The ``Peak resident memory`` subsection: :func:`run_memory` fused and eager."""
+    runs = {"eager edge update": run_memory(n, batch, False), "fused edge update": run_memory(n, batch, True)}
+    stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    names = [
+        "imports",
+        "constructed",
+        "greedy evaluation of 1,024 missions (one player batch)",
+        "one sampled episode with autograd",
+        "after one update",
+        "after an epoch end (baseline evaluation)",
+    ]
+    lines = [
+        f"`python benchmarks/reinforce_throughput.py --memory --n {n} --batch {batch}` ({stamp}, load "
+        f"{os.getloadavg()[0]:.2f}): a fresh process per column, REINFORCE with the rollout baseline "
+        f"(default 1,024 evaluation missions), paper configuration, {batch} missions of {n} areas per "
+        "update, 1 torch thread; resident set (`VmRSS`) and its peak so far (`VmHWM`), MB.",
+        "",
+        "| stage | " + " | ".join(f"{k}: now / peak" for k in runs) + " |",
+        "|---|" + "---:|" * len(runs),
+    ]
+    for name in names:
+        cells = [f"{r[name][0]:,.0f} / {r[name][1]:,.0f}" for r in runs.values()]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines.append(
+        "| tensors autograd saves for one sampled episode's backward | "
+        + " | ".join(f"{r['saved_mb']:,.0f}" for r in runs.values())
+        + " |"
+    )
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -377,7 +477,21 @@ def main() -> None:
     parser.add_argument("--compile", action="store_true", help="also time compile_encoder=True")
     parser.add_argument("--match-updates", type=int, default=3, help="updates of the fused/eager loss check")
     parser.add_argument("--no-write", action="store_true", help="do not edit docs/benchmarks.md")
+    parser.add_argument(
+        "--memory",
+        action="store_true",
+        help="only the resident-memory stages (fused and eager), its own subsection",
+    )
     args = parser.parse_args()
+    if args.memory:
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from policy_common import write_report
+
+        out = args.out.with_name("reinforce_memory_stages.md")
+        write_report(
+            memory_report(args.n, args.batch), out, MEMORY_TITLE, "## REINFORCE", docs=not args.no_write
+        )
+        return
 
     loads = [os.getloadavg()[0]]
     # (name, commit or None for this checkout, compile_encoder, fused edge update)
