@@ -213,3 +213,21 @@ def test_fused_edge_update_rejects_what_it_does_not_handle() -> None:
         fused_edge_update(GatedGCNLayer(4, "layer", "mean"), h, e, None)
     with pytest.raises(ValueError, match=r"dense edges .* got edges \(1, 3, 2, 4\) and nodes \(1, 3, 4\)"):
         fused_edge_update(GatedGCNLayer(4, "batch", "mean"), h, e[:, :, :2], None)
+
+
+def test_changing_a_saved_input_in_place_before_the_backward_raises() -> None:
+    """Autograd's version check covers every tensor the backward reads (they are saved, not kept
+    as attributes)."""
+    e, bh, ch, gamma, beta = _inputs(6)
+    weight = th.randn(D, D, dtype=th.float64, requires_grad=True)
+    bias = th.randn(D, dtype=th.float64, requires_grad=True)
+    for target in ("e", "weight"):
+        x, w = e.detach().clone().requires_grad_(), weight.detach().clone().requires_grad_()
+        inputs = {"e": x * 1.0, "weight": w * 1.0}
+        out = FusedEdgeUpdate.apply(
+            inputs["e"], inputs["weight"], bias, bh, ch, gamma, beta, None, 1e-5, None, 1
+        )[0]
+        with th.no_grad():
+            inputs[target].add_(1.0)
+        with pytest.raises(RuntimeError, match="modified by an inplace operation"):
+            out.sum().backward()

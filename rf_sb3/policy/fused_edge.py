@@ -275,7 +275,13 @@ class _EdgeNormBase(th.autograd.Function):
         eps: float,
         v: th.Tensor | None,
         chunk: int,
+        extra: tuple[th.Tensor, ...] = (),
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
+        """Gated sum (with ``v``), statistics, normalized output; saves what :meth:`_backward` reads and
+        ``extra``, more tensors a subclass's backward reads (after the shared ones, for in-place checks).
+
+        :return: ``e'``, the gated sum (empty without ``v``), the batch mean and biased variance
+        """
         dtype = e.dtype
         ref = e.detach()
         if v is not None:
@@ -298,7 +304,8 @@ class _EdgeNormBase(th.autograd.Function):
         out = th.empty_like(ref)
         zero = np.zeros(1, dtype=arrays[3].dtype)
         _apply(*arrays, _np(e, ref, 4), mean.numpy(), scale.numpy(), beta.detach().numpy(), zero, out.numpy())
-        ctx.save_for_backward(pre, dist, a, bh, ch, gamma, beta, mask, mean, rstd, scale, gates, v)
+        # saved, not kept as attributes: autograd then raises if one is changed in place before the backward
+        ctx.save_for_backward(pre, dist, a, bh, ch, gamma, beta, mask, mean, rstd, scale, gates, v, *extra)
         ctx.count, ctx.chunk = n, chunk
         ctx.mark_non_differentiable(mean, var)
         if v is None:
@@ -310,7 +317,7 @@ class _EdgeNormBase(th.autograd.Function):
         ctx: Any, grad: th.Tensor, grad_agg: th.Tensor | None, need_e: bool, need_v: bool, need_dist: bool
     ) -> dict[str, th.Tensor | None]:
         """Every gradient; ``"e"`` = the residual's plus the gated sum's (not yet ``A e``'s)."""
-        pre, dist, a, bh, ch, gamma, beta, mask, mean, rstd, scale, gates, v = ctx.saved_tensors
+        pre, dist, a, bh, ch, gamma, beta, mask, mean, rstd, scale, gates, v = ctx.saved_tensors[:13]
         g = grad.detach().contiguous()
         arrays = (_np(pre, g, 4), _np(dist, g, 3), _np(a, g, 1), _np(bh, g, 3), _np(ch, g, 3))
         d = g.shape[-1]
@@ -384,28 +391,30 @@ class FusedEdgeUpdate(_EdgeNormBase):
         beta: th.Tensor,
         mask: th.Tensor | None,
         eps: float,
-        v: th.Tensor | None = None,
-        chunk: int = 1,
+        v: th.Tensor | None,
+        chunk: int,
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
         d = e.shape[-1]
         ed = e.detach().contiguous()
         pre = th.addmm(bias.detach(), ed.view(-1, d), weight.detach().t()).view(ed.shape)
-        ctx.e, ctx.weight = ed, weight.detach()
-        return _EdgeNormBase._forward(ctx, pre, None, None, ed, bh, ch, gamma, beta, mask, eps, v, chunk)
+        return _EdgeNormBase._forward(
+            ctx, pre, None, None, ed, bh, ch, gamma, beta, mask, eps, v, chunk, extra=(e, weight)
+        )
 
     @staticmethod
     def backward(ctx: Any, grad: th.Tensor, grad_agg: th.Tensor, _gm: Any, _gv: Any) -> tuple:
         need = ctx.needs_input_grad
         gr = _EdgeNormBase._backward(ctx, grad, grad_agg, need[0], need[9], False)
+        e, weight = (t.detach() for t in ctx.saved_tensors[13:])
         d = grad.shape[-1]
         dpre = gr["dpre"].view(-1, d)
         grad_e = gr["e"]
         if grad_e is not None:
             if grad_e is grad or grad_e.data_ptr() == grad.data_ptr():  # not ours to write into
-                grad_e = th.addmm(grad_e.reshape(-1, d), dpre, ctx.weight).view(grad.shape)
+                grad_e = th.addmm(grad_e.reshape(-1, d), dpre, weight).view(grad.shape)
             else:  # the gated sum's fresh buffer: A's backward adds into it
-                grad_e.view(-1, d).addmm_(dpre, ctx.weight)
-        grad_w = dpre.t() @ ctx.e.view(-1, d) if need[1] else None
+                grad_e.view(-1, d).addmm_(dpre, weight)
+        grad_w = dpre.t() @ e.reshape(-1, d) if need[1] else None
         grad_b = gr["bh"].sum((0, 1)) if need[2] else None
         return (
             grad_e,
@@ -440,8 +449,8 @@ class FusedRank1EdgeUpdate(_EdgeNormBase):
         beta: th.Tensor,
         mask: th.Tensor | None,
         eps: float,
-        v: th.Tensor | None = None,
-        chunk: int = 1,
+        v: th.Tensor | None,
+        chunk: int,
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor, th.Tensor]:
         return _EdgeNormBase._forward(
             ctx, None, dist.detach().contiguous(), a.detach(), e.detach().contiguous(), bh, ch, gamma, beta,
