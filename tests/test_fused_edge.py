@@ -231,3 +231,13 @@ def test_changing_a_saved_input_in_place_before_the_backward_raises() -> None:
             inputs[target].add_(1.0)
         with pytest.raises(RuntimeError, match="modified by an inplace operation"):
             out.sum().backward()
+
+
+def test_a_second_order_gradient_raises() -> None:
+    e, bh, ch, gamma, beta = _inputs(7)
+    dist = th.rand(B, N, N, dtype=th.float64)
+    a = th.randn(D, dtype=th.float64, requires_grad=True)
+    out = FusedRank1EdgeUpdate.apply(e, dist, a, bh, ch, gamma, beta, None, 1e-5, None, 1)[0]
+    (grad_a,) = th.autograd.grad(out.pow(2).sum(), (a,), create_graph=True)
+    with pytest.raises(RuntimeError, match="once_differentiable"):
+        grad_a.sum().backward()

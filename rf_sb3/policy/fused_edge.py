@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 import torch as th
+from torch.autograd.function import once_differentiable
 
 from rf_sb3.policy.gated_sum import chunk_rows, gated_sum_backward, gated_sum_forward
 from rf_sb3.policy.norm import MaskedBatchNorm, MaskedNorm
@@ -402,6 +403,7 @@ class FusedEdgeUpdate(_EdgeNormBase):
         )
 
     @staticmethod
+    @once_differentiable  # numba kernels: a second-order gradient through them raises instead of being wrong
     def backward(ctx: Any, grad: th.Tensor, grad_agg: th.Tensor, _gm: Any, _gv: Any) -> tuple:
         need = ctx.needs_input_grad
         gr = _EdgeNormBase._backward(ctx, grad, grad_agg, need[0], need[9], False)
@@ -458,6 +460,7 @@ class FusedRank1EdgeUpdate(_EdgeNormBase):
         )  # fmt: skip
 
     @staticmethod
+    @once_differentiable  # numba kernels: a second-order gradient through them raises instead of being wrong
     def backward(ctx: Any, grad: th.Tensor, grad_agg: th.Tensor, _gm: Any, _gv: Any) -> tuple:
         need = ctx.needs_input_grad
         gr = _EdgeNormBase._backward(ctx, grad, grad_agg, need[0], need[9], need[1])
