@@ -224,10 +224,10 @@ class GatedGCNLayer(nn.Module):
         h_new = h + th.relu(self.norm_h(self.U(h) + agg, node_mask))
         if not self.update_edges:
             return h_new, None
-        if fused:  # e_fused is None with "max" aggregation (no gated sum to fuse)
-            return h_new, e_fused if e_fused is not None else fused_edge_update(self, h, e, edge_mask, rank1)[
-                0
-            ]
+        if fused:
+            if e_fused is None:  # "max" aggregation: no gated sum to fuse
+                e_fused = fused_edge_update(self, h, e, edge_mask, rank1)[0]
+            return h_new, e_fused
         if not th.is_grad_enabled():  # in place: no new edge tensors
             if rank1 is not None:
                 dist, w, b = rank1

@@ -5,29 +5,32 @@ tensor's size ``(B, N, N, d)`` per layer (the matrix product's output, the broad
 masked BatchNorm's centring, squaring, scaling and shifting, the ReLU, the residual; backward the
 same again, and the gradients of ``e`` from its three uses summed); at the paper's sizes (128
 missions of 20 areas, ``d = 128``) one such tensor is 26 MB, beyond the core's caches.
-:class:`FusedEdgeUpdate` does, per layer:
+:class:`FusedEdgeUpdate` does, per layer, together with the layer's gated sum ``Σ_j σ(e_ij) ⊙ v_j``
+when ``v`` is given (:func:`rf_sb3.policy.gated_sum.gated_sum_forward`, its gates kept):
 
 * forward: the matrix product ``A e`` (torch, one read of ``e``, one write of ``pre``); one numba
   pass reading ``pre`` for the BatchNorm statistics (the node parts ``B h_i + C h_j`` are added on
-  the fly, the sums kept in float64); one pass reading ``pre`` and ``e`` and writing ``e'``. Only
-  ``pre`` is kept for the backward (the normalized value and the ReLU's mask are recomputed from it);
+  the fly; per-row partial sums added into float64 totals, shifted by a real edge's value); one pass
+  reading ``pre`` and ``e`` and writing ``e'``. Of the edge-sized tensors only ``pre`` (and the
+  gates) are kept for the backward: the normalized value and the ReLU's mask are recomputed;
 * backward: one pass reading the gradient and ``pre`` for the BatchNorm's two gradient sums, one
-  writing the gradient of ``pre`` (summing the node parts' gradients on the way), then the two
-  matrix products of ``A``'s backward, the residual's gradient added by the product itself
-  (``addmm``).
+  writing the gradient of ``pre`` (summing the node parts' gradients on the way); ``e``'s three
+  gradients go into one buffer: the gated sum's backward writes it, the residual's gradient is
+  added and ``A``'s backward adds into it in place (``addmm_``).
 
 Layer 0's ``A e^0`` has the rank-1 form ``dist · a + c`` (``e^0 = dist · w + b``, ``a = A w``,
 ``c = A b``): :class:`FusedRank1EdgeUpdate` never forms ``pre`` (forward reads ``e^0`` and writes
-``e^1``; backward reads the gradient twice and returns it as ``e^0``'s).
+``e^1``; backward reads the gradient twice).
 
 Statistics over the real edges only (``edge_mask``), the normalization applied to every edge (padded
 ones too), as :class:`rf_sb3.policy.norm.MaskedBatchNorm` with batch statistics; running statistics
 are updated the same way. The results equal the eager layer's to float rounding (tested, with
-``torch.autograd.gradcheck`` in float64, in ``tests/test_fused_edge.py``).
+``torch.autograd.gradcheck`` in float64, in ``tests/test_fused_edge.py``). The backward is
+once-differentiable (a second-order gradient raises).
 
 Used by :meth:`rf_sb3.policy.encoder.GatedGCNLayer.forward` when :func:`fused_edge_applies`
 (CPU tensors, gradients recorded, BatchNorm with batch statistics, numba importable, dense graph);
-otherwise, and on CUDA, the eager code runs. :data:`ENABLED` switches it off.
+otherwise, on CUDA and under ``compile_encoder`` the eager code runs. :data:`ENABLED` switches it off.
 """
 
 from __future__ import annotations
