@@ -28,6 +28,7 @@ from collections.abc import Callable
 import torch as th
 from torch import nn
 
+from rf_sb3.policy.fused_edge import fused_edge_applies, fused_edge_update
 from rf_sb3.policy.gated_sum import gated_sum
 from rf_sb3.policy.norm import MaskedBatchNorm, MaskedNorm, check_norm
 from rf_sb3.policy.scripting import scripted
@@ -198,6 +199,9 @@ class GatedGCNLayer(nn.Module):
         vj = self._neighbours(vh, nbr)
         if edge_mask is not None and nbr is not None:
             vj = vj * edge_mask[..., None].to(vj.dtype)
+        # training on CPU: the edge update (and the gated sum) in fused kernels, see fused_edge.py
+        fused = self.update_edges and nbr is None and not plain and fused_edge_applies(self.norm_e, e)
+        e_fused = None
         if self.aggregation == "max":
             gate = th.sigmoid(e)
             msg = gate.mul_(vj) if not th.is_grad_enabled() else gate * vj
@@ -206,7 +210,9 @@ class GatedGCNLayer(nn.Module):
             agg = msg.amax(dim=2)
             agg = th.where(graph["count"] > 0, agg, th.zeros_like(agg))
         else:
-            if nbr is None and plain:
+            if fused:
+                e_fused, agg = fused_edge_update(self, h, e, edge_mask, rank1, vj)
+            elif nbr is None and plain:
                 agg = (th.sigmoid(e) * vj).sum(dim=2)
             elif nbr is None:  # dense: one pass over e forward, one backward (padded j are zero in vj)
                 agg = gated_sum(e, vj)
@@ -218,6 +224,10 @@ class GatedGCNLayer(nn.Module):
         h_new = h + th.relu(self.norm_h(self.U(h) + agg, node_mask))
         if not self.update_edges:
             return h_new, None
+        if fused:
+            if e_fused is None:  # "max" aggregation: no gated sum to fuse
+                e_fused = fused_edge_update(self, h, e, edge_mask, rank1)[0]
+            return h_new, e_fused
         if not th.is_grad_enabled():  # in place: no new edge tensors
             if rank1 is not None:
                 dist, w, b = rank1
