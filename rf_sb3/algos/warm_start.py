@@ -5,8 +5,23 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.save_util import load_from_zip_file
+
+#: the one weight whose shape may differ: the edge embedding of an encoder with more edge features
+EDGE_EMBED_KEY = "encoder.edge_embed.weight"
+
+
+def _widened_edge_embed(own: th.Tensor, source: th.Tensor) -> th.Tensor | None:
+    """``source``'s edge embedding ``(d, 1)`` (center distance only) widened to ``own``'s
+    ``(d, F)``: column 0 copied, the new feature columns zero, so the wider encoder computes what
+    the source computes; ``None`` when the shapes are not that case."""
+    if own.dim() != 2 or source.dim() != 2 or source.shape != (own.shape[0], 1) or own.shape[1] <= 1:
+        return None
+    wide = th.zeros_like(own)
+    wide[:, :1] = source.to(device=own.device, dtype=own.dtype)
+    return wide
 
 
 def init_policy_from(
@@ -23,7 +38,11 @@ def init_policy_from(
         rl.learn(...)
 
     Everything is checked before anything is copied: a source that does not fit leaves ``model``
-    as it was.
+    as it was. One difference is accepted, explicitly: a source whose encoder sees only the center
+    distance (``edge_features="center"``) starts a model with more edge features (``"corners"``):
+    ``encoder.edge_embed.weight`` ``(d, 1)`` becomes column 0 of the model's ``(d, 1 + K²)``, the
+    new columns zero, everything else copied, so the model then plans as the source does (to float
+    rounding). Any other shape difference, and the reverse direction, is an error.
 
     :param model: the model to start (its policy must have the same architecture)
     :param source: the model or zip whose policy weights are copied
@@ -49,12 +68,24 @@ def init_policy_from(
     missing = sorted(set(own) - set(state))
     unexpected = sorted(set(state) - set(own))
     shapes = sorted(k for k in set(own) & set(state) if tuple(own[k].shape) != tuple(state[k].shape))
+    widened = None
+    if shapes == [EDGE_EMBED_KEY]:
+        widened = _widened_edge_embed(own[EDGE_EMBED_KEY], state[EDGE_EMBED_KEY])
+        if widened is not None:
+            shapes = []
+        else:
+            shapes = [
+                f"{EDGE_EMBED_KEY} {tuple(state[EDGE_EMBED_KEY].shape)} -> {tuple(own[EDGE_EMBED_KEY].shape)} "
+                "(only a (d, 1) center-distance embedding can start a wider one)"
+            ]
     if missing or unexpected or shapes:
         raise ValueError(
             f"{what}: the policy of {name} does not fit this model's policy (same policy_kwargs "
             f"and max_areas needed): missing {missing[:3]}, unexpected {unexpected[:3]}, "
             f"other shapes {shapes[:3]}"
         )
+    if widened is not None:
+        state = {**state, EDGE_EMBED_KEY: widened}
     model.policy.load_state_dict(state)
     baseline = getattr(model, "baseline", None)
     if baseline is not None:

@@ -5,7 +5,18 @@ Paper eqs. (h_l), (e_l), with ``AG`` the neighbourhood aggregation and ``sigma``
     h_i^{l+1} = h_i^l + ReLU(Norm(U^l h_i^l + AG_{j ∈ N(i)}(sigma(e_ij^l) ⊙ V^l h_j^l)))
     e_ij^{l+1} = e_ij^l + ReLU(Norm(A^l e_ij^l + B^l h_i^l + C^l h_j^l))
 
-``h^0 = W_h x_i`` (``x_i`` the ``2K`` corner coordinates of area ``i``), ``e^0 = W_e ‖p_i - p_j‖``.
+``h^0 = W_h x_i`` (``x_i`` the ``2K`` corner coordinates of area ``i``), ``e^0 = W_e f_ij + b_e``
+with the edge features ``f_ij`` of ``edge_features`` (:data:`EDGE_FEATURES`):
+
+* ``"center"`` (default, the paper's): ``f_ij = ‖p_i - p_j‖``, the center distance (``F = 1``);
+* ``"corners"``: the center distance followed by the ``K × K`` corner-to-corner distances
+  ``‖c_{i,a} - c_{j,b}‖`` (row-major in ``(a, b)``; ``F = 1 + K²``), the distances of every
+  way to leave area ``i`` by a corner and enter area ``j`` by one (what a transit between them
+  costs, which the center distance only approximates when areas are large and close).
+
+Column 0 of ``W_e`` multiplies the center distance in both, so a ``"corners"`` encoder whose other
+columns are zero computes what the ``"center"`` encoder with the same column 0 computes
+(:func:`rf_sb3.algos.warm_start.init_policy_from` warm-starts one from the other that way).
 
 Choices the paper leaves open (documented here, tested in ``tests/test_policy_encoder.py``):
 
@@ -16,8 +27,9 @@ Choices the paper leaves open (documented here, tested in ``tests/test_policy_en
 * the last layer's edge update is not computed and has no parameters: the decoder reads only
   ``h^L``, so ``e^L`` would be dead weight (the paper configuration then has 359,264 actor
   parameters with the paper's form of Networks II/III, close to the paper's "about 360 k");
-* layer 0's ``A^0 e^0`` is computed from the rank-1 form ``e^0 = dist · w + b`` (same result,
-  no ``d x d`` product over the edges).
+* layer 0's ``A^0 e^0`` is computed from the low-rank form ``e^0 = f W_e^T + b``:
+  ``A^0 e^0 = f (A^0 W_e)^T + A^0 b`` (same result, an ``F``-wide instead of a ``d``-wide
+  product over the edges; for ``F = 1`` the rank-1 ``dist · (A^0 w) + A^0 b``).
 """
 
 from __future__ import annotations
@@ -33,19 +45,49 @@ from rf_sb3.policy.norm import MaskedBatchNorm, MaskedNorm, check_norm
 from rf_sb3.policy.scripting import scripted
 
 AGGREGATIONS: tuple[str, ...] = ("mean", "max", "sum")
+#: the encoder's edge-feature sets (see the module docstring)
+EDGE_FEATURES: tuple[str, ...] = ("center", "corners")
+
+
+def n_edge_features(edge_features: str, n_corners: int) -> int:
+    """``F``, the width of the edge features ``f_ij``: 1 for ``"center"``, ``1 + K²`` for ``"corners"``.
+
+    :raises ValueError: for an unknown ``edge_features``
+    """
+    if edge_features not in EDGE_FEATURES:
+        raise ValueError(f"unknown edge_features {edge_features!r}; choose one of {list(EDGE_FEATURES)}")
+    return 1 if edge_features == "center" else 1 + n_corners * n_corners
+
+
+def corner_distances(corners: th.Tensor) -> th.Tensor:
+    """The ``K × K`` corner-to-corner distances of every pair of areas.
+
+    :param corners: ``(B, N, K, 2)``
+    :return: ``(B, N, N, K * K)``, entry ``[b, i, j, a * K + c]`` = ``‖corners[b, i, a] - corners[b, j, c]‖``
+    """
+    bsz, n, k, _ = corners.shape
+    flat = corners.reshape(bsz, n * k, 2)
+    exact = "donot_use_mm_for_euclid_dist"  # not |x|² + |y|² - 2 x·y, which rounds short distances
+    d = th.cdist(flat, flat, compute_mode=exact).view(bsz, n, k, n, k)
+    return d.permute(0, 1, 3, 2, 4).reshape(bsz, n, n, k * k)
 
 
 def outer(x: th.Tensor, w: th.Tensor) -> th.Tensor:
-    """``x[..., None] * w`` as a matrix product ``(E, 1) @ (1, d)``: its backward is two
-    matrix-vector products instead of a broadcast product over the ``(..., d)`` edge tensor.
+    """The edge embedding's product ``f W^T`` over the edges: for one feature ``x[..., None] * w``
+    as a matrix product ``(E, 1) @ (1, d)`` (its backward is two matrix-vector products instead of
+    a broadcast product over the ``(..., d)`` edge tensor); for ``F`` features ``(E, F) @ (F, d)``.
 
-    :param x: ``(...)``
-    :param w: ``(d,)``
+    :param x: ``(...)`` with ``w`` ``(d,)``, or ``(..., F)`` with ``w`` ``(d, F)``
+    :param w: ``(d,)`` or ``(d, F)``
     :return: ``(..., d)``
     """
-    shape = list(x.shape)
+    if w.dim() == 1:
+        shape = list(x.shape)
+        shape.append(w.shape[0])
+        return (x.reshape(-1, 1) @ w.view(1, -1)).view(shape)
+    shape = list(x.shape[:-1])
     shape.append(w.shape[0])
-    return (x.reshape(-1, 1) @ w.view(1, -1)).view(shape)
+    return (x.reshape(-1, w.shape[1]) @ w.t()).view(shape)
 
 
 def _running_norm(x: th.Tensor, p: list[th.Tensor], eps: float) -> th.Tensor:
@@ -71,7 +113,8 @@ def dense_inference_layer(
     :param h: ``(B, N, d)``; ``e``: ``(B, N, N, d)``; ``count``: ``(B, N, 1)``; ``node_mask``: ``(B, N)`` or ``None``
     :param p: ``U.w, U.b, V.w, V.b`` and ``norm_h``'s ``mean, var, weight, bias``, then, if the layer
         updates edges, the same for ``A, B, C`` and ``norm_e``
-    :param rank1: ``[dist (B, N, N), w (d,), b (d,)]`` when ``e = dist · w + b`` (layer 0), else empty
+    :param rank1: ``[f, w, b]`` when ``e = outer(f, w) + b`` (layer 0: ``f`` ``(B, N, N)`` with ``w``
+        ``(d,)``, or ``(B, N, N, F)`` with ``w`` ``(d, F)``; ``b`` ``(d,)``), else empty
     :return: ``h^{l+1}`` and ``e^{l+1}`` (``None`` without the edge update)
     """
     vh = nn.functional.linear(h, p[2], p[3])
@@ -95,7 +138,7 @@ def dense_inference_layer(
 
 def dense_inference_layers(
     corners: th.Tensor,
-    dist: th.Tensor,
+    feats: th.Tensor,
     count: th.Tensor | None,
     node_mask: th.Tensor | None,
     area_mask: th.Tensor,
@@ -105,13 +148,15 @@ def dense_inference_layers(
 ) -> th.Tensor:
     """:meth:`GatedGCNEncoder._run` without gradients, on :func:`dense_inference_layer` (TorchScript-able).
 
-    :param embed: ``[node_embed.weight, node_embed.bias, edge_embed.weight[:, 0], edge_embed.bias]``
+    :param feats: the edge features: ``(B, N, N)`` (one feature) or ``(B, N, N, F)``
+    :param embed: ``[node_embed.weight, node_embed.bias, w, edge_embed.bias]`` with ``w`` the edge
+        embedding's weight as :meth:`GatedGCNEncoder.edge_weight` gives it (``(d,)`` or ``(d, F)``)
     :param params: per layer, :func:`dense_inference_layer`'s ``p``; ``eps`` likewise
     :return: ``(B, N, d)``, zero for padded areas
     """
     h = nn.functional.linear(corners.flatten(2), embed[0], embed[1])
-    e = outer(dist, embed[2]).add_(embed[3])
-    rank1 = [dist, embed[2], embed[3]]
+    e = outer(feats, embed[2]).add_(embed[3])
+    rank1 = [feats, embed[2], embed[3]]
     for p, ep in zip(params, eps):
         h, e_next = dense_inference_layer(h, e, count, node_mask, p, ep, rank1)
         rank1 = []
@@ -186,7 +231,8 @@ class GatedGCNLayer(nn.Module):
         :param graph: ``nbr`` ``(B, N, E)`` neighbour indices or ``None`` (dense); ``node_mask``
             ``(B, N)``, ``edge_mask`` ``(B, N, E)`` (``None`` when nothing is padded); ``count``
             ``(B, N, 1)`` neighbours per node
-        :param rank1: ``(dist (B, N, E), w (d,), b (d,))`` when ``e = dist · w + b`` (layer 0)
+        :param rank1: ``(f, w, b)`` when ``e = outer(f, w) + b`` (layer 0): ``f`` ``(B, N, E)`` with
+            ``w`` ``(d,)``, or ``(B, N, E, F)`` with ``w`` ``(d, F)``; ``b`` ``(d,)``
         :param plain: the dense gated sum as plain operations, not :func:`gated_sum`'s hand-written
             backward (for ``torch.compile``, which fuses and differentiates them itself)
         :return: ``h^{l+1}`` ``(B, N, d)`` and ``e^{l+1}`` (``None`` if edges are not updated)
@@ -248,6 +294,8 @@ class GatedGCNEncoder(nn.Module):
     :param norm: ``"batch"``, ``"batch_stats"``, ``"layer"`` or ``"none"``
     :param aggregation: ``"mean"``, ``"max"`` or ``"sum"``
     :param knn: ``None`` (every real area is a neighbour) or ``k``: self plus the ``k`` nearest areas
+    :param edge_features: ``"center"`` (the center distance) or ``"corners"`` (it and the ``K × K``
+        corner-to-corner distances), see :data:`EDGE_FEATURES` and the module docstring
     :param chunk_elems: in no-grad, batch-independent mode the batch is processed in chunks whose
         edge tensor holds about this many floats (cache-friendly; the result is the same)
     :param compile_layers: run the layers through ``torch.compile`` (inductor: fused C++ kernels on
@@ -266,9 +314,11 @@ class GatedGCNEncoder(nn.Module):
         knn: int | None = None,
         chunk_elems: int = 1 << 18,
         compile_layers: bool = False,
+        edge_features: str = "center",
     ):
         super().__init__()
         check_norm(norm)
+        n_features = n_edge_features(edge_features, n_corners)
         if n_layers < 1:
             raise ValueError(f"n_layers must be >= 1, got {n_layers}")
         if knn is not None and knn < 1:
@@ -277,9 +327,10 @@ class GatedGCNEncoder(nn.Module):
         self.knn = knn
         self.chunk_elems = chunk_elems
         self.compile_layers = compile_layers
+        self.edge_features = edge_features
         self._compiled_run: Callable[..., th.Tensor] | None = None
         self.node_embed = nn.Linear(2 * n_corners, embed_dim)
-        self.edge_embed = nn.Linear(1, embed_dim)
+        self.edge_embed = nn.Linear(n_features, embed_dim)
         self.layers = nn.ModuleList(
             GatedGCNLayer(embed_dim, norm, aggregation, update_edges=i < n_layers - 1)
             for i in range(n_layers)
@@ -289,6 +340,22 @@ class GatedGCNEncoder(nn.Module):
     def batch_dependent(self) -> bool:
         """Whether a row's output depends on the other rows in the current mode (batch statistics)."""
         return any(m.batch_dependent for m in self.modules() if isinstance(m, MaskedNorm))
+
+    def edge_weight(self) -> th.Tensor:
+        """The edge embedding's weight as the layer-0 products use it: ``(d,)`` for one feature
+        (its column 0, the rank-1 form), ``(d, F)`` otherwise."""
+        w = self.edge_embed.weight
+        return w[:, 0] if w.shape[1] == 1 else w
+
+    def _edge_features(self, corners: th.Tensor, dist: th.Tensor, nbr: th.Tensor | None) -> th.Tensor:
+        """The edge features ``f`` of the graph's edges: ``dist`` itself for ``"center"``, else
+        ``(B, N, E, 1 + K²)``: ``dist`` then :func:`corner_distances` (gathered along ``nbr`` with k-NN)."""
+        if self.edge_features == "center":
+            return dist
+        cd = corner_distances(corners)
+        if nbr is not None:
+            cd = th.gather(cd, 2, nbr[..., None].expand(-1, -1, -1, cd.shape[-1]))
+        return th.cat([dist[..., None], cd], dim=-1)
 
     def _graph(self, centers: th.Tensor, area_mask: th.Tensor) -> tuple[dict, th.Tensor]:
         """Neighbourhoods and center distances: ``graph`` dict and ``dist`` ``(B, N, E)``."""
@@ -325,7 +392,8 @@ class GatedGCNEncoder(nn.Module):
         area_mask: th.Tensor,
         plain: bool = False,
     ) -> th.Tensor:
-        """The layers on a built graph (what ``compile_layers`` compiles); shapes as :meth:`forward`."""
+        """The layers on a built graph (what ``compile_layers`` compiles); ``dist`` is the edge features
+        (:meth:`_edge_features`), other shapes as :meth:`forward`."""
         if not plain and not th.is_grad_enabled() and graph["nbr"] is None:
             params = [layer.inference_params() for layer in self.layers]
             if all(p is not None for p in params):  # the default inference: TorchScript, same results
@@ -335,17 +403,12 @@ class GatedGCNEncoder(nn.Module):
                     graph["count"] if self.layers[0].aggregation == "mean" else None,
                     graph["node_mask"],
                     area_mask,
-                    [
-                        self.node_embed.weight,
-                        self.node_embed.bias,
-                        self.edge_embed.weight[:, 0],
-                        self.edge_embed.bias,
-                    ],
+                    [self.node_embed.weight, self.node_embed.bias, self.edge_weight(), self.edge_embed.bias],
                     [p[0] for p in params],
                     [p[1] for p in params],
                 )
         h = self.node_embed(corners.flatten(2))
-        w, b = self.edge_embed.weight[:, 0], self.edge_embed.bias
+        w, b = self.edge_weight(), self.edge_embed.bias
         e = outer(dist, w).add_(b) if not th.is_grad_enabled() else outer(dist, w) + b  # see the layer
         rank1: tuple | None = (dist, w, b)
         for layer in self.layers:
@@ -355,6 +418,7 @@ class GatedGCNEncoder(nn.Module):
 
     def _encode(self, corners: th.Tensor, centers: th.Tensor, area_mask: th.Tensor) -> th.Tensor:
         graph, dist = self._graph(centers, area_mask)
+        dist = self._edge_features(corners, dist, graph["nbr"])
         if self.compile_layers:
             if self._compiled_run is None:
                 self._compiled_run = th.compile(self._run)

@@ -80,6 +80,11 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         ``### Normalization``), ``"batch_stats"`` (batch statistics always), ``"layer"``, ``"none"``
     :param aggregation: ``"mean"``, ``"max"`` or ``"sum"``
     :param knn: ``None`` (all areas are neighbours) or ``k`` nearest areas
+    :param edge_features: the encoder's edge features: ``"center"`` (default: the center distance,
+        the paper's) or ``"corners"`` (the center distance and the ``K × K`` corner-to-corner
+        distances, computed from the observation's corners; see
+        :mod:`rf_sb3.policy.encoder`). A ``"corners"`` policy can be warm-started exactly from a
+        ``"center"`` one (:func:`rf_sb3.algos.warm_start.init_policy_from`)
     :param tanh_clip: ``M`` of the ``M · tanh`` logit clipping
     :param mode_dim: embedding ``d2 = d3`` of Networks II and III
     :param head_context: add the chosen area's encoder embedding to the queries of Networks II/III
@@ -114,6 +119,7 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = False,
         n_heads: int | None = None,
+        edge_features: str = "center",
     ):
         if n_heads is not None:  # the old name: an explicit non-default new name must agree with it
             given = (
@@ -143,6 +149,7 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         self.norm, self.aggregation, self.knn, self.tanh_clip = norm, aggregation, knn, tanh_clip
         self.mode_dim, self.head_context, self.heads = mode_dim, head_context, heads
         self.compile_encoder = compile_encoder
+        self.edge_features = edge_features
         self._sizes = (n, k, p)
         self._nvec = nvec
         super().__init__(
@@ -177,6 +184,7 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
             aggregation=self.aggregation,
             knn=self.knn,
             compile_layers=self.compile_encoder,
+            edge_features=self.edge_features,
         )
         cfg = DecoderConfig(
             embed_dim=self.embed_dim,
@@ -211,6 +219,7 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
                 head_context=self.head_context,
                 heads=self.heads,
                 compile_encoder=self.compile_encoder,
+                edge_features=self.edge_features,
                 optimizer_class=self.optimizer_class,
                 optimizer_kwargs=self.optimizer_kwargs,
             )
