@@ -13,10 +13,15 @@ from stable_baselines3.common.save_util import load_from_zip_file
 EDGE_EMBED_KEY = "encoder.edge_embed.weight"
 
 
-def _widened_edge_embed(own: th.Tensor, source: th.Tensor) -> th.Tensor | None:
+def widen_edge_embed(own: th.Tensor, source: th.Tensor) -> th.Tensor | None:
     """``source``'s edge embedding ``(d, 1)`` (center distance only) widened to ``own``'s
     ``(d, F)``: column 0 copied, the new feature columns zero, so the wider encoder computes what
-    the source computes; ``None`` when the shapes are not that case."""
+    the source computes; ``None`` when the shapes are not that case.
+
+    :param own: the wider embedding's weight ``(d, F)`` (only its shape, dtype and device are used)
+    :param source: the center-distance embedding's weight ``(d, 1)``
+    :return: ``(d, F)``, or ``None``
+    """
     if own.dim() != 2 or source.dim() != 2 or source.shape != (own.shape[0], 1) or own.shape[1] <= 1:
         return None
     wide = th.zeros_like(own)
@@ -70,7 +75,7 @@ def init_policy_from(
     shapes = sorted(k for k in set(own) & set(state) if tuple(own[k].shape) != tuple(state[k].shape))
     widened = None
     if shapes == [EDGE_EMBED_KEY]:
-        widened = _widened_edge_embed(own[EDGE_EMBED_KEY], state[EDGE_EMBED_KEY])
+        widened = widen_edge_embed(own[EDGE_EMBED_KEY], state[EDGE_EMBED_KEY])
         if widened is not None:
             shapes = []
         else:
@@ -92,4 +97,4 @@ def init_policy_from(
         baseline.setup(model)
 
 
-__all__ = ["init_policy_from"]
+__all__ = ["EDGE_EMBED_KEY", "init_policy_from", "widen_edge_embed"]
