@@ -15,6 +15,8 @@ from envs import make_missions
 from envs.vec_env import CoverageRoutingVecEnv
 from rf_sb3 import Imitation
 from rf_sb3.algos import init_policy_from
+from rf_sb3.models.registry import ModelInfo
+from rf_sb3.models.weights import export_checkpoint, load_weights
 from rf_sb3.policy import DecodeState, EpisodePlayer, reset_observation, to_tensors
 from rf_sb3.policy.encoder import corner_distances, n_edge_features
 from rf_sb3.policy.fast_decode import fast_decode_applies
@@ -156,6 +158,11 @@ def test_warm_start_of_corner_features_from_a_center_model_is_exact(tmp_path) ->
     assert loaded.policy.encoder.edge_features == "corners"
     for k, v in target.policy.state_dict().items():
         assert th.equal(v, loaded.policy.state_dict()[k]), k
+    shipped = load_weights(
+        export_checkpoint(tmp_path / "corners.zip", tmp_path / "w.zip", ModelInfo(name="w"))
+    )
+    assert shipped.policy.encoder.edge_features == "corners"  # the option travels in policy_kwargs
+    assert th.equal(shipped.policy.encoder.edge_embed.weight, target.policy.encoder.edge_embed.weight)
 
 
 def test_warm_start_rejects_the_reverse_and_other_widths() -> None:
