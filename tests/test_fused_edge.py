@@ -188,10 +188,13 @@ def test_knn_encoder_runs_the_eager_code(monkeypatch: pytest.MonkeyPatch) -> Non
     enc(corners, corners.mean(2), th.ones(2, 5, dtype=th.bool)).sum().backward()
 
 
-def test_fused_encoder_equals_eager_on_a_padded_batch() -> None:
-    """The whole encoder (3 layers, rank-1 layer 0) in training mode, float64, missions of 6 and 4 areas."""
+@pytest.mark.parametrize("edge_features", ["center", "corners"])
+def test_fused_encoder_equals_eager_on_a_padded_batch(edge_features: str) -> None:
+    """The whole encoder (3 layers; layer 0 rank-1 with the center distance, rank-17 with corner
+    distances, which the fused kernels take in the dense form) in training mode, float64, missions
+    of 6 and 4 areas."""
     th.manual_seed(3)
-    enc = GatedGCNEncoder(4, embed_dim=8, n_layers=3).double().train()
+    enc = GatedGCNEncoder(4, embed_dim=8, n_layers=3, edge_features=edge_features).double().train()
     corners = th.rand(2, 6, 4, 2, dtype=th.float64)
     area = th.ones(2, 6, dtype=th.bool)
     area[1, 4:] = False

@@ -247,6 +247,9 @@ class GatedGCNLayer(nn.Module):
             vj = vj * edge_mask[..., None].to(vj.dtype)
         # training on CPU: the edge update (and the gated sum) in fused kernels, see fused_edge.py
         fused = self.update_edges and nbr is None and not plain and fused_edge_applies(self.norm_e, e)
+        # the fused kernels take layer 0's shortcut in its rank-1 form only; with F edge features
+        # they run the dense form on the materialized e^0 (the same values)
+        fused_rank1 = rank1 if rank1 is not None and rank1[1].dim() == 1 else None
         e_fused = None
         if self.aggregation == "max":
             gate = th.sigmoid(e)
@@ -257,7 +260,7 @@ class GatedGCNLayer(nn.Module):
             agg = th.where(graph["count"] > 0, agg, th.zeros_like(agg))
         else:
             if fused:
-                e_fused, agg = fused_edge_update(self, h, e, edge_mask, rank1, vj)
+                e_fused, agg = fused_edge_update(self, h, e, edge_mask, fused_rank1, vj)
             elif nbr is None and plain:
                 agg = (th.sigmoid(e) * vj).sum(dim=2)
             elif nbr is None:  # dense: one pass over e forward, one backward (padded j are zero in vj)
@@ -272,7 +275,7 @@ class GatedGCNLayer(nn.Module):
             return h_new, None
         if fused:
             if e_fused is None:  # "max" aggregation: no gated sum to fuse
-                e_fused = fused_edge_update(self, h, e, edge_mask, rank1)[0]
+                e_fused = fused_edge_update(self, h, e, edge_mask, fused_rank1)[0]
             return h_new, e_fused
         if not th.is_grad_enabled():  # in place: no new edge tensors
             if rank1 is not None:
