@@ -38,7 +38,12 @@ class PlannerMemoryError(ValueError):
 
 
 def planner_memory_bytes(
-    n_areas: int, batch: int = 1, embed_dim: int = 128, knn: int | None = None, chunk_elems: int = CHUNK_ELEMS
+    n_areas: int,
+    batch: int = 1,
+    embed_dim: int = 128,
+    knn: int | None = None,
+    chunk_elems: int = CHUNK_ELEMS,
+    n_edge_features: int = 1,
 ) -> int:
     """Estimated peak memory of one batched greedy or sampled rollout (see the module docstring).
 
@@ -47,12 +52,15 @@ def planner_memory_bytes(
     :param embed_dim: the encoder's ``d``
     :param knn: the encoder's k-NN graph size (``None``: dense)
     :param chunk_elems: the encoder's chunk size in floats
+    :param n_edge_features: ``F``, the encoder's edge features per edge (1: the center distance, which
+        the fit includes; ``edge_features="corners"``: 17, a ``(B, N, E, F)`` tensor beside the edges')
     :return: bytes
     """
     edges = n_areas if knn is None else min(knn + 1, n_areas)
     per_mission = n_areas * edges * embed_dim
     chunk = max(1, chunk_elems // max(1, per_mission))
-    encoder = ENCODER_EDGE_TENSORS * 4 * min(batch, chunk) * per_mission
+    per_edge = ENCODER_EDGE_TENSORS * embed_dim + max(0, n_edge_features - 1)  # floats
+    encoder = 4 * min(batch, chunk) * n_areas * edges * per_edge
     return int(BASE + encoder + DECODER_BYTES_PER_AREA * batch * n_areas)
 
 
@@ -85,8 +93,10 @@ def check_planner_memory(model: object, n_areas: Sequence[int], limit_bytes: int
     embed_dim = int(getattr(encoder, "embed_dim", 128))
     knn = getattr(encoder, "knn", None)
     chunk = int(getattr(encoder, "chunk_elems", CHUNK_ELEMS))
+    embed = getattr(encoder, "edge_embed", None)
+    features = int(embed.in_features) if embed is not None else 1
     n = max(n_areas) if len(n_areas) else 0
-    need = planner_memory_bytes(n, len(n_areas), embed_dim, knn, chunk) if n else 0
+    need = planner_memory_bytes(n, len(n_areas), embed_dim, knn, chunk, features) if n else 0
     limit = memory_limit_bytes() if limit_bytes is None else int(limit_bytes)
     if need > limit:
         graph = "dense" if knn is None else f"knn={knn}"

@@ -76,3 +76,17 @@ def test_bad_limit_is_named(monkeypatch) -> None:
         monkeypatch.setenv("RF_SB3_PLANNER_MEMORY_MB", bad)
         with pytest.raises(ValueError, match="RF_SB3_PLANNER_MEMORY_MB"):
             memory_limit_bytes()
+
+
+def test_corner_edge_features_add_their_tensor() -> None:
+    """``edge_features="corners"`` keeps a ``(B, N, N, 17)`` feature tensor beside the edge tensors."""
+    from rf_sb3.planner_memory import ENCODER_EDGE_TENSORS
+    from rf_sb3.policy.encoder import GatedGCNEncoder
+
+    center, corners = (planner_memory_bytes(200, 1, 128, None, n_edge_features=f) for f in (1, 17))
+    assert (corners - BASE) / (center - BASE) == pytest.approx(
+        1 + 16 / (ENCODER_EDGE_TENSORS * 128), rel=0.01
+    )
+    encoder = GatedGCNEncoder(4, embed_dim=16, n_layers=1, edge_features="corners")
+    model = SimpleNamespace(policy=SimpleNamespace(encoder=encoder))
+    assert check_planner_memory(model, [50]) == planner_memory_bytes(50, 1, 16, None, n_edge_features=17)
