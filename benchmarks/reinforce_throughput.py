@@ -29,7 +29,7 @@ import tarfile
 import tempfile
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from rf_sb3 import REINFORCE
@@ -90,22 +90,28 @@ def reinforce_rate(
     return batch * updates / wall, batch * updates / cpu, warm
 
 
-def run_rate(
-    src: Path, n: int, batch: int, updates: int, compile_encoder: bool = False, fused: bool = True
-) -> tuple[float, float, float]:
-    """:func:`reinforce_rate` in a fresh interpreter importing the code under ``src``."""
+def _in_fresh_interpreter(src: Path, call: str, what: str) -> Any:
+    """Evaluate ``call`` (an expression of this module's functions) in a fresh interpreter importing
+    the code under ``src`` (its own peak memory and start-up state); its JSON result."""
     env = {**os.environ, "PYTHONPATH": str(src), "OMP_NUM_THREADS": "1"}
     code = (
         f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parent)!r}); "
-        f"from reinforce_throughput import reinforce_rate; import json; "
-        f"print(json.dumps(reinforce_rate({n}, {batch}, {updates}, {compile_encoder}, {fused})))"
+        f"import reinforce_throughput as rt; import json; print(json.dumps(rt.{call}))"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], cwd=src, env=env, capture_output=True, text=True, check=False
     )
     if out.returncode != 0:
-        raise RuntimeError(f"throughput run under {src} failed:\n{out.stderr[-3000:]}")
-    wall, cpu, warm = json.loads(out.stdout.strip().splitlines()[-1])
+        raise RuntimeError(f"{what} under {src} failed:\n{out.stderr[-3000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def run_rate(
+    src: Path, n: int, batch: int, updates: int, compile_encoder: bool = False, fused: bool = True
+) -> tuple[float, float, float]:
+    """:func:`reinforce_rate` in a fresh interpreter importing the code under ``src``."""
+    call = f"reinforce_rate({n}, {batch}, {updates}, {compile_encoder}, {fused})"
+    wall, cpu, warm = _in_fresh_interpreter(src, call, "throughput run")
     return float(wall), float(cpu), float(warm)
 
 
@@ -417,18 +423,7 @@ def memory_stages(n: int, batch: int, fused: bool) -> dict[str, object]:
 
 def run_memory(n: int, batch: int, fused: bool) -> dict[str, object]:
     """:func:`memory_stages` in a fresh interpreter (its own peak)."""
-    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
-    code = (
-        f"import sys; sys.path.insert(0, {str(Path(__file__).resolve().parent)!r}); "
-        f"from reinforce_throughput import memory_stages; import json; "
-        f"print(json.dumps(memory_stages({n}, {batch}, {fused})))"
-    )
-    out = subprocess.run(
-        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, check=False
-    )
-    if out.returncode != 0:
-        raise RuntimeError(f"memory run failed:\n{out.stderr[-3000:]}")
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return _in_fresh_interpreter(ROOT, f"memory_stages({n}, {batch}, {fused})", "memory run")
 
 
 def memory_report(n: int, batch: int) -> str:

@@ -39,6 +39,9 @@ class RouteFormerAlgorithm(BaseAlgorithm):
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"RouteFormerPolicy": RouteFormerPolicy}
     policy: RouteFormerPolicy
+    #: validation missions (or their count before they are drawn) and their reference costs ``(M,)``
+    val_missions: list[Any] | int | None
+    reference_costs: np.ndarray | None
     #: ``learn`` calls ``rf_sb3.callbacks.call_update_end`` after every update, so checkpoints,
     #: signals and time budgets land exactly between two updates
     calls_update_end: ClassVar[bool] = True
@@ -92,7 +95,7 @@ class RouteFormerAlgorithm(BaseAlgorithm):
     # ------------------------------------------------------------ validation
     def _check_reference_costs(self) -> None:
         """``reference_costs`` (when given) has one entry per validation mission."""
-        missions, ref = getattr(self, "val_missions", None), getattr(self, "reference_costs", None)
+        missions, ref = self.val_missions, self.reference_costs
         if isinstance(missions, list) and missions and ref is not None and len(ref) != len(missions):
             raise ValueError(f"reference_costs has {len(ref)} entries for {len(missions)} val_missions")
 
@@ -100,9 +103,8 @@ class RouteFormerAlgorithm(BaseAlgorithm):
         """``eval/val_cost`` of greedy validation costs ``(M,)``, and ``eval/val_gap`` against
         ``reference_costs`` when it is set."""
         logs = {"eval/val_cost": float(costs.mean())}
-        ref = getattr(self, "reference_costs", None)
-        if ref is not None:
-            logs["eval/val_gap"] = float((costs / ref - 1.0).mean())
+        if self.reference_costs is not None:
+            logs["eval/val_gap"] = float((costs / self.reference_costs - 1.0).mean())
         return logs
 
     # ---------------------------------------------------------------- logging
