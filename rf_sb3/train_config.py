@@ -14,6 +14,7 @@ from __future__ import annotations
 import importlib
 import importlib.resources
 import inspect
+import re
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
@@ -34,6 +35,33 @@ META_KEYS: tuple[str, ...] = ("n_envs", "n_timesteps", "policy", "env_kwargs")
 #: folder of the default configs, ``zoo_configs/<algo>.yml``: package data, so it is there after a
 #: regular (wheel) install as well as in a source checkout
 DEFAULT_CONFIGS = Path(str(importlib.resources.files("zoo_configs")))
+
+
+class ConfigLoader(yaml.SafeLoader):
+    """PyYAML's safe loader with YAML 1.2's float rule: ``1e-5`` and ``3E+4`` are floats.
+
+    Plain ``yaml.safe_load`` follows YAML 1.1, where an exponent needs a dot (``1.0e-5``), so
+    ``--params learning_rate:1e-5`` used to arrive as the string ``'1e-5'``.
+    """
+
+
+ConfigLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(
+        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+        |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+        |[-+]?\.(?:inf|Inf|INF)
+        |\.(?:nan|NaN|NAN))$""",
+        re.X,
+    ),
+    list("-+0123456789."),
+)
+
+
+def load_yaml(text: Any) -> Any:
+    """Parse YAML text (or a stream) with :class:`ConfigLoader`."""
+    return yaml.load(text, Loader=ConfigLoader)  # a SafeLoader subclass: no arbitrary objects
 
 
 def resolve_dotted(path: str) -> Any:
@@ -102,7 +130,7 @@ def load_config(path: str | Path | None, env_id: str = ENV_ID, algo: str | None 
         raise ValueError(f"{what} does not exist or is not a file")
     try:
         with path.open(encoding="utf-8") as f:
-            data = yaml.safe_load(f)
+            data = load_yaml(f)
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         raise ValueError(f"{what} cannot be read: {exc}") from exc
     if not isinstance(data, Mapping) or env_id not in data:
@@ -160,7 +188,7 @@ def parse_overrides(items: list[str] | None) -> dict[str, Any]:
         if not sep or not key or any(not part for part in key.split(".")):
             raise ValueError(f"override {item!r} must look like key:value (or a.b:value)")
         try:
-            parsed = yaml.safe_load(value)
+            parsed = load_yaml(value)
         except yaml.YAMLError as exc:
             raise ValueError(f"override {item!r}: value is not valid YAML ({exc})") from exc
         for part in reversed(key.split(".")[1:]):
