@@ -293,17 +293,6 @@ def test_progress_bar_counts_every_env_step(progress_bars):
     assert len(progress_bars) == 1 and progress_bars[0].total == progress_bars[0].n == 6 * 16 * 2
 
 
-def test_predict_accepts_action_masks():
-    algo = make_algo("none", num_envs=4)
-    env = CoverageRoutingVecEnv(4, n_areas=6, seed=1)
-    obs = env.reset()
-    masks = obs["action_mask"].astype(bool)
-    masks[:, :6] = False
-    masks[:, 4] = True  # only area 4 may be chosen
-    actions, state = algo.predict(obs, deterministic=True, action_masks=masks)
-    assert state is None and actions.shape == (4, 3) and (actions[:, 0] == 4).all()
-
-
 def test_warm_start_resets_the_rollout_baseline_to_the_loaded_policy(tmp_path):
     trained = make_algo("rollout", baseline_kwargs={"n_eval": 16})
     trained.learn(6 * 16 * 2)

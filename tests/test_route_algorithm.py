@@ -1,7 +1,8 @@
 """What REINFORCE and Imitation share (``rf_sb3.algos.route_algorithm``): ``load`` leaves the
 caller's global RNG states alone, a loaded model continues its own torch random stream when it
 learns, a model saved again before learning keeps the state it was loaded with, and signals and
-time budgets stop training between two updates (one checkpoint, whole updates counted)."""
+time budgets stop training between two updates (one checkpoint, whole updates counted), and
+``predict`` takes ``action_masks`` like ``MaskablePPO.predict``."""
 
 from __future__ import annotations
 
@@ -92,3 +93,16 @@ def test_signal_and_time_budget_stop_between_two_updates(tmp_path, algo, monkeyp
     budget = TimeBudgetCallback(1.0)  # start 0 s, update ends at 20 and 40 s pass, 60 s stops
     model.learn(50 * per_update, callback=budget)
     assert budget.stopped and model.num_timesteps == 3 * per_update
+
+
+@pytest.mark.parametrize("algo", ["reinforce", "imitation"])
+def test_predict_accepts_action_masks(algo):
+    model = _make(algo)
+    obs = CoverageRoutingVecEnv(ROWS, n_areas=N, seed=1).reset()
+    masks = obs["action_mask"].astype(bool)
+    masks[:, :N] = False
+    masks[:, 3] = True  # only area 3 may be chosen
+    actions, state = model.predict(obs, deterministic=True, action_masks=masks)
+    assert state is None and actions.shape == (ROWS, 3) and (actions[:, 0] == 3).all()
+    free, _ = model.predict(obs, deterministic=True)
+    assert free.shape == (ROWS, 3)

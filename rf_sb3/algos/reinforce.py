@@ -459,27 +459,6 @@ class REINFORCE(RouteFormerAlgorithm):
         callback.on_training_end()
         return self
 
-    def predict(  # type: ignore[override]
-        self,
-        observation: np.ndarray | dict[str, np.ndarray],
-        state: tuple[np.ndarray, ...] | None = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = False,
-        action_masks: np.ndarray | None = None,
-    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        """The policy's action, as ``MaskablePPO.predict``.
-
-        :param observation: the env's observation (one, or a VecEnv batch)
-        :param state: unused (no recurrent state)
-        :param episode_start: unused
-        :param deterministic: greedy actions
-        :param action_masks: optional flat ``(B, N + K + P)`` mask, AND-ed with the observation's
-        :return: ``(actions, state)``
-        """
-        return self.policy.predict(
-            observation, state, episode_start, deterministic, action_masks=action_masks
-        )
-
     # ------------------------------------------------------------ save/load
     def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
         """Save policy, optimizer, baseline state (frozen policy / critic), mission RNG and torch RNG.
