@@ -45,6 +45,11 @@ class RouteFormerAlgorithm(BaseAlgorithm):
     #: ``learn`` calls ``rf_sb3.callbacks.call_update_end`` after every update, so checkpoints,
     #: signals and time budgets land exactly between two updates
     calls_update_end: ClassVar[bool] = True
+    #: missions per batch when grading a set greedily (validation, the rollout baseline's
+    #: evaluation set of ``n_eval`` missions): 256 instead of the player's 1024 keeps a grading
+    #: pass's edge tensors to a quarter (about 115 MB less peak memory at n = 20, d = 128) and
+    #: costs no speed on a CPU
+    eval_batch_size: ClassVar[int] = 256
     #: ``(cpu, cuda or None)`` torch RNG states of a loaded model, applied when it learns
     _pending_rng_state: tuple[th.Tensor, th.Tensor | None] | None = None
 
@@ -85,7 +90,7 @@ class RouteFormerAlgorithm(BaseAlgorithm):
 
     def player_for(self, policy: RouteFormerPolicy) -> EpisodePlayer:
         """The :class:`EpisodePlayer` of ``policy`` with the env's cost model, fixed and solved heads."""
-        return EpisodePlayer(policy, **getattr(self, "episode_kwargs", {}))
+        return EpisodePlayer(policy, batch_size=self.eval_batch_size, **getattr(self, "episode_kwargs", {}))
 
     @property
     def player(self) -> EpisodePlayer:
