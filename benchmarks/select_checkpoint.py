@@ -8,8 +8,11 @@ seeded streams, so none of them is these missions). Every checkpoint plans them 
 ``rf_sb3.Planner`` three ways — greedy, greedy + exact modes (``refine="mode_dp"``), the 8
 symmetries each refined with exact modes — and the gap is ``cost / reference − 1`` per mission
 against ``--reference`` (default ``local_search``), averaged. The rule: the lowest mean gap of
-``--rule`` (default the symmetry + mode_dp decode, what ``rf-sb3 plan`` uses). Writes a markdown
-table with the load average to ``--out`` and prints it.
+``--rule`` (default the symmetry + mode_dp decode, what ``rf-sb3 plan`` uses), among the
+checkpoints that meet every ``--cap DECODE:PERCENT`` (e.g. ``--rule greedy+mode_dp --cap
+symmetry+mode_dp:0.5``: the best greedy order among those whose symmetry decode meets its target);
+when none meets the caps, the table says so and the rule picks among all. Writes a markdown table
+with the load average to ``--out`` and prints it.
 """
 
 from __future__ import annotations
@@ -29,6 +32,19 @@ DECODES = {
 }
 
 
+def _cap(text: str) -> tuple[str, float]:
+    """``"symmetry+mode_dp:0.5"`` → ``("symmetry+mode_dp", 0.5)`` (a decode of :data:`DECODES`, percent)."""
+    decode, sep, value = text.rpartition(":")
+    if not sep or decode not in DECODES:
+        raise argparse.ArgumentTypeError(
+            f"--cap {text!r}: expected DECODE:PERCENT with DECODE one of {sorted(DECODES)}"
+        )
+    try:
+        return decode, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--cap {text!r}: {value!r} is not a number") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     import torch as th
 
@@ -44,6 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=5020)
     p.add_argument("--reference", default="local_search")
     p.add_argument("--rule", default="symmetry+mode_dp", choices=sorted(DECODES))
+    p.add_argument("--cap", action="append", default=[], metavar="DECODE:PERCENT", type=_cap)
     p.add_argument("--out", type=Path, default=Path("results/selection.md"))
     args = p.parse_args(argv)
     th.set_num_threads(1)
@@ -65,7 +82,11 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(
                 f"| `{path.name}` | {label} | {100 * gap.mean():.2f} % | {100 * gap.max():.2f} % | {ms:.1f} |"
             )
-    best = min(args.checkpoints, key=lambda q: gaps[(q, args.rule)])
+    capped = [q for q in args.checkpoints if all(gaps[(q, d)] <= pct / 100 for d, pct in args.cap)]
+    caps = ", ".join(f"{d} ≤ {pct:g} %" for d, pct in args.cap)
+    best = min(capped or args.checkpoints, key=lambda q: gaps[(q, args.rule)])
+    among = f" among those with {caps}" if capped and caps else ""
+    none_met = f"No checkpoint meets {caps}; chosen among all. " if caps and not capped else ""
     load1 = os.getloadavg()[0]
     text = "\n".join(
         [
@@ -76,7 +97,8 @@ def main(argv: list[str] | None = None) -> int:
             "|---|---|---:|---:|---:|",
             *rows,
             "",
-            f"Chosen by the lowest mean {args.rule} gap: `{best.name}` ({100 * gaps[(best, args.rule)]:.2f} %).",
+            f"{none_met}Chosen by the lowest mean {args.rule} gap{among}: `{best.name}` "
+            f"({100 * gaps[(best, args.rule)]:.2f} %).",
         ]
     )
     args.out.parent.mkdir(parents=True, exist_ok=True)
