@@ -387,7 +387,7 @@ def memory_stages(n: int, batch: int, fused: bool) -> dict[str, object]:
     """Resident memory (MB, ``(now, peak so far)``) of a fresh REINFORCE process at its stages, with
     or without the fused edge update: constructed (rollout baseline with its default 1,024
     evaluation missions); a greedy evaluation of 1,024 missions (what the baseline does at an epoch
-    end, in one batch of the player); one sampled training episode with autograd (and the bytes of
+    end, in the algorithm's grading batches of ``eval_batch_size`` missions); one sampled training episode with autograd (and the bytes of
     the tensors autograd saved for its backward, counted by storage); one update; an epoch end."""
     import torch as th
 
@@ -401,7 +401,7 @@ def memory_stages(n: int, batch: int, fused: bool) -> dict[str, object]:
     algo = REINFORCE("RouteFormerPolicy", env, baseline="rollout", epoch_size=batch * 2, seed=0)
     stages["constructed"] = _resident_mb()
     algo.player_for(algo.policy).greedy_costs(algo.draw_missions(algo.baseline.n_eval))
-    stages["greedy evaluation of 1,024 missions (one player batch)"] = _resident_mb()
+    stages["greedy evaluation of 1,024 missions (batches of 256)"] = _resident_mb()
     storages: dict[int, int] = {}
 
     def pack(t: th.Tensor) -> th.Tensor:
@@ -433,7 +433,7 @@ def memory_report(n: int, batch: int) -> str:
     names = [
         "imports",
         "constructed",
-        "greedy evaluation of 1,024 missions (one player batch)",
+        "greedy evaluation of 1,024 missions (batches of 256)",
         "one sampled episode with autograd",
         "after one update",
         "after an epoch end (baseline evaluation)",
