@@ -59,3 +59,22 @@ def test_other_architectures_and_missing_files_are_clear_errors(tmp_path: Path) 
     with pytest.raises(SystemExit, match="at least two"):
         ac.main([str(a), "--out", str(out)])
     assert not out.exists()
+
+
+def test_weighted_mean_interpolates_and_bad_weights_are_clear_errors(tmp_path: Path) -> None:
+    a, b = _saved(tmp_path, "a.zip", 1), _saved(tmp_path, "b.zip", 3)
+    out = tmp_path / "wise.zip"
+    assert ac.main([str(a), str(b), "--weights", "1,3", "--out", str(out)]) == 0
+    env = CoverageRoutingVecEnv(8, n_areas=5, seed=0)
+    sa, sb, sm = (Imitation.load(p, env=env).policy.state_dict() for p in (a, b, out))
+    for key, value in sm.items():
+        if value.is_floating_point():
+            assert th.allclose(value, 0.25 * sa[key] + 0.75 * sb[key], atol=1e-6), key
+    bad = tmp_path / "bad.zip"
+    with pytest.raises(SystemExit, match="1 weights for 2 checkpoints"):
+        ac.main([str(a), str(b), "--weights", "1", "--out", str(bad)])
+    with pytest.raises(SystemExit, match="weights must be >= 0"):
+        ac.main([str(a), str(b), "--weights", "1,-1", "--out", str(bad)])
+    with pytest.raises(SystemExit):
+        ac.main([str(a), str(b), "--weights", "1,x", "--out", str(bad)])
+    assert not bad.exists()
