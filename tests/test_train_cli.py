@@ -32,6 +32,18 @@ def test_shipped_configs_build(algo):
     assert model.get_env().num_envs == 4
 
 
+@pytest.mark.parametrize("name", sorted(p.name for p in DEFAULT_CONFIGS.glob("reinforce*.yml")))
+def test_every_reinforce_config_builds(name):
+    """Every shipped REINFORCE config is valid: known keys, a buildable baseline, its env kwargs."""
+    config = load_config(DEFAULT_CONFIGS / name)
+    config.update(n_envs=64, **parse_overrides(TINY))
+    model, _ = build_model("reinforce", config, env_kwargs={"n_areas": 5})
+    assert isinstance(model, REINFORCE) and model.get_env().num_envs == 64
+    assert model.learning_rate == config["learning_rate"]
+    solved = tuple((config.get("env_kwargs") or {}).get("solved_heads", ()))
+    assert tuple(model.player.solved_heads) == solved
+
+
 def test_train_writes_a_loadable_model(tmp_path):
     out = tmp_path / "m.zip"
     rc = main(
