@@ -236,10 +236,11 @@ class Planner:
                 if decode != "greedy":
                     jobs.extend((b, name, seen, False) for _ in range(samples))
         greedy_jobs = sum(j[3] for j in jobs)
-        check_planner_memory(
-            getattr(self.backend, "model", None),
-            [self.backend.max_areas] * max(greedy_jobs, len(jobs) - greedy_jobs),
-        )
+        together = max(greedy_jobs, len(jobs) - greedy_jobs)
+        per_call = getattr(self.backend, "batch_size", None)  # the backend decodes in such batches
+        if per_call:
+            together = min(together, int(per_call))
+        check_planner_memory(getattr(self.backend, "model", None), [self.backend.max_areas] * together)
         results: list = [None] * len(jobs)
         for greedy in (True, False):
             idx = [t for t, j in enumerate(jobs) if j[3] == greedy]

@@ -54,6 +54,8 @@ class PolicyBackend(Protocol):
 
     max_areas: int
     n_corners: int
+    # optional: ``batch_size``, the rollouts a backend decodes together (it plays a longer list in
+    # batches of that size); the planner's memory check counts one such batch, else the whole call
 
     def rollout(self, missions: Sequence[Mission], deterministic: bool) -> list[Decisions]:
         """One episode per mission: greedy (``deterministic``) or sampled decisions."""
@@ -225,6 +227,11 @@ class SB3PolicyBackend:
         #: heads the mode DP decides for each decoded order (the planner refines them exactly)
         self.solved_heads: tuple[str, ...] = tuple(cfg.solved_heads)
         policy.set_training_mode(False)  # planning is inference (SB3's predict does the same)
+
+    @property
+    def batch_size(self) -> int:
+        """Rollouts decoded together: :meth:`rollout` plays its missions in batches of this size."""
+        return self.player.batch_size
 
     def rollout(self, missions: Sequence[Mission], deterministic: bool) -> list[Decisions]:
         """One episode per mission, all missions decoded together (eval mode, no autograd).

@@ -90,3 +90,25 @@ def test_corner_edge_features_add_their_tensor() -> None:
     encoder = GatedGCNEncoder(4, embed_dim=16, n_layers=1, edge_features="corners")
     model = SimpleNamespace(policy=SimpleNamespace(encoder=encoder))
     assert check_planner_memory(model, [50]) == planner_memory_bytes(50, 1, 16, None, n_edge_features=17)
+
+
+def test_the_check_counts_one_backend_batch_not_the_whole_request(monkeypatch) -> None:
+    """A backend that decodes in batches (``batch_size``) peaks at one batch: a long request that
+    fits batch by batch is planned; without ``batch_size`` the whole request counts."""
+    missions = make_missions("paper", 20, 40, seed=2)  # x 8 symmetries = 320 rollouts
+    one_batch = planner_memory_bytes(20, 32)
+    whole = planner_memory_bytes(20, 320)
+    assert one_batch < whole
+    monkeypatch.setenv("RF_SB3_PLANNER_MEMORY_MB", str((one_batch + whole) / 2 / 2**20))
+    unbatched = FakeBackend(20)
+    unbatched.model = _model()
+    with pytest.raises(PlannerMemoryError, match="planning 320 rollout"):
+        Planner(backend=unbatched).plan(missions, decode="symmetry")
+    assert unbatched.calls == []
+    batched = FakeBackend(20)
+    batched.model, batched.batch_size = _model(), 32
+    plans = Planner(backend=batched).plan(missions, decode="symmetry")
+    assert len(plans) == 40 and batched.calls == [320]  # the planner hands over all; the backend batches
+    batched.batch_size = 320
+    with pytest.raises(PlannerMemoryError, match="planning 320 rollout"):
+        Planner(backend=batched).plan(missions, decode="symmetry")
