@@ -200,8 +200,7 @@ def run_card(args: argparse.Namespace) -> str:
         *card_fields(meta, path, Path(args.doc).resolve().parent),
         "",
         f"### Evaluation (regenerated {datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC by "
-        f"`python benchmarks/model_card.py --model {args.model} --missions {args.missions}"
-        f"{' --sets ' + args.sets if args.sets else ''}`)",
+        f"`{regenerate_command(args)}`)",
         "",
         f"First {args.missions} missions of each fixed evaluation set; cost model `transit`; gap = cost / best "
         "known - 1 per mission, best known = the best plan of the methods in the same set's rows "
@@ -243,6 +242,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=str(REPO / "results" / "model_card"), help="per-set tables and cache")
     p.add_argument("--no-cache", action="store_true")
     return p
+
+
+def regenerate_command(args: argparse.Namespace) -> str:
+    """The command line that regenerates this card: every option that changes the table (the ones
+    left at their defaults omitted; ``--doc`` as given, relative to the repository when inside it)."""
+    parts = ["python benchmarks/model_card.py", f"--model {args.model}", f"--missions {args.missions}"]
+    defaults = build_parser().parse_args(["--model", "x"])
+    for flag in ("sets", "solvers", "exact_max_n", "batch_size", "device"):
+        value = getattr(args, flag)
+        if value != getattr(defaults, flag):
+            parts.append(f"--{flag.replace('_', '-')} {value}")
+    doc = Path(args.doc).resolve()
+    if doc != Path(defaults.doc).resolve():
+        parts.append(f"--doc {doc.relative_to(REPO) if doc.is_relative_to(REPO) else doc}")
+    return " ".join(parts)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -289,3 +289,17 @@ def test_demo_with_a_model(weights, models_dir, capsys) -> None:
     assert main(["demo", "--model", "dense"]) == 2
     assert "no shipped model named 'dense'" in capsys.readouterr().err
     assert main(["demo", "--png", "x.gif"]) == 2
+
+
+def test_card_names_the_command_that_regenerates_it() -> None:
+    card = _script("model_card")
+    args = card.build_parser().parse_args(
+        ["--model", "paper", "--missions", "1024", "--sets", "paper_n20", "--solvers", "nearest,local_search",
+         "--doc", str(REPO / "docs" / "card_x.md")]
+    )  # fmt: skip
+    assert card.regenerate_command(args) == (
+        "python benchmarks/model_card.py --model paper --missions 1024 --sets paper_n20 "
+        "--solvers nearest,local_search --doc docs/card_x.md"
+    )
+    plain = card.build_parser().parse_args(["--model", "dense"])
+    assert card.regenerate_command(plain) == "python benchmarks/model_card.py --model dense --missions 16"
