@@ -24,119 +24,30 @@ e.g. a warm start). ``state_dict``-bearing modules are listed by :meth:`Baseline
 from __future__ import annotations
 
 import copy
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import torch as th
 from torch import nn
 
 from envs import Mission
+from rf_sb3.algos.baseline_base import BASELINES, Baseline, BaselineContext, SimpleContext
 from rf_sb3.algos.baseline_stats import ExponentialMean, rollout_should_replace
-from rf_sb3.policy.encoder import GatedGCNEncoder
-from rf_sb3.policy.player import EpisodePlayer
-from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
-from rf_sb3.policy.state import MissionTensors
+from rf_sb3.algos.critic_baseline import CriticBaseline, CriticNetwork
 from rf_sb3.symmetry import TRANSFORMS, transform_mission
 
-BASELINES: tuple[str, ...] = ("rollout", "critic", "shared", "exponential", "none")
-
-
-class BaselineContext(Protocol):
-    """What a baseline may use (``REINFORCE`` is one; :class:`SimpleContext` another)."""
-
-    @property
-    def policy(self) -> RouteFormerPolicy:
-        """The policy being trained."""
-        ...
-
-    @property
-    def player(self) -> EpisodePlayer:
-        """Plays episodes of :attr:`policy` with the env's cost model and fixed heads
-        (:meth:`EpisodePlayer.with_policy` plays another policy the same way)."""
-        ...
-
-    def draw_missions(self, count: int) -> list[Mission]:
-        """``count`` fresh missions of the training regime and size."""
-        ...
-
-
-@dataclass
-class SimpleContext:
-    """A :class:`BaselineContext` from its three parts (tests, custom training loops).
-
-    :param policy: the policy being trained
-    :param player: the player of ``policy``
-    :param draw_missions: ``count -> missions``
-    """
-
-    policy: RouteFormerPolicy
-    player: EpisodePlayer
-    draw_missions: Callable[[int], list[Mission]]
-
-
-class Baseline:
-    """No baseline: ``b(s) = 0``; also the base class with every hook as a no-op."""
-
-    name = "none"
-    #: starts (forced first areas) per mission in a batch (only the shared baseline uses more than one)
-    n_rollouts = 1
-    #: square symmetries each mission is played in (only the shared baseline uses more than one)
-    augment = 1
-
-    @property
-    def rows_per_mission(self) -> int:
-        """Rows of a batch per drawn mission: ``n_rollouts * augment``."""
-        return self.n_rollouts * self.augment
-
-    def setup(self, ctx: BaselineContext) -> None:
-        """Bind the baseline to its context (called once the policy exists, and again after a load)."""
-        self.ctx = ctx
-
-    def expand(self, missions: list[Mission]) -> list[Mission]:
-        """The rows a batch of drawn missions is played as: :attr:`rows_per_mission` consecutive rows
-        per mission (here copies of it).
-
-        :param missions: the ``M`` distinct missions of an update
-        :return: ``M * rows_per_mission`` missions, grouped by drawn mission
-        """
-        return [m for m in missions for _ in range(self.rows_per_mission)]
-
-    def first_areas(self, n_missions: int, n_areas: int) -> np.ndarray | None:
-        """Forced first area of each of the ``n_missions * rows_per_mission`` rows, or ``None`` (free)."""
-        return None
-
-    def values(self, missions: list[Mission], obs: dict[str, th.Tensor], costs: th.Tensor) -> th.Tensor:
-        """Baseline cost of every row of the batch.
-
-        :param missions: the ``E`` missions of the batch, one per row
-        :param obs: the reset observation of the batch, ``(E, ...)`` tensors
-        :param costs: ``(E,)`` the sampled episodes' costs
-        :return: ``(E,)``
-        """
-        return th.zeros(len(missions), device=costs.device)
-
-    def update(self, costs: th.Tensor) -> dict[str, float]:
-        """Learn from the batch's sampled costs ``(E,)``; returns values to log."""
-        return {}
-
-    def epoch_end(self) -> dict[str, float]:
-        """Once per epoch; returns values to log."""
-        return {}
-
-    def reset_to_policy(self) -> None:
-        """The policy's weights were replaced (warm start, load): drop what was derived from the old ones."""
-
-    def torch_modules(self) -> dict[str, Any]:
-        """Attribute name → module/optimizer saved with its ``state_dict``."""
-        return {}
-
-    def get_state(self) -> dict[str, Any]:
-        return {}
-
-    def set_state(self, state: dict[str, Any]) -> None:
-        pass
+__all__ = [
+    "BASELINES",
+    "Baseline",
+    "BaselineContext",
+    "CriticBaseline",
+    "CriticNetwork",
+    "ExponentialBaseline",
+    "RolloutBaseline",
+    "SharedBaseline",
+    "SimpleContext",
+    "make_baseline",
+]
 
 
 class ExponentialBaseline(Baseline):
@@ -273,72 +184,6 @@ class RolloutBaseline(Baseline):
         self.epochs_done = state["epochs_done"]
         self.replacements = state["replacements"]
         self.warmup.set_state(state["warmup"])
-
-
-class CriticNetwork(nn.Module):
-    """The paper's critic: linear projection, the Gated-GCN encoder, then two linear layers.
-
-    :param n_corners: ``K``
-    :param embed_dim: ``d``
-    :param n_layers: encoder layers
-    :param norm: encoder normalization
-    :param aggregation: encoder aggregation
-    """
-
-    def __init__(self, n_corners: int, embed_dim: int, n_layers: int, norm: str, aggregation: str) -> None:
-        super().__init__()
-        self.encoder = GatedGCNEncoder(n_corners, embed_dim, n_layers, norm=norm, aggregation=aggregation)
-        self.head = nn.Sequential(nn.Linear(embed_dim, embed_dim), nn.ReLU(), nn.Linear(embed_dim, 1))
-
-    def forward(self, obs: dict[str, th.Tensor]) -> th.Tensor:
-        """:return: ``(B,)`` predicted episode cost of each mission."""
-        m = MissionTensors.from_obs(obs)
-        h = self.encoder(m.corners, m.centers, m.area_mask)
-        real = m.area_mask.to(h.dtype)
-        graph = h.sum(1) / real.sum(1, keepdim=True).clamp_min(1.0)
-        return self.head(graph).squeeze(-1)
-
-
-class CriticBaseline(Baseline):
-    """A learned value ``b(s) = v(s; w)`` of the reset observation, trained by MSE on the costs.
-
-    :param learning_rate: Adam learning rate of the critic
-    :param max_grad_norm: gradient-norm clipping of the critic
-    """
-
-    name = "critic"
-
-    def __init__(self, learning_rate: float = 1e-4, max_grad_norm: float = 1.0) -> None:
-        self.learning_rate = learning_rate
-        self.max_grad_norm = max_grad_norm
-        self.critic: CriticNetwork | None = None
-        self.optimizer: th.optim.Optimizer | None = None
-        self._pred: th.Tensor | None = None
-
-    def setup(self, ctx: BaselineContext) -> None:
-        super().setup(ctx)
-        pol = ctx.policy
-        k = pol.observation_space["corners"].shape[1]
-        self.critic = CriticNetwork(k, pol.embed_dim, pol.n_layers, pol.norm, pol.aggregation).to(pol.device)
-        self.optimizer = th.optim.Adam(self.critic.parameters(), lr=self.learning_rate)
-
-    def values(self, missions: list[Mission], obs: dict[str, th.Tensor], costs: th.Tensor) -> th.Tensor:
-        self._pred = self.critic(obs)
-        return self._pred.detach()
-
-    def update(self, costs: th.Tensor) -> dict[str, float]:
-        if self._pred is None:
-            raise RuntimeError("critic baseline: update() needs the values() of the same batch first")
-        loss = nn.functional.mse_loss(self._pred, costs.detach().float())
-        self.optimizer.zero_grad()
-        loss.backward()
-        nn.utils.clip_grad_norm_(self.critic.parameters(), self.max_grad_norm)
-        self.optimizer.step()
-        self._pred = None
-        return {"train/critic_loss": float(loss.item())}
-
-    def torch_modules(self) -> dict[str, Any]:
-        return {"critic": self.critic, "optimizer": self.optimizer}
 
 
 class SharedBaseline(Baseline):
