@@ -40,130 +40,25 @@ from collections.abc import Callable
 import torch as th
 from torch import nn
 
+from rf_sb3.policy.edge_features import EDGE_FEATURES, corner_distances, n_edge_features, outer
+from rf_sb3.policy.encoder_inference import dense_inference_layer, dense_inference_layers
 from rf_sb3.policy.fused_edge import fused_edge_applies, fused_edge_update
 from rf_sb3.policy.gated_sum import gated_sum
 from rf_sb3.policy.norm import MaskedBatchNorm, MaskedNorm, check_norm
 from rf_sb3.policy.scripting import scripted
 
 AGGREGATIONS: tuple[str, ...] = ("mean", "max", "sum")
-#: the encoder's edge-feature sets (see the module docstring)
-EDGE_FEATURES: tuple[str, ...] = ("center", "corners")
-
-
-def n_edge_features(edge_features: str, n_corners: int) -> int:
-    """``F``, the width of the edge features ``f_ij``: 1 for ``"center"``, ``1 + K²`` for ``"corners"``.
-
-    :raises ValueError: for an unknown ``edge_features``
-    """
-    if edge_features not in EDGE_FEATURES:
-        raise ValueError(f"unknown edge_features {edge_features!r}; choose one of {list(EDGE_FEATURES)}")
-    return 1 if edge_features == "center" else 1 + n_corners * n_corners
-
-
-def corner_distances(corners: th.Tensor) -> th.Tensor:
-    """The ``K × K`` corner-to-corner distances of every pair of areas.
-
-    :param corners: ``(B, N, K, 2)``
-    :return: ``(B, N, N, K * K)``, entry ``[b, i, j, a * K + c]`` = ``‖corners[b, i, a] - corners[b, j, c]‖``
-    """
-    bsz, n, k, _ = corners.shape
-    flat = corners.reshape(bsz, n * k, 2)
-    exact = "donot_use_mm_for_euclid_dist"  # not |x|² + |y|² - 2 x·y, which rounds short distances
-    d = th.cdist(flat, flat, compute_mode=exact).view(bsz, n, k, n, k)
-    return d.permute(0, 1, 3, 2, 4).reshape(bsz, n, n, k * k)
-
-
-def outer(x: th.Tensor, w: th.Tensor) -> th.Tensor:
-    """The edge embedding's product ``f W^T`` over the edges: for one feature ``x[..., None] * w``
-    as a matrix product ``(E, 1) @ (1, d)`` (its backward is two matrix-vector products instead of
-    a broadcast product over the ``(..., d)`` edge tensor); for ``F`` features ``(E, F) @ (F, d)``.
-
-    :param x: ``(...)`` with ``w`` ``(d,)``, or ``(..., F)`` with ``w`` ``(d, F)``
-    :param w: ``(d,)`` or ``(d, F)``
-    :return: ``(..., d)``
-    """
-    if w.dim() == 1:
-        shape = list(x.shape)
-        shape.append(w.shape[0])
-        return (x.reshape(-1, 1) @ w.view(1, -1)).view(shape)
-    shape = list(x.shape[:-1])
-    shape.append(w.shape[0])
-    return (x.reshape(-1, w.shape[1]) @ w.t()).view(shape)
-
-
-def _running_norm(x: th.Tensor, p: list[th.Tensor], eps: float) -> th.Tensor:
-    """:class:`MaskedBatchNorm` in eval mode (running statistics ``p = [mean, var, weight, bias]``)."""
-    return nn.functional.batch_norm(x.reshape(-1, x.shape[-1]), p[0], p[1], p[2], p[3], False, 0.0, eps).view(
-        x.shape
-    )
-
-
-def dense_inference_layer(
-    h: th.Tensor,
-    e: th.Tensor,
-    count: th.Tensor | None,
-    node_mask: th.Tensor | None,
-    p: list[th.Tensor],
-    eps: list[float],
-    rank1: list[th.Tensor],
-) -> tuple[th.Tensor, th.Tensor | None]:
-    """:meth:`GatedGCNLayer.forward` without gradients for a dense graph, ``"mean"`` (``count``
-    given) or ``"sum"`` aggregation and running-statistics BatchNorm (:meth:`GatedGCNLayer.inference_params`
-    gives ``p`` and ``eps``); in place on the edge tensors, TorchScript-able.
-
-    :param h: ``(B, N, d)``; ``e``: ``(B, N, N, d)``; ``count``: ``(B, N, 1)``; ``node_mask``: ``(B, N)`` or ``None``
-    :param p: ``U.w, U.b, V.w, V.b`` and ``norm_h``'s ``mean, var, weight, bias``, then, if the layer
-        updates edges, the same for ``A, B, C`` and ``norm_e``
-    :param rank1: ``[f, w, b]`` when ``e = outer(f, w) + b`` (layer 0: ``f`` ``(B, N, N)`` with ``w``
-        ``(d,)``, or ``(B, N, N, F)`` with ``w`` ``(d, F)``; ``b`` ``(d,)``), else empty
-    :return: ``h^{l+1}`` and ``e^{l+1}`` (``None`` without the edge update)
-    """
-    vh = nn.functional.linear(h, p[2], p[3])
-    if node_mask is not None:
-        vh = vh * node_mask.unsqueeze(-1).to(vh.dtype)  # padded j contribute nothing
-    agg = th.sigmoid(e).mul_(vh.unsqueeze(1)).sum(dim=2)
-    if count is not None:
-        agg = agg / count.clamp_min(1.0)
-    h_new = h + th.relu(_running_norm(nn.functional.linear(h, p[0], p[1]) + agg, p[4:8], eps[0]))
-    if len(p) == 8:
-        return h_new, None
-    if len(rank1) > 0:
-        pre = outer(rank1[0], p[8] @ rank1[1]).add_(nn.functional.linear(rank1[2], p[8], p[9]))
-    else:
-        pre = nn.functional.linear(e, p[8], p[9])
-    pre = pre.add_(nn.functional.linear(h, p[10], p[11]).unsqueeze(2)).add_(
-        nn.functional.linear(h, p[12], p[13]).unsqueeze(1)
-    )
-    return h_new, th.relu_(_running_norm(pre, p[14:18], eps[1])).add_(e)
-
-
-def dense_inference_layers(
-    corners: th.Tensor,
-    feats: th.Tensor,
-    count: th.Tensor | None,
-    node_mask: th.Tensor | None,
-    area_mask: th.Tensor,
-    embed: list[th.Tensor],
-    params: list[list[th.Tensor]],
-    eps: list[list[float]],
-) -> th.Tensor:
-    """:meth:`GatedGCNEncoder._run` without gradients, on :func:`dense_inference_layer` (TorchScript-able).
-
-    :param feats: the edge features: ``(B, N, N)`` (one feature) or ``(B, N, N, F)``
-    :param embed: ``[node_embed.weight, node_embed.bias, w, edge_embed.bias]`` with ``w`` the edge
-        embedding's weight as :meth:`GatedGCNEncoder.edge_weight` gives it (``(d,)`` or ``(d, F)``)
-    :param params: per layer, :func:`dense_inference_layer`'s ``p``; ``eps`` likewise
-    :return: ``(B, N, d)``, zero for padded areas
-    """
-    h = nn.functional.linear(corners.flatten(2), embed[0], embed[1])
-    e = outer(feats, embed[2]).add_(embed[3])
-    rank1 = [feats, embed[2], embed[3]]
-    for p, ep in zip(params, eps):
-        h, e_next = dense_inference_layer(h, e, count, node_mask, p, ep, rank1)
-        rank1 = []
-        if e_next is not None:
-            e = e_next
-    return h * area_mask.unsqueeze(-1).to(h.dtype)
+__all__ = [
+    "AGGREGATIONS",
+    "EDGE_FEATURES",
+    "GatedGCNEncoder",
+    "GatedGCNLayer",
+    "corner_distances",
+    "dense_inference_layer",
+    "dense_inference_layers",
+    "n_edge_features",
+    "outer",
+]
 
 
 class GatedGCNLayer(nn.Module):

@@ -5,7 +5,7 @@ steps) whose Python-side dispatch, not arithmetic, dominates. TorchScript runs t
 operations in the same order in its own interpreter, so the results are the same, without
 Python's per-operation overhead (attribute and dict look-ups, argument parsing, index
 expressions). The kernels are plain functions of tensors (:func:`rf_sb3.policy.fast_decode.decode_steps`,
-:func:`rf_sb3.policy.encoder.dense_inference_layers`); where TorchScript is unavailable (e.g. no
+:func:`rf_sb3.policy.encoder_inference.dense_inference_layers`); where TorchScript is unavailable (e.g. no
 source files in a frozen install) the function itself runs, with the same results.
 """
 
