@@ -41,13 +41,9 @@ import numpy as np
 import torch as th
 from torch.autograd.function import once_differentiable
 
+from rf_sb3.policy import fused_edge_kernels as kernels
 from rf_sb3.policy.gated_sum import chunk_rows, gated_sum_backward, gated_sum_forward
 from rf_sb3.policy.norm import MaskedBatchNorm, MaskedNorm
-
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover - numba is a dependency; the eager path runs without it
-    njit = None
 
 #: use the fused kernels where they apply (tests and benchmarks switch it off for the eager reference)
 ENABLED = True
@@ -69,180 +65,13 @@ def fused_edge_applies(norm: MaskedNorm, e: th.Tensor) -> bool:
     layer = norm.layer
     return (
         ENABLED
-        and njit is not None
+        and kernels.AVAILABLE
         and th.is_grad_enabled()
         and e.device.type == "cpu"
         and e.dtype in (th.float32, th.float64)
         and isinstance(layer, MaskedBatchNorm)
         and (layer.training or not layer.track_running_stats)
     )
-
-
-if njit is not None:
-
-    @njit(cache=True)
-    def _pre_row(pre, dist, a, b, i, j, tmp):  # pragma: no cover - compiled
-        """Row ``(b, i, j)`` of ``A e``: a view of ``pre``, or ``dist[b, i, j] · a`` written to ``tmp``
-        when ``pre`` is empty (rank-1)."""
-        if pre.shape[0] > 0:
-            return pre[b, i, j]
-        dj = dist[b, i, j]
-        for c in range(tmp.shape[0]):
-            tmp[c] = dj * a[c]
-        return tmp
-
-    @njit(cache=True)
-    def _stats(pre, dist, a, bh, ch, mask, shift, s1, s2):  # pragma: no cover - compiled
-        """Sums of ``x - shift`` and ``(x - shift)²`` (per channel) over the real edges; returns their
-        count. ``x = pre + bh_i + ch_j`` (``pre`` ``(B, N, N, d)``), or ``dist · a + bh_i + ch_j`` when
-        ``pre`` is empty (rank-1); ``mask`` ``(B, N, N)`` uint8 or empty (all real). Each row ``i``'s
-        sums are taken in the tensors' dtype and added to ``s1``, ``s2`` in float64; ``shift`` (a
-        real edge's ``x``) keeps ``Σ(x - shift)² - n·mean²`` from cancelling."""
-        nb, n, d = bh.shape
-        masked = mask.shape[0] > 0
-        tmp = np.empty(d, dtype=bh.dtype)
-        p1 = np.empty(d, dtype=bh.dtype)
-        p2 = np.empty(d, dtype=bh.dtype)
-        count = 0
-        for b in range(nb):
-            for i in range(n):
-                bhi = bh[b, i]
-                p1[:] = 0
-                p2[:] = 0
-                for j in range(n):
-                    if masked and mask[b, i, j] == 0:
-                        continue
-                    count += 1
-                    row = _pre_row(pre, dist, a, b, i, j, tmp)
-                    chj = ch[b, j]
-                    for c in range(d):
-                        x = row[c] + bhi[c] + chj[c] - shift[c]
-                        p1[c] += x
-                        p2[c] += x * x
-                for c in range(d):
-                    s1[c] += p1[c]
-                    s2[c] += p2[c]
-        return count
-
-    @njit(cache=True)
-    def _first_real(pre, dist, a, bh, ch, mask, out):  # pragma: no cover - compiled
-        """``out = x`` of the first real edge (zeros if none): :func:`_stats`'s shift."""
-        nb, n, d = bh.shape
-        masked = mask.shape[0] > 0
-        tmp = np.empty(d, dtype=bh.dtype)
-        for b in range(nb):
-            for i in range(n):
-                for j in range(n):
-                    if masked and mask[b, i, j] == 0:
-                        continue
-                    row = _pre_row(pre, dist, a, b, i, j, tmp)
-                    for c in range(d):
-                        out[c] = row[c] + bh[b, i, c] + ch[b, j, c]
-                    return
-        out[:] = 0
-
-    @njit(cache=True)
-    def _apply(pre, dist, a, bh, ch, e, mean, scale, beta, zero, out):  # pragma: no cover - compiled
-        """``out = e + ReLU((x - mean) · scale + beta)`` for every edge (``x`` as :func:`_stats`)."""
-        nb, n, d = bh.shape
-        tmp = np.empty(d, dtype=bh.dtype)
-        z = zero[0]
-        for b in range(nb):
-            for i in range(n):
-                bhi = bh[b, i]
-                for j in range(n):
-                    row = _pre_row(pre, dist, a, b, i, j, tmp)
-                    chj = ch[b, j]
-                    eij = e[b, i, j]
-                    oij = out[b, i, j]
-                    for c in range(d):
-                        y = (row[c] + bhi[c] + chj[c] - mean[c]) * scale[c] + beta[c]
-                        oij[c] = eij[c] + (y if y > z else z)
-
-    @njit(cache=True)
-    def _grad_stats(pre, dist, a, bh, ch, g, mean, rstd, scale, beta, zero, sg, sgx):  # pragma: no cover
-        """Over every edge, with ``gy = g`` where the ReLU passed and 0 elsewhere and ``xh`` the
-        normalized ``x``: ``sg += gy``, ``sgx += gy · xh`` (each row ``i`` summed in the tensors'
-        dtype, then added in float64)."""
-        nb, n, d = bh.shape
-        tmp = np.empty(d, dtype=bh.dtype)
-        p1 = np.empty(d, dtype=bh.dtype)
-        p2 = np.empty(d, dtype=bh.dtype)
-        z = zero[0]
-        for b in range(nb):
-            for i in range(n):
-                bhi = bh[b, i]
-                p1[:] = 0
-                p2[:] = 0
-                for j in range(n):
-                    row = _pre_row(pre, dist, a, b, i, j, tmp)
-                    chj = ch[b, j]
-                    gij = g[b, i, j]
-                    for c in range(d):
-                        xc = row[c] + bhi[c] + chj[c] - mean[c]
-                        y = xc * scale[c] + beta[c]
-                        gy = gij[c] if y > z else z
-                        p1[c] += gy
-                        p2[c] += gy * (xc * rstd[c])
-                for c in range(d):
-                    sg[c] += p1[c]
-                    sgx[c] += p2[c]
-
-    @njit(cache=True)
-    def _grad_apply(
-        pre, dist, a, bh, ch, g, mask, mean, rstd, scale, beta, m1, m2, zero, dpre, ga, gdist, gbh, gch
-    ):  # pragma: no cover - compiled
-        """``dx = scale · gy - [real] (m1 + xh · m2)``: written to ``dpre`` (dense) or summed into
-        ``ga += dist · dx`` (float64, row by row) and ``gdist = Σ_c dx · a`` (rank-1, ``gdist`` empty
-        when not wanted); ``gbh[b, i] += dx``, ``gch[b, j] += dx`` (the tensors' dtype)."""
-        nb, n, d = bh.shape
-        rank1 = pre.shape[0] == 0
-        masked = mask.shape[0] > 0
-        want_dist = gdist.shape[0] > 0
-        tmp = np.empty(d, dtype=bh.dtype)
-        dx_tmp = np.empty(d, dtype=bh.dtype)
-        pa = np.empty(d, dtype=bh.dtype)
-        z = zero[0]
-        for b in range(nb):
-            for i in range(n):
-                bhi = bh[b, i]
-                gbhi = gbh[b, i]
-                pa[:] = 0
-                for j in range(n):
-                    real = not masked or mask[b, i, j] != 0
-                    row = _pre_row(pre, dist, a, b, i, j, tmp)
-                    chj = ch[b, j]
-                    gij = g[b, i, j]
-                    gchj = gch[b, j]
-                    dx = dx_tmp if rank1 else dpre[b, i, j]
-                    if real:
-                        for c in range(d):
-                            xc = row[c] + bhi[c] + chj[c] - mean[c]
-                            y = xc * scale[c] + beta[c]
-                            gy = gij[c] if y > z else z
-                            v = scale[c] * gy - (m1[c] + (xc * rstd[c]) * m2[c])
-                            dx[c] = v
-                            gbhi[c] += v
-                            gchj[c] += v
-                    else:
-                        for c in range(d):
-                            y = (row[c] + bhi[c] + chj[c] - mean[c]) * scale[c] + beta[c]
-                            v = scale[c] * (gij[c] if y > z else z)
-                            dx[c] = v
-                            gbhi[c] += v
-                            gchj[c] += v
-                    if rank1:
-                        dj = dist[b, i, j]
-                        for c in range(d):
-                            pa[c] += dj * dx[c]
-                        if want_dist:
-                            acc = 0.0
-                            for c in range(d):
-                                acc += np.float64(dx[c] * a[c])
-                            gdist[b, i, j] = acc
-                if rank1:
-                    for c in range(d):
-                        ga[c] += pa[c]
 
 
 def _np(t: th.Tensor | None, like: th.Tensor, ndim: int) -> np.ndarray:
@@ -296,9 +125,9 @@ class _EdgeNormBase(th.autograd.Function):
         mask_np = _mask_np(mask)
         d = e.shape[-1]
         shift = np.empty(d, dtype=arrays[3].dtype)
-        _first_real(*arrays, mask_np, shift)
+        kernels.first_real(*arrays, mask_np, shift)
         s1, s2 = np.zeros(d), np.zeros(d)
-        count = _stats(*arrays, mask_np, shift, s1, s2)
+        count = kernels.stats(*arrays, mask_np, shift, s1, s2)
         n = max(count, 1)
         centred = s1 / n  # mean of x - shift
         mean = th.from_numpy(centred + shift).to(dtype)
@@ -307,7 +136,9 @@ class _EdgeNormBase(th.autograd.Function):
         scale = gamma.detach() * rstd
         out = th.empty_like(ref)
         zero = np.zeros(1, dtype=arrays[3].dtype)
-        _apply(*arrays, _np(e, ref, 4), mean.numpy(), scale.numpy(), beta.detach().numpy(), zero, out.numpy())
+        kernels.apply(
+            *arrays, _np(e, ref, 4), mean.numpy(), scale.numpy(), beta.detach().numpy(), zero, out.numpy()
+        )
         # saved, not kept as attributes: autograd then raises if one is changed in place before the backward
         ctx.save_for_backward(pre, dist, a, bh, ch, gamma, beta, mask, mean, rstd, scale, gates, v, *extra)
         ctx.count, ctx.chunk = n, chunk
@@ -329,7 +160,7 @@ class _EdgeNormBase(th.autograd.Function):
         g_np = g.numpy()
         stats = (mean.numpy(), rstd.numpy(), scale.numpy(), beta.detach().numpy())
         sg, sgx = np.zeros(d), np.zeros(d)
-        _grad_stats(*arrays, g_np, *stats, zero, sg, sgx)
+        kernels.grad_stats(*arrays, g_np, *stats, zero, sg, sgx)
         k = rstd.double().numpy() * gamma.detach().double().numpy() / ctx.count
         m1 = th.from_numpy(k * sg).to(g.dtype)
         m2 = th.from_numpy(k * sgx).to(g.dtype)
@@ -338,7 +169,7 @@ class _EdgeNormBase(th.autograd.Function):
         ga = np.zeros(d)
         gdist = th.empty(dist.shape, dtype=g.dtype) if (dist is not None and need_dist) else None
         gbh, gch = np.zeros((nb, n, d), dtype=g_np.dtype), np.zeros((nb, n, d), dtype=g_np.dtype)
-        _grad_apply(
+        kernels.grad_apply(
             *arrays,
             g_np,
             _mask_np(mask),
