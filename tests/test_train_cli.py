@@ -223,13 +223,17 @@ def test_killed_runs_resume_with_the_identical_next_updates(tmp_path):
         sig: (tmp_path / sig.name / "logs", tmp_path / sig.name / "m.zip")
         for sig in (signal.SIGKILL, signal.SIGTERM)
     }
-    procs = {sig: _start_training(log_dir, out) for sig, (log_dir, out) in runs.items()}
+    # one run at a time, each signalled as soon as its first checkpoint exists: run side by side,
+    # the second run went on while the first was awaited and could be past `learn` (its default
+    # signal handlers back) when its signal came (a flaky -15 in CI)
+    procs, codes = {}, {}
     try:
-        for sig, proc in procs.items():
-            _wait_for_checkpoint(proc, runs[sig][0] / "checkpoints")
+        for sig, (log_dir, out) in runs.items():
+            proc = procs[sig] = _start_training(log_dir, out)
+            _wait_for_checkpoint(proc, log_dir / "checkpoints")
             assert proc.poll() is None, "the run finished before it could be interrupted"
             proc.send_signal(sig)
-        codes = {sig: proc.wait(timeout=600) for sig, proc in procs.items()}
+            codes[sig] = proc.wait(timeout=600)
     finally:
         for proc in procs.values():
             if proc.poll() is None:
