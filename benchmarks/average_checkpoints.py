@@ -12,8 +12,8 @@ run at a small learning rate is the "stochastic weight averaging" of Izmailov et
 ``--weights`` makes it a weighted mean (normalized to sum 1): two checkpoints of one warm start,
 the starting weights and a fine-tuned checkpoint, with ``--weights 1,2`` are the interpolation
 ``θ0 + 2/3 (θ1 − θ0)`` of "WiSE-FT" (Wortsman et al., 2022). Whether any of it helps is measured
-like any candidate, on the validation set (``benchmarks/select_checkpoint.py``). The output is written atomically; nothing is left behind
-on an error.
+like any candidate, on the validation set (``benchmarks/select_checkpoint.py``). The output is
+written atomically; nothing is left behind on an error.
 """
 
 from __future__ import annotations

@@ -383,12 +383,20 @@ def _resident_mb() -> tuple[float, float]:
     return values["VmRSS"], values["VmHWM"]
 
 
+def _grading_stage() -> str:
+    """The memory table's label of the baseline's grading pass, with the batch size it uses."""
+    from rf_sb3.algos.route_algorithm import RouteFormerAlgorithm
+
+    return f"greedy evaluation of 1,024 missions (batches of {RouteFormerAlgorithm.eval_batch_size})"
+
+
 def memory_stages(n: int, batch: int, fused: bool) -> dict[str, object]:
     """Resident memory (MB, ``(now, peak so far)``) of a fresh REINFORCE process at its stages, with
     or without the fused edge update: constructed (rollout baseline with its default 1,024
     evaluation missions); a greedy evaluation of 1,024 missions (what the baseline does at an epoch
-    end, in the algorithm's grading batches of ``eval_batch_size`` missions); one sampled training episode with autograd (and the bytes of
-    the tensors autograd saved for its backward, counted by storage); one update; an epoch end."""
+    end, in the algorithm's grading batches of ``eval_batch_size`` missions); one sampled training
+    episode with autograd (and the bytes of the tensors autograd saved for its backward, counted by
+    storage); one update; an epoch end."""
     import torch as th
 
     from envs.vec_env import CoverageRoutingVecEnv
@@ -401,7 +409,7 @@ def memory_stages(n: int, batch: int, fused: bool) -> dict[str, object]:
     algo = REINFORCE("RouteFormerPolicy", env, baseline="rollout", epoch_size=batch * 2, seed=0)
     stages["constructed"] = _resident_mb()
     algo.player_for(algo.policy).greedy_costs(algo.draw_missions(algo.baseline.n_eval))
-    stages["greedy evaluation of 1,024 missions (batches of 256)"] = _resident_mb()
+    stages[_grading_stage()] = _resident_mb()
     storages: dict[int, int] = {}
 
     def pack(t: th.Tensor) -> th.Tensor:
@@ -433,7 +441,7 @@ def memory_report(n: int, batch: int) -> str:
     names = [
         "imports",
         "constructed",
-        "greedy evaluation of 1,024 missions (batches of 256)",
+        _grading_stage(),
         "one sampled episode with autograd",
         "after one update",
         "after an epoch end (baseline evaluation)",

@@ -47,8 +47,8 @@ class RouteFormerAlgorithm(BaseAlgorithm):
     calls_update_end: ClassVar[bool] = True
     #: missions per batch when grading a set greedily (validation, the rollout baseline's
     #: evaluation set of ``n_eval`` missions): 256 instead of the player's 1024 keeps a grading
-    #: pass's edge tensors to a quarter (about 115 MB less peak memory at n = 20, d = 128) and
-    #: costs no speed on a CPU
+    #: pass's edge tensors to a quarter (about 115 MB less peak memory at n = 20, d = 128) and was
+    #: faster on this CPU (3.52 against 4.15 s for 1,024 missions); a subclass may raise it for a GPU
     eval_batch_size: ClassVar[int] = 256
     #: ``(cpu, cuda or None)`` torch RNG states of a loaded model, applied when it learns
     _pending_rng_state: tuple[th.Tensor, th.Tensor | None] | None = None
