@@ -38,23 +38,18 @@ DEFAULT_CONFIGS = Path(str(importlib.resources.files("zoo_configs")))
 
 
 class ConfigLoader(yaml.SafeLoader):
-    """PyYAML's safe loader with YAML 1.2's float rule: ``1e-5`` and ``3E+4`` are floats.
+    """PyYAML's safe loader with YAML 1.2's exponent rule: ``1e-5``, ``3E+4`` and ``1.5e5`` are floats.
 
-    Plain ``yaml.safe_load`` follows YAML 1.1, where an exponent needs a dot (``1.0e-5``), so
-    ``--params learning_rate:1e-5`` used to arrive as the string ``'1e-5'``.
+    Plain ``yaml.safe_load`` follows YAML 1.1, where an exponent needs a dot and a sign
+    (``1.0e-5``), so ``--params learning_rate:1e-5`` used to arrive as the string ``'1e-5'``. The
+    one resolver added here covers exactly the exponent forms YAML 1.1 misses; every other scalar
+    resolves as before.
     """
 
 
 ConfigLoader.add_implicit_resolver(
     "tag:yaml.org,2002:float",
-    re.compile(
-        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-        |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
-        |[-+]?\.(?:inf|Inf|INF)
-        |\.(?:nan|NaN|NAN))$""",
-        re.X,
-    ),
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$"),
     list("-+0123456789."),
 )
 
