@@ -393,8 +393,19 @@ def test_params_merge_deeply_in_train_and_tune():
 def test_exponent_floats_without_a_dot_are_floats(tmp_path):
     """``learning_rate:3e-6`` is a float (YAML 1.2), in overrides and in config files; YAML 1.1's
     loader read it as the string '3e-6', which SB3 rejected as a learning-rate schedule."""
-    got = parse_overrides(["learning_rate:3e-6", "a:1E+3", "b:-2.5e-1", "c:7", "d:.5", "e:1e3x", "f:'1e-3'"])
-    assert got == {"learning_rate": 3e-6, "a": 1000.0, "b": -0.25, "c": 7, "d": 0.5, "e": "1e3x", "f": "1e-3"}
+    got = parse_overrides(
+        ["learning_rate:3e-6", "a:1E+3", "b:-2.5e-1", "c:7", "d:.5", "e:1e3x", "f:'1e-3'", "g:1.5e5"]
+    )
+    assert got == {
+        "learning_rate": 3e-6,
+        "a": 1000.0,
+        "b": -0.25,
+        "c": 7,
+        "d": 0.5,
+        "e": "1e3x",
+        "f": "1e-3",
+        "g": 150000.0,
+    }
     assert isinstance(got["learning_rate"], float) and isinstance(got["c"], int)
     path = tmp_path / "conf.yml"
     path.write_text("RouteFormer/CoverageRouting-v0:\n  learning_rate: 1e-4\n  n_envs: 4\n")
