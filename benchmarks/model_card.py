@@ -8,8 +8,9 @@ fixed evaluation set against the solvers (run by hand; a tiny end-to-end run is 
 For each set of ``rf_sb3.benchmarking.EVAL_SETS`` (``rf-sb3 data eval`` writes the same missions:
 this script takes the first ``--missions`` of each), the cached benchmark harness runs ``nearest``,
 ``two_stage``, ``local_search``, ``lkh`` (100 trials; when the ``elkai`` package is installed) and ``exact``
-(sets with ``n <= --exact-max-n``), and the model three ways: greedy, greedy + ``mode_dp``, and the
-8 symmetries + ``mode_dp`` (sets whose missions the model takes). Gap = cost / best known - 1 per
+(sets with ``n <= --exact-max-n``), and the model four ways: greedy, greedy + ``mode_dp``, the
+8 symmetries + ``mode_dp``, and the 8 symmetries with 4 greedy starts each (multi-start, 32
+rollouts) + ``mode_dp`` (sets whose missions the model takes). Gap = cost / best known - 1 per
 mission, the best known being the best plan of all methods in the run (proven optimal where
 ``exact`` ran). The model's time per mission is its batched time divided by the batch size.
 
@@ -32,11 +33,13 @@ REPO = Path(__file__).resolve().parent.parent
 SOLVERS = ("nearest", "two_stage", "local_search", "lkh", "exact")
 #: the compared solver specs by default (LKH's trials reduced as in ``benchmarks/solvers.py``: 2 shared cores)
 DEFAULT_SOLVERS = "nearest,two_stage,local_search,lkh:max_trials=100,exact"
-#: (label, decode, refine) of the model rows
+#: (label, decode, refine, starts) of the model rows: ``starts`` greedy rollouts per symmetry
+#: (multi-start, ``Planner.plan(..., starts=)``)
 MODEL_ROWS = (
-    ("routeformer greedy", "greedy", None),
-    ("routeformer greedy + mode_dp", "greedy", "mode_dp"),
-    ("routeformer symmetry + mode_dp", "symmetry", "mode_dp"),
+    ("routeformer greedy", "greedy", None, 1),
+    ("routeformer greedy + mode_dp", "greedy", "mode_dp", 1),
+    ("routeformer symmetry + mode_dp", "symmetry", "mode_dp", 1),
+    ("routeformer symmetry × 4 starts + mode_dp", "symmetry", "mode_dp", 4),
 )
 #: the issue's targets per training regime, checked on the ``<regime>_n<n>`` set: label → (max gap %, max ms)
 TARGETS: dict[str, dict[str, tuple[float, float | None]]] = {
@@ -44,8 +47,12 @@ TARGETS: dict[str, dict[str, tuple[float, float | None]]] = {
         "routeformer symmetry + mode_dp": (0.5, None),
         "routeformer greedy + mode_dp": (3.0, None),
         "routeformer greedy": (8.0, None),
+        "routeformer symmetry × 4 starts + mode_dp": (0.5, None),
     },
-    "dense": {"routeformer symmetry + mode_dp": (2.0, 25.0)},
+    "dense": {
+        "routeformer symmetry + mode_dp": (2.0, 25.0),
+        "routeformer symmetry × 4 starts + mode_dp": (2.0, 25.0),
+    },
 }
 
 
@@ -126,8 +133,10 @@ def run_card(args: argparse.Namespace) -> str:
             raise ValueError(f"--solvers: {s!r} is not a spec of one of {list(SOLVERS)}")
     has_lkh = importlib.util.find_spec("elkai") is not None
     model_methods = [
-        RouteFormerMethod(path, decode=d, refine=r, batch_size=args.batch_size, device=args.device, label=lab)
-        for lab, d, r in MODEL_ROWS
+        RouteFormerMethod(
+            path, decode=d, refine=r, starts=k, batch_size=args.batch_size, device=args.device, label=lab
+        )
+        for lab, d, r, k in MODEL_ROWS
     ]
     max_areas = model_methods[0].max_areas()
     n_corners = model_methods[0].planner("transit").backend.n_corners
@@ -163,12 +172,13 @@ def run_card(args: argparse.Namespace) -> str:
                     path,
                     decode=d,
                     refine=r,
+                    starts=k,
                     batch_size=args.batch_size,
                     device=args.device,
                     max_areas=s.n,
                     label=lab,
                 )
-                for lab, d, r in MODEL_ROWS
+                for lab, d, r, k in MODEL_ROWS
             ]
             notes.append(f"{s.name}: model rows planned with max_areas = {s.n} (built for {max_areas})")
         result = run_benchmark(

@@ -19,6 +19,12 @@ Decoding (model planners):
   (:mod:`rf_sb3.symmetry`: the mission is transformed, decisions are mapped back by geometry),
   the cheapest kept; ``samples=k`` adds ``k`` sampled rollouts per symmetry.
 
+``starts=k`` (``"greedy"`` and ``"symmetry"``) makes every greedy rollout a multi-start one
+(POMO's inference, Kwon et al. 2020): the greedy tour, then ``k - 1`` greedy rollouts whose first
+area is forced to the areas at positions ``j * n // k`` of that tour (``n`` the mission's areas, at
+most ``n`` starts in all), all sharing one encoding of the mission; the cheapest is kept, so the
+plan is never worse than with ``starts=1``. ``decode="symmetry", starts=4`` decodes 32 rollouts.
+
 A model trained with solved heads (the env's ``solved_heads``: the mode DP decides the entry
 corner and pattern for the order the policy chose) plans with the exact modes of each decoded
 order whatever the ``decode``, so ``refine="mode_dp"`` changes nothing for it.
@@ -48,6 +54,36 @@ REFINES: tuple[str | None, ...] = (None, "mode_dp", "local_search")
 AUTO_EXACT_MAX_N = 12
 #: sampled rollouts of ``decode="sample"`` when ``samples`` is not given
 DEFAULT_SAMPLES = 16
+
+
+#: relative margin of :func:`_near_the_best`: the backend's float32 costs agree with the plans'
+#: float64 ones to about 2.5e-7 relative (measured on the shipped models), 40 times less than this
+RANK_MARGIN = 1e-5
+
+
+def _near_the_best(missions: list[Mission], jobs: list, results: list[list]) -> list[list]:
+    """Each job's rollouts whose backend cost is within :data:`RANK_MARGIN` of its mission's best.
+
+    Used where a candidate's plan will cost what the backend scored (no refinement, or exact modes
+    refined by the DP the backend already ran), so only the near-best candidates are built as
+    ``Plan``s and the cheapest of them is the cheapest of all. A mission keeps all its rollouts
+    where a cost is unknown or the frames disagree (a symmetry of a mission whose areas are not
+    all axis-aligned rectangles: :func:`rf_sb3.symmetry.keeps_plan_costs`).
+    """
+    best = [np.inf] * len(missions)
+    agree: dict[int, bool] = {}  # mission index → its frames agree (checked once per mission)
+    for (b, name, *_), group in zip(jobs, results):
+        if name != "identity" and b not in agree:
+            agree[b] = symmetry.keeps_plan_costs(missions[b])
+        for _, d in group:
+            if d.cost is None or not agree.get(b, True):
+                best[b] = -np.inf  # keep all of this mission's rollouts
+            elif best[b] > -np.inf:
+                best[b] = min(best[b], d.cost)
+    return [
+        [(start, d) for start, d in group if best[b] <= 0 or d.cost <= best[b] * (1 + RANK_MARGIN)]
+        for (b, *_), group in zip(jobs, results)
+    ]
 
 
 def best_solver(n_areas: int) -> str:
@@ -156,6 +192,7 @@ class Planner:
         decode: str = "greedy",
         samples: int | None = None,
         refine: str | None = None,
+        starts: int = 1,
     ) -> Plan | list[Plan]:
         """Plan one mission (returns a :class:`Plan`) or a sequence of them (returns a list).
 
@@ -165,6 +202,9 @@ class Planner:
             :data:`DEFAULT_SAMPLES`); for ``"symmetry"``, sampled rollouts per symmetry in addition
             to its greedy one (default none); unused by ``"greedy"``
         :param refine: ``None``, ``"mode_dp"`` or ``"local_search"``
+        :param starts: greedy rollouts per mission (and symmetry): the greedy one and ``starts - 1``
+            with forced first areas taken from its tour (model planners, ``"greedy"`` and
+            ``"symmetry"``; at most the mission's number of areas are used)
         :raises ValueError: naming the bad argument or the mission the model cannot take
         """
         single = isinstance(mission, Mission)
@@ -180,6 +220,14 @@ class Planner:
             isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1
         ):
             raise ValueError(f"samples must be a positive integer, got {samples!r}")
+        if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
+            raise ValueError(f"starts must be a positive integer, got {starts!r}")
+        if starts > 1 and decode == "sample":
+            raise ValueError(
+                "starts > 1 needs decode='greedy' or 'symmetry' (multi-start rollouts are greedy)"
+            )
+        if starts > 1 and self.backend is None:
+            raise ValueError("starts > 1 needs a model (Planner.load); solver planners plan one tour")
         if decode == "greedy" or (samples is None and decode == "symmetry"):
             samples = 0
         elif samples is None:
@@ -192,7 +240,7 @@ class Planner:
             plans = [self._solve(m) for m in missions]
         else:
             self._check_fits(missions)
-            plans = self._decode(missions, decode, int(samples), refine)
+            plans = self._decode(missions, decode, int(samples), refine, int(starts))
         if self.backend is None and refine is not None:
             plans = [self._refine_all(m, [p], refine)[0] for m, p in zip(missions, plans)]
         out = _with_paths(missions, plans, refine=refine)
@@ -222,7 +270,9 @@ class Planner:
                     f"{self.backend.n_corners}-corner areas"
                 )
 
-    def _decode(self, missions: list[Mission], decode: str, samples: int, refine: str | None) -> list[Plan]:
+    def _decode(
+        self, missions: list[Mission], decode: str, samples: int, refine: str | None, starts: int = 1
+    ) -> list[Plan]:
         """All rollouts of all missions in one batched backend call per decoding kind; every
         candidate is refined (when asked), then each mission's cheapest is kept."""
         assert self.backend is not None
@@ -236,36 +286,53 @@ class Planner:
                 if decode != "greedy":
                     jobs.extend((b, name, seen, False) for _ in range(samples))
         greedy_jobs = sum(j[3] for j in jobs)
-        together = max(greedy_jobs, len(jobs) - greedy_jobs)
+        together = max(greedy_jobs * starts, len(jobs) - greedy_jobs)
         per_call = getattr(self.backend, "batch_size", None)  # the backend decodes in such batches
         if per_call:
             together = min(together, int(per_call))
         check_planner_memory(getattr(self.backend, "model", None), [self.backend.max_areas] * together)
-        results: list = [None] * len(jobs)
+        results: list[list] = [[] for _ in jobs]  # each job's (start, rollout)s (several with starts > 1)
         for greedy in (True, False):
             idx = [t for t, j in enumerate(jobs) if j[3] == greedy]
             if not idx:
                 continue
             seen = [jobs[t][2] for t in idx]
-            if greedy:
-                decisions = self.backend.rollout(seen, deterministic=True)
+            if greedy and starts > 1:
+                if not hasattr(self.backend, "rollout_starts"):
+                    raise ValueError(
+                        f"starts > 1: this backend ({type(self.backend).__name__}) has no rollout_starts"
+                    )
+                groups = self.backend.rollout_starts(seen, starts)
+            elif greedy:
+                groups = [[d] for d in self.backend.rollout(seen, deterministic=True)]
             else:
                 import torch
 
                 with torch.random.fork_rng():  # seeded sampling without touching the global RNG
                     torch.manual_seed(self.seed)
-                    decisions = self.backend.rollout(seen, deterministic=False)
-            for t, d in zip(idx, decisions):
-                results[t] = d
-        candidates: list[list[Plan]] = [[] for _ in missions]
-        for (b, name, seen, greedy), d in zip(jobs, results):
-            order, corners, patterns = symmetry.map_decisions_back(
-                missions[b], seen, name, d.order, d.corners, d.patterns
-            )
-            info = {"method": "policy", "decode": decode, "transform": name, "greedy": greedy}
-            candidates[b].append(make_plan(missions[b], order, corners, patterns, self.cost_model, info=info))
+                    groups = [[d] for d in self.backend.rollout(seen, deterministic=False)]
+            for t, g in zip(idx, groups):
+                results[t] = list(enumerate(g))  # (start, decisions)
         # a model with solved heads: every candidate's modes are the exact DP's for its order
         exact_modes = bool(getattr(self.backend, "solved_heads", ()))
+        decoded = [0] * len(missions)
+        for (b, *_), group in zip(jobs, results):
+            decoded[b] += len(group)
+        if (refine is None or (exact_modes and refine == "mode_dp")) and getattr(
+            self.backend, "cost_model", None
+        ) == self.cost_model:
+            results = _near_the_best(missions, jobs, results)
+        candidates: list[list[Plan]] = [[] for _ in missions]
+        for (b, name, seen, greedy), group in zip(jobs, results):
+            for start, d in group:
+                order, corners, patterns = symmetry.map_decisions_back(
+                    missions[b], seen, name, d.order, d.corners, d.patterns
+                )
+                info = {"method": "policy", "decode": decode, "transform": name, "greedy": greedy}
+                if starts > 1 and greedy:
+                    info["start"] = start  # 0: the greedy tour; j: first area at its position j * n // k
+                plan = make_plan(missions[b], order, corners, patterns, self.cost_model, info=info)
+                candidates[b].append(plan)
         out = []
         for b, m in enumerate(missions):
             cands = self._refine_all(m, candidates[b], "mode_dp") if exact_modes else candidates[b]
@@ -275,7 +342,7 @@ class Planner:
                 else self._refine_all(m, cands, refine)
             )
             plan = min(cands, key=lambda p: p.cost)  # the first of equal costs, in job order
-            info = {**plan.info, "candidates": len(cands)}
+            info = {**plan.info, "candidates": decoded[b]}
             if decode != "symmetry":
                 info.pop("transform")
             out.append(dataclasses.replace(plan, info=info))

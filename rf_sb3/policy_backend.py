@@ -47,6 +47,9 @@ class Decisions:
     order: np.ndarray
     corners: np.ndarray
     patterns: np.ndarray
+    #: the rollout's cost as the backend scored it (its cost model, in the frame it decoded; with
+    #: solved heads that of the mode DP's plan), ``None`` when not known
+    cost: float | None = None
 
 
 class PolicyBackend(Protocol):
@@ -60,6 +63,9 @@ class PolicyBackend(Protocol):
     def rollout(self, missions: Sequence[Mission], deterministic: bool) -> list[Decisions]:
         """One episode per mission: greedy (``deterministic``) or sampled decisions."""
         ...
+
+    # optional: ``rollout_starts(missions, starts) -> list[list[Decisions]]``, greedy multi-start
+    # decoding (:meth:`SB3PolicyBackend.rollout_starts`); the planner's ``starts > 1`` needs it
 
 
 def _algo_class(name: str) -> Any:
@@ -226,12 +232,80 @@ class SB3PolicyBackend:
         self.player = EpisodePlayer.for_env_config(policy, cfg, batch_size=batch_size)
         #: heads the mode DP decides for each decoded order (the planner refines them exactly)
         self.solved_heads: tuple[str, ...] = tuple(cfg.solved_heads)
+        #: the cost model the player scores rollouts in (``Decisions.cost``)
+        self.cost_model: str = cfg.cost_model
         policy.set_training_mode(False)  # planning is inference (SB3's predict does the same)
 
     @property
     def batch_size(self) -> int:
         """Rollouts decoded together: :meth:`rollout` plays its missions in batches of this size."""
         return self.player.batch_size
+
+    def rollout_starts(self, missions: Sequence[Mission], starts: int) -> list[list[Decisions]]:
+        """Greedy multi-start decoding (POMO's inference, Kwon et al. 2020): per mission the greedy
+        episode, then ``k - 1`` greedy episodes whose first area is forced to the area at positions
+        ``j * n // k`` (``j = 1 … k - 1``) of that greedy tour, ``k = min(starts, n)``, ``n`` the
+        mission's areas. Each mission is encoded once; its ``k`` episodes share the encoding.
+
+        :param missions: missions with at most :attr:`max_areas` areas of :attr:`n_corners` corners
+        :param starts: episodes per mission (``1``: the greedy one only)
+        :return: per mission its ``k`` decisions, the greedy episode's first
+        """
+        import torch as th
+
+        if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
+            raise ValueError(f"starts must be a positive integer, got {starts!r}")
+        player, policy = self.player, self.player.policy
+        was_training = policy.training
+        if was_training:
+            policy.set_training_mode(False)
+        per_batch = max(1, player.batch_size // int(starts))  # rows decoded together stay <= batch_size
+        out: list[list[Decisions]] = []
+        try:
+            with th.inference_mode():
+                for s in range(0, len(missions), per_batch):
+                    chunk = list(missions[s : s + per_batch])
+                    obs = player.observe(chunk)
+                    enc = policy.encode(obs)
+                    greedy = self._decisions(chunk, player.play(obs, deterministic=True, encoding=enc), s)
+                    rows, firsts = [], []
+                    for b, (m, d) in enumerate(zip(chunk, greedy)):
+                        k = min(int(starts), m.n_areas)
+                        firsts.extend(int(d.order[(j * m.n_areas) // k]) for j in range(1, k))
+                        rows.extend([b] * (k - 1))
+                    groups = [[d] for d in greedy]
+                    if rows:
+                        idx = th.tensor(rows, device=enc.nodes.device)
+                        ep = player.play(
+                            {key: v[idx] for key, v in obs.items()},
+                            deterministic=True,
+                            encoding=enc.index(idx),
+                            first_areas=th.tensor(firsts, device=enc.nodes.device),
+                        )
+                        extra = self._decisions([chunk[b] for b in rows], ep, s)
+                        for b, d in zip(rows, extra):
+                            groups[b].append(d)
+                    out.extend(groups)
+        finally:
+            if was_training:
+                policy.set_training_mode(True)
+        return out
+
+    @staticmethod
+    def _decisions(missions: Sequence[Mission], ep: Any, offset: int) -> list[Decisions]:
+        """The decisions of each row of a played episode (``missions[b]`` is row ``b``'s mission)."""
+        actions = ep.plan_actions.cpu().numpy().astype(np.int64)
+        n_steps = ep.n_steps.cpu().numpy()
+        costs = ep.costs.double().cpu().numpy()
+        out = []
+        for b, m in enumerate(missions):
+            if n_steps[b] != m.n_areas:
+                raise RuntimeError(
+                    f"mission {offset + b}: episode ended after {n_steps[b]} steps, expected {m.n_areas}"
+                )
+            choices = (c.copy() for c in required_choices(actions[b, : m.n_areas]))
+            out.append(Decisions(*choices, cost=float(costs[b])))
+        return out
 
     def rollout(self, missions: Sequence[Mission], deterministic: bool) -> list[Decisions]:
         """One episode per mission, all missions decoded together (eval mode, no autograd).
@@ -253,15 +327,7 @@ class SB3PolicyBackend:
                 for s in range(0, len(missions), self.player.batch_size):
                     chunk = list(missions[s : s + self.player.batch_size])
                     ep = self.player.play(self.player.observe(chunk), deterministic=deterministic)
-                    actions = ep.plan_actions.cpu().numpy().astype(np.int64)
-                    n_steps = ep.n_steps.cpu().numpy()
-                    for b, m in enumerate(chunk):
-                        if n_steps[b] != m.n_areas:
-                            raise RuntimeError(
-                                f"mission {s + b}: episode ended after {n_steps[b]} steps, expected {m.n_areas}"
-                            )
-                        a = actions[b, : m.n_areas]
-                        out.append(Decisions(*(c.copy() for c in required_choices(a))))
+                    out.extend(self._decisions(chunk, ep, s))
         finally:
             if was_training:
                 policy.set_training_mode(True)

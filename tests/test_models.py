@@ -223,7 +223,7 @@ def test_model_card_end_to_end(weights, tmp_path, capsys) -> None:
     curve = Path(os.path.relpath(REPO / "docs" / "img" / "tiny_curve.png", tmp_path)).as_posix()
     assert f"![learning curve]({curve})" in text  # relative to the doc's folder
     rows = {line.split(" | ")[1]: line for line in text.splitlines() if line.startswith("| paper_n10")}
-    assert set(rows) == {"nearest", "exact", *(lab for lab, _, _ in card.MODEL_ROWS)}
+    assert set(rows) == {"nearest", "exact", *(row[0] for row in card.MODEL_ROWS)}
     missions = envs.make_missions("paper", 10, 1280, seed=3010)[:2]
     greedy = np.mean([p.cost for p in Planner.load(weights).plan(missions)])
     assert f"| {greedy:.4f} |" in rows["routeformer greedy"]

@@ -117,6 +117,32 @@ def test_fixed_and_solved_heads_take_the_fast_path_with_the_general_loops_result
     assert_same(fast, slow)
 
 
+@pytest.mark.parametrize("deterministic", [True, False])
+@pytest.mark.parametrize("heads", [{}, {"solved_heads": ("start", "pattern")}])
+def test_forced_first_areas_take_the_fast_path_with_the_general_loops_results(
+    monkeypatch: pytest.MonkeyPatch, deterministic: bool, heads: dict
+) -> None:
+    """Multi-start (``first_areas``): the fast kernel masks the first step's area head to the
+    forced area as the general loop's ``action_masks`` do: bit-identical episodes."""
+    import rf_sb3.policy.fast_decode as fast_module
+
+    player = EpisodePlayer(make_policy(7, seed=2), **heads)
+    obs = player.observe(make_missions("paper", 7, 4, seed=8))
+    first = th.tensor([6, 0, 3, 3])
+    calls = []
+    kernel = fast_module.fast_decode
+    monkeypatch.setattr(player_module, "fast_decode", lambda *a: calls.append(a[-1]) or kernel(*a))
+    with th.inference_mode():
+        th.manual_seed(5)
+        fast = player.play(obs, deterministic=deterministic, first_areas=first)
+        general(monkeypatch)
+        th.manual_seed(5)
+        slow = player.play(obs, deterministic=deterministic, first_areas=first)
+    assert len(calls) == 1 and th.equal(calls[0], first)  # the fast path ran, with the forced areas
+    assert th.equal(fast.actions[:, 0, 0], first)
+    assert_same(fast, slow)
+
+
 def test_the_general_loop_is_used_where_the_fast_path_does_not_apply() -> None:
     policy = make_policy(7)
     mixed = make_missions("paper", 5, 2, seed=2) + make_missions("paper", 7, 1, seed=2)

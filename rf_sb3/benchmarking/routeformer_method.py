@@ -3,7 +3,8 @@
 Spec options (``rf-sb3 benchmark --methods routeformer:model=paper:decode=symmetry:refine=mode_dp``):
 
 * ``model``: a shipped model's name or a model ``.zip`` (default: the shipped default model);
-* ``decode``: ``greedy`` (default), ``sample`` or ``symmetry``; ``samples``: see ``Planner.plan``;
+* ``decode``: ``greedy`` (default), ``sample`` or ``symmetry``; ``samples``, ``starts`` (multi-start
+  greedy rollouts, e.g. ``decode=symmetry:starts=4``): see ``Planner.plan``;
 * ``refine``: ``None`` (default), ``mode_dp`` or ``local_search``;
 * ``batch_size``: missions decoded together (default 64); ``device``: torch device (default
   ``auto``: CUDA when present);
@@ -35,6 +36,7 @@ class RouteFormerMethod(Method):
     :param decode: ``"greedy"``, ``"sample"`` or ``"symmetry"``
     :param refine: ``None``, ``"mode_dp"`` or ``"local_search"`` (the string ``"None"`` also means none)
     :param samples: sampled rollouts (see ``Planner.plan``)
+    :param starts: greedy rollouts per mission and symmetry, multi-start (see ``Planner.plan``)
     :param batch_size: missions per batched decode
     :param device: torch device
     :param seed: seed of sampled decoding and of the local search
@@ -51,6 +53,7 @@ class RouteFormerMethod(Method):
         decode: str = "greedy",
         refine: str | None = None,
         samples: int | None = None,
+        starts: int = 1,
         batch_size: int = DEFAULT_BATCH_SIZE,
         device: str = "auto",
         seed: int = 0,
@@ -70,11 +73,16 @@ class RouteFormerMethod(Method):
             raise ValueError(f"routeformer: batch_size must be a positive integer, got {batch_size!r}")
         if samples is not None and (isinstance(samples, bool) or not isinstance(samples, int) or samples < 1):
             raise ValueError(f"routeformer: samples must be a positive integer, got {samples!r}")
+        if isinstance(starts, bool) or not isinstance(starts, int) or starts < 1:
+            raise ValueError(f"routeformer: starts must be a positive integer, got {starts!r}")
+        if starts > 1 and decode == "sample":
+            raise ValueError("routeformer: starts > 1 needs decode=greedy or decode=symmetry")
         self.model_path = resolve(None if model is None else str(model))  # fails now, not mid-run
         self.model_spec = "default" if model is None else str(model)
         self.decode = decode
         self.refine = refine
         self.samples = samples
+        self.starts = starts
         self.batch_size = batch_size
         self.device = device
         self.seed = int(seed)
@@ -88,6 +96,7 @@ class RouteFormerMethod(Method):
             "decode": self.decode,
             "refine": self.refine,
             "samples": self.samples,
+            "starts": self.starts,
             "batch_size": self.batch_size,
             "seed": self.seed,
             "max_areas": self.max_areas_override,
@@ -118,7 +127,9 @@ class RouteFormerMethod(Method):
         return int(self.planner("transit").max_areas)
 
     def warmup(self, mission: Mission, cost_model: str) -> None:
-        self.planner(cost_model).plan([mission], decode=self.decode, samples=self.samples, refine=self.refine)
+        self.planner(cost_model).plan(
+            [mission], decode=self.decode, samples=self.samples, refine=self.refine, starts=self.starts
+        )
 
     def solve_one(self, mission: Mission, cost_model: str) -> MethodResult:
         return self.solve_batch([mission], cost_model)[0]
@@ -132,7 +143,9 @@ class RouteFormerMethod(Method):
         for start in range(0, len(missions), self.batch_size):
             chunk = list(missions[start : start + self.batch_size])
             t0 = time.perf_counter()
-            plans = planner.plan(chunk, decode=self.decode, samples=self.samples, refine=self.refine)
+            plans = planner.plan(
+                chunk, decode=self.decode, samples=self.samples, refine=self.refine, starts=self.starts
+            )
             per = (time.perf_counter() - t0) / len(chunk)
             out.extend(MethodResult(p, per) for p in plans)
             if progress is not None:
@@ -143,7 +156,7 @@ class RouteFormerMethod(Method):
 def factory(label: str | None = None, **options: object) -> RouteFormerMethod:
     """``make_method("routeformer:...")``: unknown options are named in the error. The table label
     is the spec followed by ``[batch B]``, so every table says its time is a batch's share."""
-    valid = {"model", "decode", "refine", "samples", "batch_size", "device", "seed", "max_areas"}
+    valid = {"model", "decode", "refine", "samples", "starts", "batch_size", "device", "seed", "max_areas"}
     unknown = sorted(set(options) - valid)
     if unknown:
         raise ValueError(f"unknown option(s) {unknown} for method 'routeformer'; valid: {sorted(valid)}")

@@ -27,6 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--decode", default="symmetry", choices=["greedy", "sample", "symmetry"])
     parser.add_argument("--refine", default="mode_dp", help="None, mode_dp or local_search (model plans)")
     parser.add_argument(
+        "--starts", type=int, default=1, help="multi-start greedy rollouts per symmetry (Planner.plan)"
+    )
+    parser.add_argument(
         "--solvers", default=DEFAULT_SOLVERS, help=f"comma-separated solvers (default {DEFAULT_SOLVERS})"
     )
     parser.add_argument("--cost-model", default="transit", choices=["transit", "mission"])
@@ -62,9 +65,10 @@ def _model_row(args: argparse.Namespace, mission: Mission) -> tuple[str, Plan, f
             f"the model takes at most {planner.max_areas} areas, the mission has {mission.n_areas}: solvers only"
         )
         return None
-    plan, dt = _timed(lambda: planner.plan(mission, decode=args.decode, refine=refine))
+    plan, dt = _timed(lambda: planner.plan(mission, decode=args.decode, refine=refine, starts=args.starts))
     name = args.model or DEFAULT_MODEL
-    return f"routeformer {name} ({args.decode}{' + ' + refine if refine else ''})", plan, dt
+    starts = f" x {args.starts} starts" if args.starts > 1 else ""
+    return f"routeformer {name} ({args.decode}{starts}{' + ' + refine if refine else ''})", plan, dt
 
 
 def run(args: argparse.Namespace) -> int:

@@ -55,6 +55,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         help="sampled rollouts for --decode sample (default 16), extra ones per symmetry",
     )
+    parser.add_argument(
+        "--starts",
+        type=int,
+        default=1,
+        help="greedy rollouts per mission (and symmetry): the greedy tour and starts-1 more with "
+        "forced first areas (multi-start; --decode greedy or symmetry)",
+    )
     parser.add_argument("--refine", default="none", choices=["none", "mode_dp", "local_search"])
     parser.add_argument(
         "--cost-model",
@@ -183,7 +190,9 @@ def run(args: argparse.Namespace) -> int:
         bar.set_description_str(f"planning {mission.n_areas} areas")
         refine = None if args.refine == "none" else args.refine
         planner = _make_planner(args)
-        plan = planner.plan(mission, decode=args.decode, samples=args.samples, refine=refine)
+        plan = planner.plan(
+            mission, decode=args.decode, samples=args.samples, refine=refine, starts=args.starts
+        )
         bar.update()
         bar.set_description_str("writing")
     except BaseException:

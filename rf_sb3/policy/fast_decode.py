@@ -1,9 +1,9 @@
 """Decoding without autograd in fewer operations: the fast path of planning, baselines and sampling.
 
 :func:`rf_sb3.policy.player.decode` uses :func:`fast_decode` when it applies
-(:func:`fast_decode_applies`): greedy or sampled, no gradients, no teacher forcing, no forced first
-area, no entropy, the default heads ``area → start → pattern`` with their own decoders, no fixed
-head, and every row live with the same number of areas. (REINFORCE samples its training episodes
+(:func:`fast_decode_applies`): greedy or sampled, no gradients, no teacher forcing, no entropy, the default heads ``area → start → pattern`` with their own decoders, no fixed
+head, and every row live with the same number of areas (forced first areas, multi-start, where
+no row has started). (REINFORCE samples its training episodes
 this way and scores them with gradients afterwards, :mod:`rf_sb3.policy.teacher`.) It computes **the same operations on the same
 tensors** as the general path (``RouteFormerDistribution`` step by step), and samples with the
 same calls in the same order, so actions and log-probabilities are bit-identical, sampled ones
@@ -82,11 +82,13 @@ def decode_steps(
     current: th.Tensor,
     rows: th.Tensor,
     fill: th.Tensor,
+    forced_first: th.Tensor,
     clip: float,
     n_heads: int,
     steps: int,
     deterministic: bool,
     started: bool,
+    forced: bool,
 ) -> tuple[th.Tensor, th.Tensor]:
     """The decoder steps of :func:`fast_decode` on plain tensors (TorchScript-able: see :func:`decode_kernel`).
 
@@ -102,6 +104,9 @@ def decode_steps(
     :param corner_mask: ``(B, N, K)``, ``pattern_mask`` ``(B, N, K, P)`` bool; ``exits`` ``(B, N, K, P, 2)``
     :param valid: ``(B, N)`` areas still valid; ``first``/``last`` ``(B,)``; ``current`` ``(B, 2)``
     :param rows: ``(B,)`` ``arange``; ``fill``: 0-dim masked logit
+    :param forced_first: ``(B,)`` long, with ``forced``: the area each row must choose at its first
+        step (no row started): the area head's mask there allows only it (the general loop's
+        ``action_masks``), its glimpse still attends over every valid area
     :param clip: ``M`` of ``M · tanh``; ``n_heads``: Network I's attention heads
     :param started: every row has made its first step (else none has)
     :return: actions ``(B, T, 3)`` and step log-probabilities ``(B, T)``
@@ -112,7 +117,10 @@ def decode_steps(
     lps_start: list[th.Tensor] = []
     lps_pattern: list[th.Tensor] = []
     first_part = q_first[rows, first] if started else q_graph
-    for _ in range(steps):
+    only_first = valid
+    if forced:
+        only_first = valid & th.zeros_like(valid).scatter(1, forced_first.view(-1, 1), True)
+    for t in range(steps):
         if started:
             q = q_graph + (first_part + q_last[rows, last])
         else:
@@ -121,7 +129,8 @@ def decode_steps(
             q.view(bsz, n_heads, d // n_heads), glimpse_k, glimpse_v, valid.unsqueeze(-2), fill
         )
         logits = clipped_compatibility(glimpse.reshape(bsz, d), logit_k, clip)
-        lp_area = th.log_softmax(th.where(valid, logits, fill), dim=-1)
+        area_mask = only_first if forced and t == 0 else valid
+        lp_area = th.log_softmax(th.where(area_mask, logits, fill), dim=-1)
         j = lp_area.argmax(dim=-1) if deterministic else th.multinomial(lp_area.exp(), 1)[:, 0]
         corners = corner_mask[rows, j]
         bias = query_bias[rows, j]
@@ -161,7 +170,12 @@ def decode_kernel() -> Callable[..., tuple[th.Tensor, th.Tensor]]:
 
 
 def fast_decode(
-    policy: RouteFormerPolicy, encoding: Encoding, state: DecodeState, steps: int, deterministic: bool = True
+    policy: RouteFormerPolicy,
+    encoding: Encoding,
+    state: DecodeState,
+    steps: int,
+    deterministic: bool = True,
+    first_areas: th.Tensor | None = None,
 ) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
     """Episodes of ``steps`` decisions per row (see :func:`fast_decode_applies`).
 
@@ -170,6 +184,7 @@ def fast_decode(
     :param state: the start state (every row live, ``steps`` areas left in each)
     :param steps: decisions per row
     :param deterministic: greedy (each head's argmax) instead of sampling (torch's global RNG)
+    :param first_areas: ``(B,)`` long, the valid area each row must visit first (no row started)
     :return: actions ``(B, T, 3)``, step log-probabilities ``(B, T)``, live ``(B, T)`` (all true)
     """
     area_dec = policy.decoders["area"]
@@ -200,11 +215,13 @@ def fast_decode(
         state.current,
         enc.rows,
         masked_value(area["q_graph"]),
+        state.first if first_areas is None else first_areas,  # unused without first areas
         float(area_dec.cfg.tanh_clip),
         int(area_dec.cfg.n_attention_heads),
         int(steps),
         bool(deterministic),
         bool((state.first >= 0).all()),
+        first_areas is not None,
     )
     live = th.ones(actions.shape[:2], dtype=th.bool, device=actions.device)
     return actions, step_lp, live

@@ -67,14 +67,8 @@ def decode(
     :return: actions ``(B, T, H)``, step log-probabilities ``(B, T)``, live ``(B, T)``, entropies
         ``(B, T)`` or ``None``
     """
-    if actions is None and first_areas is None and not with_entropy:
-        steps = fast_decode_applies(policy, encoding, state)
-        if steps is not None:  # the same values in fewer operations (planning, baselines, sampling)
-            acts, lps, live = fast_decode(policy, encoding, state, steps, deterministic)
-            return acts, lps, live, None
     bsz = encoding.batch_size
     n_max = state.visited.shape[1]
-    forced_mask = None
     if first_areas is not None:
         first_areas = th.as_tensor(first_areas, device=state.visited.device).long().reshape(-1)
         if first_areas.shape[0] != bsz:
@@ -87,6 +81,13 @@ def decode(
             raise ValueError(
                 f"first_areas[{row}] = {int(first_areas[row])} is not a valid area of batch row {row}"
             )
+    if actions is None and not with_entropy and (first_areas is None or not bool((state.first >= 0).any())):
+        steps = fast_decode_applies(policy, encoding, state)
+        if steps is not None:  # the same values in fewer operations (planning, baselines, sampling)
+            acts, lps, live = fast_decode(policy, encoding, state, steps, deterministic, first_areas)
+            return acts, lps, live, None
+    forced_mask = None
+    if first_areas is not None:
         total = sum(d.n_choices for d in policy.decoders.values())
         forced_mask = th.ones((bsz, total), dtype=th.bool, device=state.visited.device)
         forced_mask[:, :n_max] = False
