@@ -280,9 +280,13 @@ def test_demo_with_a_model(weights, models_dir, capsys) -> None:
     (models_dir / "paper.zip").write_bytes(weights.read_bytes())
     assert main(["demo", "--n", "6", "--solvers", "local_search"]) == 0
     out = capsys.readouterr().out
-    row = next(line for line in out.splitlines() if line.startswith("routeformer paper (symmetry + mode_dp)"))
+    row = next(
+        line
+        for line in out.splitlines()
+        if line.startswith("routeformer paper (symmetry x 4 starts + mode_dp)")
+    )
     mission = envs.make_missions("paper", 6, 1, seed=0)[0]
-    cost = Planner.load(weights).plan(mission, decode="symmetry", refine="mode_dp").cost
+    cost = Planner.load(weights).plan(mission, decode="symmetry", refine="mode_dp", starts=4).cost
     assert f"{cost:.4f}" in row and "plan of routeformer paper" in out
     assert main(["demo", "--n", str(MAX_AREAS + 1), "--solvers", "nearest"]) == 0
     assert f"the model takes at most {MAX_AREAS} areas" in capsys.readouterr().out

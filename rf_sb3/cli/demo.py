@@ -27,7 +27,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--decode", default="symmetry", choices=["greedy", "sample", "symmetry"])
     parser.add_argument("--refine", default="mode_dp", help="None, mode_dp or local_search (model plans)")
     parser.add_argument(
-        "--starts", type=int, default=1, help="multi-start greedy rollouts per symmetry (Planner.plan)"
+        "--starts",
+        type=int,
+        default=4,
+        help="greedy rollouts per mission and symmetry, multi-start (Planner.plan; default 4, 1: none)",
     )
     parser.add_argument(
         "--solvers", default=DEFAULT_SOLVERS, help=f"comma-separated solvers (default {DEFAULT_SOLVERS})"
