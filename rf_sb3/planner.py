@@ -291,28 +291,7 @@ class Planner:
         if per_call:
             together = min(together, int(per_call))
         check_planner_memory(getattr(self.backend, "model", None), [self.backend.max_areas] * together)
-        results: list[list] = [[] for _ in jobs]  # each job's (start, rollout)s (several with starts > 1)
-        for greedy in (True, False):
-            idx = [t for t, j in enumerate(jobs) if j[3] == greedy]
-            if not idx:
-                continue
-            seen = [jobs[t][2] for t in idx]
-            if greedy and starts > 1:
-                if not hasattr(self.backend, "rollout_starts"):
-                    raise ValueError(
-                        f"starts > 1: this backend ({type(self.backend).__name__}) has no rollout_starts"
-                    )
-                groups = self.backend.rollout_starts(seen, starts)
-            elif greedy:
-                groups = [[d] for d in self.backend.rollout(seen, deterministic=True)]
-            else:
-                import torch
-
-                with torch.random.fork_rng():  # seeded sampling without touching the global RNG
-                    torch.manual_seed(self.seed)
-                    groups = [[d] for d in self.backend.rollout(seen, deterministic=False)]
-            for t, g in zip(idx, groups):
-                results[t] = list(enumerate(g))  # (start, decisions)
+        results = self._play_jobs(jobs, starts)
         # a model with solved heads: every candidate's modes are the exact DP's for its order
         exact_modes = bool(getattr(self.backend, "solved_heads", ()))
         decoded = [0] * len(missions)
@@ -347,6 +326,34 @@ class Planner:
                 info.pop("transform")
             out.append(dataclasses.replace(plan, info=info))
         return out
+
+    def _play_jobs(self, jobs: list[tuple[int, str, Mission, bool]], starts: int) -> list[list]:
+        """Each job's ``(start, Decisions)`` rollouts: greedy jobs in one backend call (multi-start
+        with ``starts > 1``), sampled ones in another (seeded, in a fork of torch's RNG)."""
+        assert self.backend is not None
+        results: list[list] = [[] for _ in jobs]
+        for greedy in (True, False):
+            idx = [t for t, j in enumerate(jobs) if j[3] == greedy]
+            if not idx:
+                continue
+            seen = [jobs[t][2] for t in idx]
+            if greedy and starts > 1:
+                if not hasattr(self.backend, "rollout_starts"):
+                    raise ValueError(
+                        f"starts > 1: this backend ({type(self.backend).__name__}) has no rollout_starts"
+                    )
+                groups = self.backend.rollout_starts(seen, starts)
+            elif greedy:
+                groups = [[d] for d in self.backend.rollout(seen, deterministic=True)]
+            else:
+                import torch
+
+                with torch.random.fork_rng():  # seeded sampling without touching the global RNG
+                    torch.manual_seed(self.seed)
+                    groups = [[d] for d in self.backend.rollout(seen, deterministic=False)]
+            for t, g in zip(idx, groups):
+                results[t] = list(enumerate(g))  # (start, decisions)
+        return results
 
     def _refine_all(self, mission: Mission, plans: list[Plan], refine: str) -> list[Plan]:
         """Each plan refined (kept as it is where refining would make it worse).
