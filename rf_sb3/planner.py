@@ -297,9 +297,9 @@ class Planner:
         decoded = [0] * len(missions)
         for (b, *_), group in zip(jobs, results):
             decoded[b] += len(group)
-        if (refine is None or (exact_modes and refine == "mode_dp")) and getattr(
-            self.backend, "cost_model", None
-        ) == self.cost_model:
+        # the candidates' costs are final when nothing is refined beyond the exact modes
+        final = refine is None or (exact_modes and refine == "mode_dp")
+        if final and getattr(self.backend, "cost_model", None) == self.cost_model:
             results = _near_the_best(missions, jobs, results)
         candidates: list[list[Plan]] = [[] for _ in missions]
         for (b, name, seen, greedy), group in zip(jobs, results):
@@ -315,11 +315,7 @@ class Planner:
         out = []
         for b, m in enumerate(missions):
             cands = self._refine_all(m, candidates[b], "mode_dp") if exact_modes else candidates[b]
-            cands = (
-                cands
-                if refine is None or (exact_modes and refine == "mode_dp")
-                else self._refine_all(m, cands, refine)
-            )
+            cands = cands if final else self._refine_all(m, cands, refine)
             plan = min(cands, key=lambda p: p.cost)  # the first of equal costs, in job order
             info = {**plan.info, "candidates": decoded[b]}
             if decode != "symmetry":

@@ -12,8 +12,9 @@ dynamics — the same plans as stepping ``envs.CoverageRoutingEnv`` with ``model
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -256,44 +257,55 @@ class SB3PolicyBackend:
         if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
             raise ValueError(f"starts must be a positive integer, got {starts!r}")
         player, policy = self.player, self.player.policy
-        was_training = policy.training
-        if was_training:
-            policy.set_training_mode(False)
         per_batch = max(1, player.batch_size // int(starts))  # rows decoded together stay <= batch_size
         out: list[list[Decisions]] = []
+        with self._inference():
+            for s in range(0, len(missions), per_batch):
+                chunk = list(missions[s : s + per_batch])
+                obs = player.observe(chunk)
+                enc = policy.encode(obs)
+                numbers = range(s, s + len(chunk))  # the missions' indices in the call, for errors
+                greedy = self._decisions(chunk, player.play(obs, deterministic=True, encoding=enc), numbers)
+                rows, firsts = [], []
+                for b, (m, d) in enumerate(zip(chunk, greedy)):
+                    k = min(int(starts), m.n_areas)
+                    firsts.extend(int(d.order[(j * m.n_areas) // k]) for j in range(1, k))
+                    rows.extend([b] * (k - 1))
+                groups = [[d] for d in greedy]
+                if rows:
+                    idx = th.tensor(rows, device=enc.nodes.device)
+                    ep = player.play(
+                        {key: v[idx] for key, v in obs.items()},
+                        deterministic=True,
+                        encoding=enc.index(idx),
+                        first_areas=th.tensor(firsts, device=enc.nodes.device),
+                    )
+                    extra = self._decisions([chunk[b] for b in rows], ep, [s + b for b in rows])
+                    for b, d in zip(rows, extra):
+                        groups[b].append(d)
+                out.extend(groups)
+        return out
+
+    @contextlib.contextmanager
+    def _inference(self) -> Iterator[None]:
+        """Eval mode and no autograd for the body; the policy's training mode is restored after."""
+        import torch as th
+
+        policy = self.player.policy
+        was_training = policy.training
+        if was_training:  # a module walk: skipped in eval mode (the backend sets it once)
+            policy.set_training_mode(False)
         try:
             with th.inference_mode():
-                for s in range(0, len(missions), per_batch):
-                    chunk = list(missions[s : s + per_batch])
-                    obs = player.observe(chunk)
-                    enc = policy.encode(obs)
-                    greedy = self._decisions(chunk, player.play(obs, deterministic=True, encoding=enc), s)
-                    rows, firsts = [], []
-                    for b, (m, d) in enumerate(zip(chunk, greedy)):
-                        k = min(int(starts), m.n_areas)
-                        firsts.extend(int(d.order[(j * m.n_areas) // k]) for j in range(1, k))
-                        rows.extend([b] * (k - 1))
-                    groups = [[d] for d in greedy]
-                    if rows:
-                        idx = th.tensor(rows, device=enc.nodes.device)
-                        ep = player.play(
-                            {key: v[idx] for key, v in obs.items()},
-                            deterministic=True,
-                            encoding=enc.index(idx),
-                            first_areas=th.tensor(firsts, device=enc.nodes.device),
-                        )
-                        extra = self._decisions([chunk[b] for b in rows], ep, s)
-                        for b, d in zip(rows, extra):
-                            groups[b].append(d)
-                    out.extend(groups)
+                yield
         finally:
             if was_training:
                 policy.set_training_mode(True)
-        return out
 
     @staticmethod
-    def _decisions(missions: Sequence[Mission], ep: Any, offset: int) -> list[Decisions]:
-        """The decisions of each row of a played episode (``missions[b]`` is row ``b``'s mission)."""
+    def _decisions(missions: Sequence[Mission], ep: Any, numbers: Sequence[int]) -> list[Decisions]:
+        """The decisions of each row of a played episode (``missions[b]`` is row ``b``'s mission,
+        ``numbers[b]`` its index in the caller's list, named in errors)."""
         actions = ep.plan_actions.cpu().numpy().astype(np.int64)
         n_steps = ep.n_steps.cpu().numpy()
         costs = ep.costs.double().cpu().numpy()
@@ -301,7 +313,7 @@ class SB3PolicyBackend:
         for b, m in enumerate(missions):
             if n_steps[b] != m.n_areas:
                 raise RuntimeError(
-                    f"mission {offset + b}: episode ended after {n_steps[b]} steps, expected {m.n_areas}"
+                    f"mission {numbers[b]}: episode ended after {n_steps[b]} steps, expected {m.n_areas}"
                 )
             choices = (c.copy() for c in required_choices(actions[b, : m.n_areas]))
             out.append(Decisions(*choices, cost=float(costs[b])))
@@ -315,20 +327,10 @@ class SB3PolicyBackend:
         :param missions: missions with at most :attr:`max_areas` areas of :attr:`n_corners` corners
         :param deterministic: greedy decoding (``True``) or sampling from the policy
         """
-        import torch as th
-
-        policy = self.player.policy
-        was_training = policy.training
-        if was_training:  # a module walk: skipped in eval mode (the backend sets it once)
-            policy.set_training_mode(False)
         out = []
-        try:
-            with th.inference_mode():
-                for s in range(0, len(missions), self.player.batch_size):
-                    chunk = list(missions[s : s + self.player.batch_size])
-                    ep = self.player.play(self.player.observe(chunk), deterministic=deterministic)
-                    out.extend(self._decisions(chunk, ep, s))
-        finally:
-            if was_training:
-                policy.set_training_mode(True)
+        with self._inference():
+            for s in range(0, len(missions), self.player.batch_size):
+                chunk = list(missions[s : s + self.player.batch_size])
+                ep = self.player.play(self.player.observe(chunk), deterministic=deterministic)
+                out.extend(self._decisions(chunk, ep, range(s, s + len(chunk))))
         return out

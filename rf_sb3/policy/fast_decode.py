@@ -1,10 +1,11 @@
 """Decoding without autograd in fewer operations: the fast path of planning, baselines and sampling.
 
 :func:`rf_sb3.policy.player.decode` uses :func:`fast_decode` when it applies
-(:func:`fast_decode_applies`): greedy or sampled, no gradients, no teacher forcing, no entropy, the default heads ``area → start → pattern`` with their own decoders, no fixed
-head, and every row live with the same number of areas (forced first areas, multi-start, where
-no row has started). (REINFORCE samples its training episodes
-this way and scores them with gradients afterwards, :mod:`rf_sb3.policy.teacher`.) It computes **the same operations on the same
+(:func:`fast_decode_applies`): greedy or sampled, no gradients, no teacher forcing, no entropy,
+the default heads ``area → start → pattern`` with their own decoders, no fixed head, and every
+row live with the same number of areas (forced first areas, multi-start, where no row has
+started). (REINFORCE samples its training episodes this way and scores them with gradients
+afterwards, :mod:`rf_sb3.policy.teacher`.) It computes **the same operations on the same
 tensors** as the general path (``RouteFormerDistribution`` step by step), and samples with the
 same calls in the same order, so actions and log-probabilities are bit-identical, sampled ones
 for the same RNG state (``tests/test_policy_fast_decode.py``); what it leaves out:
