@@ -1,7 +1,9 @@
 """rl-zoo style training configurations: load a YAML entry, validate every key, build the model.
 
 No ``eval``: values are YAML scalars, lists and dicts; a string value of a key ending in
-``_class`` (e.g. ``optimizer_class: torch.optim.AdamW``) is resolved as a dotted import path.
+``_class`` (e.g. ``optimizer_class: torch.optim.AdamW``) is resolved as a dotted import path, and
+rl-zoo's schedule strings are read for the keys in :data:`SCHEDULE_KEYS`: ``learning_rate:
+lin_3e-4`` decays linearly from ``3e-4`` to 0 over the run (SB3's progress, ``n_timesteps``).
 
 One merge rule for every override (``rf-sb3 train --params``, ``rf-sb3 tune --params``, the
 tuner's sampled values): :func:`deep_merge` — nested mappings merge key by key, any other value
@@ -32,6 +34,9 @@ ALGORITHMS: dict[str, str] = {
 }
 #: keys of a config entry that are not constructor arguments of the algorithm
 META_KEYS: tuple[str, ...] = ("n_envs", "n_timesteps", "policy", "env_kwargs")
+#: keys whose value may be an rl-zoo schedule string ``lin_<float>`` (linear decay to 0 over the run)
+SCHEDULE_KEYS: tuple[str, ...] = ("learning_rate", "clip_range", "clip_range_vf")
+_SCHEDULE = re.compile(r"^lin_(.*)$")
 #: folder of the default configs, ``zoo_configs/<algo>.yml``: package data, so it is there after a
 #: regular (wheel) install as well as in a source checkout
 DEFAULT_CONFIGS = Path(str(importlib.resources.files("zoo_configs")))
@@ -89,6 +94,32 @@ def _resolve_classes(value: Any, key: str = "") -> Any:
     if isinstance(value, str) and key.endswith("_class"):
         return resolve_dotted(value)
     return value
+
+
+def _resolve_schedules(kwargs: dict[str, Any]) -> dict[str, Any]:
+    """``kwargs`` with rl-zoo's ``lin_<float>`` strings of :data:`SCHEDULE_KEYS` as SB3 linear schedules.
+
+    :raises ValueError: naming the key and the value for any other string, or ``lin_`` not followed
+        by a positive number
+    """
+    from stable_baselines3.common.utils import LinearSchedule
+
+    out = dict(kwargs)
+    for key in SCHEDULE_KEYS:
+        value = out.get(key)
+        if not isinstance(value, str):
+            continue
+        match = _SCHEDULE.match(value)
+        try:
+            start = float(match.group(1)) if match else float("nan")
+        except ValueError:
+            start = float("nan")
+        if not np.isfinite(start) or start <= 0:
+            raise ValueError(
+                f"{key}: {value!r} is not a schedule; write lin_<positive number>, e.g. lin_3e-4"
+            )
+        out[key] = LinearSchedule(start, 0.0, 1.0)
+    return out
 
 
 def default_config_path(algo: str) -> Path:
@@ -206,7 +237,7 @@ def split_config(algo_cls: type, config: Mapping[str, Any]) -> tuple[dict[str, A
         raise ValueError(
             f"unknown hyper-parameter(s) {unknown} for {algo_cls.__name__}; known: {sorted(allowed | set(META_KEYS))}"
         )
-    return meta, _resolve_classes(kwargs)
+    return meta, _resolve_schedules(_resolve_classes(kwargs))
 
 
 def _legacy_masks(path: Path, env: Any) -> bool:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import sys
 
 import numpy as np
@@ -556,3 +557,33 @@ def test_a_checkpoint_saved_before_multibinary_masks_resumes(tmp_path):
         REINFORCE.load(old, env=build_model("reinforce", config, env_kwargs={"n_areas": 5})[0].get_env())
     resumed, _ = build_model("reinforce", config, env_kwargs={"n_areas": 5}, load_path=old)
     assert isinstance(resumed.observation_space["area_mask"], spaces.MultiBinary)
+
+
+def test_linear_schedule_strings_decay_the_learning_rate(tmp_path, capsys):
+    """rl-zoo's ``lin_<float>``: the learning rate falls linearly to 0 over ``-n`` steps (logged every
+    10 updates: 5 times), is
+    logged as it falls, and the saved model loads; a malformed schedule names its key."""
+    import csv
+
+    from stable_baselines3.common.utils import LinearSchedule
+
+    from rf_sb3.train_config import algorithm_class, split_config
+
+    _, kwargs = split_config(
+        algorithm_class("ppo_mask"), {"learning_rate": "lin_4e-4", "clip_range": "lin_0.2"}
+    )
+    schedule = kwargs["learning_rate"]
+    assert isinstance(schedule, LinearSchedule) and isinstance(kwargs["clip_range"], LinearSchedule)
+    assert schedule(1.0) == pytest.approx(4e-4) and schedule(0.25) == pytest.approx(1e-4)
+    assert kwargs["clip_range"](0.5) == pytest.approx(0.1)
+    assert split_config(algorithm_class("imitation"), {"learning_rate": 3e-4})[1] == {"learning_rate": 3e-4}
+    for bad in ("lin_", "lin_abc", "lin_-1e-3", "lin_nan", "exp_1e-3"):
+        with pytest.raises(ValueError, match=rf"learning_rate: '{bad}' is not a schedule"):
+            split_config(algorithm_class("reinforce"), {"learning_rate": bad})
+    out = tmp_path / "m.zip"
+    argv = ["train", *SMALL[:1], "learning_rate:lin_1e-3", *SMALL[1:], "-n", "1000", "--out", str(out)]
+    assert main([*argv, "--log-dir", str(tmp_path / "logs"), "-v", "0"]) == 0
+    with open(tmp_path / "logs" / "progress.csv") as f:
+        rates = [float(row["train/learning_rate"]) for row in csv.DictReader(f) if row["train/learning_rate"]]
+    assert len(rates) >= 2 and rates[0] <= 1e-3 and all(b < a for a, b in itertools.pairwise(rates))
+    assert REINFORCE.load(out).lr_schedule(0.5) == pytest.approx(5e-4)
