@@ -92,6 +92,29 @@ def test_rotation_keeps_the_plan_cost_and_moves_the_start(tmp_path):
     assert moved >= 8  # 16 rows, each start moves with probability 4/5
 
 
+def test_symmetry_augmentation_mirrors_missions_and_plans_at_the_same_cost(tmp_path):
+    from rf_sb3.symmetry import TRANSFORMS, transform_mission
+
+    _, labels = labels_file(tmp_path, count=16)
+    aug = labels.transformed(np.random.default_rng(0))
+    moved = 0
+    for b, (m, m2) in enumerate(zip(labels.missions(0.01), aug.missions(0.01), strict=True)):
+        images = [n for n in TRANSFORMS if np.allclose(transform_mission(m, n).corners, m2.corners)]
+        assert images, f"row {b} is not a square symmetry of its mission"
+        moved += int(images[0] != "identity")
+        assert np.array_equal(aug.order[b], labels.order[b])
+        plan = type("P", (), {"order": aug.order[b], "corners": aug.entry[b], "patterns": aug.patterns[b]})
+        assert plan_cost(m2, plan) == pytest.approx(labels.costs[b], rel=1e-9)
+    assert moved >= 8  # 16 rows, each moved with probability 7/8
+    # the algorithm's batches: the same symmetries again for the same (seed, position)
+    path = tmp_path / "labels.npz"
+    a, b = make_algo(label_file=str(path), augment=True), make_algo(label_file=str(path), augment=True)
+    first, again = a._next_labels(), b._next_labels()
+    assert np.array_equal(first.corners, again.corners) and np.array_equal(first.entry, again.entry)
+    plain = make_algo(label_file=str(path), augment=False, rotate=False)._next_labels()
+    assert not np.array_equal(first.corners, plain.corners)
+
+
 # --------------------------------------------------------------------------- label sources
 def test_background_labels_equal_inline_labels_and_shut_down_cleanly():
     inline = SolverLabels(n_areas=N, batch_size=4, seed=11, position=2)

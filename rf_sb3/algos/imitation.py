@@ -40,7 +40,10 @@ class Imitation(RouteFormerAlgorithm):
     joint log-probability of all its (area, corner, pattern) decisions computed by teacher
     forcing through the :class:`~rf_sb3.policy.player.EpisodePlayer` (one encoding per mission).
     A closed tour has ``n`` equivalent starting areas, so with ``rotate`` each expert plan is
-    started at a random one of its areas per sample.
+    started at a random one of its areas per sample; with ``augment`` each labelled mission is
+    also seen through a random one of the 8 symmetries of the unit square per sample
+    (:meth:`~rf_sb3.algos.label_file.LabelBatch.transformed`: the mirrored plan of the mirrored
+    mission; POMO's instance augmentation, used here for the labels).
 
     Labels come from ``solver`` (``"two_stage"`` by default, or ``"local_search"``; any name of
     ``rf_sb3.solvers.SOLVERS``) on fresh missions of the env's regime and size, solved inline
@@ -63,6 +66,7 @@ class Imitation(RouteFormerAlgorithm):
     :param n_workers: background label processes (0: solve inline)
     :param max_pending: label batches solved ahead at most
     :param rotate: start each expert plan at a random area per sample
+    :param augment: show each labelled mission through a random square symmetry per sample
     :param max_grad_norm: gradient-norm clipping
     :param eval_freq: updates between validation runs (greedy cost of ``val_missions``); 0: none
     :param val_missions: missions (or a count, drawn once from the env's regime, apart from the
@@ -97,6 +101,7 @@ class Imitation(RouteFormerAlgorithm):
         n_workers: int = 1,
         max_pending: int = 4,
         rotate: bool = True,
+        augment: bool = False,
         max_grad_norm: float = 1.0,
         eval_freq: int = 500,
         val_missions: list[Mission] | int | None = 256,
@@ -143,6 +148,7 @@ class Imitation(RouteFormerAlgorithm):
         self.n_workers = int(n_workers)
         self.max_pending = int(max_pending)
         self.rotate = bool(rotate)
+        self.augment = bool(augment)
         self.max_grad_norm = max_grad_norm
         self.eval_freq = int(eval_freq)
         self.val_missions = val_missions
@@ -257,6 +263,8 @@ class Imitation(RouteFormerAlgorithm):
         labels = source.next_batch()
         if self.rotate:  # a pure function of (seed, position): the same rotations after a resume
             labels = labels.rotated(np.random.default_rng([self.label_seed, source.position, 1]))
+        if self.augment:  # as the rotations: a pure function of (seed, position)
+            labels = labels.transformed(np.random.default_rng([self.label_seed, source.position, 2]))
         self._label_position = source.position
         return labels
 

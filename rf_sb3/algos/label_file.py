@@ -55,6 +55,42 @@ class LabelBatch:
         take = lambda a: np.take_along_axis(a, idx, axis=1)  # noqa: E731
         return LabelBatch(self.corners, take(self.order), take(self.entry), take(self.patterns), self.costs)
 
+    def transformed(self, rng: np.random.Generator) -> LabelBatch:
+        """Each row seen through a random one of the 8 symmetries of the unit square
+        (:mod:`rf_sb3.symmetry`): the corners transformed and put back into the mission convention,
+        the order unchanged (areas keep their index), each entry corner the transformed image of
+        the expert's corner, and the two lawnmowers swapped where the symmetry swaps the axes.
+
+        For axis-aligned rectangles (the paper regime) the transformed plan flies the mirrored path
+        and costs what the expert's plan costs, so it is an equally good label of the transformed
+        mission; ``costs`` is kept as it is (for general quadrilaterals it can differ slightly).
+
+        :param rng: draws one symmetry per row
+        """
+        from rf_sb3.symmetry import TRANSFORMS, apply, canonical_corners, swaps_axes
+
+        names = list(TRANSFORMS)
+        pick = rng.integers(0, len(names), size=len(self))
+        corners, entry, patterns = self.corners.copy(), self.entry.copy(), self.patterns.copy()
+        for k, name in enumerate(names):
+            rows = np.flatnonzero(pick == k)
+            if name == "identity" or rows.size == 0:
+                continue
+            moved = apply(name, self.corners[rows])  # (r, n, K, 2)
+            chosen = np.take_along_axis(
+                np.take_along_axis(moved, self.order[rows][:, :, None, None], axis=1),
+                self.entry[rows][:, :, None, None],
+                axis=2,
+            )[:, :, 0]  # (r, n, 2): the expert's entry points, transformed
+            new = canonical_corners(moved.reshape(-1, *moved.shape[2:])).reshape(moved.shape)
+            visited = np.take_along_axis(new, self.order[rows][:, :, None, None], axis=1)  # (r, n, K, 2)
+            entry[rows] = np.linalg.norm(visited - chosen[:, :, None, :], axis=-1).argmin(axis=-1)
+            corners[rows] = new
+            if swaps_axes(name):
+                pat = patterns[rows]
+                patterns[rows] = np.where(pat == 0, 1, np.where(pat == 1, 0, pat))
+        return LabelBatch(corners, self.order.copy(), entry, patterns, self.costs)
+
     def select(self, rows: np.ndarray) -> LabelBatch:
         """The rows ``rows`` of the batch."""
         return LabelBatch(
