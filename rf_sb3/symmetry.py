@@ -59,6 +59,15 @@ def swaps_axes(name: str) -> bool:
     return a[0, 0] == 0.0
 
 
+def mirrored_patterns(name: str, patterns: np.ndarray) -> np.ndarray:
+    """``patterns`` as flown through ``g``: ``lawnmower_v`` (0) and ``lawnmower_h`` (1) swapped when
+    ``g`` swaps the axes, the spiral kept (a copy; its own inverse, so it maps either way)."""
+    patterns = np.asarray(patterns, dtype=np.int64)
+    if not swaps_axes(name):
+        return patterns.copy()
+    return np.where(patterns == 0, 1, np.where(patterns == 1, 0, patterns))
+
+
 def canonical_corners(corners: np.ndarray) -> np.ndarray:
     """Every polygon of ``(n, K, 2)`` convex ``corners`` put into the mission convention at once:
     counter-clockwise, corner 0 the bottom-left-most (``envs.mission.canonical_corner_order``,
@@ -118,8 +127,4 @@ def map_decisions_back(
     back = invert(name, chosen)
     dist = np.linalg.norm(mission.corners[order] - back[:, None, :], axis=-1)  # (n, K)
     new_corners = dist.argmin(axis=1).astype(np.int64)
-    new_patterns = patterns.copy()
-    if swaps_axes(name):
-        v, h = patterns == 0, patterns == 1
-        new_patterns[v], new_patterns[h] = 1, 0
-    return order, new_corners, new_patterns
+    return order, new_corners, mirrored_patterns(name, patterns)

@@ -560,9 +560,8 @@ def test_a_checkpoint_saved_before_multibinary_masks_resumes(tmp_path):
 
 
 def test_linear_schedule_strings_decay_the_learning_rate(tmp_path, capsys):
-    """rl-zoo's ``lin_<float>``: the learning rate falls linearly to 0 over ``-n`` steps (logged every
-    10 updates: 5 times), is
-    logged as it falls, and the saved model loads; a malformed schedule names its key."""
+    """rl-zoo's ``lin_<float>``: the learning rate falls linearly to 0 over ``-n`` steps, is logged
+    as it falls, and the saved model loads with the schedule; a malformed schedule names its key."""
     import csv
 
     from stable_baselines3.common.utils import LinearSchedule

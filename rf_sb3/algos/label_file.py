@@ -67,7 +67,7 @@ class LabelBatch:
 
         :param rng: draws one symmetry per row
         """
-        from rf_sb3.symmetry import TRANSFORMS, apply, canonical_corners, swaps_axes
+        from rf_sb3.symmetry import TRANSFORMS, apply, canonical_corners, mirrored_patterns
 
         names = list(TRANSFORMS)
         pick = rng.integers(0, len(names), size=len(self))
@@ -86,9 +86,7 @@ class LabelBatch:
             visited = np.take_along_axis(new, self.order[rows][:, :, None, None], axis=1)  # (r, n, K, 2)
             entry[rows] = np.linalg.norm(visited - chosen[:, :, None, :], axis=-1).argmin(axis=-1)
             corners[rows] = new
-            if swaps_axes(name):
-                pat = patterns[rows]
-                patterns[rows] = np.where(pat == 0, 1, np.where(pat == 1, 0, pat))
+            patterns[rows] = mirrored_patterns(name, patterns[rows])
         return LabelBatch(corners, self.order.copy(), entry, patterns, self.costs)
 
     def select(self, rows: np.ndarray) -> LabelBatch:
