@@ -3,6 +3,8 @@ Imitation, and :func:`init_policy_from` for models built by hand)."""
 
 from __future__ import annotations
 
+import re
+from collections.abc import Mapping
 from pathlib import Path
 
 import torch as th
@@ -29,6 +31,68 @@ def widen_edge_embed(own: th.Tensor, source: th.Tensor) -> th.Tensor | None:
     return wide
 
 
+#: the scale of the new layers' norm weights when a deeper encoder starts from a shallower one
+DEEPEN_SCALE = 1e-3
+
+_LAYER_KEY = re.compile(r"^encoder\.layers\.(\d+)\.(.+)$")
+
+
+def encoder_depth(state: Mapping[str, th.Tensor]) -> int:
+    """The number of encoder layers a policy state dict holds (0 if it has none).
+
+    :param state: a policy ``state_dict``
+    :return: ``L``
+    """
+    found = [int(m.group(1)) for k in state if (m := _LAYER_KEY.match(k))]
+    return max(found) + 1 if found else 0
+
+
+def deepen_encoder_state(
+    own: Mapping[str, th.Tensor], source: Mapping[str, th.Tensor]
+) -> dict[str, th.Tensor] | None:
+    """``source``'s policy state grown to ``own``'s deeper encoder (net2net-style), or ``None`` when
+    the two differ in anything but the encoder's depth (or ``own``'s norm has no weight to scale).
+
+    The source's weights are copied where they are; its last layer, which had no edge update,
+    gets one; the added layers keep ``own``'s initialization. Every norm weight (``γ``) of what is
+    new — the last source layer's edge norm and both norms of each added layer — is set to
+    :data:`DEEPEN_SCALE` with a zero bias, so each new residual branch ``ReLU(Norm(·))`` starts
+    ``1e-3``-small: the deeper model first plans as the source does (up to that perturbation),
+    and the new parameters still get gradients (a zero ``γ`` would leave the branch, and its
+    gradient, at zero).
+
+    :param own: the deeper model's policy state (the initialization of what is new)
+    :param source: a policy state whose encoder has fewer layers and is otherwise the same
+    :return: a state dict with exactly ``own``'s keys and shapes, or ``None``
+    """
+    depth_own, depth_src = encoder_depth(own), encoder_depth(source)
+    if not 0 < depth_src < depth_own or set(source) - set(own):
+        return None
+    last = depth_src - 1
+    state: dict[str, th.Tensor] = {}
+    for key, value in own.items():
+        if key in source:
+            if tuple(source[key].shape) != tuple(value.shape):
+                return None
+            state[key] = source[key].to(device=value.device, dtype=value.dtype)
+            continue
+        m = _LAYER_KEY.match(key)
+        if m is None or int(m.group(1)) < last:
+            return None  # a key outside the new layers that the source lacks
+        new = value.clone()
+        if m.group(2) in ("norm_h.layer.weight", "norm_e.layer.weight"):
+            new.fill_(DEEPEN_SCALE)
+        elif m.group(2) in ("norm_h.layer.bias", "norm_e.layer.bias"):
+            new.zero_()
+        state[key] = new
+    scaled = {f"encoder.layers.{last}.norm_e.layer.weight"} | {
+        f"encoder.layers.{i}.norm_h.layer.weight" for i in range(depth_src, depth_own)
+    }
+    if not scaled <= set(state):
+        return None
+    return state
+
+
 def init_policy_from(
     model: BaseAlgorithm, source: BaseAlgorithm | str | Path, what: str = "warm start"
 ) -> None:
@@ -47,7 +111,10 @@ def init_policy_from(
     distance (``edge_features="center"``) starts a model with more edge features (``"corners"``):
     ``encoder.edge_embed.weight`` ``(d, 1)`` becomes column 0 of the model's ``(d, 1 + K²)``, the
     new columns zero, everything else copied, so the model then plans as the source does (to float
-    rounding). Any other shape difference, and the reverse direction, is an error.
+    rounding). A second one: a source whose encoder has fewer layers (``n_layers``) starts a
+    deeper model, its layers copied and the new ones starting near identity
+    (:func:`deepen_encoder_state`), so the model first plans as the source does. Any other shape
+    difference, and the reverse directions, is an error.
 
     :param model: the model to start (its policy must have the same architecture)
     :param source: the model or zip whose policy weights are copied
@@ -70,6 +137,16 @@ def init_policy_from(
             raise ValueError(f"{what}: {path} holds no policy weights")
         state, name = params["policy"], str(path)
     own = model.policy.state_dict()
+    if 0 < encoder_depth(state) < encoder_depth(own):
+        deepened = deepen_encoder_state(own, state)
+        if deepened is None:
+            raise ValueError(
+                f"{what}: the policy of {name} has a {encoder_depth(state)}-layer encoder and this "
+                f"model's has {encoder_depth(own)}, and they differ in more than the depth (or this "
+                "model's norm has no weight to start the new layers small): same policy_kwargs "
+                "but n_layers needed"
+            )
+        state = deepened
     missing = sorted(set(own) - set(state))
     unexpected = sorted(set(state) - set(own))
     shapes = sorted(k for k in set(own) & set(state) if tuple(own[k].shape) != tuple(state[k].shape))
@@ -97,4 +174,11 @@ def init_policy_from(
         baseline.setup(model)
 
 
-__all__ = ["EDGE_EMBED_KEY", "init_policy_from", "widen_edge_embed"]
+__all__ = [
+    "DEEPEN_SCALE",
+    "EDGE_EMBED_KEY",
+    "deepen_encoder_state",
+    "encoder_depth",
+    "init_policy_from",
+    "widen_edge_embed",
+]
