@@ -9,8 +9,9 @@ before anything is written, and every file is written atomically.
 
 Planner: ``--model PATH`` (or ``--method policy`` for the shipped model), else ``--method``
 (a solver, or ``auto``: the best solver for the size). ``auto`` does not pick the shipped model:
-the model shipped in this version misses its quality targets (``docs/models.md``), and a
-default must not plan worse than the solvers do.
+its plans are good (``docs/models.md``: 0.40 % above the best known with symmetries and exact
+modes, 2.94 % greedy) but ``local_search`` is closer still (0.00 %) at about 50 ms a mission,
+and a default must not plan worse than the solvers do.
 """
 
 from __future__ import annotations

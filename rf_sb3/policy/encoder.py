@@ -358,7 +358,7 @@ class GatedGCNEncoder(nn.Module):
         bsz, n = centers.shape[:2]
         edges = n if self.knn is None else min(self.knn + 1, n)
         chunk = max(1, self.chunk_elems // max(1, n * edges * self.embed_dim))
-        if th.is_grad_enabled() or self.batch_dependent or bsz <= chunk:
+        if th.is_grad_enabled() or bsz <= chunk or self.batch_dependent:  # cheapest test first
             return self._encode(corners, centers, area_mask)
         parts = [
             self._encode(corners[s : s + chunk], centers[s : s + chunk], area_mask[s : s + chunk])
