@@ -137,12 +137,13 @@ def init_policy_from(
             raise ValueError(f"{what}: {path} holds no policy weights")
         state, name = params["policy"], str(path)
     own = model.policy.state_dict()
-    if 0 < encoder_depth(state) < encoder_depth(own):
+    depth_src, depth_own = encoder_depth(state), encoder_depth(own)
+    if 0 < depth_src < depth_own:
         deepened = deepen_encoder_state(own, state)
         if deepened is None:
             raise ValueError(
-                f"{what}: the policy of {name} has a {encoder_depth(state)}-layer encoder and this "
-                f"model's has {encoder_depth(own)}, and they differ in more than the depth (or this "
+                f"{what}: the policy of {name} has a {depth_src}-layer encoder and this "
+                f"model's has {depth_own}, and they differ in more than the depth (or this "
                 "model's norm has no weight to start the new layers small): same policy_kwargs "
                 "but n_layers needed"
             )
