@@ -164,21 +164,23 @@ class Planner:
             options a REINFORCE / Imitation checkpoint saved, else none
         :param cost_model: see the class
         :param seed: see the class
-        :param max_areas: plan missions of up to this many areas with the same weights (e.g. a
-            model trained at 20 on 200-area missions; missions are padded to it, so keep it no
-            larger than needed); ``None``: the size the model was trained with
+        :param max_areas: an optional cap: refuse missions of more areas (e.g. to bound memory
+            on a small onboard computer); ``None``: plan missions of any size. A model plans any
+            size with the same weights (its policy is rebuilt for a batch larger than it was
+            built for, :class:`~rf_sb3.policy_backend.SB3PolicyBackend`); its encoder graph (dense
+            or k-NN, ``policy_kwargs["knn"]``) is the model's own
         :raises ModelNotFoundError: no such file, or no shipped model of that name
         :raises ValueError: for a ``max_areas`` that is not a positive integer
         """
-        model = load_model(path, algo=algo, device=device, max_areas=max_areas)
+        model = load_model(path, algo=algo, device=device)
         if env_kwargs is None:  # a weights-only model's, else what an algorithm saved of its env
             env_kwargs = getattr(model, "env_kwargs", None) or getattr(model, "episode_kwargs", None)
-        backend = SB3PolicyBackend(model, env_kwargs=env_kwargs)
+        backend = SB3PolicyBackend(model, env_kwargs=env_kwargs, max_areas=max_areas)
         return cls(backend=backend, cost_model=cost_model, seed=seed)
 
     @property
     def max_areas(self) -> int | None:
-        """The largest mission the model accepts (``None`` for solvers: any size)."""
+        """The largest mission this planner accepts (``None``: any size; solvers and uncapped models)."""
         return None if self.backend is None else self.backend.max_areas
 
     def __repr__(self) -> str:
@@ -258,11 +260,11 @@ class Planner:
     def _check_fits(self, missions: Sequence[Mission]) -> None:
         assert self.backend is not None
         for b, m in enumerate(missions):
-            if m.n_areas > self.backend.max_areas:
+            if self.backend.max_areas is not None and m.n_areas > self.backend.max_areas:
                 raise ValueError(
-                    f"mission {b} has {m.n_areas} areas; this model supports at most "
-                    f"{self.backend.max_areas} (its max_areas). Load it with Planner.load(..., "
-                    "max_areas=M) to plan larger missions with the same weights, or use a solver (method=...)"
+                    f"mission {b} has {m.n_areas} areas; this planner is capped at "
+                    f"{self.backend.max_areas} (its max_areas): load it without max_areas to plan "
+                    "any size, or use a solver (method=...)"
                 )
             if m.n_corners != self.backend.n_corners:
                 raise ValueError(
@@ -290,7 +292,8 @@ class Planner:
         per_call = getattr(self.backend, "batch_size", None)  # the backend decodes in such batches
         if per_call:
             together = min(together, int(per_call))
-        check_planner_memory(getattr(self.backend, "model", None), [self.backend.max_areas] * together)
+        padded = max([getattr(self.backend, "trained_areas", 1), *(m.n_areas for m in missions)])
+        check_planner_memory(getattr(self.backend, "model", None), [padded] * together)
         results = self._play_jobs(jobs, starts)
         # a model with solved heads: every candidate's modes are the exact DP's for its order
         exact_modes = bool(getattr(self.backend, "solved_heads", ()))

@@ -1,12 +1,13 @@
 """Planning with a trained model: load an SB3 model zip and play its policy's episodes.
 
 :class:`PolicyBackend` is the small interface the :class:`~rf_sb3.planner.Planner` needs from a
-learned planner: the largest mission it accepts and one rollout per mission.
+learned planner: its size cap (if any) and one rollout per mission.
 :class:`SB3PolicyBackend` implements it for any SB3 ``BaseAlgorithm`` whose policy is a
 ``RouteFormerPolicy`` (``MaskablePPO``, this project's ``REINFORCE``) with the
-:class:`~rf_sb3.policy.player.EpisodePlayer`: all missions of a call (any sizes up to the model's
-``max_areas``) are padded into one batch, encoded once and decoded in torch with the env's
-dynamics — the same plans as stepping ``envs.CoverageRoutingEnv`` with ``model.predict``
+:class:`~rf_sb3.policy.player.EpisodePlayer`: the missions of a call (any sizes: no parameter of
+the policy depends on the number of areas, so a batch larger than the trained size is played by a
+copy of the policy rebuilt for it, same weights) are padded into one batch, encoded once and
+decoded in torch with the env's dynamics — the same plans as stepping ``envs.CoverageRoutingEnv`` with ``model.predict``
 (``tests/test_planner_model.py`` checks it), without re-encoding at every step.
 """
 
@@ -56,7 +57,8 @@ class Decisions:
 class PolicyBackend(Protocol):
     """What the planner needs from a learned policy."""
 
-    max_areas: int
+    #: the largest mission it plans (``None``: any size)
+    max_areas: int | None
     n_corners: int
     # optional: ``batch_size``, the rollouts a backend decodes together (it plays a longer list in
     # batches of that size); the planner's memory check counts one such batch, else the whole call
@@ -196,9 +198,17 @@ class SB3PolicyBackend:
         episode (``cost_model``, ``tsp_mode``, ``fixed_heads``, ``solved_heads``); others are accepted
         and unused
     :param batch_size: missions decoded together
+    :param max_areas: refuse missions of more areas (a memory cap); ``None``: any size. Batches up
+        to the size the policy was built for (:attr:`trained_areas`) are played by the model's own
+        policy; a larger batch by a copy rebuilt for its largest mission (same weights, cached)
     """
 
-    def __init__(self, model: Any, env_kwargs: dict | None = None, batch_size: int = 1024) -> None:
+    #: rebuilt policies kept per padded size (the most recently used)
+    CACHED_SIZES = 4
+
+    def __init__(
+        self, model: Any, env_kwargs: dict | None = None, batch_size: int = 1024, max_areas: int | None = None
+    ) -> None:
         from envs.config import EnvConfig
         from rf_sb3.policy import EpisodePlayer, RouteFormerPolicy
 
@@ -218,15 +228,19 @@ class SB3PolicyBackend:
             raise ValueError(
                 f"the planner plays RouteFormerPolicy models; this model's policy is {type(policy).__name__}"
             )
+        if max_areas is not None:
+            _check_max_areas(max_areas)
         self.model = model
-        self.max_areas = int(spaces["area_mask"].shape[0])
+        #: ``N`` of the model's own policy (the size it was built and usually trained for)
+        self.trained_areas = int(spaces["area_mask"].shape[0])
+        self.max_areas: int | None = None if max_areas is None else int(max_areas)
         self.n_corners = int(spaces["corners"].shape[1])
         self.env_kwargs = dict(env_kwargs or {})
         kept = ("cost_model", "tsp_mode", "fixed_heads", "solved_heads")
         keep = {k: v for k, v in self.env_kwargs.items() if k in kept}
         try:
             cfg = EnvConfig.make(
-                n_areas=self.max_areas, max_areas=self.max_areas, action_mode="joint", **keep
+                n_areas=self.trained_areas, max_areas=self.trained_areas, action_mode="joint", **keep
             )
         except TypeError as exc:
             raise ValueError(f"bad env_kwargs {sorted(self.env_kwargs)}: {exc}") from exc
@@ -236,11 +250,52 @@ class SB3PolicyBackend:
         #: the cost model the player scores rollouts in (``Decisions.cost``)
         self.cost_model: str = cfg.cost_model
         policy.set_training_mode(False)  # planning is inference (SB3's predict does the same)
+        self._players: dict[int, EpisodePlayer] = {}  # rebuilt policies' players by N, oldest first
 
     @property
     def batch_size(self) -> int:
         """Rollouts decoded together: :meth:`rollout` plays its missions in batches of this size."""
         return self.player.batch_size
+
+    def check_fits(self, missions: Sequence[Mission]) -> None:
+        """Raise ``ValueError`` naming the first mission above the cap or with other corners."""
+        for b, m in enumerate(missions):
+            if self.max_areas is not None and m.n_areas > self.max_areas:
+                raise ValueError(
+                    f"mission {b} has {m.n_areas} areas; this planner is capped at {self.max_areas} "
+                    "(its max_areas); load it without max_areas to plan any size, or use a solver (method=...)"
+                )
+            if m.n_corners != self.n_corners:
+                raise ValueError(
+                    f"mission {b} has {m.n_corners}-corner areas; this model was trained on "
+                    f"{self.n_corners}-corner areas"
+                )
+
+    def padded_areas(self, missions: Sequence[Mission]) -> int:
+        """``N`` the missions are padded to: the policy's own, or the largest mission's if larger."""
+        return max([self.trained_areas, *(m.n_areas for m in missions)])
+
+    def player_for(self, missions: Sequence[Mission]) -> Any:
+        """The :class:`~rf_sb3.policy.EpisodePlayer` that plays ``missions`` together: the model's
+        own for missions up to :attr:`trained_areas`, else one of a policy rebuilt for the largest
+        (:meth:`RouteFormerPolicy.with_max_areas`, same weights; the last :attr:`CACHED_SIZES` kept).
+
+        :raises ValueError: for a mission above :attr:`max_areas` or with other corners
+        """
+        self.check_fits(missions)
+        n = self.padded_areas(missions)
+        if n == self.trained_areas:
+            return self.player
+        player = self._players.pop(n, None)
+        if player is None:
+            import torch as th
+
+            with th.inference_mode(False):  # real parameters even when called while planning
+                player = self.player.with_policy(self.player.policy.with_max_areas(n))
+            while len(self._players) >= self.CACHED_SIZES:
+                self._players.pop(next(iter(self._players)))
+        self._players[n] = player  # most recently used last
+        return player
 
     def rollout_starts(self, missions: Sequence[Mission], starts: int) -> list[list[Decisions]]:
         """Greedy multi-start decoding (POMO's inference, Kwon et al. 2020): per mission the greedy
@@ -248,7 +303,7 @@ class SB3PolicyBackend:
         ``j * n // k`` (``j = 1 … k - 1``) of that greedy tour, ``k = min(starts, n)``, ``n`` the
         mission's areas. Each mission is encoded once; its ``k`` episodes share the encoding.
 
-        :param missions: missions with at most :attr:`max_areas` areas of :attr:`n_corners` corners
+        :param missions: missions of :attr:`n_corners` corners (at most :attr:`max_areas` areas)
         :param starts: episodes per mission (``1``: the greedy one only)
         :return: per mission its ``k`` decisions, the greedy episode's first
         """
@@ -256,12 +311,14 @@ class SB3PolicyBackend:
 
         if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
             raise ValueError(f"starts must be a positive integer, got {starts!r}")
-        player, policy = self.player, self.player.policy
-        per_batch = max(1, player.batch_size // int(starts))  # rows decoded together stay <= batch_size
+        self.check_fits(missions)
+        per_batch = max(1, self.batch_size // int(starts))  # rows decoded together stay <= batch_size
         out: list[list[Decisions]] = []
         with self._inference():
             for s in range(0, len(missions), per_batch):
                 chunk = list(missions[s : s + per_batch])
+                player = self.player_for(chunk)
+                policy = player.policy
                 obs = player.observe(chunk)
                 enc = policy.encode(obs)
                 numbers = range(s, s + len(chunk))  # the missions' indices in the call, for errors
@@ -288,13 +345,15 @@ class SB3PolicyBackend:
 
     @contextlib.contextmanager
     def _inference(self) -> Iterator[None]:
-        """Eval mode and no autograd for the body; the policy's training mode is restored after."""
+        """Eval mode and no autograd for the body; the policy's training mode is restored after
+        (rebuilt policies are made from the model's in eval mode and stay so)."""
         import torch as th
 
         policy = self.player.policy
         was_training = policy.training
         if was_training:  # a module walk: skipped in eval mode (the backend sets it once)
             policy.set_training_mode(False)
+            self._players.clear()  # copies of a policy whose weights may have changed since
         try:
             with th.inference_mode():
                 yield
@@ -324,13 +383,15 @@ class SB3PolicyBackend:
 
         Sampling draws from torch's global RNG (the planner seeds it inside a fork).
 
-        :param missions: missions with at most :attr:`max_areas` areas of :attr:`n_corners` corners
+        :param missions: missions of :attr:`n_corners` corners (at most :attr:`max_areas` areas)
         :param deterministic: greedy decoding (``True``) or sampling from the policy
         """
+        self.check_fits(missions)
         out = []
         with self._inference():
-            for s in range(0, len(missions), self.player.batch_size):
-                chunk = list(missions[s : s + self.player.batch_size])
-                ep = self.player.play(self.player.observe(chunk), deterministic=deterministic)
+            for s in range(0, len(missions), self.batch_size):
+                chunk = list(missions[s : s + self.batch_size])
+                player = self.player_for(chunk)
+                ep = player.play(player.observe(chunk), deterministic=deterministic)
                 out.extend(self._decisions(chunk, ep, range(s, s + len(chunk))))
         return out

@@ -157,7 +157,7 @@ def test_symmetry_with_samples(missions) -> None:
 def test_model_limits_are_clear_errors() -> None:
     planner = Planner(backend=FakeBackend(max_areas=20))
     big = make_missions("paper", 25, 1, seed=0)[0]
-    with pytest.raises(ValueError, match="mission 0 has 25 areas; this model supports at most 20"):
+    with pytest.raises(ValueError, match="mission 0 has 25 areas; this planner is capped at 20"):
         planner.plan(big)
     tri = Mission.from_polygons([np.array([[0.1, 0.1], [0.2, 0.1], [0.15, 0.2]])])
     with pytest.raises(ValueError, match="3-corner areas; this model was trained on 4-corner"):

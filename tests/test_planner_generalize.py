@@ -1,5 +1,6 @@
-"""A model trained at one size plans larger missions: ``Planner.load(..., max_areas=M)`` rebuilds the
-policy for ``N = M`` with the same weights (tiny REINFORCE model trained here at N = 6, seconds)."""
+"""A model trained at one size plans missions of any size: ``Planner.load(path)`` plays a batch larger
+than the policy's ``N`` with a copy rebuilt for it (same weights); ``max_areas=M`` is only a cap
+(tiny REINFORCE model trained here at N = 6, seconds)."""
 
 from __future__ import annotations
 
@@ -82,31 +83,40 @@ def test_no_parameter_or_buffer_depends_on_max_areas(kwargs) -> None:
 
 
 @pytest.mark.parametrize("which", ["checkpoint", "weights"])
-def test_override_plans_small_missions_the_same_and_larger_ones_validly(which, checkpoint, weights) -> None:
+def test_any_size_plans_small_missions_as_before_and_larger_ones_validly(which, checkpoint, weights) -> None:
     path = checkpoint if which == "checkpoint" else weights
-    trained = Planner.load(path)
-    bigger = Planner.load(path, max_areas=3 * TRAIN_N)
-    assert trained.max_areas == TRAIN_N and bigger.max_areas == 3 * TRAIN_N
-    before = {k: v.clone() for k, v in trained.backend.model.policy.state_dict().items()}
-    after = bigger.backend.model.policy.state_dict()
-    assert all(th.equal(before[k], after[k]) for k in before)  # same weights and running stats
+    planner = Planner.load(path)
+    assert planner.max_areas is None and planner.backend.trained_areas == TRAIN_N
+    before = {k: v.clone() for k, v in planner.backend.model.policy.state_dict().items()}
     small = envs.make_missions("paper", TRAIN_N, 3, seed=5) + envs.make_missions("paper", 4, 2, seed=6)
-    for decode, refine in (("greedy", None), ("symmetry", "mode_dp")):
-        for a, b in zip(
-            trained.plan(small, decode=decode, refine=refine),
-            bigger.plan(small, decode=decode, refine=refine),
-        ):
-            assert _same(a, b), (decode, refine)
     large = envs.make_missions("paper", 3 * TRAIN_N, 2, seed=7)
-    with pytest.raises(ValueError, match=r"has 18 areas.*max_areas=M"):
-        trained.plan(large[0])
-    for decode, refine in (("greedy", None), ("symmetry", "mode_dp")):
-        for m, p in zip(large, bigger.plan(large, decode=decode, refine=refine)):
+    for decode, refine, starts in (("greedy", None, 1), ("symmetry", "mode_dp", 1), ("greedy", None, 3)):
+        alone = planner.plan(small, decode=decode, refine=refine, starts=starts)
+        # the small missions planned beside a large one are padded to its size: same plans
+        mixed = planner.plan([*small, large[0]], decode=decode, refine=refine, starts=starts)
+        for a, b in zip(alone, mixed):
+            assert _same(a, b), (decode, refine, starts)
+        for m, p in zip(large, planner.plan(large, decode=decode, refine=refine, starts=starts)):
             assert sorted(p.order.tolist()) == list(range(m.n_areas))
             assert p.cost == pytest.approx(envs.plan_cost(m, p, "transit"), rel=1e-12)
+    after = planner.backend.model.policy.state_dict()
+    assert all(th.equal(before[k], after[k]) for k in before)  # the model's own policy untouched
+    assert planner.backend.model.observation_space["area_mask"].shape == (TRAIN_N,)
 
 
-def test_override_keeps_the_model_kind_and_a_shrunk_model_refuses_large_missions(checkpoint) -> None:
+def test_rebuilt_policies_are_cached_per_size_and_bounded(checkpoint) -> None:
+    backend = Planner.load(checkpoint).backend
+    sizes = [7, 8, 9, 10, 11, 8]
+    for n in sizes:
+        player = backend.player_for(envs.make_missions("paper", n, 1, seed=n))
+        assert player.max_areas == n
+        assert player.policy.training is False
+    assert backend.player_for(envs.make_missions("paper", 8, 1, seed=0)) is player  # cached
+    assert len(backend._players) == backend.CACHED_SIZES
+    assert backend.player_for(envs.make_missions("paper", 5, 1, seed=0)) is backend.player
+
+
+def test_load_model_override_keeps_the_model_kind(checkpoint) -> None:
     from rf_sb3 import REINFORCE
     from rf_sb3.policy_backend import load_model
 
@@ -114,19 +124,24 @@ def test_override_keeps_the_model_kind_and_a_shrunk_model_refuses_large_missions
     assert isinstance(model, REINFORCE)
     assert model.observation_space["area_mask"].shape == (40,) and model.action_space.nvec[0] == 40
     assert model.policy.observation_space == model.observation_space
-    shrunk = Planner.load(checkpoint, max_areas=4)
-    with pytest.raises(ValueError, match="has 5 areas; this model supports at most 4"):
-        shrunk.plan(envs.make_missions("paper", 5, 1, seed=0)[0])
 
 
-def test_memory_bound_applies_to_the_overridden_size(checkpoint, monkeypatch) -> None:
-    """Missions are padded to the overridden N, so the estimate is of N = max_areas."""
-    mission = envs.make_missions("paper", 5, 1, seed=1)[0]
+def test_max_areas_is_a_cap(checkpoint) -> None:
+    capped = Planner.load(checkpoint, max_areas=4)
+    assert capped.max_areas == 4
+    assert capped.plan(envs.make_missions("paper", 4, 1, seed=0)[0]).order.shape == (4,)
+    with pytest.raises(ValueError, match="mission 0 has 5 areas; this planner is capped at 4"):
+        capped.plan(envs.make_missions("paper", 5, 1, seed=0)[0])
+
+
+def test_memory_bound_applies_to_the_padded_size(checkpoint, monkeypatch) -> None:
+    """Missions are padded to the largest of the call, so the estimate is of that size."""
     monkeypatch.setenv("RF_SB3_PLANNER_MEMORY_MB", "20")
-    assert Planner.load(checkpoint).plan(mission).order.shape == (5,)  # N = 6 fits 20 MiB
-    huge = Planner.load(checkpoint, max_areas=2000)
-    with pytest.raises(PlannerMemoryError, match=r"of 2000 areas.*limit of 20 MiB"):
-        huge.plan(mission)
+    planner = Planner.load(checkpoint)
+    assert planner.plan(envs.make_missions("paper", 5, 1, seed=1)[0]).order.shape == (5,)  # N = 6 fits
+    monkeypatch.setenv("RF_SB3_PLANNER_MEMORY_MB", "17")  # 60 areas: about 19 MiB
+    with pytest.raises(PlannerMemoryError, match=r"of 60 areas.*limit of 17 MiB"):
+        planner.plan(envs.make_missions("paper", 60, 1, seed=1)[0])
 
 
 @pytest.mark.parametrize("bad", [0, -3, 2.5, True, "20"])

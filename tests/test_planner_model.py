@@ -32,7 +32,7 @@ def test_load_detects_maskable_ppo(model_zip: Path) -> None:
 
     assert detect_algo(model_zip) == "maskable_ppo"
     planner = Planner.load(model_zip)
-    assert planner.max_areas == MAX_AREAS
+    assert planner.max_areas is None and planner.backend.trained_areas == MAX_AREAS
     assert isinstance(planner.backend.model, MaskablePPO)
 
 
@@ -87,10 +87,12 @@ def test_sample_and_symmetry_decoding(model_zip: Path, missions) -> None:
     assert all(r.cost <= g.cost + 1e-12 for r, g in zip(refined, greedy))
 
 
-def test_too_many_areas_for_the_model(model_zip: Path) -> None:
-    planner = Planner.load(model_zip)
-    with pytest.raises(ValueError, match=f"has 12 areas; this model supports at most {MAX_AREAS}"):
-        planner.plan(make_missions("paper", 12, 1, seed=0)[0])
+def test_missions_beyond_the_built_size_plan_and_a_cap_refuses_them(model_zip: Path) -> None:
+    mission = make_missions("paper", 12, 1, seed=0)[0]
+    plan = Planner.load(model_zip).plan(mission)
+    assert sorted(plan.order.tolist()) == list(range(12))
+    with pytest.raises(ValueError, match=f"has 12 areas; this planner is capped at {MAX_AREAS}"):
+        Planner.load(model_zip, max_areas=MAX_AREAS).plan(mission)
 
 
 def test_cli_plans_with_a_model(model_zip: Path, tmp_path: Path, capsys) -> None:

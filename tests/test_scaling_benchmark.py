@@ -56,7 +56,7 @@ def test_learned_rows_beyond_the_training_size(model_zip: Path, tmp_path: Path) 
     methods = [(label, lambda: scaling.PlannerMethod(str(model_zip), "greedy", None, None, label, "transit", max_areas=30))]  # fmt: skip
     rows, _ = scaling.run_size(30, 1, methods, "transit", tmp_path / "cache")
     assert rows[0]["instances"] == 1 and rows[0]["gap_mean_pct"] == 0.0  # the only row is the best known
-    with pytest.raises(ValueError, match="has 30 areas; this model supports at most 20"):
-        scaling.PlannerMethod(str(model_zip), "greedy", None, None, label, "transit").solve_one(
+    with pytest.raises(ValueError, match="has 30 areas; this planner is capped at 20"):
+        scaling.PlannerMethod(str(model_zip), "greedy", None, None, label, "transit", max_areas=20).solve_one(
             scaling.scaling_missions(30, 1)[0][0], "transit"
         )
