@@ -10,26 +10,18 @@ writes ``rf_sb3/models/<name>.zip`` (or ``--out``): the policy's state dict, the
 keyword arguments that rebuild it, and the metadata above (``rf_sb3.models.ModelInfo``); no
 optimizer, no baseline. The zip must stay within 5 MiB. Every shipped zip is a registered model:
 ``Planner.load("<name>")`` loads it, ``benchmarks/model_card.py --model <name>`` fills its card.
+
+The checkpoint is loaded trusted (SB3 unpickles it, which can run code stored in it): this is the
+maintainer's tool for checkpoints of their own training runs. To export a file of unknown origin,
+do not; ``rf-sb3 model export`` asks for ``--trust-checkpoint`` explicitly (``docs/security.md``).
+The written zip is pure data (format 2, :mod:`rf_sb3.models.file_format`).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
-
-
-def _json_dict(flag: str, text: str | None) -> dict:
-    if text is None:
-        return {}
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{flag}: not JSON ({exc})") from exc
-    if not isinstance(value, dict):
-        raise ValueError(f"{flag}: expected a JSON object, got {type(value).__name__}")
-    return value
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -54,6 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from rf_sb3.cli.model import json_object as _json_dict
     from rf_sb3.models.registry import MODELS_DIR, ModelInfo
     from rf_sb3.models.weights import export_checkpoint
 
@@ -80,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
             notes=args.notes,
         )
         out = Path(args.out) if args.out else MODELS_DIR / f"{args.name}.zip"
-        path = export_checkpoint(checkpoint, out, info, algo=args.algo)
+        path = export_checkpoint(checkpoint, out, info, algo=args.algo, trusted=True)  # your own run
     except ValueError as exc:  # ModelNotFoundError included
         print(f"export_model: error: {exc}", file=sys.stderr)
         return 2

@@ -1,7 +1,7 @@
 """``Planner``: one front door for planning missions with a trained model or with a solver.
 
 >>> planner = Planner(method="local_search")          # no model needed
->>> planner = Planner.load("runs/model.zip")           # a trained MaskablePPO / REINFORCE zip
+>>> planner = Planner.load("runs/model.zip", trusted=True)  # your own MaskablePPO / REINFORCE zip
 >>> planner = Planner.load()                           # the shipped default model (rf_sb3.models)
 >>> plan = planner.plan(mission, decode="symmetry", refine="mode_dp")
 
@@ -151,6 +151,7 @@ class Planner:
         cost_model: str = "transit",
         seed: int = 0,
         max_areas: int | None = None,
+        trusted: bool = False,
     ) -> Planner:
         """A planner around a trained model: a shipped one by name, or a model zip.
 
@@ -169,10 +170,13 @@ class Planner:
             size with the same weights (its policy is rebuilt for a batch larger than it was
             built for, :class:`~rf_sb3.policy_backend.SB3PolicyBackend`); its encoder graph (dense
             or k-NN, ``policy_kwargs["knn"]``) is the model's own
+        :param trusted: ``path`` is a training checkpoint you trust (SB3 unpickles it, which can run
+            code: :func:`~rf_sb3.policy_backend.load_model`); weights-only zips need no trust
         :raises ModelNotFoundError: no such file, or no shipped model of that name
-        :raises ValueError: for a ``max_areas`` that is not a positive integer
+        :raises ValueError: for a ``max_areas`` that is not a positive integer, a malformed model
+            file, or a checkpoint without ``trusted=True`` (``UntrustedCheckpointError``)
         """
-        model = load_model(path, algo=algo, device=device)
+        model = load_model(path, algo=algo, device=device, trusted=trusted)
         if env_kwargs is None:  # a weights-only model's, else what an algorithm saved of its env
             env_kwargs = getattr(model, "env_kwargs", None) or getattr(model, "episode_kwargs", None)
         backend = SB3PolicyBackend(model, env_kwargs=env_kwargs, max_areas=max_areas)

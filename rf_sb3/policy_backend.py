@@ -24,7 +24,7 @@ import numpy as np
 
 from envs import Mission
 from envs.heads import required_choices
-from rf_sb3.models.registry import DEFAULT_MODEL, MODELS_DIR, ModelNotFoundError, read_info, resolve
+from rf_sb3.models.registry import DEFAULT_MODEL, MODELS_DIR, ModelNotFoundError, resolve
 
 #: the default shipped model's weights (``rf_sb3.models``; ``pyproject.toml`` packages ``rf_sb3/models/*.zip``)
 SHIPPED_MODEL = MODELS_DIR / f"{DEFAULT_MODEL}.zip"
@@ -91,14 +91,19 @@ def detect_algo(path: Path) -> str:
     """Which algorithm saved a model zip: ``MaskablePPO`` saves PPO's ``clip_range``, this
     project's ``REINFORCE`` its ``baseline_name``, ``Imitation`` its ``solver`` and ``rotate``.
 
-    :raises ValueError: for an unreadable zip or one saved by another algorithm
-    """
-    from stable_baselines3.common.save_util import load_from_zip_file
+    Only the names of the zip's ``data`` JSON are looked at (:func:`rf_sb3.models.file_format.read_data`):
+    nothing is unpickled, so it is safe on any file.
 
-    try:
-        data, _, _ = load_from_zip_file(path, load_data=True, device="cpu")
-    except Exception as exc:  # a corrupt zip or a policy class that cannot be imported
-        raise ValueError(f"{path}: not a readable SB3 model zip ({type(exc).__name__}: {exc})") from exc
+    :raises ValueError: for an unreadable zip, a weights-only zip (no algorithm to load it with)
+        or one saved by another algorithm
+    """
+    from rf_sb3.models.file_format import read_data, zip_kind
+
+    data = read_data(path)
+    if zip_kind(data) != "checkpoint":
+        raise ValueError(
+            f"{path}: a weights-only model zip, not a training checkpoint (no algorithm to detect)"
+        )
     data = data or {}
     if "clip_range" in data:
         return "maskable_ppo"
@@ -117,31 +122,50 @@ def load_model(
     algo: str | None = None,
     device: str = "cpu",
     max_areas: int | None = None,
+    trusted: bool = False,
 ) -> Any:
     """Load a model: a shipped one by name, a weights-only zip, or a trained SB3 model zip.
 
-    :param path: a ``.zip`` (``MaskablePPO`` / ``REINFORCE`` checkpoint, or a weights-only zip of
-        ``rf_sb3.models.weights``), a shipped model's name (``rf_sb3.models.shipped_names()``), or
-        ``None``: the default shipped model
+    A weights-only zip (format 2, :mod:`rf_sb3.models.file_format`) is pure data: it is read and
+    checked without unpickling anything. A training checkpoint (and a weights-only zip of format
+    1) is loaded by SB3, which **unpickles** objects stored in it (code can run): only with
+    ``trusted=True``. The file's kind is told from its ``data`` JSON alone, before any SB3 loading.
+
+    :param path: a ``.zip`` (``MaskablePPO`` / ``REINFORCE`` / ``Imitation`` checkpoint, or a
+        weights-only zip of ``rf_sb3.models.weights``), a shipped model's name
+        (``rf_sb3.models.shipped_names()``), or ``None``: the default shipped model
     :param algo: ``"maskable_ppo"``, ``"reinforce"`` or ``"imitation"`` for a checkpoint; ``None``: detected
     :param device: torch device
     :param max_areas: serve missions of up to this many areas (``N``) instead of the size the model
         was trained with: the policy is rebuilt for ``N`` with the same weights (no parameter of a
         ``RouteFormerPolicy`` depends on ``N``; see :func:`with_max_areas`). ``None``: as trained
+    :param trusted: load a checkpoint or a format-1 zip (SB3 unpickles it): a file you trained or
+        otherwise trust. Without it such a file raises ``UntrustedCheckpointError`` saying how to
+        export a weights-only copy (``rf-sb3 model export``)
     :return: the SB3 algorithm, or a ``WeightsOnlyModel`` (its ``env_kwargs`` are the env
         keyword arguments the model needs)
     :raises ModelNotFoundError: for a missing file or a name with no shipped weights (naming it
         and the shipped names)
-    :raises ValueError: for a ``max_areas`` that is not a positive integer, or a model whose
-        policy is not a ``RouteFormerPolicy``
+    :raises ValueError: for a ``max_areas`` that is not a positive integer, a model whose
+        policy is not a ``RouteFormerPolicy``, a malformed weights-only zip (``ModelFileError``) or
+        an untrusted checkpoint (``UntrustedCheckpointError``)
     """
+    from rf_sb3.models.file_format import read_data, untrusted_error, zip_kind
+
     if max_areas is not None:
         _check_max_areas(max_areas)
     path = resolve(path)
-    if read_info(path) is not None:
+    kind = zip_kind(read_data(path))
+    if kind == "weights":
         from rf_sb3.models.weights import load_weights
 
         model = load_weights(path, device=device)
+    elif not trusted:
+        raise untrusted_error(path, kind)
+    elif kind == "legacy_weights":
+        from rf_sb3.models.weights import load_trusted_legacy_weights
+
+        model = load_trusted_legacy_weights(path, device=device)
     else:
         from rf_sb3.policy.legacy_names import saved_policy_kwargs
 

@@ -367,7 +367,7 @@ def test_planner_loads_an_imitation_checkpoint(tmp_path):
     algo.save(tmp_path / "bc.zip")
     assert detect_algo(tmp_path / "bc.zip") == "imitation"
     mission = make_missions("paper", N, 1, seed=11)[0]
-    plan = Planner.load(tmp_path / "bc.zip").plan(mission)
+    plan = Planner.load(tmp_path / "bc.zip", trusted=True).plan(mission)
     assert sorted(plan.order) == list(range(N))
     assert abs(plan_cost(mission, plan) - plan.cost) < 1e-9
 

@@ -62,7 +62,7 @@ def weights(checkpoint: Path, tmp_path_factory) -> Path:
         cpu_hours=0.001,
         learning_curve="docs/img/tiny_curve.png",
     )
-    return export_checkpoint(checkpoint, tmp_path_factory.mktemp("w") / "tiny.zip", info)
+    return export_checkpoint(checkpoint, tmp_path_factory.mktemp("w") / "tiny.zip", info, trusted=True)
 
 
 @pytest.fixture()
@@ -91,7 +91,7 @@ def test_export_keeps_only_the_policy_and_plans_the_same(checkpoint, weights, mi
     assert meta.policy_kwargs == TINY and data["policy_class"] == "RouteFormerPolicy"
     assert registry.read_info(checkpoint) is None  # a checkpoint has no metadata
     for decode, refine in (("greedy", None), ("symmetry", "mode_dp")):
-        a = Planner.load(checkpoint).plan(missions, decode=decode, refine=refine)
+        a = Planner.load(checkpoint, trusted=True).plan(missions, decode=decode, refine=refine)
         b = Planner.load(weights).plan(missions, decode=decode, refine=refine)
         for pa, pb in zip(a, b):
             assert np.array_equal(pa.order, pb.order) and np.array_equal(pa.corners, pb.corners)
@@ -103,7 +103,7 @@ def test_weights_only_model_keeps_its_env_kwargs(checkpoint, tmp_path) -> None:
 
     fixed = {"pattern": 2}
     path = export_checkpoint(
-        checkpoint, tmp_path / "f.zip", ModelInfo(name="f", env_kwargs={"fixed_heads": fixed})
+        checkpoint, tmp_path / "f.zip", ModelInfo(name="f", env_kwargs={"fixed_heads": fixed}), trusted=True
     )
     planner = Planner.load(path)
     assert planner.backend.env_kwargs == {"fixed_heads": fixed}
@@ -115,12 +115,14 @@ def test_export_refuses_bad_input_and_leaves_no_file(checkpoint, tmp_path, monke
     from rf_sb3.models import weights as w
 
     with pytest.raises(ValueError, match=r"env_kwargs \['n_areas'\] are set by the planner"):
-        w.export_checkpoint(checkpoint, tmp_path / "a.zip", ModelInfo(name="a", env_kwargs={"n_areas": 20}))
+        w.export_checkpoint(
+            checkpoint, tmp_path / "a.zip", ModelInfo(name="a", env_kwargs={"n_areas": 20}), trusted=True
+        )
     with pytest.raises(ValueError, match="not JSON-serializable"):
-        w.export_checkpoint(checkpoint, tmp_path / "b.zip", ModelInfo(name="b", notes=object()))  # type: ignore[arg-type]
+        w.export_checkpoint(checkpoint, tmp_path / "b.zip", ModelInfo(name="b", notes=object()), trusted=True)  # type: ignore[arg-type]
     monkeypatch.setattr(w, "MAX_BYTES", 1000)
     with pytest.raises(ValueError, match=r"over the .* limit"):
-        w.export_checkpoint(checkpoint, tmp_path / "c.zip", ModelInfo(name="c"))
+        w.export_checkpoint(checkpoint, tmp_path / "c.zip", ModelInfo(name="c"), trusted=True)
     assert list(tmp_path.iterdir()) == []
 
 

@@ -57,7 +57,7 @@ def weights(checkpoint: Path, tmp_path_factory) -> Path:
     info = ModelInfo(
         name="tiny", n=TRAIN_N, recipe="REINFORCE, 3 updates", cpu_hours=0.001, learning_curve="x.png"
     )
-    return export_checkpoint(checkpoint, tmp_path_factory.mktemp("w") / "tiny.zip", info)
+    return export_checkpoint(checkpoint, tmp_path_factory.mktemp("w") / "tiny.zip", info, trusted=True)
 
 
 def _same(a: envs.Plan, b: envs.Plan) -> bool:
@@ -85,7 +85,7 @@ def test_no_parameter_or_buffer_depends_on_max_areas(kwargs) -> None:
 @pytest.mark.parametrize("which", ["checkpoint", "weights"])
 def test_any_size_plans_small_missions_as_before_and_larger_ones_validly(which, checkpoint, weights) -> None:
     path = checkpoint if which == "checkpoint" else weights
-    planner = Planner.load(path)
+    planner = Planner.load(path, trusted=True)
     assert planner.max_areas is None and planner.backend.trained_areas == TRAIN_N
     before = {k: v.clone() for k, v in planner.backend.model.policy.state_dict().items()}
     small = envs.make_missions("paper", TRAIN_N, 3, seed=5) + envs.make_missions("paper", 4, 2, seed=6)
@@ -105,7 +105,7 @@ def test_any_size_plans_small_missions_as_before_and_larger_ones_validly(which, 
 
 
 def test_rebuilt_policies_are_cached_per_size_and_bounded(checkpoint) -> None:
-    backend = Planner.load(checkpoint).backend
+    backend = Planner.load(checkpoint, trusted=True).backend
     sizes = [7, 8, 9, 10, 11, 8]
     for n in sizes:
         player = backend.player_for(envs.make_missions("paper", n, 1, seed=n))
@@ -120,14 +120,14 @@ def test_load_model_override_keeps_the_model_kind(checkpoint) -> None:
     from rf_sb3 import REINFORCE
     from rf_sb3.policy_backend import load_model
 
-    model = load_model(checkpoint, max_areas=40)
+    model = load_model(checkpoint, max_areas=40, trusted=True)
     assert isinstance(model, REINFORCE)
     assert model.observation_space["area_mask"].shape == (40,) and model.action_space.nvec[0] == 40
     assert model.policy.observation_space == model.observation_space
 
 
 def test_max_areas_is_a_cap(checkpoint) -> None:
-    capped = Planner.load(checkpoint, max_areas=4)
+    capped = Planner.load(checkpoint, max_areas=4, trusted=True)
     assert capped.max_areas == 4
     assert capped.plan(envs.make_missions("paper", 4, 1, seed=0)[0]).order.shape == (4,)
     with pytest.raises(ValueError, match="mission 0 has 5 areas; this planner is capped at 4"):
@@ -137,7 +137,7 @@ def test_max_areas_is_a_cap(checkpoint) -> None:
 def test_memory_bound_applies_to_the_padded_size(checkpoint, monkeypatch) -> None:
     """Missions are padded to the largest of the call, so the estimate is of that size."""
     monkeypatch.setenv("RF_SB3_PLANNER_MEMORY_MB", "20")
-    planner = Planner.load(checkpoint)
+    planner = Planner.load(checkpoint, trusted=True)
     assert planner.plan(envs.make_missions("paper", 5, 1, seed=1)[0]).order.shape == (5,)  # N = 6 fits
     monkeypatch.setenv("RF_SB3_PLANNER_MEMORY_MB", "17")  # 60 areas: about 19 MiB
     with pytest.raises(PlannerMemoryError, match=r"of 60 areas.*limit of 17 MiB"):
@@ -147,4 +147,4 @@ def test_memory_bound_applies_to_the_padded_size(checkpoint, monkeypatch) -> Non
 @pytest.mark.parametrize("bad", [0, -3, 2.5, True, "20"])
 def test_bad_max_areas_is_named(checkpoint, bad) -> None:
     with pytest.raises(ValueError, match="max_areas must be a positive integer"):
-        Planner.load(checkpoint, max_areas=bad)
+        Planner.load(checkpoint, max_areas=bad, trusted=True)

@@ -31,7 +31,7 @@ def test_load_detects_maskable_ppo(model_zip: Path) -> None:
     from rf_sb3.policy_backend import detect_algo
 
     assert detect_algo(model_zip) == "maskable_ppo"
-    planner = Planner.load(model_zip)
+    planner = Planner.load(model_zip, trusted=True)
     assert planner.max_areas is None and planner.backend.trained_areas == MAX_AREAS
     assert isinstance(planner.backend.model, MaskablePPO)
 
@@ -58,7 +58,7 @@ def test_greedy_matches_the_env_stepped_model(model_zip: Path, missions) -> None
     missions of different sizes in one batch."""
     from sb3_contrib import MaskablePPO
 
-    planner = Planner.load(model_zip, cost_model="mission")
+    planner = Planner.load(model_zip, cost_model="mission", trusted=True)
     plans = planner.plan(missions)
     reference = env_greedy_decisions(MaskablePPO.load(model_zip, device="cpu"), missions)
     for m, p, a in zip(missions, plans, reference):
@@ -73,10 +73,10 @@ def test_greedy_matches_the_env_stepped_model(model_zip: Path, missions) -> None
 
 
 def test_sample_and_symmetry_decoding(model_zip: Path, missions) -> None:
-    planner = Planner.load(model_zip, seed=3)
+    planner = Planner.load(model_zip, seed=3, trusted=True)
     greedy = planner.plan(missions)
     sampled = planner.plan(missions, decode="sample", samples=4)
-    again = Planner.load(model_zip, seed=3).plan(missions, decode="sample", samples=4)
+    again = Planner.load(model_zip, seed=3, trusted=True).plan(missions, decode="sample", samples=4)
     assert [p.cost for p in sampled] == [p.cost for p in again]  # seeded
     sym = planner.plan(missions, decode="symmetry")
     for m, g, s in zip(missions, greedy, sym):
@@ -89,10 +89,10 @@ def test_sample_and_symmetry_decoding(model_zip: Path, missions) -> None:
 
 def test_missions_beyond_the_built_size_plan_and_a_cap_refuses_them(model_zip: Path) -> None:
     mission = make_missions("paper", 12, 1, seed=0)[0]
-    plan = Planner.load(model_zip).plan(mission)
+    plan = Planner.load(model_zip, trusted=True).plan(mission)
     assert sorted(plan.order.tolist()) == list(range(12))
     with pytest.raises(ValueError, match=f"has 12 areas; this planner is capped at {MAX_AREAS}"):
-        Planner.load(model_zip, max_areas=MAX_AREAS).plan(mission)
+        Planner.load(model_zip, max_areas=MAX_AREAS, trusted=True).plan(mission)
 
 
 def test_cli_plans_with_a_model(model_zip: Path, tmp_path: Path, capsys) -> None:
@@ -103,7 +103,19 @@ def test_cli_plans_with_a_model(model_zip: Path, tmp_path: Path, capsys) -> None
 
     fields = Path(__file__).parent / "data" / "fields_zurich.geojson"
     out = tmp_path / "m.plan"
-    rc = main(["plan", str(fields), "--model", str(model_zip), "--decode", "symmetry", "--out", str(out)])
+    rc = main(
+        [
+            "plan",
+            str(fields),
+            "--model",
+            str(model_zip),
+            "--trust-checkpoint",
+            "--decode",
+            "symmetry",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0
     assert "with policy" in capsys.readouterr().out
     assert len(qgc_waypoints(json.loads(out.read_text()))) > 16
@@ -142,7 +154,7 @@ def test_reinforce_zip_plans_like_its_own_greedy_decoder(tmp_path: Path) -> None
     path = tmp_path / "reinforce.zip"
     model.save(path)
     assert detect_algo(path) == "reinforce"
-    planner = Planner.load(path)
+    planner = Planner.load(path, trusted=True)
     assert isinstance(planner.backend.model, REINFORCE)
     missions = make_missions("paper", 7, 4, seed=5)  # REINFORCE plays equal-size missions in lock step
     plans = planner.plan(missions)

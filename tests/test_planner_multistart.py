@@ -41,7 +41,7 @@ def same_plans(a, b) -> bool:
 def test_rollouts_start_with_the_greedy_tour_then_force_areas_of_it(
     model_zip: Path, missions, starts: int
 ) -> None:
-    planner = Planner.load(model_zip)
+    planner = Planner.load(model_zip, trusted=True)
     greedy = planner.backend.rollout(missions, deterministic=True)
     groups = planner.backend.rollout_starts(missions, starts)
     plans = planner.plan(missions)
@@ -56,7 +56,7 @@ def test_rollouts_start_with_the_greedy_tour_then_force_areas_of_it(
 
 
 def test_starts_plans_are_never_worse_and_count_their_candidates(model_zip: Path, missions) -> None:
-    planner = Planner.load(model_zip)
+    planner = Planner.load(model_zip, trusted=True)
     greedy = planner.plan(missions)
     multi = planner.plan(missions, starts=3)
     sym = planner.plan(missions, decode="symmetry")
@@ -77,7 +77,7 @@ def test_ranking_by_the_backends_costs_keeps_the_same_plans(
     """Only near-best candidates become ``Plan``s; the chosen plan is the one building all gives,
     for squares (every frame agrees) and polygons (a mission's symmetric frames keep everything)."""
     polygons = make_missions("polygons", 7, 2, seed=3)
-    planner = Planner.load(model_zip)
+    planner = Planner.load(model_zip, trusted=True)
     fast = [planner.plan(ms, decode="symmetry", starts=2, refine=refine) for ms in (missions, polygons)]
     monkeypatch.setattr(planner_module, "_near_the_best", lambda missions, jobs, results: results)
     full = [planner.plan(ms, decode="symmetry", starts=2, refine=refine) for ms in (missions, polygons)]
@@ -100,7 +100,7 @@ def test_the_shipped_models_rank_exactly_with_solved_heads(monkeypatch: pytest.M
 
 
 def test_bad_starts_are_rejected_by_name(model_zip: Path, missions) -> None:
-    planner = Planner.load(model_zip)
+    planner = Planner.load(model_zip, trusted=True)
     for bad in (0, -1, True, 2.0, "4"):
         with pytest.raises(ValueError, match="starts must be a positive integer"):
             planner.plan(missions, starts=bad)

@@ -87,7 +87,7 @@ def test_saved_models_with_the_old_name_load_silently_with_identical_weights(tmp
     original = _old_maskable_ppo_zip(tmp_path / "ppo.zip")
     with warnings.catch_warnings():
         warnings.simplefilter("error", DeprecationWarning)
-        loaded = load_model(tmp_path / "ppo.zip", algo="maskable_ppo")
+        loaded = load_model(tmp_path / "ppo.zip", algo="maskable_ppo", trusted=True)
         shipped = load_model(ROOT / "rf_sb3" / "models" / "paper.zip")  # weights-only zip: n_heads: 8
         checkpoint = Imitation.load(ROOT / "training_checkpoints" / "paper.zip", device="cpu")
     assert loaded.policy.n_attention_heads == 2

@@ -14,7 +14,12 @@ import scaling
 
 @pytest.fixture(scope="module")
 def model_zip(tmp_path_factory) -> Path:
-    return save_tiny_maskable_ppo(tmp_path_factory.mktemp("model") / "tiny.zip", 20, 20)
+    from rf_sb3.models.registry import ModelInfo
+    from rf_sb3.models.weights import export_checkpoint
+
+    folder = tmp_path_factory.mktemp("model")
+    checkpoint = save_tiny_maskable_ppo(folder / "tiny_ppo.zip", 20, 20)
+    return export_checkpoint(checkpoint, folder / "tiny.zip", ModelInfo(name="tiny"), trusted=True)
 
 
 def test_rows_for_solvers_and_the_learned_planner(model_zip: Path, tmp_path: Path) -> None:

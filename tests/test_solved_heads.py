@@ -182,7 +182,7 @@ def test_reinforce_trains_with_solved_heads_and_the_planner_plans_exact_modes(tm
     assert log_prob.requires_grad and costs.shape == (4,)
     algo.save(tmp_path / "solved.zip")
 
-    planner = Planner.load(tmp_path / "solved.zip")  # the solved heads come with the checkpoint
+    planner = Planner.load(tmp_path / "solved.zip", trusted=True)  # the solved heads come with the checkpoint
     assert planner.backend.solved_heads == BOTH
     missions = make_missions("paper", 5, 3, seed=9)
     for decode in ("greedy", "sample", "symmetry"):
@@ -199,7 +199,9 @@ def test_reinforce_trains_with_solved_heads_and_the_planner_plans_exact_modes(tm
     from rf_sb3.models.registry import ModelInfo
     from rf_sb3.models.weights import export_checkpoint
 
-    weights = export_checkpoint(tmp_path / "solved.zip", tmp_path / "w.zip", ModelInfo(name="w"))
+    weights = export_checkpoint(
+        tmp_path / "solved.zip", tmp_path / "w.zip", ModelInfo(name="w"), trusted=True
+    )
     shipped = Planner.load(weights)
     assert shipped.backend.solved_heads == BOTH
     assert [p.cost for p in shipped.plan(missions)] == [p.cost for p in planner.plan(missions)]

@@ -9,7 +9,6 @@ from pathlib import Path
 
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.save_util import load_from_zip_file
 
 #: the one weight whose shape may differ: the edge embedding of an encoder with more edge features
 EDGE_EMBED_KEY = "encoder.edge_embed.weight"
@@ -106,6 +105,11 @@ def init_policy_from(
         init_policy_from(rl, bc)          # or init_policy_from(rl, "imitation.zip"), or init_from=
         rl.learn(...)
 
+    A zip is read as data only (:func:`rf_sb3.models.file_format.read_policy_tensors`): its
+    ``policy.pth`` with ``torch.load(..., weights_only=True)``, never its pickled ``data``, so a
+    checkpoint needs no ``trusted=`` here (nothing from it can run); a weights-only zip is checked
+    whole (a malformed one, e.g. with a ``:serialized:`` entry, is refused).
+
     Everything is checked before anything is copied: a source that does not fit leaves ``model``
     as it was. One difference is accepted, explicitly: a source whose encoder sees only the center
     distance (``edge_features="center"``) starts a model with more edge features (``"corners"``):
@@ -129,13 +133,16 @@ def init_policy_from(
         path = Path(source)
         if not path.is_file():
             raise ValueError(f"{what}: model file {path} does not exist")
+        from rf_sb3.models.file_format import ModelFileError, read_policy_tensors
+
         try:
-            _, params, _ = load_from_zip_file(path, device=model.device, load_data=False)
-        except Exception as exc:
+            state = read_policy_tensors(path)
+        except ModelFileError as exc:
+            if "has no 'policy.pth' member" in str(exc):
+                raise ValueError(f"{what}: {path} holds no policy weights") from exc
             raise ValueError(f"{what}: {path} is not a readable SB3 model zip ({exc})") from exc
-        if not params or "policy" not in params:
-            raise ValueError(f"{what}: {path} holds no policy weights")
-        state, name = params["policy"], str(path)
+        state = {k: v.to(model.device) for k, v in state.items()}
+        name = str(path)
     own = model.policy.state_dict()
     depth_src, depth_own = encoder_depth(state), encoder_depth(own)
     if 0 < depth_src < depth_own:

@@ -9,7 +9,10 @@ Spec options (``rf-sb3 benchmark --methods routeformer:model=paper:decode=symmet
 * ``batch_size``: missions decoded together (default 64); ``device``: torch device (default
   ``auto``: CUDA when present);
 * ``max_areas``: plan missions up to this size with the same weights (``Planner.load(...,
-  max_areas=)``; default: the size the model was built for).
+  max_areas=)``; default: the size the model was built for);
+* ``trusted``: ``true`` for a training checkpoint you trust as ``model`` (SB3 unpickles it, which
+  can run code; ``Planner.load(..., trusted=True)``); weights-only zips need no trust. It is not
+  part of the cache key (it does not change the plans).
 
 Time per mission is honest for a batched planner (the table label ends in ``[batch B]``): each batch of ``batch_size`` missions is timed
 as a whole (decoding and refinement) and every mission of it gets the batch time divided by the
@@ -41,6 +44,7 @@ class RouteFormerMethod(Method):
     :param device: torch device
     :param seed: seed of sampled decoding and of the local search
     :param max_areas: rebuild the policy for missions of up to this many areas (same weights)
+    :param trusted: ``model`` is a training checkpoint you trust (see ``Planner.load``)
     :param label: table label
     :raises ValueError: naming the bad option; ``ModelNotFoundError`` for a missing model
     """
@@ -58,6 +62,7 @@ class RouteFormerMethod(Method):
         device: str = "auto",
         seed: int = 0,
         max_areas: int | None = None,
+        trusted: bool = False,
         label: str | None = None,
     ) -> None:
         from rf_sb3.models.registry import resolve
@@ -87,6 +92,11 @@ class RouteFormerMethod(Method):
         self.device = device
         self.seed = int(seed)
         self.max_areas_override = max_areas
+        if isinstance(trusted, str) and trusted.lower() in ("true", "false"):  # spec text: trusted=true
+            trusted = trusted.lower() == "true"
+        if not isinstance(trusted, bool):
+            raise ValueError(f"routeformer: trusted must be true or false, got {trusted!r}")
+        self.trusted = trusted
         self._planners: dict[str, object] = {}
         super().__init__(label)
 
@@ -119,6 +129,7 @@ class RouteFormerMethod(Method):
                 cost_model=cost_model,
                 seed=self.seed,
                 max_areas=self.max_areas_override,
+                trusted=self.trusted,
             )
         return self._planners[cost_model]
 
@@ -156,7 +167,18 @@ class RouteFormerMethod(Method):
 def factory(label: str | None = None, **options: object) -> RouteFormerMethod:
     """``make_method("routeformer:...")``: unknown options are named in the error. The table label
     is the spec followed by ``[batch B]``, so every table says its time is a batch's share."""
-    valid = {"model", "decode", "refine", "samples", "starts", "batch_size", "device", "seed", "max_areas"}
+    valid = {
+        "model",
+        "decode",
+        "refine",
+        "samples",
+        "starts",
+        "batch_size",
+        "device",
+        "seed",
+        "max_areas",
+        "trusted",
+    }
     unknown = sorted(set(options) - valid)
     if unknown:
         raise ValueError(f"unknown option(s) {unknown} for method 'routeformer'; valid: {sorted(valid)}")

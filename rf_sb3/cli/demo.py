@@ -24,6 +24,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--model", default=None, help="shipped model name or model .zip (default: the shipped default model)"
     )
+    parser.add_argument(
+        "--trust-checkpoint",
+        action="store_true",
+        help="--model is a training checkpoint you trust (SB3 unpickles it, which can run code)",
+    )
     parser.add_argument("--decode", default="symmetry", choices=["greedy", "sample", "symmetry"])
     parser.add_argument("--refine", default="mode_dp", help="None, mode_dp or local_search (model plans)")
     parser.add_argument(
@@ -53,7 +58,13 @@ def _model_row(args: argparse.Namespace, mission: Mission) -> tuple[str, Plan, f
 
     refine = None if args.refine in ("None", "none", "") else args.refine
     try:
-        planner = Planner.load(args.model, device="auto", cost_model=args.cost_model, seed=args.seed)
+        planner = Planner.load(
+            args.model,
+            device="auto",
+            cost_model=args.cost_model,
+            seed=args.seed,
+            trusted=args.trust_checkpoint,
+        )
     except ModelNotFoundError:
         if args.model is not None:
             raise

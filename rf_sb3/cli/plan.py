@@ -7,7 +7,8 @@ Outputs are chosen by suffix: ``--out`` ``.plan`` (QGroundControl), ``.geojson``
 or ``.json`` (project JSON); ``--png`` a ``.png``/``.svg`` picture. Everything is computed
 before anything is written, and every file is written atomically.
 
-Planner: ``--model PATH`` (or ``--method policy`` for the shipped model), else ``--method``
+Planner: ``--model PATH`` (or ``--method policy`` for the shipped model; a training checkpoint
+needs ``--trust-checkpoint``, ``docs/security.md``), else ``--method``
 (a solver, or ``auto``: the best solver for the size). ``auto`` does not pick the shipped model:
 its plans are good (``docs/models.md``: 0.40 % above the best known with symmetries and exact
 modes, 2.94 % greedy) but ``local_search`` is closer still (0.00 %) at about 50 ms a mission,
@@ -45,7 +46,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         + ", ".join(solver_names()),
     )
     parser.add_argument(
-        "--model", help="trained model .zip (MaskablePPO or REINFORCE); implies --method policy"
+        "--model",
+        help="model: a shipped name, a weights-only .zip, or a MaskablePPO / REINFORCE checkpoint "
+        "(with --trust-checkpoint); implies --method policy",
+    )
+    parser.add_argument(
+        "--trust-checkpoint",
+        action="store_true",
+        help="--model is a training checkpoint you trust: SB3 unpickles it, which can run code stored in "
+        "the file (weights-only zips need no trust; rf-sb3 model export makes one)",
     )
     parser.add_argument(
         "--algo", choices=["maskable_ppo", "reinforce"], help="algorithm of --model (default: detect)"
@@ -145,7 +154,7 @@ def _make_planner(args: argparse.Namespace):
     if args.model is not None and args.method not in ("auto", "policy"):
         raise ValueError(f"--model plans with the model; it cannot be combined with --method {args.method}")
     if args.model is not None or args.method == "policy":
-        return Planner.load(args.model, algo=args.algo, **common)
+        return Planner.load(args.model, algo=args.algo, trusted=args.trust_checkpoint, **common)
     return Planner(method=args.method, **common)
 
 

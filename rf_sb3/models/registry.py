@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import os
-import zipfile
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -150,19 +149,25 @@ def resolve(spec: str | os.PathLike | None) -> Path:
 
 
 def read_info(path: str | os.PathLike) -> ModelInfo | None:
-    """The :class:`ModelInfo` of a weights-only zip, ``None`` for any other zip (read without torch).
+    """The :class:`ModelInfo` of a weights-only zip, ``None`` for any other zip (read without torch,
+    nothing deserialized: the ``data`` member is parsed as JSON and the metadata checked field by
+    field, :func:`rf_sb3.models.file_format.check_info`).
 
-    :raises ValueError: for a file that is not a readable zip
+    :raises ValueError: for a file that is not a readable zip, or metadata of unknown keys or
+        wrong types
     """
+    from rf_sb3.models.file_format import ModelFileError, check_info, one_line, read_data
+
+    data = read_data(path)
+    meta = None if data is None else data.get(METADATA_KEY)
+    if meta is None:
+        return None
     try:
-        with zipfile.ZipFile(path) as zf:
-            if "data" not in zf.namelist():
-                return None
-            data = json.loads(zf.read("data").decode("utf-8"))
-    except (OSError, zipfile.BadZipFile, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: not a readable SB3 model zip ({type(exc).__name__}: {exc})") from exc
-    meta = data.get(METADATA_KEY) if isinstance(data, dict) else None
-    return None if meta is None else ModelInfo.from_dict(meta)
+        return check_info(meta)
+    except ModelFileError:
+        raise
+    except ValueError as exc:
+        raise ModelFileError(f"{path}: {one_line(exc)}") from exc
 
 
 def info(name: str | os.PathLike | None = None) -> ModelInfo:
@@ -176,6 +181,6 @@ def info(name: str | os.PathLike | None = None) -> ModelInfo:
     if meta is None:
         raise ValueError(
             f"{path}: a training checkpoint, not a weights-only model zip (no metadata); "
-            "export it with benchmarks/export_model.py"
+            "export it with `rf-sb3 model export` (benchmarks/export_model.py for a shipped model)"
         )
     return meta
