@@ -215,3 +215,42 @@ def test_mission_geojson_round_trip() -> None:
     a = geo.frame.unit_to_lonlat(geo.mission.corners)
     b = again.frame.unit_to_lonlat(again.mission.corners)
     assert np.abs(a - b).max() < 1e-10
+
+
+# --------------------------------------------------------------------------- input limits
+def _square_feature(lon: float, lat: float, d: float = 0.001, positions: int = 5) -> dict:
+    ring = [[lon, lat], [lon + d, lat], [lon + d, lat + d], [lon, lat + d]]
+    ring += [[lon, lat]] * (positions - len(ring))
+    return {"type": "Feature", "geometry": {"type": "Polygon", "coordinates": [ring]}, "properties": {}}
+
+
+def test_oversized_geojson_is_refused_before_it_is_built(tmp_path, monkeypatch) -> None:
+    """Feature and vertex counts and the file size are bounded, each with a clear error."""
+    from rf_sb3.io import geojson as gj
+
+    many = {"type": "FeatureCollection", "features": [_square_feature(8.5, 47.3)] * (gj.MAX_FEATURES + 1)}
+    with pytest.raises(ValueError, match=r"20,001 features, more than the 20,000 areas"):
+        parse_geojson(many)
+    long_ring = {"type": "FeatureCollection", "features": [_square_feature(8.5, 47.3, positions=10_001)]}
+    with pytest.raises(ValueError, match=r"feature 0.*10,001 positions, more than 10,000; simplify"):
+        parse_geojson(long_ring)
+    monkeypatch.setattr(gj, "MAX_POSITIONS", 12)
+    three = {
+        "type": "FeatureCollection",
+        "features": [_square_feature(8.5 + i * 0.01, 47.3) for i in range(3)],
+    }
+    with pytest.raises(ValueError, match=r"more than 12 positions in all \(at feature 2"):
+        parse_geojson(three)
+    path = tmp_path / "big.geojson"
+    path.write_text(json.dumps(three))
+    monkeypatch.setattr(gj, "MAX_JSON_BYTES", 100)
+    with pytest.raises(ValueError, match=r"big\.geojson: 0 MiB, over the 0 MiB limit"):
+        gj.load_json(path)
+    from rf_sb3.io.project import read_project_json
+
+    with pytest.raises(ValueError, match="over the 0 MiB limit"):
+        read_project_json(path)
+    monkeypatch.setattr(gj, "MAX_JSON_BYTES", 64 * 2**20)
+    (tmp_path / "deep.json").write_text("[" * 200_000 + "]" * 200_000)
+    with pytest.raises(ValueError, match=r"deep\.json: not JSON"):
+        gj.load_json(tmp_path / "deep.json")

@@ -42,6 +42,13 @@ MAX_LANES = 5000
 #: suspicious (longitude and latitude swapped, or a feature of another mission)
 FAR_FACTOR = 10.0
 FAR_MIN_KM = 20.0
+#: the largest JSON file read (GeoJSON mission, project plan): bigger ones are refused unread
+MAX_JSON_BYTES = 64 * 2**20
+#: the most features (areas) of a GeoJSON mission
+MAX_FEATURES = 20_000
+#: the most positions of one exterior ring, and of all rings together
+MAX_RING_POSITIONS = 10_000
+MAX_POSITIONS = 2_000_000
 
 
 class GeoJSONWarning(UserWarning):
@@ -160,6 +167,11 @@ def _exterior_ring(feature: object, label: str) -> np.ndarray:
     ring = rings[0]
     if not isinstance(ring, list) or len(ring) == 0:
         raise ValueError(f"{label}: empty polygon (the exterior ring has no positions)")
+    if len(ring) > MAX_RING_POSITIONS:
+        raise ValueError(
+            f"{label}: the exterior ring has {len(ring):,} positions, more than {MAX_RING_POSITIONS:,}; "
+            "simplify the polygon"
+        )
     out = np.empty((len(ring), 2))
     for j, pos in enumerate(ring):
         if not isinstance(pos, list) or len(pos) < 2:
@@ -176,9 +188,25 @@ def _exterior_ring(feature: object, label: str) -> np.ndarray:
     return out
 
 
+def check_json_size(path: Path) -> None:
+    """Refuse a file over :data:`MAX_JSON_BYTES` before reading it (``ValueError`` naming it)."""
+    try:
+        size = path.stat().st_size
+    except FileNotFoundError:
+        raise ValueError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot be read ({exc})") from exc
+    if size > MAX_JSON_BYTES:
+        raise ValueError(
+            f"{path}: {size / 2**20:.0f} MiB, over the {MAX_JSON_BYTES / 2**20:.0f} MiB limit of a mission file"
+        )
+
+
 def load_json(path: str | os.PathLike) -> object:
-    """Decode a JSON file; ``ValueError`` naming the file for a missing, unreadable or non-JSON one."""
+    """Decode a JSON file of at most :data:`MAX_JSON_BYTES`; ``ValueError`` naming the file for a
+    missing, oversized, unreadable or non-JSON one (nesting too deep for the decoder included)."""
     path = Path(path)
+    check_json_size(path)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -189,6 +217,8 @@ def load_json(path: str | os.PathLike) -> object:
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise ValueError(f"{path}: not JSON ({exc.msg} at line {exc.lineno}, column {exc.colno})") from exc
+    except RecursionError:
+        raise ValueError(f"{path}: not JSON this decoder can read (nested too deeply)") from None
 
 
 def parse_geojson(
@@ -225,8 +255,18 @@ def parse_geojson(
         raise ValueError(f"{source}: FeatureCollection has no 'features' list")
     if not features:
         raise ValueError(f"{source}: FeatureCollection has no features (a mission needs at least one area)")
+    if len(features) > MAX_FEATURES:
+        raise ValueError(
+            f"{source}: {len(features):,} features, more than the {MAX_FEATURES:,} areas a mission may have"
+        )
     labels = tuple(_label(i, f) for i, f in enumerate(features))
-    rings = [_exterior_ring(f, f"{source}: {lab}") for f, lab in zip(features, labels)]
+    rings = []
+    total = 0
+    for f, lab in zip(features, labels):
+        rings.append(_exterior_ring(f, f"{source}: {lab}"))
+        total += len(rings[-1])
+        if total > MAX_POSITIONS:
+            raise ValueError(f"{source}: more than {MAX_POSITIONS:,} positions in all (at {lab})")
     for ring, lab in zip(rings, labels):
         if len(ring) > 1 and not np.array_equal(ring[0], ring[-1]):
             _suspicious(

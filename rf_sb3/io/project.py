@@ -173,13 +173,16 @@ def read_project_json(path: str | os.PathLike) -> tuple[Mission, Plan, GeoFrame 
 
     :raises ValueError: naming the file and the missing or inconsistent field
     """
+    from rf_sb3.io.geojson import check_json_size
+
     path = Path(path)
+    check_json_size(path)  # at most MAX_JSON_BYTES, refused unread
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ValueError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: not a JSON file ({exc})") from exc
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise ValueError(f"{path}: not a JSON file ({type(exc).__name__}: {exc})") from exc
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise ValueError(f"{path}: not an rf-sb3 plan file (format != {FORMAT!r})")
     for key in ("plan", "mission"):
