@@ -88,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
     for path in args.checkpoints:
         if not path.is_file():
             raise SystemExit(f"average_checkpoints: {path} does not exist")
-    models = [load_model(path, device="cpu") for path in args.checkpoints]
+    # checkpoints of your own runs, loaded trusted (SB3 unpickles them; docs/security.md)
+    models = [load_model(path, device="cpu", trusted=True) for path in args.checkpoints]
     names = [path.name for path in args.checkpoints]
     try:
         averaged = average_state_dicts([m.policy.state_dict() for m in models], names, args.weights)

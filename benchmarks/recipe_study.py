@@ -212,7 +212,7 @@ def plan_gaps(path: str, missions: list, ref: np.ndarray) -> dict[str, dict[str,
     """Mean/max gap and ms per mission of the three decodes of one checkpoint (batched)."""
     from rf_sb3 import Planner
 
-    planner = Planner.load(path)
+    planner = Planner.load(path, trusted=True)  # this study's own checkpoints (docs/security.md)
     result = {}
     for label, opts in DECODES.items():
         t0 = time.perf_counter()

@@ -72,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     ref = np.array([solve(m, args.reference, seed=0).cost for m in missions])
     rows, gaps = [], {}
     for path in args.checkpoints:
-        planner = Planner.load(path)
+        planner = Planner.load(path, trusted=True)  # checkpoints of your own runs (docs/security.md)
         for label, opts in DECODES.items():
             t0 = time.perf_counter()
             plans = planner.plan(missions, **opts)

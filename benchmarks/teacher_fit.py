@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     load0 = os.getloadavg()[0]
     rows = []
     for label, path in specs:
-        model = load_model(path)
+        model = load_model(path, trusted=True)  # your own checkpoints (docs/security.md)
         tr = nll_per_decision(model, args.train_labels, args.count)
         fr = nll_per_decision(model, args.fresh_labels, args.count)
         rows.append(f"| {label} (`{path.name}`) | {tr:.4f} | {fr:.4f} | {fr - tr:+.4f} |")
