@@ -497,3 +497,19 @@ def test_a_loaded_model_plans_like_its_checkpoint(checkpoint, weights) -> None:
     b = Planner.load(weights).plan(missions)
     assert [p.cost for p in a] == [p.cost for p in b]
     assert all(np.array_equal(p.order, q.order) for p, q in zip(a, b))
+
+
+def test_model_export_and_check_commands(checkpoint, tmp_path, capsys) -> None:
+    from rf_sb3.cli import main
+
+    out = tmp_path / "mine.zip"
+    argv = ["model", "export", str(checkpoint), str(out), "--trust-checkpoint", "--name", "mine"]
+    assert main([*argv, "--env-kwargs", "[1]"]) == 2 and not out.exists()
+    assert "--env-kwargs: expected a JSON object" in capsys.readouterr().err
+    assert main(argv) == 0 and "weights-only model 'mine'" in capsys.readouterr().out
+    contents = ff.read_weights_zip(out)
+    assert contents.info.name == "mine" and contents.info.algo == "maskable_ppo"
+    assert main(["model", "check", str(out)]) == 0
+    assert '"name": "mine"' in capsys.readouterr().out
+    assert main(["model", "check", str(checkpoint)]) == 2
+    assert "full SB3 training checkpoint" in capsys.readouterr().err
