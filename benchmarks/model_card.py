@@ -138,7 +138,7 @@ def run_card(args: argparse.Namespace) -> str:
         )
         for lab, d, r, k in MODEL_ROWS
     ]
-    max_areas = model_methods[0].max_areas()
+    trained_areas = model_methods[0].planner("transit").backend.trained_areas
     n_corners = model_methods[0].planner("transit").backend.n_corners
     out = Path(args.out)
     load = []
@@ -164,23 +164,12 @@ def run_card(args: argparse.Namespace) -> str:
         methods = [make_method(x) for x in specs]
         if missions[0].n_corners != n_corners:
             notes.append(f"{s.name}: no model rows (the model takes {n_corners}-corner areas)")
-        elif s.n <= max_areas:
+        else:
             methods += model_methods
-        else:  # beyond the size it was built for: the same weights, rebuilt for N = n
-            methods += [
-                RouteFormerMethod(
-                    path,
-                    decode=d,
-                    refine=r,
-                    starts=k,
-                    batch_size=args.batch_size,
-                    device=args.device,
-                    max_areas=s.n,
-                    label=lab,
+            if s.n > trained_areas:  # the same weights, the policy rebuilt for the set's size
+                notes.append(
+                    f"{s.name}: model rows beyond the size the model was built for ({trained_areas})"
                 )
-                for lab, d, r, k in MODEL_ROWS
-            ]
-            notes.append(f"{s.name}: model rows planned with max_areas = {s.n} (built for {max_areas})")
         result = run_benchmark(
             missions,
             methods,

@@ -19,6 +19,15 @@ Decoding (model planners):
   (:mod:`rf_sb3.symmetry`: the mission is transformed, decisions are mapped back by geometry),
   the cheapest kept; ``samples=k`` adds ``k`` sampled rollouts per symmetry.
 
+* ``"clusters"``: for missions larger than :data:`CLUSTER_SIZE` areas, the tour is built from
+  sub-missions of about that size, each ordered by the model (:mod:`rf_sb3.decompose`: k-means
+  clusters of the areas, their order and every path inside them decoded by the model in the 8
+  symmetries); smaller missions are decoded greedily as they are. Its plans have the exact modes
+  of their order (the mode DP), whatever the model's heads.
+* ``"two_stage"`` (a hybrid, for ``refine="redecode"``): the starting tour is the ``two_stage``
+  solver's plan (a TSP over the centers, then the exact modes), which the model then re-decodes;
+  the solver's time is part of the plan's.
+
 ``starts=k`` (``"greedy"`` and ``"symmetry"``) makes every greedy rollout a multi-start one
 (POMO's inference, Kwon et al. 2020): the greedy tour, then ``k - 1`` greedy rollouts whose first
 area is forced to the areas at positions ``j * n // k`` of that tour (``n`` the mission's areas, at
@@ -30,7 +39,11 @@ corner and pattern for the order the policy chose) plans with the exact modes of
 order whatever the ``decode``, so ``refine="mode_dp"`` changes nothing for it.
 
 Refinement (any planner): ``"mode_dp"`` re-solves the modes of a plan's order exactly;
-``"local_search"`` runs the solvers' local search from its order. With several candidates
+``"local_search"`` runs the solvers' local search from its order; ``"redecode"`` (model planners)
+re-decodes windows of :data:`REDECODE_WINDOW` consecutive areas of the best candidate with the
+model, ``rounds`` times (:mod:`rf_sb3.redecode`: LEHD's random re-construction; default
+``rf_sb3.redecode.default_rounds``), keeping every improvement, after the exact modes of every
+candidate. With several candidates
 (``"sample"``, ``"symmetry"``) every candidate is refined and then the cheapest is kept. A
 refined plan replaces its candidate only if it is not worse.
 """
@@ -48,8 +61,14 @@ from rf_sb3 import symmetry
 from rf_sb3.planner_memory import check_planner_memory
 from rf_sb3.policy_backend import PolicyBackend, SB3PolicyBackend, load_model
 
-DECODES: tuple[str, ...] = ("greedy", "sample", "symmetry")
-REFINES: tuple[str | None, ...] = (None, "mode_dp", "local_search")
+DECODES: tuple[str, ...] = ("greedy", "sample", "symmetry", "clusters", "two_stage")
+#: decodes whose tour is built whole (not by the model's rollouts), then refined
+TOUR_DECODES: tuple[str, ...] = ("clusters", "two_stage")
+REFINES: tuple[str | None, ...] = (None, "mode_dp", "local_search", "redecode")
+#: areas per cluster of ``decode="clusters"`` (about the size the shipped models were trained on)
+CLUSTER_SIZE = 18
+#: areas per window of ``refine="redecode"`` (sub-missions of ``window + 2`` areas)
+REDECODE_WINDOW = 18
 #: ``method="auto"``: the exact solver up to this many areas, local search beyond
 AUTO_EXACT_MAX_N = 12
 #: sampled rollouts of ``decode="sample"`` when ``samples`` is not given
@@ -199,18 +218,21 @@ class Planner:
         samples: int | None = None,
         refine: str | None = None,
         starts: int = 1,
+        rounds: int | None = None,
     ) -> Plan | list[Plan]:
         """Plan one mission (returns a :class:`Plan`) or a sequence of them (returns a list).
 
         :param mission: a mission or a sequence of missions
-        :param decode: ``"greedy"``, ``"sample"`` or ``"symmetry"`` (model planners; solvers: ``"greedy"``)
+        :param decode: ``"greedy"``, ``"sample"``, ``"symmetry"``, ``"clusters"`` or ``"two_stage"``
+            (model planners; solvers: ``"greedy"``)
         :param samples: sampled rollouts per mission for ``"sample"`` (default
             :data:`DEFAULT_SAMPLES`); for ``"symmetry"``, sampled rollouts per symmetry in addition
             to its greedy one (default none); unused by ``"greedy"``
-        :param refine: ``None``, ``"mode_dp"`` or ``"local_search"``
+        :param refine: ``None``, ``"mode_dp"``, ``"local_search"`` or ``"redecode"`` (model planners)
         :param starts: greedy rollouts per mission (and symmetry): the greedy one and ``starts - 1``
             with forced first areas taken from its tour (model planners, ``"greedy"`` and
             ``"symmetry"``; at most the mission's number of areas are used)
+        :param rounds: rounds of ``refine="redecode"`` (``None``: ``rf_sb3.redecode.default_rounds``)
         :raises ValueError: naming the bad argument or the mission the model cannot take
         """
         single = isinstance(mission, Mission)
@@ -228,9 +250,19 @@ class Planner:
             raise ValueError(f"samples must be a positive integer, got {samples!r}")
         if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
             raise ValueError(f"starts must be a positive integer, got {starts!r}")
-        if starts > 1 and decode == "sample":
+        if starts > 1 and decode in ("sample", *TOUR_DECODES):
             raise ValueError(
                 "starts > 1 needs decode='greedy' or 'symmetry' (multi-start rollouts are greedy)"
+            )
+        if rounds is not None and (
+            isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or rounds < 0
+        ):
+            raise ValueError(f"rounds must be a non-negative integer, got {rounds!r}")
+        if rounds is not None and refine != "redecode":
+            raise ValueError("rounds= is the number of rounds of refine='redecode'")
+        if refine == "redecode" and self.backend is None:
+            raise ValueError(
+                "refine='redecode' needs a model (Planner.load); solver planners cannot re-decode"
             )
         if starts > 1 and self.backend is None:
             raise ValueError("starts > 1 needs a model (Planner.load); solver planners plan one tour")
@@ -244,9 +276,12 @@ class Planner:
                     f"decode={decode!r} needs a model (Planner.load); solver planners only decode 'greedy'"
                 )
             plans = [self._solve(m) for m in missions]
+        elif decode in TOUR_DECODES:
+            self._check_fits(missions)
+            plans = self._tour_decode(missions, decode, refine, rounds)
         else:
             self._check_fits(missions)
-            plans = self._decode(missions, decode, int(samples), refine, int(starts))
+            plans = self._decode(missions, decode, int(samples), refine, int(starts), rounds)
         if self.backend is None and refine is not None:
             plans = [self._refine_all(m, [p], refine)[0] for m, p in zip(missions, plans)]
         out = _with_paths(missions, plans, refine=refine)
@@ -277,7 +312,13 @@ class Planner:
                 )
 
     def _decode(
-        self, missions: list[Mission], decode: str, samples: int, refine: str | None, starts: int = 1
+        self,
+        missions: list[Mission],
+        decode: str,
+        samples: int,
+        refine: str | None,
+        starts: int = 1,
+        rounds: int | None = None,
     ) -> list[Plan]:
         """All rollouts of all missions in one batched backend call per decoding kind; every
         candidate is refined (when asked), then each mission's cheapest is kept."""
@@ -322,12 +363,69 @@ class Planner:
         out = []
         for b, m in enumerate(missions):
             cands = self._refine_all(m, candidates[b], "mode_dp") if exact_modes else candidates[b]
-            cands = cands if final else self._refine_all(m, cands, refine)
+            if not final:  # "redecode": the exact modes of every candidate, then the best re-decoded
+                cands = self._refine_all(m, cands, "mode_dp" if refine == "redecode" else refine)
             plan = min(cands, key=lambda p: p.cost)  # the first of equal costs, in job order
             info = {**plan.info, "candidates": decoded[b]}
             if decode != "symmetry":
                 info.pop("transform")
             out.append(dataclasses.replace(plan, info=info))
+        return self._redecode(missions, out, rounds) if refine == "redecode" else out
+
+    def _tour_decode(
+        self, missions: list[Mission], decode: str, refine: str | None, rounds: int | None
+    ) -> list[Plan]:
+        """``decode="clusters"`` (tours built from model-ordered clusters) or ``"two_stage"`` (the
+        solver's tours), with the exact modes of their orders, then refined."""
+        from rf_sb3.decompose import cluster_orders
+        from rf_sb3.solvers import solve
+        from rf_sb3.solvers._common import make_problem, to_plan
+        from rf_sb3.solvers._mode_dp_kernels import mode_dp
+
+        problems = [make_problem(m, self.cost_model) for m in missions]
+        if decode == "clusters":
+            orders = cluster_orders(
+                self.backend, missions, [p.D for p in problems], cluster_size=CLUSTER_SIZE
+            )
+        else:
+            orders = [
+                solve(m, "two_stage", cost_model=self.cost_model, seed=self.seed).order for m in missions
+            ]
+        plans = []
+        for m, problem, order in zip(missions, problems, orders):
+            _, modes = mode_dp(problem.D, np.asarray(order, dtype=np.int64))
+            info = {"method": "policy", "decode": decode, "candidates": 1}
+            plans.append(to_plan(m, problem, order, modes, info=info))
+        if refine == "redecode":
+            return self._redecode(missions, plans, rounds, problems)
+        if refine == "local_search":
+            return [self._local_search_from(m, p) for m, p in zip(missions, plans)]
+        return plans  # already with the exact modes: "mode_dp" changes nothing
+
+    def _redecode(
+        self, missions: list[Mission], plans: list[Plan], rounds: int | None, problems: list | None = None
+    ) -> list[Plan]:
+        """``refine="redecode"`` of one plan per mission, all missions' windows decoded together."""
+        from rf_sb3.redecode import SegmentRedecoder
+        from rf_sb3.solvers._common import make_problem, to_plan
+
+        redecoder = SegmentRedecoder(self.backend, window=REDECODE_WINDOW, cost_model=self.cost_model)
+        if problems is None:
+            problems = [make_problem(m, self.cost_model) for m in missions]
+        results = redecoder.improve(
+            missions,
+            [p.order for p in plans],
+            rounds=rounds,
+            seed=self.seed,
+            cost_tensors=[p.D for p in problems],
+        )
+        out = []
+        for m, problem, plan, res in zip(missions, problems, plans, results):
+            if res.cost > plan.cost:  # never worse than the plan it started from
+                out.append(plan)
+                continue
+            info = {**plan.info, "unrefined_cost": plan.cost, "rounds": res.rounds, "accepted": res.accepted}
+            out.append(to_plan(m, problem, res.order, res.modes, info=info))
         return out
 
     def _play_jobs(self, jobs: list[tuple[int, str, Mission, bool]], starts: int) -> list[list]:

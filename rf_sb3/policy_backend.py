@@ -338,7 +338,7 @@ class SB3PolicyBackend:
         self.check_fits(missions)
         per_batch = max(1, self.batch_size // int(starts))  # rows decoded together stay <= batch_size
         out: list[list[Decisions]] = []
-        with self._inference():
+        with self.inference():
             for s in range(0, len(missions), per_batch):
                 chunk = list(missions[s : s + per_batch])
                 player = self.player_for(chunk)
@@ -368,7 +368,7 @@ class SB3PolicyBackend:
         return out
 
     @contextlib.contextmanager
-    def _inference(self) -> Iterator[None]:
+    def inference(self) -> Iterator[None]:
         """Eval mode and no autograd for the body; the policy's training mode is restored after
         (rebuilt policies are made from the model's in eval mode and stay so)."""
         import torch as th
@@ -412,7 +412,7 @@ class SB3PolicyBackend:
         """
         self.check_fits(missions)
         out = []
-        with self._inference():
+        with self.inference():
             for s in range(0, len(missions), self.batch_size):
                 chunk = list(missions[s : s + self.batch_size])
                 player = self.player_for(chunk)

@@ -290,8 +290,8 @@ def test_demo_with_a_model(weights, models_dir, capsys) -> None:
     mission = envs.make_missions("paper", 6, 1, seed=0)[0]
     cost = Planner.load(weights).plan(mission, decode="symmetry", refine="mode_dp", starts=4).cost
     assert f"{cost:.4f}" in row and "plan of routeformer paper" in out
-    assert main(["demo", "--n", str(MAX_AREAS + 1), "--solvers", "nearest"]) == 0
-    assert f"the model takes at most {MAX_AREAS} areas" in capsys.readouterr().out
+    assert main(["demo", "--n", str(MAX_AREAS + 1), "--solvers", "nearest"]) == 0  # any size plans
+    assert "routeformer paper (symmetry x 4 starts + mode_dp)" in capsys.readouterr().out
     assert main(["demo", "--model", "dense"]) == 2
     assert "no shipped model named 'dense'" in capsys.readouterr().err
     assert main(["demo", "--png", "x.gif"]) == 2

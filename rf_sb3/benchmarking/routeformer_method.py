@@ -133,9 +133,9 @@ class RouteFormerMethod(Method):
             )
         return self._planners[cost_model]
 
-    def max_areas(self) -> int:
-        """The largest mission the model takes."""
-        return int(self.planner("transit").max_areas)
+    def max_areas(self) -> int | None:
+        """The largest mission the planner takes (``None``: any size)."""
+        return self.planner("transit").max_areas
 
     def warmup(self, mission: Mission, cost_model: str) -> None:
         self.planner(cost_model).plan(

@@ -1,0 +1,163 @@
+"""Segment re-decoding (``refine="redecode"``) and cluster decoding (``decode="clusters"``) with a tiny
+untrained model: valid tours, exact costs, never worse than their start; the pieces checked
+against brute force."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+import torch as th
+
+import envs
+from rf_sb3.decompose import cluster_orders, kmeans
+from rf_sb3.planner import Planner
+from rf_sb3.policy_backend import SB3PolicyBackend
+from rf_sb3.redecode import SegmentRedecoder, decode_with_forced_start, path_costs, window_mission
+from rf_sb3.solvers._common import make_problem
+
+TINY = dict(embed_dim=16, n_heads=2, n_layers=2, mode_dim=8)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    n = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(n)
+
+
+@pytest.fixture(scope="module", params=[(), ("start", "pattern")], ids=["learned_heads", "solved_heads"])
+def backend(request) -> SB3PolicyBackend:
+    from rf_sb3 import REINFORCE
+
+    solved = list(request.param)
+    env = envs.CoverageRoutingVecEnv(4, n_areas=8, seed=0, solved_heads=solved)
+    model = REINFORCE(
+        "RouteFormerPolicy", env, baseline="exponential", policy_kwargs=TINY, seed=0, device="cpu"
+    )
+    return SB3PolicyBackend(model, env_kwargs={"solved_heads": solved})
+
+
+def test_window_mission_scales_every_cost_by_one_factor() -> None:
+    m = envs.make_missions("paper", 12, 1, seed=3)[0]
+    areas = np.array([4, 1, 7, 9, 0])
+    sub = window_mission(m, areas)
+    flat = sub.corners.reshape(-1, 2)
+    assert flat.min() == pytest.approx(0.05) and flat.max() == pytest.approx(0.95)
+    scale = sub.sweep_width / m.sweep_width
+    D_sub = make_problem(sub).D
+    D = make_problem(m).D[np.ix_(areas, range(12), areas, range(12))]
+    np.testing.assert_allclose(D_sub, D * scale, rtol=1e-9, atol=1e-12)
+
+
+def test_path_costs_is_the_brute_force_minimum_over_modes() -> None:
+    rng = np.random.default_rng(0)
+    n, M = 6, 3
+    D = rng.random((n, M, n, M))
+    inners = np.array([[2, 3, 4], [4, 2, 3], [3, 4, 2]])
+    for before_mode, after_mode in ((1, 2), (None, 0), (None, None)):
+        got = path_costs(D, 0, before_mode, inners, 5, after_mode)
+        for q, inner in enumerate(inners):
+            best = np.inf
+            bms = range(M) if before_mode is None else [before_mode]
+            ams = range(M) if after_mode is None else [after_mode]
+            for bm, am, *ms in itertools.product(bms, ams, *[range(M)] * 3):
+                seq = [(0, bm), *zip(inner, ms), (5, am)]
+                best = min(best, sum(D[i, a, j, b] for (i, a), (j, b) in itertools.pairwise(seq)))
+            assert got[q] == pytest.approx(best)
+
+
+def test_forced_start_decodes_every_free_area_once(backend) -> None:
+    subs = envs.make_missions("paper", 6, 3, seed=1) + envs.make_missions("paper", 4, 1, seed=2)
+    for forced, transforms in ((2, 1), (2, 8), (0, 1)):
+        orders = decode_with_forced_start(backend, subs, forced=forced, transforms=transforms)
+        assert len(orders) == len(subs) * transforms
+        for r, order in enumerate(orders):
+            n = subs[r // transforms].n_areas
+            assert sorted(order.tolist()) == list(range(forced, n))
+
+
+def test_improve_is_never_worse_and_prices_its_tour_exactly(backend) -> None:
+    missions = envs.make_missions("paper", 15, 2, seed=4) + envs.make_missions("paper", 5, 1, seed=5)
+    starts = [np.random.default_rng(b).permutation(m.n_areas) for b, m in enumerate(missions)]
+    redecoder = SegmentRedecoder(backend, window=4, transforms=8)
+    results = redecoder.improve(missions, starts, rounds=6, seed=0)
+    again = redecoder.improve(missions, starts, rounds=6, seed=0)
+    improved = 0
+    for m, res, res2 in zip(missions, results, again):
+        assert sorted(res.order.tolist()) == list(range(m.n_areas))
+        assert res.cost <= res.start_cost + 1e-12
+        improved += res.cost < res.start_cost - 1e-9
+        assert np.array_equal(res.order, res2.order)  # seeded
+        p = envs.N_PATTERNS
+        plan = envs.make_plan(m, res.order, res.modes // p, res.modes % p)
+        assert plan.cost == pytest.approx(res.cost, rel=1e-12)
+    assert improved >= 1  # random starting tours of 15 areas are far from any local optimum
+    zero = redecoder.improve(missions, starts, rounds=0)
+    assert all(np.array_equal(z.order, s) and z.cost == z.start_cost for z, s in zip(zero, starts))
+
+
+def test_improve_names_bad_input(backend) -> None:
+    m = envs.make_missions("paper", 6, 1, seed=0)[0]
+    redecoder = SegmentRedecoder(backend)
+    with pytest.raises(ValueError, match="mission 0: the starting order is not a permutation of its 6 areas"):
+        redecoder.improve([m], [np.array([0, 1, 2, 3, 4, 4])])
+    with pytest.raises(ValueError, match="rounds must be"):
+        redecoder.improve([m], [np.arange(6)], rounds=-1)
+    with pytest.raises(ValueError, match="window must be"):
+        SegmentRedecoder(backend, window=1)
+    with pytest.raises(ValueError, match="transforms must be 1 or 8"):
+        SegmentRedecoder(backend, transforms=2)
+
+
+def test_kmeans_gives_k_nonempty_deterministic_clusters() -> None:
+    pts = np.random.default_rng(0).random((40, 2))
+    for k in (1, 3, 7, 40):
+        labels = kmeans(pts, k, seed=2)
+        assert sorted(set(labels.tolist())) == list(range(k))
+        assert np.array_equal(labels, kmeans(pts, k, seed=2))
+    with pytest.raises(ValueError, match="k must be in"):
+        kmeans(pts, 41)
+
+
+def test_cluster_orders_are_tours(backend) -> None:
+    missions = envs.make_missions("paper", 30, 2, seed=6) + envs.make_missions("paper", 5, 1, seed=7)
+    Ds = [make_problem(m).D for m in missions]
+    for size in (4, 7):
+        for m, order in zip(missions, cluster_orders(backend, missions, Ds, cluster_size=size, transforms=8)):
+            assert sorted(order.tolist()) == list(range(m.n_areas))
+
+
+def test_planner_cluster_decode_and_redecode(backend) -> None:
+    planner = Planner(backend=backend)
+    missions = envs.make_missions("paper", 40, 1, seed=8) + envs.make_missions("paper", 7, 1, seed=9)
+    base = planner.plan(missions, decode="greedy", refine="mode_dp")
+    for kwargs in (
+        dict(decode="clusters"),
+        dict(decode="clusters", refine="redecode", rounds=3),
+        dict(decode="greedy", refine="redecode", rounds=3),
+        dict(decode="symmetry", starts=2, refine="redecode", rounds=2),
+    ):
+        plans = planner.plan(missions, **kwargs)
+        for m, p, b in zip(missions, plans, base):
+            assert sorted(p.order.tolist()) == list(range(m.n_areas))
+            assert p.cost == pytest.approx(envs.plan_cost(m, p, "transit"), rel=1e-12)
+            if kwargs.get("decode") == "greedy":
+                assert p.cost <= b.cost + 1e-12  # the re-decoded greedy tour is never worse
+        if kwargs.get("refine") == "redecode":
+            assert all(p.info["rounds"] == kwargs["rounds"] for p in plans if "rounds" in p.info)
+
+
+def test_planner_refuses_bad_combinations(backend) -> None:
+    m = envs.make_missions("paper", 6, 1, seed=0)[0]
+    planner = Planner(backend=backend)
+    with pytest.raises(ValueError, match="rounds= is the number of rounds of refine='redecode'"):
+        planner.plan(m, rounds=2)
+    with pytest.raises(ValueError, match="starts > 1 needs decode='greedy' or 'symmetry'"):
+        planner.plan(m, decode="clusters", starts=2)
+    with pytest.raises(ValueError, match="rounds must be a non-negative integer"):
+        planner.plan(m, refine="redecode", rounds=1.5)
+    with pytest.raises(ValueError, match="refine='redecode' needs a model"):
+        Planner(method="two_stage").plan(m, refine="redecode")
