@@ -3,13 +3,15 @@
 Spec options (``rf-sb3 benchmark --methods routeformer:model=paper:decode=symmetry:refine=mode_dp``):
 
 * ``model``: a shipped model's name or a model ``.zip`` (default: the shipped default model);
-* ``decode``: ``greedy`` (default), ``sample`` or ``symmetry``; ``samples``, ``starts`` (multi-start
-  greedy rollouts, e.g. ``decode=symmetry:starts=4``): see ``Planner.plan``;
-* ``refine``: ``None`` (default), ``mode_dp`` or ``local_search``;
+* ``decode``: ``greedy`` (default), ``sample``, ``symmetry``, ``clusters`` or ``two_stage`` (a
+  hybrid start); ``samples``, ``starts`` (multi-start greedy rollouts, e.g.
+  ``decode=symmetry:starts=4``): see ``Planner.plan``;
+* ``refine``: ``None`` (default), ``mode_dp``, ``local_search`` or ``redecode``; ``rounds``: the most
+  rounds of ``redecode`` (default ``rf_sb3.redecode.default_rounds``);
 * ``batch_size``: missions decoded together (default 64); ``device``: torch device (default
   ``auto``: CUDA when present);
-* ``max_areas``: plan missions up to this size with the same weights (``Planner.load(...,
-  max_areas=)``; default: the size the model was built for);
+* ``max_areas``: refuse missions of more areas (``Planner.load(..., max_areas=)``; default: none,
+  any size plans);
 * ``trusted``: ``true`` for a training checkpoint you trust as ``model`` (SB3 unpickles it, which
   can run code; ``Planner.load(..., trusted=True)``); weights-only zips need no trust. It is not
   part of the cache key (it does not change the plans).
@@ -36,14 +38,15 @@ class RouteFormerMethod(Method):
     """The learned planner under benchmark.
 
     :param model: shipped model name, model zip path, or ``None`` (the default shipped model)
-    :param decode: ``"greedy"``, ``"sample"`` or ``"symmetry"``
-    :param refine: ``None``, ``"mode_dp"`` or ``"local_search"`` (the string ``"None"`` also means none)
+    :param decode: one of ``rf_sb3.planner.DECODES``
+    :param refine: one of ``rf_sb3.planner.REFINES`` (the string ``"None"`` also means none)
     :param samples: sampled rollouts (see ``Planner.plan``)
     :param starts: greedy rollouts per mission and symmetry, multi-start (see ``Planner.plan``)
     :param batch_size: missions per batched decode
     :param device: torch device
     :param seed: seed of sampled decoding and of the local search
-    :param max_areas: rebuild the policy for missions of up to this many areas (same weights)
+    :param max_areas: refuse missions of more areas (``None``: any size)
+    :param rounds: the most rounds of ``refine="redecode"`` (``None``: the default)
     :param trusted: ``model`` is a training checkpoint you trust (see ``Planner.load``)
     :param label: table label
     :raises ValueError: naming the bad option; ``ModelNotFoundError`` for a missing model
@@ -63,6 +66,7 @@ class RouteFormerMethod(Method):
         seed: int = 0,
         max_areas: int | None = None,
         trusted: bool = False,
+        rounds: int | None = None,
         label: str | None = None,
     ) -> None:
         from rf_sb3.models.registry import resolve
@@ -80,8 +84,13 @@ class RouteFormerMethod(Method):
             raise ValueError(f"routeformer: samples must be a positive integer, got {samples!r}")
         if isinstance(starts, bool) or not isinstance(starts, int) or starts < 1:
             raise ValueError(f"routeformer: starts must be a positive integer, got {starts!r}")
-        if starts > 1 and decode == "sample":
+        if starts > 1 and decode not in ("greedy", "symmetry"):
             raise ValueError("routeformer: starts > 1 needs decode=greedy or decode=symmetry")
+        if rounds is not None and (isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 0):
+            raise ValueError(f"routeformer: rounds must be a non-negative integer, got {rounds!r}")
+        if rounds is not None and refine != "redecode":
+            raise ValueError("routeformer: rounds is the number of rounds of refine=redecode")
+        self.rounds = rounds
         self.model_path = resolve(None if model is None else str(model))  # fails now, not mid-run
         self.model_spec = "default" if model is None else str(model)
         self.decode = decode
@@ -110,6 +119,7 @@ class RouteFormerMethod(Method):
             "batch_size": self.batch_size,
             "seed": self.seed,
             "max_areas": self.max_areas_override,
+            "rounds": self.rounds,
         }
 
     def version(self) -> str:
@@ -138,8 +148,15 @@ class RouteFormerMethod(Method):
         return self.planner("transit").max_areas
 
     def warmup(self, mission: Mission, cost_model: str) -> None:
-        self.planner(cost_model).plan(
-            [mission], decode=self.decode, samples=self.samples, refine=self.refine, starts=self.starts
+        self.planner(cost_model).plan([mission], **self._plan_options())
+
+    def _plan_options(self) -> dict[str, object]:
+        return dict(
+            decode=self.decode,
+            samples=self.samples,
+            refine=self.refine,
+            starts=self.starts,
+            rounds=self.rounds,
         )
 
     def solve_one(self, mission: Mission, cost_model: str) -> MethodResult:
@@ -154,9 +171,7 @@ class RouteFormerMethod(Method):
         for start in range(0, len(missions), self.batch_size):
             chunk = list(missions[start : start + self.batch_size])
             t0 = time.perf_counter()
-            plans = planner.plan(
-                chunk, decode=self.decode, samples=self.samples, refine=self.refine, starts=self.starts
-            )
+            plans = planner.plan(chunk, **self._plan_options())
             per = (time.perf_counter() - t0) / len(chunk)
             out.extend(MethodResult(p, per) for p in plans)
             if progress is not None:
@@ -178,6 +193,7 @@ def factory(label: str | None = None, **options: object) -> RouteFormerMethod:
         "seed",
         "max_areas",
         "trusted",
+        "rounds",
     }
     unknown = sorted(set(options) - valid)
     if unknown:

@@ -59,7 +59,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--algo", choices=["maskable_ppo", "reinforce"], help="algorithm of --model (default: detect)"
     )
-    parser.add_argument("--decode", default="greedy", choices=["greedy", "sample", "symmetry"])
+    parser.add_argument(
+        "--decode",
+        default="greedy",
+        choices=["greedy", "sample", "symmetry", "clusters", "two_stage"],
+        help="how the model decodes (default greedy); clusters: large missions built from model-ordered "
+        "clusters of about 18 areas; two_stage: start from the two_stage solver's tour (a hybrid, for "
+        "--refine redecode)",
+    )
     parser.add_argument(
         "--samples",
         type=int,
@@ -72,7 +79,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="greedy rollouts per mission (and symmetry): the greedy tour and starts-1 more with "
         "forced first areas (multi-start; --decode greedy or symmetry)",
     )
-    parser.add_argument("--refine", default="none", choices=["none", "mode_dp", "local_search"])
+    parser.add_argument(
+        "--refine",
+        default="none",
+        choices=["none", "mode_dp", "local_search", "redecode"],
+        help="refinement (default none); redecode: the model re-decodes windows of 18 areas of the tour",
+    )
+    parser.add_argument(
+        "--rounds", type=int, help="the most rounds of --refine redecode (default: by mission size)"
+    )
     parser.add_argument(
         "--cost-model",
         default="mission",
@@ -201,7 +216,12 @@ def run(args: argparse.Namespace) -> int:
         refine = None if args.refine == "none" else args.refine
         planner = _make_planner(args)
         plan = planner.plan(
-            mission, decode=args.decode, samples=args.samples, refine=refine, starts=args.starts
+            mission,
+            decode=args.decode,
+            samples=args.samples,
+            refine=refine,
+            starts=args.starts,
+            rounds=args.rounds,
         )
         bar.update()
         bar.set_description_str("writing")
