@@ -1,36 +1,34 @@
-"""Scaling table: every planner at the paper's sizes n = 20 ... 200 (run by hand; writes tables, not a test).
+"""Scaling: every planner at n = 20 ... 200, the learned planner included (run by hand; not a test).
 
-    python benchmarks/scaling.py --out results/scaling                  # the solvers
-    python benchmarks/scaling.py --out results/scaling --model m.zip    # + RouteFormer rows
+    python benchmarks/scaling.py                       # the solvers and the shipped model; writes docs/scaling.csv + PNG
+    python benchmarks/scaling.py --model m.zip --model-label "my model"   # another model's rows
 
 Missions: regime ``paper``; the first ``count`` missions of the fixed evaluation sets
-``paper_n20`` ... ``paper_n50`` (``rf_sb3.benchmarking.EVAL_SETS``), and for n = 100 and 200
-``envs.make_missions("paper", n, count, seed=4000 + n)``. Per size and method: mean cost, gap to
-the best known (the cheapest plan any row found on the instance, the long reference run
-included), worst gap, wall time per mission, and peak memory (the rise of the process's peak
-resident set over its size before the solve, reset per mission through ``/proc/self/clear_refs``;
-so it counts C/LKH and torch memory too; Linux only, else ``n/a``).
+``paper_n20`` ... ``paper_n50`` (``rf_sb3.benchmarking.EVAL_SETS``), and for the other sizes
+``envs.make_missions("paper", n, count, seed=4000 + n)``; no training, validation or selection
+draw uses these seeds. Per size and method: mean cost, gap to the best known (the cheapest plan
+any row found on the instance; the long ``local_search`` reference run is one of the rows), worst
+gap, wall and CPU time per mission (one mission at a time, one thread, the model included), and
+peak memory (the rise of the process's peak resident set during one solve, reset per mission
+through ``/proc/self/clear_refs``; Linux only, else ``n/a``).
 
-Writes ``<out>/scaling.csv`` (one row per size and method) and ``<out>/scaling.md``; unless
-``--no-docs`` also ``docs/scaling.csv`` (the same CSV; ``results/`` is not committed), the
-``### Scaling`` subsection of ``## Solvers`` in ``docs/benchmarks.md`` and ``docs/img/scaling.png``
-(mean cost against n, one line per method). Per-(size, method) results
-are checkpointed in ``<out>/cache`` so an interrupted run resumes.
+Rows: ``nearest``, ``two_stage``, ``local_search`` (the full problem: entry corners and patterns
+free), the paper's fixed-entry setup (``fixed_entry``: every area's mode fixed in advance, then
+LKH-3 on the order; kept to reproduce the paper's tables, not a real baseline), the reference
+``local_search`` with :data:`REFERENCE_ROUNDS` perturbation rounds, and the learned planner
+(``rf_sb3.Planner``): greedy, ``symmetry`` x 4 starts + ``mode_dp`` (the recommended decode at the
+training size), ``clusters`` + ``redecode`` (the model alone at any size) and the hybrid
+``two_stage`` start + ``redecode``.
 
-``--model PATH`` adds RouteFormer rows through ``rf_sb3.Planner``: greedy, and the 8 symmetries
-with exact modes (``decode="symmetry", refine="mode_dp"``); above ``--dense-max-n`` areas the
-encoder uses its k-nearest-neighbour graph (``knn=--knn``) instead of the dense one
-(``--dense-also``: and the dense one too, to tell the graph's effect from the size's). The model is
-loaded per size with ``Planner.load(PATH, max_areas=n)`` (same weights, policy rebuilt for N = n),
-so a model trained at n = 20 plans every size. ``--model-label`` names its rows (default
-"RouteFormer"); the label is part of the cache key.
+Writes ``<out>/scaling.csv`` and ``<out>/scaling.md`` (one row per size and method); unless
+``--no-docs`` also ``docs/scaling.csv`` and ``docs/img/scaling.png`` (mean cost and gap against
+n). Per-(size, method) results are cached in ``<out>/cache``, so an interrupted run resumes.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
-import itertools
 import json
 import os
 import platform
@@ -46,17 +44,21 @@ from rf_sb3.benchmarking import BenchmarkResult, Method, MethodResult, eval_set,
 from rf_sb3.benchmarking.tables import COLUMNS
 
 ROOT = Path(__file__).resolve().parents[1]
-DOCS = ROOT / "docs" / "benchmarks.md"
 PLOT = ROOT / "docs" / "img" / "scaling.png"
-SIZES = (20, 30, 40, 50, 100, 200)
+SIZES = (20, 30, 40, 50, 75, 100, 150, 200)
 #: missions per size (the machine is small: 2 shared cores)
-COUNTS = {20: 8, 30: 8, 40: 8, 50: 8, 100: 4, 200: 3}
+COUNTS = {20: 32, 30: 32, 40: 32, 50: 32, 75: 16, 100: 16, 150: 8, 200: 8}
 #: rounds of the long reference run (the best known at these sizes is not proven)
 REFERENCE_ROUNDS = 4000
-#: LKH-3 on the Noon-Bean transform: trials, and TIME_LIMIT (s) per instance by size
-LKH_TRIALS = 100
-LKH_TIME_LIMIT = {20: None, 30: None, 40: None, 50: None, 100: 30.0, 200: 30.0}
 FIXED_ENTRY_LABEL = "fixed_entry (paper setup, modes fixed)"
+REFERENCE_LABEL = f"local_search:restarts={REFERENCE_ROUNDS} (reference)"
+#: the learned planner's rows: (tag, Planner.plan options)
+MODEL_ROWS: tuple[tuple[str, dict], ...] = (
+    ("greedy", {"decode": "greedy"}),
+    ("symmetry x 4 starts + mode_dp", {"decode": "symmetry", "starts": 4, "refine": "mode_dp"}),
+    ("clusters + redecode", {"decode": "clusters", "refine": "redecode"}),
+    ("two_stage start + redecode (hybrid)", {"decode": "two_stage", "refine": "redecode"}),
+)
 
 
 def scaling_missions(n: int, count: int) -> tuple[list[Mission], str]:
@@ -72,70 +74,44 @@ def scaling_missions(n: int, count: int) -> tuple[list[Mission], str]:
     return es.missions(count=count), f"{name}[:{count}] (seed {es.seed})"
 
 
-LKH_LABEL = f"lkh ({LKH_TRIALS} trials; TIME_LIMIT 30 s at n >= 100)"
-
-
 def solver_specs(n: int) -> list[tuple[str, str]]:
     """``(label, method spec)`` of the solver rows at size ``n``."""
-    limit = LKH_TIME_LIMIT.get(n, 30.0)
-    lkh = f"lkh:max_trials={LKH_TRIALS}" + ("" if limit is None else f":time_limit={limit}")
     return [
         ("nearest", "nearest"),
         ("two_stage", "two_stage"),
         ("local_search", "local_search"),
-        (LKH_LABEL, lkh),
         (FIXED_ENTRY_LABEL, "fixed_entry"),
-        (
-            f"local_search:restarts={REFERENCE_ROUNDS} (reference)",
-            f"local_search:restarts={REFERENCE_ROUNDS}",
-        ),
+        (REFERENCE_LABEL, f"local_search:restarts={REFERENCE_ROUNDS}"),
     ]
 
 
 class PlannerMethod(Method):
-    """RouteFormer through ``rf_sb3.Planner`` (a trained model zip).
+    """The learned planner through ``rf_sb3.Planner``, one mission at a time, one torch thread.
 
-    :param path: the model zip
-    :param decode: ``"greedy"`` or ``"symmetry"``
-    :param refine: ``None`` or ``"mode_dp"``
-    :param knn: the encoder's k-NN graph size for this row (``None``: as trained)
+    :param path: a shipped model's name or a model zip
+    :param options: ``Planner.plan`` keyword arguments (``decode``, ``refine``, ``starts``, ``rounds``)
     :param label: table label
-    :param cost_model: what the planner picks candidates by
-    :param max_areas: the size the policy is rebuilt for (``None``: as trained)
+    :param cost_model: what the planner optimizes
     """
 
     name = "routeformer"
 
-    def __init__(
-        self,
-        path: str,
-        decode: str,
-        refine: str | None,
-        knn: int | None,
-        label: str,
-        cost_model: str,
-        max_areas: int | None = None,
-    ) -> None:
+    def __init__(self, path: str, options: dict, label: str, cost_model: str) -> None:
         import torch
 
         from rf_sb3.planner import Planner
 
         super().__init__(label)
         torch.set_num_threads(1)  # like the solvers: 1 thread
-        self.planner = Planner.load(path, cost_model=cost_model, max_areas=max_areas)
-        self.decode, self.refine = decode, refine
-        if knn is not None:
-            encoder = getattr(getattr(self.planner.backend.model, "policy", None), "encoder", None)
-            if encoder is None or not hasattr(encoder, "knn"):
-                raise ValueError(f"{path}: the model's policy has no RouteFormer encoder to set knn on")
-            encoder.knn = int(knn)
+        self.planner = Planner.load(path, cost_model=cost_model)
+        self.options = dict(options)
 
     def warmup(self, mission: Mission, cost_model: str) -> None:
         self.solve_one(mission, cost_model)
 
     def solve_one(self, mission: Mission, cost_model: str) -> MethodResult:
         t0 = time.perf_counter()
-        plan = self.planner.plan(mission, decode=self.decode, refine=self.refine)
+        plan = self.planner.plan(mission, **self.options)
         return MethodResult(plan, time.perf_counter() - t0)
 
 
@@ -276,13 +252,6 @@ def plot(rows: list[dict], path: Path, learned: str | None = None) -> None:
     plt.close(fig)
 
 
-def write_docs(body: str, title: str = "### Scaling (n = 20 to 200)") -> None:
-    """Replace (or add) the subsection ``title`` inside ``## Solvers`` of ``docs/benchmarks.md``."""
-    from rf_sb3.benchmarking.docs_section import write_subsection
-
-    write_subsection(DOCS, title.removeprefix("### "), body, "## Solvers")
-
-
 def _fixed_malloc_thresholds() -> None:
     """Re-run this script with glibc's dynamic mmap threshold off: large blocks are then always
     mapped and unmapped, so a freed tensor leaves the resident set and every solve's peak rise is
@@ -300,16 +269,12 @@ def main() -> None:
     parser.add_argument("--out", default="results/scaling", help="output directory (tables and cache)")
     parser.add_argument("--sizes", default=",".join(map(str, SIZES)), help="comma-separated n")
     parser.add_argument("--cost-model", default="transit")
-    parser.add_argument("--model", help="RouteFormer model zip: adds the learned planner's rows")
     parser.add_argument(
-        "--model-label", default="RouteFormer", help="name of the model's rows (e.g. which checkpoint)"
+        "--model", default="paper", help="the learned planner's model (default: shipped 'paper')"
     )
-    parser.add_argument("--knn", type=int, default=16, help="k-NN encoder graph above --dense-max-n")
-    parser.add_argument("--dense-max-n", type=int, default=100, help="largest n encoded with the dense graph")
-    parser.add_argument(
-        "--dense-also", action="store_true", help="above --dense-max-n, also the dense encoder's rows"
-    )
-    parser.add_argument("--no-docs", action="store_true", help="do not touch docs/")
+    parser.add_argument("--model-label", default="RouteFormer", help="name of the model's rows")
+    parser.add_argument("--no-model", action="store_true", help="the solvers only")
+    parser.add_argument("--no-docs", action="store_true", help="do not write docs/scaling.csv and the PNG")
     args = parser.parse_args()
     out = Path(args.out)
     sizes = [int(s) for s in args.sizes.split(",")]
@@ -317,73 +282,31 @@ def main() -> None:
     wheres: dict[int, str] = {}
     for n in sizes:
         methods: list[tuple[str, object]] = list(solver_specs(n))
-        if args.model is not None:
-            graphs: list[int | None] = [None]
-            if n > args.dense_max_n:
-                graphs = [args.knn, None] if args.dense_also else [args.knn]
-            for knn, (decode, refine, tag) in itertools.product(
-                graphs, (("greedy", None, "greedy"), ("symmetry", "mode_dp", "symmetry + mode_dp"))
-            ):
-                graph = "dense" if knn is None else f"knn={knn}"
-                label = f"{args.model_label} {tag} ({graph})"
+        if not args.no_model:
+            for tag, options in MODEL_ROWS:
+                label = f"{args.model_label} {tag}"
                 methods.append(
-                    (
-                        label,
-                        lambda d=decode, r=refine, k=knn, lab=label, n=n: PlannerMethod(
-                            args.model, d, r, k, lab, args.cost_model, max_areas=n
-                        ),
-                    )
+                    (label, lambda o=options, lab=label: PlannerMethod(args.model, o, lab, args.cost_model))
                 )
-        rows, wheres[n] = run_size(n, COUNTS.get(n, 3), methods, args.cost_model, out / "cache")
+        rows, wheres[n] = run_size(n, COUNTS.get(n, 8), methods, args.cost_model, out / "cache")
         all_rows.extend(rows)
+        write_outputs(all_rows, wheres, out, docs=not args.no_docs, learned=args.model_label)
+
+
+def write_outputs(rows: list[dict], wheres: dict[int, str], out: Path, docs: bool, learned: str) -> None:
+    """The CSV and markdown table in ``out`` (and ``docs/scaling.csv`` + the PNG with ``docs``)."""
     out.mkdir(parents=True, exist_ok=True)
-    keys = ["n", *(c for c in COLUMNS if c != "proven_optimal"), "peak_mb", "load1"]
+    keys = ["n", *(c for c in COLUMNS if c != "proven_optimal"), "cpu_ms_mean", "peak_mb", "load1"]
     with (out / "scaling.csv").open("w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         w.writeheader()
-        w.writerows(all_rows)
-    table = markdown(all_rows, wheres)
+        w.writerows(rows)
+    table = markdown(rows, wheres)
     (out / "scaling.md").write_text(table + "\n")
-    print(table)
-    if not args.no_docs:
+    print(table, flush=True)
+    if docs:
         (ROOT / "docs" / "scaling.csv").write_text((out / "scaling.csv").read_text())
-        plot(all_rows, PLOT, learned=args.model_label if args.model is not None else None)
-        command = f"python benchmarks/scaling.py --out {args.out}"
-        if args.model is not None:
-            command += f' --model {Path(args.model).name} --model-label "{args.model_label}"'
-            command += " --dense-also" if args.dense_also else ""
-        note = (
-            f"`{command}` ({platform.machine()}, 1 thread per solver and for torch; "
-            "2 logical cores shared with other engineers' jobs, so times are inflated and noisy: the "
-            "`load` column is the 1-minute load average while the row ran). Regime `paper`, cost model "
-            f"`{args.cost_model}`. Gap = cost / best known - 1 per instance, best known = the cheapest plan of "
-            f"any row (at these sizes it is not proven optimal; the reference is `local_search` with "
-            f"{REFERENCE_ROUNDS} rounds). `{FIXED_ENTRY_LABEL}` fixes every area's entry corner and pattern "
-            f"in advance (the paper's comparison) and is not a real baseline. `lkh` is LKH-3 on the "
-            f"Noon-Bean transform with {LKH_TRIALS} trials and, at n >= 100, TIME_LIMIT = 30 s. Peak memory: "
-            "rise of the process's peak resident set during one solve (largest over the missions; glibc's "
-            "mmap threshold fixed so freed memory leaves the resident set). CPU = process CPU time of the "
-            "solve (1 thread), less sensitive to the load than wall time."
-        )
-        if args.model is None:
-            note += (
-                " No RouteFormer rows: no trained model is shipped yet; rerun with `--model PATH` to add "
-                "them (greedy, and symmetry + mode_dp; k-NN encoder above n = 100)."
-            )
-        else:
-            from rf_sb3.policy_backend import load_model
-
-            trained = int(load_model(args.model).observation_space["area_mask"].shape[0])
-            note += (
-                f" `{args.model_label}` rows: the model `{Path(args.model).name}` (trained with "
-                f"max_areas = {trained}) loaded per size with `Planner.load(path, max_areas=n)`, the same "
-                "weights in a policy rebuilt for N = n; `greedy` is one greedy rollout, `symmetry + mode_dp` "
-                "the best of the 8 square symmetries' greedy rollouts, each with its modes re-chosen "
-                f"exactly; above n = {args.dense_max_n} the encoder uses its k-NN graph (k = {args.knn}; "
-                "the model was trained with the dense one)"
-                + (", and the `(dense)` rows there the dense graph." if args.dense_also else ".")
-            )
-        write_docs(note + "\n\n" + table + "\n\n![mean cost against n](img/scaling.png)")
+        plot(rows, PLOT, learned=learned)
 
 
 if __name__ == "__main__":

@@ -23,14 +23,14 @@ def model_zip(tmp_path_factory) -> Path:
 
 
 def test_rows_for_solvers_and_the_learned_planner(model_zip: Path, tmp_path: Path) -> None:
+    def planner(options: dict, label: str):
+        return lambda: scaling.PlannerMethod(str(model_zip), options, label, "transit")
+
     methods = [
         ("two_stage", "two_stage"),
         ("local_search", "local_search:restarts=5"),
-        ("RF greedy (knn=4)", lambda: scaling.PlannerMethod(str(model_zip), "greedy", None, 4, "RF greedy (knn=4)", "transit")),
-        (
-            "RF symmetry + mode_dp",
-            lambda: scaling.PlannerMethod(str(model_zip), "symmetry", "mode_dp", None, "RF symmetry + mode_dp", "transit"),
-        ),
+        ("RF greedy", planner({"decode": "greedy"}, "RF greedy")),
+        ("RF symmetry + mode_dp", planner({"decode": "symmetry", "refine": "mode_dp"}, "RF symmetry + mode_dp")),
     ]  # fmt: skip
     rows, where = scaling.run_size(20, 2, methods, "transit", tmp_path / "cache")
     assert where.startswith("paper_n20[:2]")
@@ -42,8 +42,10 @@ def test_rows_for_solvers_and_the_learned_planner(model_zip: Path, tmp_path: Pat
     # a second run reads the checkpoints and gives the same table
     again, _ = scaling.run_size(20, 2, methods, "transit", tmp_path / "cache")
     assert [r["mean_cost"] for r in again] == [r["mean_cost"] for r in rows]
-    table = scaling.markdown(rows, {20: where})
+    scaling.write_outputs(rows, {20: where}, tmp_path / "out", docs=False, learned="RF")
+    table = (tmp_path / "out" / "scaling.md").read_text()
     assert "RF symmetry + mode_dp" in table and "paper_n20[:2]" in table
+    assert (tmp_path / "out" / "scaling.csv").read_text().count("\n") == 1 + len(rows)
     scaling.plot(rows, tmp_path / "s.png")
     assert (tmp_path / "s.png").stat().st_size > 5_000
 
@@ -52,16 +54,15 @@ def test_missing_model_is_a_clear_error(tmp_path: Path) -> None:
     from rf_sb3.policy_backend import ModelNotFoundError
 
     with pytest.raises(ModelNotFoundError, match=r"tiny\.zip"):
-        scaling.PlannerMethod(str(tmp_path / "tiny.zip"), "greedy", None, 4, "x", "transit")
+        scaling.PlannerMethod(str(tmp_path / "tiny.zip"), {"decode": "greedy"}, "x", "transit")
 
 
 def test_learned_rows_beyond_the_training_size(model_zip: Path, tmp_path: Path) -> None:
-    """The model (max_areas = 20) is rebuilt for the row's size: n = 30 plans, and a valid plan."""
-    label = "RF greedy (dense)"
-    methods = [(label, lambda: scaling.PlannerMethod(str(model_zip), "greedy", None, None, label, "transit", max_areas=30))]  # fmt: skip
+    """The model (built for 20 areas) plans n = 30 with every row's decode: valid plans."""
+    methods = [
+        (f"RF {tag}", lambda o=options, t=tag: scaling.PlannerMethod(str(model_zip), o, f"RF {t}", "transit"))
+        for tag, options in scaling.MODEL_ROWS
+    ]
     rows, _ = scaling.run_size(30, 1, methods, "transit", tmp_path / "cache")
-    assert rows[0]["instances"] == 1 and rows[0]["gap_mean_pct"] == 0.0  # the only row is the best known
-    with pytest.raises(ValueError, match="has 30 areas; this planner is capped at 20"):
-        scaling.PlannerMethod(str(model_zip), "greedy", None, None, label, "transit", max_areas=20).solve_one(
-            scaling.scaling_missions(30, 1)[0][0], "transit"
-        )
+    assert len(rows) == len(scaling.MODEL_ROWS)
+    assert all(r["instances"] == 1 for r in rows) and min(r["gap_mean_pct"] for r in rows) == 0.0
