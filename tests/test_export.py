@@ -160,7 +160,32 @@ def test_suspicious_features_warn_or_fail_with_strict(tmp_path, capsys, change, 
     assert main(["plan", str(src), "--out", str(out), *PLAN]) == 0
     err = capsys.readouterr().err
     assert f"warning: {src}: " in err and message in err
+    assert err.count("warning: ") == 1  # only the suspicious feature is named
+    names = {a["name"] for a in json.loads(out.read_text())["rfSb3"]["areas"]}
+    # a far feature is left out; the rest of the mission is planned
+    assert names == (NAMES - {"east-field"} if change is _swap_lonlat else NAMES)
     out.unlink()
     assert main(["plan", str(src), "--out", str(out), *PLAN, "--strict"]) == 2
     err = capsys.readouterr().err
     assert message in err and "--strict" in err and not out.exists()
+
+
+def test_plan_summary_states_width_length_and_time(tmp_path, capsys):
+    """The summary says the sweep width and where it came from, the flown km and the time at --speed."""
+    out = tmp_path / "m.plan"
+    assert main(["plan", str(FIELDS), "--out", str(out), *PLAN, "--speed", "6"]) == 0
+    stdout = capsys.readouterr().out
+    length_m = float(stdout.split("path ")[1].split(" m,")[0])
+    assert "sweep width 25 m (the file's properties.sweep_width_m)" in stdout
+    assert f"flown length {length_m / 1000:.2f} km, about {length_m / 6 / 60:.0f} min at 6 m/s" in stdout
+    assert main(["plan", str(FIELDS), "--out", str(out), *PLAN, "--sweep-width", "12"]) == 0
+    stdout = capsys.readouterr().out
+    assert "sweep width 12 m (--sweep-width)" in stdout and "at 5 m/s (multirotor default" in stdout
+
+
+@pytest.mark.parametrize("option", [["--speed", "0"], ["--sweep-width", "-3"]])
+def test_bad_speed_or_width_is_one_error_line_and_no_file(tmp_path, capsys, option):
+    out = tmp_path / "m.plan"
+    assert main(["plan", str(FIELDS), "--out", str(out), *PLAN, *option]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("rf-sb3 plan: error: ") and not out.exists()

@@ -11,6 +11,7 @@ import pytest
 
 from rf_sb3.io import GeoFrame, mission_to_geojson, parse_geojson, read_geojson
 from rf_sb3.io.frame import radii_of_curvature
+from rf_sb3.io.geojson import DEFAULT_SWEEP_WIDTH_M, GeoJSONWarning
 
 DATA = Path(__file__).parent / "data"
 FIELDS = DATA / "fields_zurich.geojson"
@@ -60,14 +61,19 @@ def test_frame_across_the_antimeridian() -> None:
     assert np.abs(frame.unit_to_lonlat(uv) - pts).max() < 1e-9
 
 
+def _square(lon: float, lat: float, name: str, d: float = 0.002) -> dict:
+    ring = [[lon, lat], [lon + d, lat], [lon + d, lat + d], [lon, lat + d], [lon, lat]]
+    return {
+        "type": "Feature",
+        "properties": {"name": name},
+        "geometry": {"type": "Polygon", "coordinates": [ring]},
+    }
+
+
 def test_large_extent_warns_about_projection_error() -> None:
     doc = json.loads(FIELDS.read_text())
-    ring = [[8.0, 47.0], [8.01, 47.0], [8.01, 47.01], [8.0, 47.01], [8.0, 47.0]]
-    far = [[9.0, 48.0], [9.01, 48.0], [9.01, 48.01], [9.0, 48.01], [9.0, 48.0]]
-    doc["features"] = [
-        {"type": "Feature", "properties": {}, "geometry": {"type": "Polygon", "coordinates": [r]}}
-        for r in (ring, far)
-    ]
+    # four fields spread along 1.5 degrees (none far from the others: each gap is under their extent)
+    doc["features"] = [_square(8.0 + 0.5 * i, 47.0 + 0.5 * i, f"f{i}", d=0.01) for i in range(4)]
     with pytest.warns(UserWarning, match="distance error"):
         parse_geojson(doc)
 
@@ -76,13 +82,47 @@ def test_default_and_explicit_sweep_width() -> None:
     doc = json.loads(FIELDS.read_text())
     del doc["properties"]
     geo = parse_geojson(doc)
-    assert geo.mission.sweep_width == pytest.approx(0.01)
+    assert geo.sweep_width_m == DEFAULT_SWEEP_WIDTH_M == 30.0 and geo.sweep_width_from == "default"
+    assert geo.mission.sweep_width == pytest.approx(30.0 / geo.frame.metres_per_unit)
     geo = parse_geojson(doc, sweep_width_m=10.0)
+    assert geo.sweep_width_from == "sweep_width_m"
     assert geo.mission.sweep_width == pytest.approx(10.0 / geo.frame.metres_per_unit)
     with pytest.raises(ValueError, match="sweep_width_m must be a positive number"):
         parse_geojson(doc, sweep_width_m=-1.0)
     with pytest.raises(ValueError, match=r"feature 0 \(id 'north-meadow'\): a sweep width of 0.01 m needs"):
         parse_geojson(doc, sweep_width_m=0.01)
+
+
+def test_sweep_width_is_physical_not_a_fraction_of_the_extent() -> None:
+    """A zone 15 km away (20 times the others' extent) must not change the footprint of every field:
+    it used to be 1 % of the mission's extent."""
+    near = [_square(8.54 + 0.004 * i, 47.40, f"zone-{i}") for i in range(3)]
+    doc = {"type": "FeatureCollection", "features": near}
+    wide = {"type": "FeatureCollection", "features": [*near, _square(8.54, 47.535, "zone-north")]}
+    geo, geo_wide = parse_geojson(doc), parse_geojson(wide)
+    assert geo_wide.mission.n_areas == 4 and geo_wide.frame.metres_per_unit > 10 * geo.frame.metres_per_unit
+    assert geo.sweep_width_m == geo_wide.sweep_width_m == DEFAULT_SWEEP_WIDTH_M
+
+
+def test_swapped_feature_is_named_and_the_rest_still_plans() -> None:
+    """Longitude and latitude swapped in one small zone: the warning names it (not a valid zone) and
+    the other zones are planned in a frame of their own extent; an error with strict."""
+    zones = [_square(8.54 + 0.003 * i, 47.40 + 0.001 * i, f"zone-{i + 1}", d=0.0005) for i in range(5)]
+    ring = zones[3]["geometry"]["coordinates"][0]
+    zones[3]["geometry"]["coordinates"][0] = [[lat, lon] for lon, lat in ring]
+    doc = {"type": "FeatureCollection", "features": zones}
+    with pytest.warns(GeoJSONWarning) as caught:
+        geo = parse_geojson(doc, sweep_width_m=5.0)
+    messages = [str(w.message) for w in caught]
+    assert (
+        len(messages) == 1 and "feature 3 (name 'zone-4') lies" in messages[0] and "left out" in messages[0]
+    )
+    assert geo.mission.n_areas == 4 and geo.skipped == ("feature 3 (name 'zone-4')",)
+    assert geo.names == ("zone-1", "zone-2", "zone-3", "zone-5")
+    assert geo.labels[3] == "feature 4 (name 'zone-5')"  # labels keep the file's feature index
+    assert geo.frame.metres_per_unit < 2_000  # the frame fits the planned zones only
+    with pytest.raises(ValueError, match=r"feature 3 \(name 'zone-4'\) lies .*--strict"):
+        parse_geojson(doc, sweep_width_m=5.0, strict=True)
 
 
 def test_polar_mission_is_refused() -> None:

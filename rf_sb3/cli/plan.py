@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from rf_sb3.cli.export import add_flight_options, flight_options, home_note
+from rf_sb3.io.geojson import DEFAULT_SWEEP_WIDTH_M
 
 OUT_SUFFIXES = (".plan", ".geojson", ".json")
 
@@ -94,7 +95,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=["mission", "transit"],
         help="what to minimise: 'mission' = flown path length (default), 'transit' = legs between areas",
     )
-    parser.add_argument("--sweep-width", type=float, help="sensor footprint in metres (GeoJSON input)")
+    parser.add_argument(
+        "--sweep-width",
+        type=float,
+        metavar="METRES",
+        help="sensor footprint (lane spacing) in metres, GeoJSON input (default: the file's "
+        f"properties.sweep_width_m, else {DEFAULT_SWEEP_WIDTH_M:g} m: a 1-inch survey camera, 8.8 mm lens, "
+        "at 50 m with 60 %% side overlap; never derived from the mission's extent)",
+    )
     parser.add_argument(
         "--shape",
         default="exact",
@@ -138,12 +146,24 @@ def _read_input(args: argparse.Namespace):
                 raise ValueError(f"--origin must be LON,LAT, got {args.origin!r}") from None
             mpu = args.metres_per_unit
             frame = GeoFrame(lon, lat, -mpu / 2, -mpu / 2, mpu)
-        geo = None if frame is None else GeoMission(mission, frame, frame.to_metres(mission.sweep_width))
+        geo = (
+            None
+            if frame is None
+            else GeoMission(
+                mission, frame, frame.to_metres(mission.sweep_width), sweep_width_from="the mission file"
+            )
+        )
         return geo, mission, frame
     data = load_json(path)
     if isinstance(data, dict) and data.get("format") == "rf-sb3-plan":
         mission, _, frame = read_project_json(path)
-        geo = None if frame is None else GeoMission(mission, frame, frame.to_metres(mission.sweep_width))
+        geo = (
+            None
+            if frame is None
+            else GeoMission(
+                mission, frame, frame.to_metres(mission.sweep_width), sweep_width_from="the mission file"
+            )
+        )
         return geo, mission, frame
     with warnings.catch_warnings(record=True) as caught:  # the input's problems, one line each
         warnings.simplefilter("always", UserWarning)
@@ -152,14 +172,36 @@ def _read_input(args: argparse.Namespace):
         )
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)
-    has_width = isinstance(data.get("properties"), dict) and "sweep_width_m" in data["properties"]
-    if args.sweep_width is None and not has_width:
-        print(
-            f"note: no sweep width given; using 0.01 of the mission extent = {geo.sweep_width_m:.1f} m "
-            "(pass --sweep-width METRES)",
-            file=sys.stderr,
-        )
     return geo, geo.mission, geo.frame
+
+
+def _width_source(geo) -> str:
+    """Where a GeoJSON mission's sweep width came from, for the summary."""
+    sources = {
+        "sweep_width_m": "--sweep-width",
+        "properties.sweep_width_m": "the file's properties.sweep_width_m",
+        "default": "default: a 1-inch survey camera at 50 m, 60 % side overlap; --sweep-width sets it",
+    }
+    return sources.get(geo.sweep_width_from, geo.sweep_width_from)
+
+
+def _flight_summary(args: argparse.Namespace, geo, length_m: float) -> str:
+    """Sweep width, flown length in km and the flight time at ``--speed`` (else the ``.plan``'s
+    default speed of the vehicle), one line."""
+    speed = args.speed
+    if speed is None:
+        speed, said = (
+            (5.0, "multirotor default") if args.vehicle == "multirotor" else (15.0, "fixed-wing default")
+        )
+        said = f"{said}; --speed sets it"
+    else:
+        said = "--speed"
+    minutes = length_m / speed / 60.0
+    width = "" if geo is None else f"sweep width {geo.sweep_width_m:g} m ({_width_source(geo)}); "
+    return (
+        f"{width}flown length {length_m / 1000:.2f} km, about {minutes:.0f} min at {speed:g} m/s ({said}; "
+        "path only: no takeoff, climb, turns or return)"
+    )
 
 
 def _make_planner(args: argparse.Namespace):
@@ -176,6 +218,8 @@ def _make_planner(args: argparse.Namespace):
 def _check_outputs(args: argparse.Namespace, has_frame: bool) -> None:
     from rf_sb3.viz import picture_format
 
+    if args.speed is not None and not (np.isfinite(args.speed) and args.speed > 0):
+        raise ValueError(f"--speed must be a positive number of m/s, got {args.speed:g}")
     if args.out is None and args.png is None and args.geojson is None and args.json_out is None:
         raise ValueError("nothing to write: give --out and/or --png (or --geojson / --json)")
     if args.out is not None and Path(args.out).suffix.lower() not in OUT_SUFFIXES:
@@ -268,6 +312,8 @@ def run(args: argparse.Namespace) -> int:
         f"{plan.cost * scale:.1f}{unit} (transit {plan.transit * scale:.1f}{unit}, coverage "
         f"{plan.coverage * scale:.1f}{unit}); path {length * scale:.1f}{unit}, {len(waypoints)} waypoints"
     )
+    if frame is not None:
+        print(_flight_summary(args, geo, length * scale))
     for path in [*texts, *([args.png] if args.png else [])]:
         print(f"wrote {path}")
     return 0

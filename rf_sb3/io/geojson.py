@@ -1,15 +1,22 @@
 """GeoJSON missions in (the output side is :mod:`rf_sb3.io.geojson_write`).
 
 **Input**: a ``FeatureCollection`` of ``Polygon`` features in longitude/latitude (WGS84, RFC 7946).
-Each feature is one search area, in file order (area ``i`` = feature ``i``). Only the exterior ring
+Each feature is one search area, in file order (area ``i`` = feature ``i``, less any far feature
+left out, below). Only the exterior ring
 is used; holes are refused. Rings are cleaned and checked by :mod:`rf_sb3.io.polygons`
 (non-convex areas: an error, or their convex hull / bounding box with ``shape="hull"|"box"``).
 The polygons are projected into a local metric frame and normalized into the unit square by a
 :class:`~rf_sb3.io.frame.GeoFrame`; the sweep width is given in metres. Every problem raises
 ``ValueError`` naming the file, the feature (index, and ``id`` or ``properties.name`` when present)
-and what is wrong. Input that can be planned but is probably a mistake (an unclosed ring, a feature
-far outside the others' extent, e.g. with longitude and latitude swapped) gives a
-:class:`GeoJSONWarning`, or the same ``ValueError`` with ``strict=True``.
+and what is wrong. Input that can be planned but is probably a mistake gives a
+:class:`GeoJSONWarning` naming the feature, or the same ``ValueError`` with ``strict=True``: an
+unclosed ring (planned as closed), a feature far outside the others' extent, e.g. with longitude and
+latitude swapped (left out: the rest of the mission is planned without it, in a frame fitted to the
+rest only, so the stray feature cannot distort or break the others).
+
+The sweep width (sensor footprint between adjacent lanes) is a physical length: the
+``sweep_width_m`` argument, else the collection's ``properties.sweep_width_m``, else
+:data:`DEFAULT_SWEEP_WIDTH_M` -- never derived from the mission's extent.
 
 **Output**: a ``FeatureCollection`` whose first feature is the whole flight path as a
 ``LineString`` (with the plan's cost parts in metres), followed by one ``Polygon`` feature per area
@@ -32,8 +39,10 @@ from envs.mission import overlapping_pairs
 from rf_sb3.io.frame import GeoFrame
 from rf_sb3.io.polygons import SHAPES, clean_polygon
 
-#: sweep width used when none is given: the design's default ``w = 0.01`` of the unit square
-DEFAULT_SWEEP_UNITS = 0.01
+#: sweep width (metres) used when none is given: the lane spacing of a common survey camera, a
+#: 1-inch sensor 13.2 mm wide behind an 8.8 mm lens (DJI Phantom 4 RTK / Zenmuse-class), flown at
+#: the ``.plan``'s default 50 m: 50 m x 13.2 / 8.8 = 75 m across track, at 60 % side overlap = 30 m
+DEFAULT_SWEEP_WIDTH_M = 30.0
 _SCALE_WARN = 1e-3
 #: refuse sweep widths that need more lanes than this across one area (a unit mistake, or a path
 #: too long for an autopilot's mission memory)
@@ -102,6 +111,10 @@ class GeoMission:
     :param properties: each source feature's ``id`` and ``properties``, kept for the outputs
     :param outlines: each source ring in unit-square coordinates (differs from the planned area
         only with ``shape="hull"`` or ``"box"``), for pictures
+    :param sweep_width_from: where the sweep width came from (``"sweep_width_m"``, the collection's
+        ``"properties.sweep_width_m"``, or ``"default"``: :data:`DEFAULT_SWEEP_WIDTH_M`)
+    :param skipped: the labels of the source features left out of the mission (far from the
+        others); ``labels``, ``properties`` and ``outlines`` describe the planned areas only
     """
 
     mission: Mission
@@ -110,6 +123,8 @@ class GeoMission:
     labels: tuple[str, ...] = ()
     properties: tuple[dict, ...] = field(default=(), compare=False)
     outlines: tuple[np.ndarray, ...] = field(default=(), compare=False)
+    sweep_width_from: str = field(default="sweep_width_m", compare=False)
+    skipped: tuple[str, ...] = field(default=(), compare=False)
 
     @property
     def names(self) -> tuple[str | None, ...]:
@@ -233,11 +248,12 @@ def parse_geojson(
 
     Suspicious input gives a :class:`GeoJSONWarning` naming the feature (an error with ``strict``):
     an exterior ring whose last position does not repeat its first (it is closed), a feature far
-    outside the others' extent (:func:`far_features`; e.g. longitude and latitude swapped).
+    outside the others' extent (:func:`far_features`; e.g. longitude and latitude swapped), which
+    is left out of the mission (:attr:`GeoMission.skipped`) so that the rest still plans.
 
     :param data: the decoded JSON (a ``FeatureCollection``)
     :param sweep_width_m: sensor footprint in metres; ``None``: the collection's
-        ``properties.sweep_width_m`` if present, else ``0.01`` of the normalized square
+        ``properties.sweep_width_m`` if present, else :data:`DEFAULT_SWEEP_WIDTH_M` (30 m)
     :param shape: non-convex handling, ``"exact"`` (error), ``"hull"`` or ``"box"``
     :param margin: free border of the unit square (fraction of its side)
     :param source: name used in error messages (the file path)
@@ -274,12 +290,24 @@ def parse_geojson(
                 "last); planned as if it were",
                 strict,
             )
-    for i, gap, extent in far_features(rings):
+    far = far_features(rings)
+    for i, gap, extent in far:
+        left_out = "" if strict else "; left out, the other features are planned without it"
         _suspicious(
             f"{source}: {labels[i]} lies {gap:,.0f} km from the other features, which span {extent:,.1f} km: "
-            "longitude and latitude swapped, or a feature of another mission?",
+            f"longitude and latitude swapped, or a feature of another mission?{left_out}",
             strict,
         )
+    drop = {i for i, _, _ in far}
+    if len(drop) == len(rings):
+        raise ValueError(
+            f"{source}: every feature lies far from all the others (more than {FAR_FACTOR:g} x their extent "
+            f"and {FAR_MIN_KM:g} km); not one mission"
+        )
+    skipped = tuple(labels[i] for i in sorted(drop))
+    features = [f for i, f in enumerate(features) if i not in drop]
+    rings = [r for i, r in enumerate(rings) if i not in drop]
+    labels = tuple(lab for i, lab in enumerate(labels) if i not in drop)
     try:
         frame = GeoFrame.fit(np.concatenate(rings), margin=margin)
     except ValueError as exc:
@@ -303,7 +331,7 @@ def parse_geojson(
                 f"{source}: {labels[i]} has {k} corners but {labels[0]} has {ks[0]}: all areas need the "
                 "same number of corners (shape='box' plans every area as its 4-corner bounding box)"
             )
-    sweep_width_m = _sweep_width(data, sweep_width_m, frame, source)
+    sweep_width_m, width_from = _sweep_width(data, sweep_width_m, source)
     w = frame.to_units(sweep_width_m)
     for poly, lab in zip(polys, labels):
         lanes = float(np.ptp(poly, axis=0).max()) / w
@@ -320,7 +348,9 @@ def parse_geojson(
     try:
         mission = Mission.from_polygons(list(corners), sweep_width=frame.to_units(sweep_width_m))
     except ValueError as exc:
-        raise ValueError(f"{source}: {exc} (area i = feature i)") from exc
+        raise ValueError(
+            f"{source}: {exc} (area i = feature i{', far features left out' if drop else ''})"
+        ) from exc
     props = tuple(
         {
             "id": f.get("id"),
@@ -329,7 +359,7 @@ def parse_geojson(
         for f in features
     )
     outlines = tuple(frame.lonlat_to_unit(r) for r in rings)
-    return GeoMission(mission, frame, sweep_width_m, labels, props, outlines)
+    return GeoMission(mission, frame, sweep_width_m, labels, props, outlines, width_from, skipped)
 
 
 def _ccw(p: np.ndarray) -> np.ndarray:
@@ -337,19 +367,21 @@ def _ccw(p: np.ndarray) -> np.ndarray:
     return p if (x * np.roll(y, -1) - np.roll(x, -1) * y).sum() > 0 else p[::-1]
 
 
-def _sweep_width(data: dict, sweep_width_m: float | None, frame: GeoFrame, source: str) -> float:
+def _sweep_width(data: dict, sweep_width_m: float | None, source: str) -> tuple[float, str]:
+    """``(metres, where it came from)``: the argument, the collection's property, or the default."""
     if sweep_width_m is None:
         props = data.get("properties")
         if isinstance(props, dict) and "sweep_width_m" in props:
             sweep_width_m = props["sweep_width_m"]
-            where = "the collection's properties.sweep_width_m"
+            where = "properties.sweep_width_m"
         else:
-            return frame.to_metres(DEFAULT_SWEEP_UNITS)
+            return DEFAULT_SWEEP_WIDTH_M, "default"
     else:
         where = "sweep_width_m"
     if not _is_number(sweep_width_m) or sweep_width_m <= 0:
-        raise ValueError(f"{source}: {where} must be a positive number of metres, got {sweep_width_m!r}")
-    return float(sweep_width_m)
+        what = "the collection's properties.sweep_width_m" if where != "sweep_width_m" else where
+        raise ValueError(f"{source}: {what} must be a positive number of metres, got {sweep_width_m!r}")
+    return float(sweep_width_m), where
 
 
 def read_geojson(
