@@ -15,6 +15,7 @@ from envs.costs import (
     mode_costs,
     mode_geometry,
     register_cost_model,
+    valid_modes,
 )
 from envs.generators import REGIMES, make_corners, make_missions
 from envs.geometry import N_PATTERNS, PATTERN_NAMES, mode_points
@@ -41,8 +42,16 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module 'envs' has no attribute {name!r}")
 
 
+#: the registered id's defaults: an invalid action costs ``invalid_penalty``, changes nothing and is
+#: counted in ``info`` (instead of raising), so that every SB3 algorithm -- PPO, A2C, DQN without
+#: masks, ``check_env`` -- runs on ``gym.make(ENV_ID)`` as it is; MaskablePPO masks exactly either
+#: way (``action_masks()``). ``CoverageRoutingEnv(...)`` itself keeps ``invalid_action="raise"``.
+REGISTERED_KWARGS: dict[str, Any] = {"invalid_action": "penalize"}
+
 if ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=ENV_ID, entry_point="envs.coverage_env:CoverageRoutingEnv")
+    gymnasium.register(
+        id=ENV_ID, entry_point="envs.coverage_env:CoverageRoutingEnv", kwargs=dict(REGISTERED_KWARGS)
+    )
 
 __all__ = [
     "COST_MODELS",
@@ -51,6 +60,7 @@ __all__ = [
     "N_PATTERNS",
     "PATTERN_NAMES",
     "REGIMES",
+    "REGISTERED_KWARGS",
     "CostModel",
     "CoverageRoutingAEC",
     "CoverageRoutingEnv",
@@ -74,4 +84,5 @@ __all__ = [
     "register_cost_model",
     "register_head",
     "save_missions",
+    "valid_modes",
 ]

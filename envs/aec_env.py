@@ -121,3 +121,19 @@ class CoverageRoutingAEC(AECEnv):
 
     def close(self) -> None:
         self.env.close()
+
+
+#: PettingZoo's naming: ``raw_env`` is the env class, :func:`env` the env with the standard wrappers
+raw_env = CoverageRoutingAEC
+
+
+def env(**kwargs: Any) -> AECEnv:
+    """``CoverageRoutingAEC(**kwargs)`` in PettingZoo's standard wrappers (``OrderEnforcingWrapper``:
+    ``reset`` before ``step``/``observe``; ``AssertOutOfBoundsWrapper``: an action outside the agent's
+    ``Discrete`` space fails), as PettingZoo's own environments' ``env()`` returns them.
+
+    :param kwargs: the keyword arguments of :class:`CoverageRoutingAEC`
+    """
+    from pettingzoo.utils import wrappers
+
+    return wrappers.OrderEnforcingWrapper(wrappers.AssertOutOfBoundsWrapper(CoverageRoutingAEC(**kwargs)))

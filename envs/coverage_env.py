@@ -63,7 +63,17 @@ class CoverageRoutingEnv(gym.Env):
     heads every step pays 0 and the last step pays minus the cost of the finished plan (its order
     with the DP's modes), so the return is again ``-plan_cost`` of ``info["plan"]``: the agent is
     scored on the cost its order really gets. With ``invalid_action="penalize"``, an invalid action
-    costs ``invalid_penalty`` and changes nothing.
+    costs ``invalid_penalty`` and changes nothing; ``info["invalid_action"]`` says why and
+    ``info["invalid_actions"]`` (every step of that mode) counts them in the episode so far.
+
+    ## Registration and masking
+
+    ``gym.make("RouteFormer/CoverageRouting-v0")`` builds this env with ``invalid_action="penalize"``
+    (``envs.REGISTERED_KWARGS``), so that ``check_env`` and algorithms without masks (PPO, A2C, DQN
+    in sequential mode) run on it as it is; the class itself defaults to ``"raise"``. MaskablePPO
+    masks exactly in either mode: it reads ``action_masks()`` (through ``make_vec_env`` wrappers
+    too), so no invalid action is ever taken; pass ``invalid_action="raise"`` to have any that slips
+    through a mask fail loudly.
 
     ## Starting State
 
@@ -91,8 +101,8 @@ class CoverageRoutingEnv(gym.Env):
         (areas as points; implies ``tsp_mode``) or another cost model registered with
         ``envs.costs.register_cost_model``
     :param sweep_width: sensor footprint ``w`` of the generated missions
-    :param invalid_action: ``"raise"`` (a ``ValueError`` naming the head and the index; the state is
-        unchanged) or ``"penalize"``
+    :param invalid_action: ``"raise"`` (the class default: a ``ValueError`` naming the head and the
+        index; the state is unchanged) or ``"penalize"`` (the registered id's default)
     :param invalid_penalty: cost of an invalid action in ``"penalize"`` mode
     :param max_steps: truncation limit in env steps (``None``: the default above)
     :param fixed_heads: head name -> fixed action, e.g. ``{"pattern": 0}`` (the paper without Network III)
@@ -122,6 +132,7 @@ class CoverageRoutingEnv(gym.Env):
         self._row = np.zeros(1, dtype=np.int64)
         self._started = False
         self._over = False
+        self._invalid = 0
 
     # ------------------------------------------------------------------ configuration
     @property
@@ -176,6 +187,7 @@ class CoverageRoutingEnv(gym.Env):
             self._batch.generate(self._row, self.np_random)
         self._started = True
         self._over = False
+        self._invalid = 0
         if self.render_mode == "human":
             self.render()
         return self._observation(), {}
@@ -203,6 +215,9 @@ class CoverageRoutingEnv(gym.Env):
         info: dict[str, Any] = {}
         if fail[0] >= 0:  # penalized: nothing changed, so the reason can still be read off the state
             info["invalid_action"] = batch.describe(0, act, int(fail[0]))
+            self._invalid += 1
+        if self.config.invalid_action == "penalize":
+            info["invalid_actions"] = self._invalid
         term, trunc = bool(terminated[0]), bool(truncated[0])
         if term:
             info["plan"], info["mission"] = batch.finished(self._row)[0]

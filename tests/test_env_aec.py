@@ -26,6 +26,17 @@ def test_api_test(kwargs: dict) -> None:
         api_test(CoverageRoutingAEC(**kwargs), num_cycles=40)
 
 
+def test_pettingzoo_style_factory() -> None:
+    from envs import aec_env
+
+    assert aec_env.raw_env is CoverageRoutingAEC
+    wrapped = aec_env.env(n_areas=3)
+    assert wrapped.unwrapped.__class__ is CoverageRoutingAEC
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        api_test(wrapped, num_cycles=20)
+
+
 def test_agents_follow_the_heads() -> None:
     assert CoverageRoutingAEC(n_areas=3).possible_agents == ["area", "start", "pattern"]
     assert CoverageRoutingAEC(n_areas=3, tsp_mode=True).possible_agents == ["area"]

@@ -75,7 +75,8 @@ def test_render_modes_of_every_env_view() -> None:
 
 
 def test_masks_are_multibinary_and_vecnormalize_leaves_them_alone() -> None:
-    vec = make_vec_env(ENV_ID, n_envs=2, seed=0, env_kwargs={"n_areas": 4})
+    # raise mode: one action outside the masks would fail (the registered default only penalizes)
+    vec = make_vec_env(ENV_ID, n_envs=2, seed=0, env_kwargs={"n_areas": 4, "invalid_action": "raise"})
     space = vec.observation_space
     for key in MASK_KEYS:
         assert isinstance(space[key], spaces.MultiBinary), key
@@ -86,7 +87,7 @@ def test_masks_are_multibinary_and_vecnormalize_leaves_them_alone() -> None:
     norm = VecNormalize(vec, norm_obs_keys=keys)
     model = MaskablePPO("MultiInputPolicy", norm, n_steps=16, batch_size=32, n_epochs=1, policy_kwargs=TINY)
     collector = PlanCollector()
-    model.learn(64, callback=collector)  # raise mode: one action outside the masks would fail
+    model.learn(64, callback=collector)
     obs = norm.reset()
     raw = norm.get_original_obs()
     for key in MASK_KEYS:
@@ -100,14 +101,15 @@ def test_masks_are_multibinary_and_vecnormalize_leaves_them_alone() -> None:
 @pytest.mark.parametrize(
     ("algo", "env_kwargs", "kwargs"),
     [
-        (PPO, {"invalid_action": "penalize"}, {"n_steps": 16, "batch_size": 32, "n_epochs": 1}),
-        (A2C, {"invalid_action": "penalize"}, {"n_steps": 8}),
+        (PPO, {}, {"n_steps": 16, "batch_size": 32, "n_epochs": 1}),  # the registered defaults
+        (A2C, {}, {"n_steps": 8}),
         (
             DQN,
-            {"mode": "sequential", "invalid_action": "penalize"},
+            {"mode": "sequential"},
             {"learning_starts": 0, "buffer_size": 500, "exploration_fraction": 1.0, "train_freq": 4},
         ),
-        (MaskablePPO, {}, {"n_steps": 16, "batch_size": 32, "n_epochs": 1}),
+        # exact masking: in raise mode one action outside the masks would fail
+        (MaskablePPO, {"invalid_action": "raise"}, {"n_steps": 16, "batch_size": 32, "n_epochs": 1}),
     ],
     ids=["ppo", "a2c", "dqn-sequential", "maskable_ppo"],
 )
@@ -120,3 +122,22 @@ def test_sb3_algorithms_with_multi_input_policy_through_make_vec_env(algo, env_k
     for plan, mission in collector.plans:
         _check_plan(plan, mission)
     assert len(model.ep_info_buffer) > 0  # make_vec_env's Monitor: rollout/ep_rew_mean is logged
+
+
+def test_check_env_passes_on_the_registered_id_with_its_defaults() -> None:
+    """``check_env(gym.make(ENV_ID))`` steps random actions: it failed in raise mode at the first
+    already-visited area; the registered id penalizes and counts them instead."""
+    import gymnasium as gym
+    from stable_baselines3.common.env_checker import check_env
+
+    env = gym.make(ENV_ID)
+    assert env.unwrapped.config.invalid_action == "penalize" and env.unwrapped.config.n_areas == 20
+    check_env(env, warn=False)
+    env.reset(seed=0)
+    _, r, *_, info = env.step(np.array([0, 0, 0]))
+    assert info["invalid_actions"] == 0
+    _, r, *_, info = env.step(np.array([0, 0, 0]))  # area 0 again
+    assert r == -1.0 and info["invalid_actions"] == 1 and "already visited" in info["invalid_action"]
+    env.reset(seed=1)
+    assert env.step(np.array([0, 0, 0]))[-1]["invalid_actions"] == 0  # counted per episode
+    assert CoverageRoutingEnv().config.invalid_action == "raise"  # the class keeps the strict default
