@@ -86,24 +86,40 @@ class CoverageBatch:
             return
         cfg = self.config
         corners = make_corners(cfg.regime, cfg.n_areas, rows.size, rng)
+        drawn = corners.shape[2]  # the generators' quadrilaterals
+        counts = None
+        if drawn < cfg.n_corners:  # more corner slots: the padding repeats each area's last corner
+            corners = np.concatenate(
+                [corners, np.repeat(corners[:, :, -1:], cfg.n_corners - drawn, axis=2)], axis=2
+            )
+            counts = np.full((rows.size, cfg.max_areas), drawn, dtype=np.int64)
+        elif drawn > cfg.n_corners:
+            raise ValueError(f"regime {cfg.regime!r} draws {drawn}-corner areas; n_corners={cfg.n_corners}")
         if cfg.n_areas < cfg.max_areas:
             pad = np.zeros((rows.size, cfg.max_areas, cfg.n_corners, 2))
             pad[:, : cfg.n_areas] = corners
             corners = pad
-        self.load(rows, corners, np.full(rows.size, cfg.n_areas), np.full(rows.size, cfg.sweep_width), None)
+        self.load(
+            rows, corners, np.full(rows.size, cfg.n_areas), np.full(rows.size, cfg.sweep_width), None, counts
+        )
 
     def check_missions(self, missions: Sequence[Mission]) -> None:
         """Check that given missions fit this env.
 
-        :raises ValueError: naming the mission that does not fit (not a Mission, wrong ``K``, too many areas)
+        Areas with fewer corners than the env's ``n_corners`` are padded (their extra corner slots
+        are masked); an area with more does not fit.
+
+        :raises ValueError: naming the mission that does not fit (not a Mission, too many corners or areas)
         """
         cfg = self.config
         for i, m in enumerate(missions):
             if not isinstance(m, Mission):
                 raise ValueError(f"mission {i}: expected an envs.Mission, got {type(m).__name__}")
-            if m.n_corners != cfg.n_corners:
+            if m.n_corners > cfg.n_corners:
+                big = int(np.argmax(m.corner_counts))
                 raise ValueError(
-                    f"mission {i}: has K={m.n_corners} corners per area; this env needs K={cfg.n_corners}"
+                    f"mission {i}: has K={m.n_corners} corners per area (area {big}); this env takes at "
+                    f"most n_corners={cfg.n_corners} (EnvConfig n_corners)"
                 )
             if m.n_areas > cfg.max_areas:
                 raise ValueError(f"mission {i}: has {m.n_areas} areas, more than max_areas={cfg.max_areas}")
@@ -117,17 +133,24 @@ class CoverageBatch:
         cfg = self.config
         self.check_missions(missions)
         corners = np.zeros((rows.size, cfg.max_areas, cfg.n_corners, 2))
+        counts = None
         for i, m in enumerate(missions):
+            if m.padded or m.n_corners != cfg.n_corners:
+                if counts is None:
+                    counts = np.full((rows.size, cfg.max_areas), cfg.n_corners, dtype=np.int64)
+                counts[i, : m.n_areas] = m.corner_counts
+                m = m.with_corners(cfg.n_corners)
             corners[i, : m.n_areas] = m.corners
         n = np.array([m.n_areas for m in missions], dtype=np.int64)
         widths = np.array([m.sweep_width for m in missions], dtype=np.float64)
         given = np.empty(rows.size, dtype=object)
         given[:] = list(missions)
-        self.load(rows, corners, n, widths, given)
+        self.load(rows, corners, n, widths, given, counts)
         if not self.state.cost_model.points:  # the geometry just computed serves plan_cost too
             s = self.state
             for row, m in zip(rows.tolist(), missions):
-                remember_modes(m, s.exit_points[row, : m.n_areas], s.lengths[row, : m.n_areas])
+                k = m.n_corners  # the env's extra slots are copies of the last corner's values
+                remember_modes(m, s.exit_points[row, : m.n_areas, :k], s.lengths[row, : m.n_areas, :k])
 
     def load(
         self,
@@ -136,6 +159,7 @@ class CoverageBatch:
         n: np.ndarray,
         widths: np.ndarray,
         missions: np.ndarray | None,
+        counts: np.ndarray | None = None,
     ) -> None:
         """Reset ``rows`` to the start of new missions.
 
@@ -144,10 +168,12 @@ class CoverageBatch:
         :param n: ``(R,)`` real areas per mission
         :param widths: ``(R,)`` sweep widths
         :param missions: ``(R,)`` object array of the given Mission objects, or ``None`` (generated)
+        :param counts: ``(R, N)`` corners of each area (slots beyond repeat its last corner), or
+            ``None`` (every area has ``K``)
         """
         whole = rows.size == self.num and np.array_equal(rows, self._rows)
         sel = slice(None) if whole else rows  # plain copies instead of scatters for the whole batch
-        area_mask = self.state.load_geometry(sel, corners, n, widths, missions, whole)
+        area_mask = self.state.load_geometry(sel, corners, n, widths, missions, whole, counts)
         self._load_tables(rows, sel, area_mask)
         self._refresh_static(rows, whole)
 

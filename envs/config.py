@@ -24,7 +24,7 @@ from envs.heads import DEFAULT_CYCLE, SOLVABLE_HEADS, Head, Layout, resolve_cycl
 
 MODES: tuple[str, ...] = ("joint", "sequential")
 INVALID_ACTIONS: tuple[str, ...] = ("raise", "penalize")
-N_CORNERS = 4  # every generator draws quadrilaterals; given missions must match
+N_CORNERS = 4  # every generator draws quadrilaterals; the default corner slots per area
 
 
 def _caller_level() -> int:
@@ -89,6 +89,7 @@ class EnvConfig:
 
     n_areas: int = 20
     max_areas: int | None = None
+    n_corners: int = N_CORNERS
     regime: str = "paper"
     action_mode: str = "joint"
     invalid_action: str = "raise"
@@ -100,7 +101,6 @@ class EnvConfig:
     solved_heads: Sequence[str] | None = ()
     fixed_heads: Mapping[str, int] | None = field(default_factory=dict)
     max_steps: int | None = None
-    n_corners: int = field(default=N_CORNERS, init=False)
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -129,6 +129,9 @@ class EnvConfig:
         if value is None:
             return self.n_areas
         return _positive_int("max_areas", value, self.n_areas, f"an integer >= n_areas ({self.n_areas})")
+
+    def _valid_n_corners(self, value: object) -> int:
+        return _positive_int("n_corners", value, 3, "an integer >= 3 (corner slots per area)")
 
     def _valid_regime(self, value: object) -> str:
         return _choice("regime", value, list(REGIMES), "unknown {name} {value!r}; choose one of {choices}")

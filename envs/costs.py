@@ -128,7 +128,8 @@ def mode_geometry(mission: Mission, cost_model: str = "transit") -> tuple[np.nda
     """Entry points, exit points and coverage lengths of every mode of every area.
 
     Cost models with areas as points (``"tsp"``): entry = exit = center and zero coverage.
-    Cached on the (immutable) mission.
+    Cached on the (immutable) mission. Padded corner slots (areas with fewer than ``K`` corners)
+    hold copies of the area's last corner's values; they are not modes (:func:`valid_modes`).
 
     :return: ``entries (n, K, P, 2)``, ``exits (n, K, P, 2)``, ``lengths (n, K, P)``
     """
@@ -136,7 +137,20 @@ def mode_geometry(mission: Mission, cost_model: str = "transit") -> tuple[np.nda
         shape = (mission.n_areas, mission.n_corners, N_PATTERNS, 2)
         pts = np.broadcast_to(mission.centers[:, None, None, :], shape)
         return pts, pts, np.zeros(shape[:-1])
-    return _cached(mission, "modes", lambda: _read_only(*mode_points(mission.corners, mission.sweep_width)))
+    counts = mission.corner_counts if mission.padded else None
+    return _cached(
+        mission,
+        "modes",
+        lambda: _read_only(*mode_points(mission.corners, mission.sweep_width, counts=counts)),
+    )
+
+
+def valid_modes(mission: Mission) -> np.ndarray:
+    """``(n, K, P)`` bool: the modes an area may take (every pattern at each of its real corners).
+
+    :param mission: the mission
+    """
+    return np.broadcast_to(mission.corner_mask[:, :, None], (mission.n_areas, mission.n_corners, N_PATTERNS))
 
 
 def remember_modes(mission: Mission, exits: np.ndarray, lengths: np.ndarray) -> None:
@@ -220,7 +234,9 @@ def mode_cost_tensor(mission: Mission, cost_model: str = "transit") -> np.ndarra
     ``D[i, a, j, b] = ‖entry(j, b) − exit(i, a)‖₂ + mode_cost(j, b)`` (:func:`mode_costs`: the
     coverage length in cost model ``"mission"``, nothing in ``"transit"``), so a closed tour's cost
     ``Σ_t D[π_t, a_t, π_{t+1}, a_{t+1}]`` is its :func:`envs.plan_cost`. Diagonal blocks
-    ``D[i, :, i, :]`` are computed but never used by a tour.
+    ``D[i, :, i, :]`` are computed but never used by a tour. A mode that is not one of the area's
+    (a padded corner slot, :func:`valid_modes`) costs ``+inf`` on every leg into and out of it, so
+    no tour of finite cost takes it.
 
     :param mission: the mission
     :param cost_model: a registered cost model (``"transit"``, ``"mission"``, ``"tsp"``, ...)
@@ -241,4 +257,8 @@ def mode_cost_tensor(mission: Mission, cost_model: str = "transit") -> np.ndarra
     extra = mode_costs(mission, cost_model)
     if extra is not None:
         d += extra.reshape(n, -1)[None, None, :, :]
+    if mission.padded:
+        ii, aa = np.nonzero(~valid_modes(mission).reshape(n, -1))
+        d[ii, aa] = np.inf
+        d[:, :, ii, aa] = np.inf
     return d

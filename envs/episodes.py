@@ -19,7 +19,14 @@ def row_mission(state: BatchState, row: int) -> Mission:
     given = state.missions[row]
     if given is not None:
         return given
-    return Mission(state.corners[row, : state.n[row]], sweep_width=float(state.widths[row]), validate=False)
+    n = state.n[row]
+    counts = state.corner_counts[row, :n]
+    return Mission(
+        state.corners[row, :n],
+        sweep_width=float(state.widths[row]),
+        validate=False,
+        corner_counts=None if np.all(counts == state.corners.shape[2]) else counts,
+    )
 
 
 def row_missions(state: BatchState, rows: np.ndarray, sizes: list[int]) -> list[Mission]:
@@ -36,9 +43,16 @@ def row_missions(state: BatchState, rows: np.ndarray, sizes: list[int]) -> list[
     centers = state.centers[rows]
     corners.setflags(write=False)
     centers.setflags(write=False)
+    counts = state.corner_counts[rows]
+    counts.setflags(write=False)
+    full = counts == corners.shape[2]
     out = []
     for i, (g, k, w) in enumerate(zip(given.tolist(), sizes, state.widths[rows].tolist())):
-        out.append(Mission._trusted(corners[i, :k], centers[i, :k], w) if g is None else g)
+        if g is not None:
+            out.append(g)
+            continue
+        mine = None if full[i, :k].all() else counts[i, :k]
+        out.append(Mission._trusted(corners[i, :k], centers[i, :k], w, mine))
     return out
 
 

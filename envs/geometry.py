@@ -32,6 +32,14 @@ counter-clockwise up to corner ``k - 1``, steps to ring ``r + 1``'s corner ``k``
 center ``p``, which is the **exit**.
 
 Coverage length ``l`` is the length of that path (entry to exit).
+
+**Areas with different numbers of corners** share one ``(..., K, 2)`` array, ``K`` the largest
+corner count: area ``i``'s ``K_i`` corners come first and its slots ``K_i .. K-1`` repeat its last
+corner (:func:`pad_polygons`); ``counts`` ``(...)`` holds every ``K_i`` (``3 <= K_i <= K``). The
+rules above apply to the first ``K_i`` corners only (the center is their mean); a padded slot is
+not a mode of the area: its values are copies of those of corner ``K_i - 1`` (finite, so that
+arrays stay well-defined) and every consumer masks it (``envs.Mission.corner_mask``, the env's
+``corner_mask``, ``+inf`` in :func:`envs.costs.mode_cost_tensor`).
 """
 
 from __future__ import annotations
@@ -46,13 +54,63 @@ LAWNMOWER_V, LAWNMOWER_H, SPIRAL = 0, 1, 2
 _EPS = 1e-12
 
 
-def polygon_centers(corners: np.ndarray) -> np.ndarray:
-    """Mean of the corners.
+def polygon_centers(corners: np.ndarray, counts: np.ndarray | None = None) -> np.ndarray:
+    """Mean of the corners (of the first ``counts`` corners of each polygon, when given).
+
+    With ``counts``, the sum runs corner by corner in index order (as :func:`exits_and_lengths`'
+    kernel adds them), so both give the same center bit for bit; without padding it is
+    ``corners.mean(axis=-2)``.
 
     :param corners: ``(..., K, 2)``
+    :param counts: ``(...)`` corners of each polygon (``None``: all ``K``)
     :return: ``(..., 2)``
     """
-    return corners.mean(axis=-2)
+    k_corners = corners.shape[-2]
+    if counts is None or np.all(np.asarray(counts) == k_corners):
+        return corners.mean(axis=-2)
+    counts = np.asarray(counts)
+    total = np.zeros((*corners.shape[:-2], 2))
+    for k in range(k_corners):
+        total += np.where((k < counts)[..., None], corners[..., k, :], 0.0)
+    return total / counts[..., None]
+
+
+def check_counts(counts: object, batch: tuple[int, ...], k_corners: int) -> np.ndarray | None:
+    """Validate per-polygon corner counts; ``None`` when every polygon uses all ``K`` corners.
+
+    :param counts: ``None`` or an integer array broadcastable to ``batch``
+    :param batch: the polygons' batch shape ``corners.shape[:-2]``
+    :param k_corners: ``K``, the padded corner count
+    :return: ``(*batch,)`` int64 counts, or ``None`` (no padding)
+    :raises ValueError: for non-integer counts or counts outside ``[3, K]``
+    """
+    if counts is None:
+        return None
+    arr = np.asarray(counts)
+    if arr.size and not np.issubdtype(arr.dtype, np.integer):
+        raise ValueError(f"corner counts must be integers, got dtype {arr.dtype}")
+    try:
+        arr = np.broadcast_to(arr, batch).astype(np.int64)
+    except ValueError:
+        raise ValueError(f"corner counts of shape {np.shape(counts)} do not fit polygons {batch}") from None
+    if np.any((arr < 3) | (arr > k_corners)):
+        raise ValueError(f"corner counts must lie in [3, K={k_corners}], got {np.unique(arr).tolist()}")
+    return None if np.all(arr == k_corners) else arr
+
+
+def pad_polygons(polygons: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Stack polygons of any corner counts into one padded array (slots past ``K_i`` repeat the last corner).
+
+    :param polygons: ``n`` arrays of shape ``(K_i, 2)``
+    :return: ``corners (n, K, 2)`` with ``K = max K_i`` and ``counts (n,)`` int64
+    """
+    counts = np.array([len(p) for p in polygons], dtype=np.int64)
+    k_corners = int(counts.max()) if counts.size else 0
+    corners = np.zeros((len(polygons), k_corners, 2))
+    for i, p in enumerate(polygons):
+        corners[i, : len(p)] = p
+        corners[i, len(p) :] = p[-1]
+    return corners, counts
 
 
 def signed_areas(corners: np.ndarray) -> np.ndarray:
@@ -136,19 +194,29 @@ def _clip_one(poly: np.ndarray, axis: int, c: float) -> tuple[float, float]:  # 
 
 @numba.njit(cache=True, nogil=True)
 def _modes_kernel(
-    corners: np.ndarray, widths: np.ndarray, with_length: bool, exits: np.ndarray, lengths: np.ndarray
+    corners: np.ndarray,
+    widths: np.ndarray,
+    counts: np.ndarray,
+    with_length: bool,
+    exits: np.ndarray,
+    lengths: np.ndarray,
 ) -> None:  # pragma: no cover - jitted
     """Exit points and coverage lengths of every mode of every polygon (the rules in the module doc).
 
+    Polygon ``i`` is its first ``counts[i]`` corners; its padded slots get copies of the values of
+    its last corner.
+
     :param corners: ``(A, K, 2)`` float64 polygons
     :param widths: ``(A,)`` sweep width of each polygon
+    :param counts: ``(A,)`` int64 corners of each polygon (``3 <= counts[i] <= K``)
     :param with_length: also fill ``lengths``
     :param exits: ``(A, K, P, 2)`` output
     :param lengths: ``(A, K, P)`` output (untouched unless ``with_length``)
     """
-    n_poly, k_corners = corners.shape[0], corners.shape[1]
+    n_poly, k_pad = corners.shape[0], corners.shape[1]
     cap = 1  # scratch size: the most lanes of any polygon
     for i in range(n_poly):
+        k_corners = counts[i]
         for axis in range(2):
             lo_ext = np.inf
             hi_ext = -np.inf
@@ -162,9 +230,10 @@ def _modes_kernel(
     lane_len = np.empty(cap)
     conn_hi = np.empty(cap)
     conn_lo = np.empty(cap)
-    edge = np.empty(k_corners)
+    edge = np.empty(k_pad)
     for i in range(n_poly):
-        poly = corners[i]
+        k_corners = counts[i]
+        poly = corners[i, :k_corners]
         w = widths[i]
         cx = 0.0
         cy = 0.0
@@ -249,6 +318,8 @@ def _modes_kernel(
             exits[i, k, SPIRAL, 0] = cx
             exits[i, k, SPIRAL, 1] = cy
         if not with_length:
+            for k in range(k_corners, k_pad):  # padded slots: copies of the last corner's values
+                exits[i, k] = exits[i, k_corners - 1]
             continue
         d_max = 0.0
         perimeter = 0.0
@@ -276,6 +347,9 @@ def _modes_kernel(
                 sy = s_next * uy - s_now * vy
                 steps += np.sqrt(sx * sx + sy * sy)
             lengths[i, k, SPIRAL] = ring_sum * (perimeter - edge[p]) + steps
+        for k in range(k_corners, k_pad):  # padded slots: copies of the last corner's values
+            exits[i, k] = exits[i, k_corners - 1]
+            lengths[i, k] = lengths[i, k_corners - 1]
 
 
 def exits_and_lengths(
@@ -283,16 +357,20 @@ def exits_and_lengths(
     sweep_width: float | np.ndarray = 0.01,
     with_length: bool = True,
     out: tuple[np.ndarray, np.ndarray] | None = None,
+    counts: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Exit points and coverage lengths of every mode (the entry of mode ``(k, z)`` is corner ``k``).
 
-    One compiled pass per polygon; each polygon's result depends on that polygon alone, so a batch
-    gives bit for bit the values of its members computed one by one.
+    One compiled pass per polygon; each polygon's result depends on that polygon alone (its first
+    ``counts`` corners), so a batch gives bit for bit the values of its members computed one by one,
+    at any padding ``K``.
 
     :param corners: ``(..., K, 2)`` convex counter-clockwise polygons
     :param sweep_width: sensor footprint ``w``: a number, or an array broadcastable to ``corners.shape[:-2]``
     :param with_length: also compute the coverage lengths
     :param out: C-contiguous float64 arrays ``(..., K, P, 2)`` and ``(..., K, P)`` to write into
+    :param counts: ``(...)`` corners of each polygon, or ``None`` (all ``K``); padded slots get the
+        values of the polygon's last corner (module doc)
     :return: ``exits (..., K, P, 2)`` and ``lengths (..., K, P)`` (``None`` unless ``with_length``)
     """
     corners = np.asarray(corners, dtype=np.float64)
@@ -303,6 +381,10 @@ def exits_and_lengths(
     if not np.all(np.isfinite(widths)) or np.any(widths <= 0):
         raise ValueError(f"sweep_width must be a positive finite number, got {sweep_width!r}")
     widths = np.ascontiguousarray(np.broadcast_to(widths, batch)).reshape(-1)
+    checked = check_counts(counts, batch, k_corners)
+    flat_counts = (
+        np.full(widths.shape[0], k_corners, dtype=np.int64) if checked is None else checked.reshape(-1).copy()
+    )
     flat = np.ascontiguousarray(corners.reshape(-1, k_corners, 2))
     if out is not None:
         shapes = ((*batch, k_corners, N_PATTERNS, 2), (*batch, k_corners, N_PATTERNS))
@@ -314,7 +396,7 @@ def exits_and_lengths(
     else:
         exits = np.empty((flat.shape[0], k_corners, N_PATTERNS, 2))
         lengths = np.empty((flat.shape[0], k_corners, N_PATTERNS)) if with_length else np.empty((0, 0, 0))
-    _modes_kernel(flat, widths, with_length, exits, lengths)
+    _modes_kernel(flat, widths, flat_counts, with_length, exits, lengths)
     exits = exits.reshape((*batch, k_corners, N_PATTERNS, 2))
     if not with_length:
         return exits, None
@@ -322,7 +404,10 @@ def exits_and_lengths(
 
 
 def mode_points(
-    corners: np.ndarray, sweep_width: float | np.ndarray = 0.01, with_length: bool = True
+    corners: np.ndarray,
+    sweep_width: float | np.ndarray = 0.01,
+    with_length: bool = True,
+    counts: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Entry points, exit points and coverage lengths of every mode.
 
@@ -330,10 +415,11 @@ def mode_points(
     :param sweep_width: sensor footprint ``w`` (a number, or one per polygon: broadcastable to
         ``corners.shape[:-2]``)
     :param with_length: also compute the coverage lengths (not needed by the transit cost model)
+    :param counts: ``(...)`` corners of each polygon, or ``None`` (all ``K``; module doc)
     :return: ``entries (..., K, P, 2)``, ``exits (..., K, P, 2)``, ``lengths (..., K, P)`` or ``None``
     """
     corners = np.asarray(corners, dtype=np.float64)
-    exits, lengths = exits_and_lengths(corners, sweep_width, with_length)
+    exits, lengths = exits_and_lengths(corners, sweep_width, with_length, counts=counts)
     entries = np.broadcast_to(corners[..., :, None, :], exits.shape).copy()
     return entries, exits, lengths
 

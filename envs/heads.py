@@ -167,6 +167,15 @@ class StartHead(Head):
     def n_actions(self) -> int:
         return self.layout.n_corners
 
+    def table(self, state: BatchState, rows: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+        return state.corner_mask[rows]  # (R, N, K): an area's real corners (not its padded slots)
+
+    def reason(self, state: BatchState, row: int, choices: Mapping[str, int], value: int) -> str:
+        area = choices.get("area")
+        if area is not None and not state.corner_mask[row, area, value]:
+            return f"is a padded corner slot (area {area} has {int(state.corner_counts[row, area])} corners)"
+        return super().reason(state, row, choices, value)
+
     def apply(self, state: BatchState, rows: np.ndarray, choices: Mapping[str, np.ndarray]) -> None:
         _, n, k, _ = state.entry_points.shape
         flat = (rows * n + choices["area"]) * k + choices[self.name]  # one flat gather: cheaper
@@ -183,6 +192,9 @@ class PatternHead(Head):
 
     def n_actions(self) -> int:
         return self.layout.n_patterns
+
+    def table(self, state: BatchState, rows: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+        return state.corner_mask[rows][..., None]  # (R, N, K, 1): no pattern at a padded corner slot
 
     def apply(self, state: BatchState, rows: np.ndarray, choices: Mapping[str, np.ndarray]) -> None:
         _, n, k, p, _ = state.exit_points.shape

@@ -76,7 +76,14 @@ class Plan:
 
         :return: ``(W, 2)`` points in mission (unit-square) coordinates
         """
-        return plan_waypoints(mission.corners, self.order, self.corners, self.patterns, mission.sweep_width)
+        return plan_waypoints(
+            mission.corners,
+            self.order,
+            self.corners,
+            self.patterns,
+            mission.sweep_width,
+            counts=mission.corner_counts if mission.padded else None,
+        )
 
     def to_dict(self) -> dict:
         """JSON-ready description."""
@@ -116,6 +123,15 @@ def _check_decisions(
         bad = np.flatnonzero((a < 0) | (a >= hi))
         if bad.size:
             raise ValueError(f"plan field {name!r}[{bad[0]}] = {a[bad[0]]} out of range [0, {hi})")
+    if mission.padded:
+        counts = mission.corner_counts[order]
+        bad = np.flatnonzero(corners >= counts)
+        if bad.size:
+            t = int(bad[0])
+            raise ValueError(
+                f"plan field 'corners'[{t}] = {corners[t]} is a padded slot: area {order[t]} has "
+                f"{counts[t]} corners [0, {counts[t]})"
+            )
     return order, corners, patterns
 
 
@@ -167,13 +183,16 @@ def plans_waypoints(missions: Sequence[Mission], plans: Sequence[Plan]) -> list[
         raise ValueError(f"{len(plans)} plans for {len(missions)} missions")
     if not plans:
         return []
-    polygons = np.concatenate([m.corners[np.asarray(p.order)] for m, p in zip(missions, plans)])
+    k = max(m.n_corners for m in missions)
+    padded = [m.with_corners(k) for m in missions]
+    polygons = np.concatenate([m.corners[np.asarray(p.order)] for m, p in zip(padded, plans)])
+    counts = np.concatenate([m.corner_counts[np.asarray(p.order)] for m, p in zip(padded, plans)])
     starts = np.concatenate([p.corners for p in plans])
     patterns = np.concatenate([p.patterns for p in plans])
     widths = np.concatenate(
         [np.full(len(p.order), m.sweep_width, dtype=np.float64) for m, p in zip(missions, plans)]
     )
-    flat, lengths = coverage_paths(polygons, starts, patterns, widths)
+    flat, lengths = coverage_paths(polygons, starts, patterns, widths, counts=counts)
     areas = np.array([len(p.order) for p in plans])
     if np.any(areas == 0):
         raise ValueError(f"plan {int(np.flatnonzero(areas == 0)[0])} visits no area")

@@ -47,7 +47,7 @@ def draw_areas(
     :param to_axes: unit square ``(M, 2)`` -> axes coordinates ``(M, 2)``
     :param labels: text per area (``None``: none)
     """
-    for i, poly in enumerate(mission.corners):
+    for i, poly in enumerate(mission.polygons()):  # real corners only (not the padded slots)
         pts = to_axes(poly)
         ax.add_patch(Polygon(pts, closed=True, facecolor=AREA_FACE, edgecolor=AREA_EDGE, lw=1.0, zorder=1))
         if labels is not None and labels[i]:
@@ -79,7 +79,7 @@ def draw_visits(
     ext = to_axes(exits[order, corners, patterns])
     scale = float(np.ptp(to_axes(mission.corners.reshape(-1, 2)), axis=0).max())
     for i, k, z in zip(order.tolist(), corners.tolist(), patterns.tolist()):
-        path = to_axes(coverage_waypoints(mission.corners[i], k, z, mission.sweep_width))
+        path = to_axes(coverage_waypoints(mission.polygon(i), k, z, mission.sweep_width))
         ax.plot(path[:, 0], path[:, 1], color=PATTERN_COLORS[z], lw=0.7, zorder=2)
     legs = [(t, t + 1) for t in range(order.size - 1)] + ([(order.size - 1, 0)] if closed else [])
     for a_t, b_t in legs:

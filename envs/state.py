@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from envs.costs import get_cost_model, penalty_of
-from envs.geometry import N_PATTERNS, exits_and_lengths
+from envs.geometry import N_PATTERNS, exits_and_lengths, polygon_centers
 
 if TYPE_CHECKING:  # pragma: no cover
     from envs.config import EnvConfig
@@ -35,7 +35,9 @@ class BatchState:
     """Arrays of a batch of missions: float64 geometry and the dynamic state.
 
     Geometry (per mission, set at reset): ``corners (B, N, K, 2)``, ``centers (B, N, 2)``,
-    ``area_mask (B, N)``, ``n (B,)``, ``widths (B,)``, ``entry_points (B, N, K, 2)``,
+    ``area_mask (B, N)``, ``corner_counts (B, N)`` (each area's corners; ``K`` for padded areas),
+    ``corner_mask (B, N, K)`` (its real corner slots: the others repeat its last corner and are
+    not modes, ``envs.geometry``), ``n (B,)``, ``widths (B,)``, ``entry_points (B, N, K, 2)``,
     ``exit_points (B, N, K, P, 2)``, ``lengths (B, N, K, P)`` (coverage lengths as
     :func:`envs.mode_geometry` gives them for the cost model: zeros for areas as points), and
     ``mode_costs (B, N, K, P)``, the cost model's additive cost of every mode
@@ -61,6 +63,8 @@ class BatchState:
         self.corners = np.zeros((b, n, k, 2))
         self.centers = np.zeros((b, n, 2))
         self.area_mask = np.zeros((b, n), dtype=bool)
+        self.corner_counts = np.full((b, n), k, dtype=np.int64)
+        self.corner_mask = np.ones((b, n, k), dtype=bool)
         self.entry_points = np.zeros((b, n, k, 2)) if self.cost_model.points else self.corners
         self.exit_points = np.zeros((b, n, k, p, 2))
         self.lengths = np.zeros((b, n, k, p))
@@ -93,6 +97,7 @@ class BatchState:
         widths: np.ndarray,
         missions: np.ndarray | None,
         whole: bool,
+        counts: np.ndarray | None = None,
     ) -> np.ndarray:
         """Set the geometry of rows ``sel`` and restart their episodes.
 
@@ -102,34 +107,48 @@ class BatchState:
         :param widths: ``(R,)`` sweep widths
         :param missions: ``(R,)`` object array of the given Mission objects, or ``None`` (generated)
         :param whole: ``sel`` is the whole batch
+        :param counts: ``(R, N)`` corners of each area (``envs.geometry``'s padding), ``None``: all ``K``
         :return: ``area_mask (R, N)``
         """
         area_mask = np.arange(corners.shape[1]) < n[:, None]
+        k_corners = corners.shape[-2]
+        if counts is not None:
+            counts = np.where(area_mask, counts, k_corners)  # padded areas: whatever, all slots
+            if np.all(counts == k_corners):
+                counts = None
         penalty = None  # first, so that a failing penalty changes nothing
         if self.penalty is not None:
             penalty = np.zeros((*corners.shape[:-1], N_PATTERNS))
             real_widths = np.broadcast_to(widths[:, None], area_mask.shape)[area_mask]
             penalty[area_mask] = penalty_of(self.cost_model, corners[area_mask], real_widths)
-        centers = corners[..., 0, :].copy()  # = corners.mean(axis=-2), the same additions in order
-        for k in range(1, corners.shape[-2]):
-            centers += corners[..., k, :]
-        centers /= corners.shape[-2]
+        if counts is None:
+            centers = corners[..., 0, :].copy()  # = corners.mean(axis=-2), the same additions in order
+            for k in range(1, k_corners):
+                centers += corners[..., k, :]
+            centers /= k_corners
+        else:
+            centers = polygon_centers(corners, counts)
         self.n[sel] = n
         self.widths[sel] = widths
         self.corners[sel] = corners
         self.centers[sel] = centers
         self.area_mask[sel] = area_mask
+        self.corner_counts[sel] = k_corners if counts is None else counts
+        self.corner_mask[sel] = True if counts is None else np.arange(k_corners) < counts[..., None]
         if self.cost_model.points:  # areas as points
             self.entry_points[sel] = centers[:, :, None, :]
             self.exit_points[sel] = centers[:, :, None, None, :]
             self.lengths[sel] = 0.0
         elif whole and area_mask.all():  # the hot path: straight into the state arrays
-            exits_and_lengths(corners, widths[:, None], out=(self.exit_points, self.lengths))
+            exits_and_lengths(corners, widths[:, None], out=(self.exit_points, self.lengths), counts=counts)
         else:  # only the real areas: padded ones are not polygons
             exits = np.zeros((*corners.shape[:-1], N_PATTERNS, 2))
             lengths = np.zeros((*corners.shape[:-1], N_PATTERNS))
             real_widths = np.broadcast_to(widths[:, None], area_mask.shape)[area_mask]
-            exits[area_mask], lengths[area_mask] = exits_and_lengths(corners[area_mask], real_widths)
+            real_counts = None if counts is None else counts[area_mask]
+            exits[area_mask], lengths[area_mask] = exits_and_lengths(
+                corners[area_mask], real_widths, counts=real_counts
+            )
             self.exit_points[sel] = exits
             self.lengths[sel] = lengths
         if penalty is not None:

@@ -15,6 +15,7 @@ from envs.geometry import (
     _clip_line,
     _lane_counts,
     _spiral_rings,
+    check_counts,
 )
 
 
@@ -63,7 +64,12 @@ def coverage_waypoints(
 
 
 def plan_waypoints(
-    corners: np.ndarray, order: np.ndarray, starts: np.ndarray, patterns: np.ndarray, sweep_width: float
+    corners: np.ndarray,
+    order: np.ndarray,
+    starts: np.ndarray,
+    patterns: np.ndarray,
+    sweep_width: float,
+    counts: np.ndarray | None = None,
 ) -> np.ndarray:
     """A whole plan's flight path at once: :func:`coverage_waypoints` of every visited area, in
     order, closed back to the first entry (the same points, computed for all areas together).
@@ -73,12 +79,16 @@ def plan_waypoints(
     :param starts: ``(n,)`` start corner of each visited area
     :param patterns: ``(n,)`` pattern of each visited area
     :param sweep_width: sensor footprint ``w``
+    :param counts: ``(N,)`` corners of each area (padded polygons, ``envs.geometry``), or ``None``
     :return: ``(W, 2)`` waypoints
     """
     order = np.asarray(order, dtype=np.int64)
     if order.shape[0] == 0:
         raise ValueError("plan_waypoints needs at least one visited area")
-    flat, _ = coverage_paths(np.asarray(corners, dtype=np.float64)[order], starts, patterns, sweep_width)
+    visited = None if counts is None else np.asarray(counts)[order]
+    flat, _ = coverage_paths(
+        np.asarray(corners, dtype=np.float64)[order], starts, patterns, sweep_width, counts=visited
+    )
     return np.concatenate([flat, flat[:1]], axis=0)
 
 
@@ -125,7 +135,11 @@ def _lawnmower_paths(
 
 
 def coverage_paths(
-    polygons: np.ndarray, starts: np.ndarray, patterns: np.ndarray, sweep_width: float | np.ndarray
+    polygons: np.ndarray,
+    starts: np.ndarray,
+    patterns: np.ndarray,
+    sweep_width: float | np.ndarray,
+    counts: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`coverage_waypoints` of many (polygon, mode) pairs at once, concatenated.
 
@@ -133,9 +147,47 @@ def coverage_paths(
     :param starts: ``(A,)`` start corner of each
     :param patterns: ``(A,)`` pattern of each
     :param sweep_width: ``w``, a float or ``(A,)`` (one per polygon)
+    :param counts: ``(A,)`` corners of each polygon (the first ``counts[a]`` are real, the rest
+        padding: ``envs.geometry``), or ``None`` (all ``K``); a start must be a real corner
     :return: ``(sum(lengths), 2)`` the paths one after the other, and ``lengths`` ``(A,)``
     """
     poly = np.asarray(polygons, dtype=np.float64)
+    checked = check_counts(counts, poly.shape[:1], poly.shape[1]) if poly.ndim == 3 else None
+    if checked is not None:
+        return _coverage_paths_padded(poly, starts, patterns, sweep_width, checked)
+    return _coverage_paths(poly, starts, patterns, sweep_width)
+
+
+def _coverage_paths_padded(
+    poly: np.ndarray,
+    starts: np.ndarray,
+    patterns: np.ndarray,
+    sweep_width: float | np.ndarray,
+    counts: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`coverage_paths` of padded polygons: each group of equal corner count on its real corners."""
+    starts = np.asarray(starts, dtype=np.int64)
+    patterns = np.asarray(patterns, dtype=np.int64)
+    n = poly.shape[0]
+    width = np.broadcast_to(np.asarray(sweep_width, dtype=np.float64), (n,))
+    if starts.shape != (n,) or np.any((starts < 0) | (starts >= counts)):
+        bad = int(np.flatnonzero((starts < 0) | (starts >= counts))[0]) if starts.shape == (n,) else 0
+        raise ValueError(f"start corner of polygon {bad} out of range [0, {counts[bad]})")
+    paths: list[np.ndarray] = [np.empty((0, 2))] * n
+    lengths = np.zeros(n, dtype=np.int64)
+    for c in np.unique(counts):
+        idx = np.flatnonzero(counts == c)
+        flat, length = _coverage_paths(poly[idx, :c], starts[idx], patterns[idx], width[idx])
+        lengths[idx] = length
+        for a, piece in zip(idx, np.split(flat, np.cumsum(length)[:-1])):
+            paths[a] = piece
+    return np.concatenate(paths, axis=0), lengths
+
+
+def _coverage_paths(
+    poly: np.ndarray, starts: np.ndarray, patterns: np.ndarray, sweep_width: float | np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`coverage_paths` of polygons that use all their ``K`` corners."""
     starts = np.asarray(starts, dtype=np.int64)
     patterns = np.asarray(patterns, dtype=np.int64)
     n, k_corners = poly.shape[:2]

@@ -21,6 +21,8 @@ from __future__ import annotations
 import numpy as np
 
 from envs import Mission
+from envs.geometry import pad_polygons
+from envs.mission import canonical_corner_order
 
 #: name → (A, b) with g(p) = A @ p + b
 TRANSFORMS: dict[str, tuple[np.ndarray, np.ndarray]] = {
@@ -86,7 +88,7 @@ def keeps_plan_costs(mission: Mission) -> bool:
     true when every area is an axis-aligned rectangle (four corners, two distinct x and two
     distinct y values each; exact comparison, so noisy input counts as general quadrilaterals)."""
     c = mission.corners
-    if c.shape[1] != 4:
+    if c.shape[1] != 4 or mission.padded:
         return False
     xs, ys = np.sort(c[..., 0], axis=1), np.sort(c[..., 1], axis=1)
     pairs = lambda v: (v[:, 0] == v[:, 1]) & (v[:, 2] == v[:, 3]) & (v[:, 1] < v[:, 2])  # noqa: E731
@@ -102,6 +104,10 @@ def transform_mission(mission: Mission, name: str) -> Mission:
     """
     if name == "identity":
         return mission
+    if mission.padded:  # areas of different corner counts: each on its real corners, padded again
+        polygons = [canonical_corner_order(apply(name, p)) for p in mission.polygons()]
+        corners, counts = pad_polygons(polygons)
+        return Mission(corners, sweep_width=mission.sweep_width, validate=False, corner_counts=counts)
     corners = canonical_corners(apply(name, mission.corners))
     return Mission(corners, sweep_width=mission.sweep_width, validate=False)
 
@@ -126,5 +132,6 @@ def map_decisions_back(
     chosen = transformed.corners[order, corners]  # (n, 2) in the transformed frame
     back = invert(name, chosen)
     dist = np.linalg.norm(mission.corners[order] - back[:, None, :], axis=-1)  # (n, K)
+    dist = np.where(mission.corner_mask[order], dist, np.inf)  # never a padded corner slot
     new_corners = dist.argmin(axis=1).astype(np.int64)
     return order, new_corners, mirrored_patterns(name, patterns)

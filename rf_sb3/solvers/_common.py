@@ -50,17 +50,37 @@ def check_mission(mission: Mission) -> None:
 def make_problem(mission: Mission, cost_model: str = "transit", fixed_modes: object = None) -> Problem:
     """Build the cost tensor of a mission, optionally with every area's mode fixed in advance.
 
+    Areas with fewer corners than ``K`` (padded slots, ``envs.Mission``): the mission's cost tensor
+    prices their padded modes ``+inf``; here each padded mode is replaced by a copy of the same
+    pattern at the area's last real corner (``mode_map`` points to that real mode), so ``D`` stays
+    finite for every solver's arithmetic and no solver can return a padded mode.
+
     :param mission: the mission
     :param cost_model: ``"transit"``, ``"mission"`` or ``"tsp"``
     :param fixed_modes: ``None`` (all ``K·P`` modes free), one mode index for every area, or an
         ``(n,)`` array of mode indices (``a = corner * P + pattern``) by area index
-    :raises ValueError: naming a mode out of range or a wrong shape
+    :raises ValueError: naming a mode out of range, a padded mode or a wrong shape
     """
     check_mission(mission)
     D = np.ascontiguousarray(envs.mode_cost_tensor(mission, cost_model), dtype=np.float64)
     n, m = D.shape[0], D.shape[1]
+    p = envs.N_PATTERNS
+    counts = mission.corner_counts
     if fixed_modes is None:
-        return Problem(D, np.tile(np.arange(m, dtype=np.int64), (n, 1)), cost_model, mission.centers)
+        mode_map = np.tile(np.arange(m, dtype=np.int64), (n, 1))
+        if mission.padded:
+            last = ((counts - 1) * p)[:, None] + mode_map % p  # the pattern at the last real corner
+            mode_map = np.where(mode_map < (counts * p)[:, None], mode_map, last)
+            rows = np.arange(n)
+            D = np.ascontiguousarray(
+                D[
+                    rows[:, None, None, None],
+                    mode_map[:, :, None, None],
+                    rows[None, None, :, None],
+                    mode_map[None, None],
+                ]
+            )
+        return Problem(D, mode_map, cost_model, mission.centers)
     fm = np.asarray(fixed_modes)
     if fm.ndim == 0:
         fm = np.full(n, fm)
@@ -74,6 +94,13 @@ def make_problem(mission: Mission, cost_model: str = "transit", fixed_modes: obj
             f"fixed_modes[{bad[0]}] = {fm[bad[0]]} out of range [0, {m}) (mode = corner * P + pattern)"
         )
     fm = fm.astype(np.int64)
+    bad = np.flatnonzero(fm >= counts * p)
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(
+            f"fixed_modes[{i}] = {fm[i]} is a padded corner slot: area {i} has {counts[i]} corners "
+            f"(modes [0, {counts[i] * p}))"
+        )
     sub = D[np.arange(n)[:, None], fm[:, None], np.arange(n)[None, :], fm[None, :]]
     return Problem(
         np.ascontiguousarray(sub[:, None, :, None]), fm[:, None].copy(), cost_model, mission.centers

@@ -33,7 +33,8 @@ def solve_fixed_entry(
     :param cost_model: ``"transit"``, ``"mission"`` or ``"tsp"``
     :param seed: LKH seed
     :param time_limit: LKH ``TIME_LIMIT`` in seconds
-    :param corner: entry corner of every area (default 0, the bottom-left-most corner)
+    :param corner: entry corner of every area (default 0, the bottom-left-most corner; a corner
+        every area has: below the smallest corner count)
     :param pattern: pattern of every area (default 0, ``lawnmower_v``)
     :param modes: ``(n,)`` mode index ``corner * P + pattern`` per area (overrides ``corner``/``pattern``)
     :param runs: LKH runs
@@ -42,7 +43,7 @@ def solve_fixed_entry(
     :return: ``(plan, info)``
     """
     if modes is None:
-        k, p = mission.n_corners, envs.N_PATTERNS
+        k, p = int(mission.corner_counts.min()), envs.N_PATTERNS
         for name, v, hi in (("corner", corner, k), ("pattern", pattern, p)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 0 <= v < hi:
                 raise ValueError(f"option {name!r} must be an integer in [0, {hi}), got {v!r}")
