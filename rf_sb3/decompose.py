@@ -93,6 +93,40 @@ def _cluster_tour(backend: object, centroids: list[np.ndarray]) -> list[np.ndarr
     return out  # type: ignore[return-value]
 
 
+def best_cluster_orders(
+    backend: object,
+    missions: Sequence[Mission],
+    cost_tensors: Sequence[np.ndarray],
+    cluster_size: int = 18,
+    constructions: int = 1,
+    transforms: int = 8,
+) -> list[np.ndarray]:
+    """The cheapest (exact modes) of ``constructions`` cluster tours of each mission: k-means seeds
+    ``0, 1, …``, every second one with clusters a third larger (``cluster_size * 4 // 3``), since
+    the tour's structure depends much on where the clusters fall.
+
+    :param constructions: tours built per mission (each one :func:`cluster_orders` call)
+    :return: one order ``(n,)`` per mission
+    """
+    from envs.mode_dp import mode_dp
+
+    if isinstance(constructions, bool) or not isinstance(constructions, (int, np.integer)) or constructions < 1:
+        raise ValueError(f"constructions must be a positive integer, got {constructions!r}")
+    best: list[tuple[float, np.ndarray]] = []
+    for c in range(int(constructions)):
+        size = cluster_size if c % 2 == 0 else max(2, cluster_size * 4 // 3)
+        orders = cluster_orders(backend, missions, cost_tensors, size, transforms, seed=c)
+        for b, (D, order) in enumerate(zip(cost_tensors, orders)):
+            cost = mode_dp(D, order)[0]
+            if c == 0:
+                best.append((cost, order))
+            elif cost < best[b][0]:
+                best[b] = (cost, order)
+        if all(m.n_areas <= size for m in missions):  # one cluster each: every construction is the same
+            break
+    return [order for _, order in best]
+
+
 def cluster_orders(
     backend: object,
     missions: Sequence[Mission],
@@ -165,4 +199,4 @@ def cluster_orders(
     return orders  # type: ignore[return-value]
 
 
-__all__ = ["cluster_orders", "kmeans"]
+__all__ = ["best_cluster_orders", "cluster_orders", "kmeans"]

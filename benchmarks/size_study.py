@@ -1,0 +1,174 @@
+"""Size-generalization study: candidates graded on validation missions at n = 20, 50, 100 (run by hand).
+
+    python benchmarks/size_study.py --run "shipped=paper" \\
+        --run "reinforce_n50=runs/n50/checkpoints/*.zip" --out results/size_study
+
+Every ``--run LABEL=GLOB`` is a training run (its checkpoints, or one model): each file is graded
+with ``--decodes`` on the validation missions ``envs.make_missions("paper", n, count, seed=77000 +
+n)`` (used for choosing decode options and checkpoints only, never reported: the reported sets of
+``benchmarks/scaling.py`` use other seeds). Gap = cost / best known - 1, best known = the cheaper
+of ``two_stage`` and ``local_search`` on the mission (cached in ``<out>/reference_n<n>.npz``).
+
+A checkpoint's training CPU-minutes are read from its run: the minutes between the run's log
+directory being made and the checkpoint being written, on one core (``--cpu-minutes-offset``
+adds the cost of the weights it started from, e.g. 0 for a fine-tune counted on its own).
+
+Writes ``<out>/size_study.csv`` (run, file, CPU-minutes, n, decode, gap, time per mission, load)
+and ``<out>/size_study.png`` (gap against training CPU-minutes, one panel per size); unless
+``--no-docs`` also copies both into ``docs/`` (``docs/size_study.csv``, ``docs/img/size_study.png``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import glob
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+import envs
+
+ROOT = Path(__file__).resolve().parents[1]
+SIZES = (20, 50, 100)
+COUNTS = {20: 64, 50: 32, 100: 16}
+#: validation missions: ``make_missions("paper", n, count, seed=VALIDATION_SEED + n)``
+VALIDATION_SEED = 77000
+#: decodes by name: Planner.plan keyword arguments
+DECODES: dict[str, dict] = {
+    "greedy": {"decode": "greedy", "refine": "mode_dp"},
+    "symmetry4": {"decode": "symmetry", "starts": 4, "refine": "mode_dp"},
+    "clusters_redecode": {"decode": "clusters", "refine": "redecode"},
+}
+
+
+def validation_missions(n: int, count: int) -> list[envs.Mission]:
+    return envs.make_missions("paper", n, count, seed=VALIDATION_SEED + n)
+
+
+def reference(n: int, count: int, out: Path) -> np.ndarray:
+    """Best known cost per validation mission (``two_stage`` and ``local_search``), cached."""
+    from rf_sb3.solvers import solve
+
+    path = out / f"reference_n{n}_c{count}.npz"
+    if path.exists():
+        return np.load(path)["best"]
+    missions = validation_missions(n, count)
+    best = np.array([min(solve(m, "two_stage").cost, solve(m, "local_search").cost) for m in missions])
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez(path, best=best)
+    return best
+
+
+def cpu_minutes(path: Path, offset: float) -> float:
+    """Training minutes of a checkpoint: its mtime minus its run directory's creation (one core)."""
+    run_dir = path.parent.parent if path.parent.name == "checkpoints" else None
+    if run_dir is None:
+        return offset
+    start = min(p.stat().st_mtime for p in run_dir.iterdir())
+    return offset + (path.stat().st_mtime - start) / 60.0
+
+
+def grade(model: str, decodes: list[str], out: Path, trusted: bool) -> list[dict]:
+    import torch
+
+    from rf_sb3 import Planner
+
+    torch.set_num_threads(1)
+    planner = Planner.load(model, trusted=trusted, env_kwargs=None)
+    rows = []
+    for n in SIZES:
+        missions = validation_missions(n, COUNTS[n])
+        best = reference(n, COUNTS[n], out)
+        for name in decodes:
+            load = os.getloadavg()[0]
+            t0 = time.perf_counter()
+            costs = np.array([p.cost for p in planner.plan(missions, **DECODES[name])])
+            per = (time.perf_counter() - t0) / len(missions)
+            rows.append(
+                {
+                    "n": n,
+                    "decode": name,
+                    "gap_pct": float(100 * (costs / best - 1).mean()),
+                    "ms_per_mission": 1000 * per,
+                    "load1": (load + os.getloadavg()[0]) / 2,
+                }
+            )
+            print(f"  n={n} {name}: {rows[-1]['gap_pct']:.2f} %", flush=True)
+    return rows
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(SIZES), figsize=(4.2 * len(SIZES), 3.8))
+    for ax, n in zip(axes, SIZES):
+        keys = sorted({(r["run"], r["decode"]) for r in rows if int(r["n"]) == n})
+        for run, decode in keys:
+            pts = sorted(
+                (float(r["cpu_minutes"]), float(r["gap_pct"]))
+                for r in rows
+                if int(r["n"]) == n and r["run"] == run and r["decode"] == decode
+            )
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=f"{run} {decode}")
+        ax.set_title(f"validation n = {n}")
+        ax.set_xlabel("training CPU-minutes")
+        ax.set_ylabel("mean gap to best known, %")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--run", action="append", required=True, help="LABEL=GLOB of model files")
+    parser.add_argument("--decodes", default="greedy", help=f"comma-separated, of {sorted(DECODES)}")
+    parser.add_argument("--cpu-minutes-offset", type=float, default=0.0)
+    parser.add_argument("--trust-checkpoint", action="store_true", help="the checkpoints are your own runs")
+    parser.add_argument("--out", default="results/size_study")
+    parser.add_argument("--no-docs", action="store_true")
+    args = parser.parse_args()
+    decodes = args.decodes.split(",")
+    unknown = [d for d in decodes if d not in DECODES]
+    if unknown:
+        parser.error(f"unknown decodes {unknown}; choose from {sorted(DECODES)}")
+    out = Path(args.out)
+    csv_path = out / "size_study.csv"
+    rows: list[dict] = []
+    if csv_path.exists():  # resume: files already graded are kept
+        with csv_path.open() as f:
+            rows = list(csv.DictReader(f))
+    done = {(r["run"], r["file"], r["decode"]) for r in rows}
+    for spec in args.run:
+        label, _, pattern = spec.partition("=")
+        files = sorted(glob.glob(pattern), key=os.path.getmtime) or [pattern]  # a shipped name
+        for file in files:
+            if all((label, file, d) in done for d in decodes):
+                continue
+            print(f"{label}: {file}", flush=True)
+            minutes = cpu_minutes(Path(file), args.cpu_minutes_offset) if Path(file).exists() else 0.0
+            for r in grade(file, decodes, out, args.trust_checkpoint):
+                rows.append({"run": label, "file": file, "cpu_minutes": round(minutes, 1), **r})
+            out.mkdir(parents=True, exist_ok=True)
+            with csv_path.open("w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=list(rows[0]))
+                w.writeheader()
+                w.writerows(rows)
+    plot(rows, out / "size_study.png")
+    if not args.no_docs:
+        (ROOT / "docs" / "size_study.csv").write_text(csv_path.read_text())
+        plot(rows, ROOT / "docs" / "img" / "size_study.png")
+
+
+if __name__ == "__main__":
+    main()
