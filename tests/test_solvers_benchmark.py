@@ -151,3 +151,25 @@ def test_cli_errors_leave_no_file(tmp_path: Path, capsys: pytest.CaptureFixture)
     rc = main(["benchmark", "--data", str(good), "--methods", "nearest,bogus", "--out", str(tmp_path / "o")])
     assert rc == 2 and "bogus" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_solvers_honour_omp_num_threads(monkeypatch: pytest.MonkeyPatch, missions) -> None:
+    """CP-SAT (``exact`` above Held-Karp's n) ran 2 worker threads under ``OMP_NUM_THREADS=1``; the
+    harness now passes the budget as ``workers`` unless the spec gives its own."""
+    import rf_sb3.solvers
+
+    seen: list[dict] = []
+    real = rf_sb3.solvers.solve_with_info
+
+    def spy(mission, method, **options):
+        seen.append(options)
+        return real(mission, method, **options)
+
+    monkeypatch.setattr(rf_sb3.solvers, "solve_with_info", spy)
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    make_method("exact:backend=cpsat:time_limit=5").solve_one(missions[0], "transit")
+    assert seen[-1]["workers"] == 1
+    assert make_method("exact:workers=3").options()["workers"] == 3  # the spec wins
+    assert "workers" not in make_method("local_search").options()  # only solvers that have threads
+    monkeypatch.delenv("OMP_NUM_THREADS")
+    assert "workers" not in make_method("exact").options()  # the solver's own default

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import ast
 import importlib
+import os
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
@@ -88,8 +89,22 @@ class Method(ABC):
         return out
 
 
+def thread_budget() -> int | None:
+    """The threads a solver may use, as the user asked through ``OMP_NUM_THREADS`` (a positive
+    integer), else ``None`` (each solver's own default)."""
+    try:
+        n = int(os.environ.get("OMP_NUM_THREADS", ""))
+    except ValueError:
+        return None
+    return n if n > 0 else None
+
+
 class SolverMethod(Method):
     """A learning-free solver of :mod:`rf_sb3.solvers`, one mission at a time.
+
+    A solver with a ``workers`` option (``exact``'s CP-SAT back-end, 2 threads by default, the one
+    solver that runs more than one thread) gets ``workers = OMP_NUM_THREADS`` when that is set and
+    the spec does not say otherwise (:func:`thread_budget`), so ``OMP_NUM_THREADS=1`` means one core.
 
     :param solver: the solver name
     :param label: table label
@@ -107,6 +122,9 @@ class SolverMethod(Method):
             raise ValueError("give cost_model to the benchmark, not to a method")
         self.name = solver
         self._options = dict(options)
+        budget = thread_budget()
+        if "workers" in valid and "workers" not in options and budget is not None:
+            self._options["workers"] = budget
         super().__init__(label)
 
     def options(self) -> dict:

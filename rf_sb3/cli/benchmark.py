@@ -15,11 +15,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--methods",
         required=True,
         help="comma-separated specs name[:key=value...], e.g. exact,local_search:restarts=40,lkh:runs=5; "
-        "names: " + ", ".join(sorted(METHODS)),
+        "names: " + ", ".join(sorted(METHODS)) + ". exact above 18 areas runs CP-SAT for up to time_limit "
+        "(60 s) a mission, with workers = OMP_NUM_THREADS threads when that is set (else 2)",
     )
-    parser.add_argument("--out", required=True, help="output directory for summary.md/.csv")
-    parser.add_argument("--cost-model", default="transit", help="transit (default), mission or tsp")
-    parser.add_argument("--limit", type=int, default=None, help="use only the first LIMIT missions")
+    parser.add_argument("--out", required=True, help="output directory for summary.md/.csv (created)")
+    parser.add_argument(
+        "--cost-model", default="transit", help="transit, mission or tsp (default: %(default)s)"
+    )
+    parser.add_argument(
+        "--limit", type=int, default=None, help="use only the first LIMIT missions (default: all)"
+    )
     parser.add_argument("--cache-dir", default=None, help="result cache (default OUT/cache)")
     parser.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
