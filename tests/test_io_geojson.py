@@ -222,16 +222,6 @@ GOOD_RING = [[8.5, 47.4], [8.501, 47.4], [8.501, 47.401], [8.5, 47.401], [8.5, 4
             ),
             r"feature 0: position 1 has a missing or non-numeric coordinate",
         ),
-        (
-            _collection(
-                {"type": "Polygon", "coordinates": [GOOD_RING]},
-                {
-                    "type": "Polygon",
-                    "coordinates": [[[8.51, 47.4], [8.512, 47.4], [8.511, 47.401], [8.51, 47.4]]],
-                },
-            ),
-            r"feature 1 has 3 corners but feature 0 has 4",
-        ),
         ([1, 2, 3], r"not GeoJSON"),
     ],
 )

@@ -6,6 +6,8 @@ slots are never modes: every cost here is recomputed independently from the real
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -230,3 +232,99 @@ def test_shipped_model_plans_triangles_beside_rectangles() -> None:
         assert plan.cost == pytest.approx(ref, rel=1e-9) and plan_cost(m, plan) == pytest.approx(
             ref, rel=1e-9
         )
+
+
+# ------------------------------------------------------------------------------ GeoJSON, QGC, pictures
+def _feature(name: str, lonlat: list[tuple[float, float]]) -> dict:
+    ring = [[float(x), float(y)] for x, y in lonlat]
+    return {
+        "type": "Feature",
+        "id": name,
+        "properties": {},
+        "geometry": {"type": "Polygon", "coordinates": [[*ring, ring[0]]]},
+    }
+
+
+def _fields() -> dict:
+    """A triangle, a hexagon, a rectangle and an L (concave) near Zurich."""
+    lon, lat, d = 8.5, 47.4, 0.002
+    hexagon = [(lon + 0.006 + 0.001 * np.cos(a), lat + 0.001 * np.sin(a)) for a in np.arange(6) * np.pi / 3]
+    ell = [(5, 4), (8, 4), (8, 5), (6, 5), (6, 7), (5, 7)]
+    return {
+        "type": "FeatureCollection",
+        "features": [
+            _feature("tri", [(lon, lat), (lon + d, lat), (lon + d / 2, lat + d)]),
+            _feature("hex", hexagon),
+            _feature(
+                "rect",
+                [
+                    (lon, lat + 0.004),
+                    (lon + 0.003, lat + 0.004),
+                    (lon + 0.003, lat + 0.006),
+                    (lon, lat + 0.006),
+                ],
+            ),
+            _feature("ell", [(lon + 0.001 * x, lat + 0.001 * y) for x, y in ell]),
+        ],
+    }
+
+
+def test_geojson_areas_of_any_shape() -> None:
+    from rf_sb3.io import parse_geojson
+
+    doc = _fields()
+    with pytest.raises(ValueError, match=r"feature 3 \(id 'ell'\): not convex"):
+        parse_geojson(doc)
+    with pytest.warns(
+        UserWarning, match=r"feature 3 \(id 'ell'\) is not convex: planned as its convex hull \(5 corners"
+    ):
+        geo = parse_geojson(doc, shape="hull")
+    assert geo.mission.corner_counts.tolist() == [3, 6, 4, 5]
+    doc["features"] = doc["features"][:3]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # convex fields: no hull warning
+        assert parse_geojson(doc).mission.corner_counts.tolist() == [3, 6, 4]
+
+
+def test_cli_plans_mixed_shapes_into_qgc_json_geojson_and_a_picture(tmp_path, capsys) -> None:
+    import json
+
+    from rf_sb3.cli import main
+    from rf_sb3.io import qgc_waypoints, read_project_json
+
+    src = tmp_path / "fields.geojson"
+    src.write_text(json.dumps(_fields()))
+    out, js, gj, png = (tmp_path / n for n in ("m.plan", "m.json", "m.geojson", "m.png"))
+    args = ["plan", str(src), "--out", str(out), "--json", str(js), "--geojson", str(gj), "--png", str(png)]
+    assert main([*args, "--shape", "hull", "--method", "exact"]) == 0
+    assert "feature 3 (id 'ell') is not convex: planned as its convex hull" in capsys.readouterr().err
+    mission, plan, frame = read_project_json(js)  # re-validated, cost recomputed from the geometry
+    assert mission.corner_counts.tolist() == [3, 6, 4, 5]
+    assert np.all(plan.corners < mission.corner_counts[plan.order])
+    ref = reference_cost(mission, plan.order, plan.corners, plan.patterns, plan.cost_model)
+    assert plan.cost == pytest.approx(ref, rel=1e-9)
+    qgc = qgc_waypoints(json.loads(out.read_text()))[:, :2]  # [lat, lon]
+    path = frame.unit_to_lonlat(plan.waypoints(mission))[:, ::-1]
+    assert all(np.abs(path - q).sum(axis=1).min() < 1e-9 for q in qgc)  # every QGC waypoint is on the path
+    areas = [f for f in json.loads(gj.read_text())["features"] if f["properties"].get("kind") == "area"]
+    assert sorted(len(f["geometry"]["coordinates"][0]) for f in areas) == [
+        4,
+        5,
+        6,
+        7,
+    ]  # closed rings, no padding
+    assert png.stat().st_size > 20_000
+    # bad input among the shapes: one error line naming the feature, exit 2, no file
+    doc = _fields()
+    ring = doc["features"][1]["geometry"]["coordinates"][0]
+    ring[1], ring[3] = ring[3], ring[1]  # the hexagon crosses itself
+    bad = tmp_path / "bad.geojson"
+    bad.write_text(json.dumps(doc))
+    outs = tmp_path / "outs"
+    outs.mkdir()
+    assert (
+        main(["plan", str(bad), "--out", str(outs / "m.plan"), "--shape", "hull", "--method", "nearest"]) == 2
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "feature 1 (id 'hex'): self-intersecting" in err[0] and str(bad) in err[0]
+    assert list(outs.iterdir()) == []

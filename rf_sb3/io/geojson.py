@@ -4,7 +4,9 @@
 Each feature is one search area, in file order (area ``i`` = feature ``i``, less any far feature
 left out, below). Only the exterior ring
 is used; holes are refused. Rings are cleaned and checked by :mod:`rf_sb3.io.polygons`
-(non-convex areas: an error, or their convex hull / bounding box with ``shape="hull"|"box"``).
+(non-convex areas: an error, or their convex hull / bounding box with ``shape="hull"|"box"``; an
+area planned through its hull gives a ``UserWarning`` naming it). Areas keep their own number of
+corners (triangles, hexagons and rectangles plan together: ``envs.Mission`` pads the corners).
 The polygons are projected into a local metric frame and normalized into the unit square by a
 :class:`~rf_sb3.io.frame.GeoFrame`; the sweep width is given in metres. Every problem raises
 ``ValueError`` naming the file, the feature (index, and ``id`` or ``properties.name`` when present)
@@ -35,9 +37,10 @@ from pathlib import Path
 import numpy as np
 
 from envs import Mission
+from envs.geometry import pad_polygons
 from envs.mission import overlapping_pairs
 from rf_sb3.io.frame import GeoFrame
-from rf_sb3.io.polygons import SHAPES, clean_polygon
+from rf_sb3.io.polygons import SHAPES, clean_polygon, drop_duplicates, is_convex, signed_area
 
 #: sweep width (metres) used when none is given: the lane spacing of a common survey camera, a
 #: 1-inch sensor 13.2 mm wide behind an 8.8 mm lens (DJI Phantom 4 RTK / Zenmuse-class), flown at
@@ -318,18 +321,19 @@ def parse_geojson(
             f"distance error reaches {100 * frame.scale_error():.2f} % (see rf_sb3.io.frame)",
             stacklevel=2,
         )
-    polys = []
+    polys = []  # each area keeps its own number of corners (the mission pads them)
     for ring, lab in zip(rings, labels):
+        unit = frame.lonlat_to_unit(ring)
         try:
-            polys.append(clean_polygon(frame.lonlat_to_unit(ring), shape))
+            polys.append(clean_polygon(unit, shape))
         except ValueError as exc:
             raise ValueError(f"{source}: {lab}: {exc}") from None
-    ks = [p.shape[0] for p in polys]
-    for i, k in enumerate(ks):
-        if k != ks[0]:
-            raise ValueError(
-                f"{source}: {labels[i]} has {k} corners but {labels[0]} has {ks[0]}: all areas need the "
-                "same number of corners (shape='box' plans every area as its 4-corner bounding box)"
+        if shape == "hull" and not is_convex(unit):
+            extra = abs(signed_area(polys[-1])) / abs(signed_area(drop_duplicates(unit))) - 1.0
+            warnings.warn(
+                f"{source}: {lab} is not convex: planned as its convex hull ({polys[-1].shape[0]} corners, "
+                f"{100 * extra:.1f} % more area than the field)",
+                stacklevel=2,
             )
     sweep_width_m, width_from = _sweep_width(data, sweep_width_m, source)
     w = frame.to_units(sweep_width_m)
@@ -340,13 +344,12 @@ def parse_geojson(
                 f"{source}: {lab}: a sweep width of {sweep_width_m:g} m needs {lanes:.0f} lanes across this "
                 f"area (more than {MAX_LANES}); is the sweep width in metres?"
             )
-    corners = np.stack(polys)
-    pairs = overlapping_pairs(np.stack([_ccw(p) for p in corners]))
+    pairs = overlapping_pairs(pad_polygons([_ccw(p) for p in polys])[0])
     if pairs:
         a, b = pairs[0]
         raise ValueError(f"{source}: {labels[a]} overlaps {labels[b]} (areas must not overlap)")
     try:
-        mission = Mission.from_polygons(list(corners), sweep_width=frame.to_units(sweep_width_m))
+        mission = Mission.from_polygons(polys, sweep_width=frame.to_units(sweep_width_m))
     except ValueError as exc:
         raise ValueError(
             f"{source}: {exc} (area i = feature i{', far features left out' if drop else ''})"

@@ -70,7 +70,7 @@ def plan_to_geojson(geo: GeoMission, plan: Plan, waypoints: np.ndarray | None = 
         out.append(
             {
                 "type": "Feature",
-                "geometry": {"type": "Polygon", "coordinates": [_ring_lonlat(frame, mission.corners[i])]},
+                "geometry": {"type": "Polygon", "coordinates": [_ring_lonlat(frame, mission.polygon(i))]},
                 "properties": props,
             }
         )
@@ -87,7 +87,7 @@ def write_plan_geojson(
 def mission_to_geojson(geo: GeoMission) -> dict:
     """The mission's areas (as planned, after cleaning) as a GeoJSON ``FeatureCollection``."""
     feats = []
-    for i, poly in enumerate(geo.mission.corners):
+    for i, poly in enumerate(geo.mission.polygons()):  # each area's real corners (no padded slots)
         src = geo.properties[i] if i < len(geo.properties) else {}
         feat = {
             "type": "Feature",

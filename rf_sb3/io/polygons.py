@@ -133,6 +133,14 @@ def reflex_vertex(ring: np.ndarray) -> int | None:
     return None
 
 
+def is_convex(ring: np.ndarray) -> bool:
+    """Whether a valid ring (one :func:`clean_polygon` accepts with some ``shape``) is convex as it is.
+
+    :param ring: ``(V, 2)`` vertices, closed or not, either orientation
+    """
+    return reflex_vertex(drop_collinear(drop_duplicates(np.asarray(ring, dtype=np.float64)))) is None
+
+
 def clean_polygon(ring: np.ndarray, shape: str = "exact") -> np.ndarray:
     """Turn one exterior ring into a strictly convex polygon the planner accepts.
 

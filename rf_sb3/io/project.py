@@ -4,7 +4,7 @@ Layout (``format: "rf-sb3-plan"``, ``version: 1``)::
 
     {"format", "version",
      "plan": Plan.to_dict() + {"info": JSON-safe scalar entries of plan.info},
-     "mission": {"corners": (n, K, 2) unit square, "sweep_width": units},
+     "mission": {"corners": n polygons of K_i corners each (unit square), "sweep_width": units},
      "waypoints": (W, 2) unit square, "length": path length in units,
      "frame": GeoFrame.to_dict() or null,
      "area_names": one name (or null) per area, optional,
@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from envs import Mission, Plan, make_plan
+from envs.geometry import pad_polygons
 from rf_sb3.io.atomic import write_text_atomic
 from rf_sb3.io.frame import GeoFrame
 
@@ -85,7 +86,7 @@ def plan_to_project(
         "format": FORMAT,
         "version": VERSION,
         "plan": {**plan.to_dict(), "info": _json_info(plan.info)},
-        "mission": {"corners": mission.corners.tolist(), "sweep_width": mission.sweep_width},
+        "mission": {"corners": [p.tolist() for p in mission.polygons()], "sweep_width": mission.sweep_width},
         "waypoints": waypoints.tolist(),
         "length": length,
         "frame": None if frame is None else frame.to_dict(),
@@ -133,6 +134,24 @@ class SavedPlan:
     waypoints: np.ndarray
     names: tuple[str | None, ...] | None
     sweep_width_m: float | None
+
+
+def _mission(corners: object, sweep_width: float) -> Mission:
+    """The stored mission: ``n`` polygons (lists of ``[x, y]``), padded when their corner counts differ.
+
+    :raises ValueError: naming the area whose corners are not a list of ``[x, y]`` pairs
+    :raises TypeError: for values that are not numbers
+    """
+    if not isinstance(corners, list) or not corners:
+        raise ValueError("mission 'corners' must be a non-empty list of polygons")
+    polys = [np.asarray(c, dtype=np.float64) for c in corners]
+    for i, p in enumerate(polys):
+        if p.ndim != 2 or p.shape[1] != 2:
+            raise ValueError(f"mission 'corners'[{i}] must be a list of [x, y] corners, got shape {p.shape}")
+    if len({p.shape[0] for p in polys}) == 1:
+        return Mission(np.stack(polys), sweep_width=sweep_width)
+    padded, counts = pad_polygons(polys)
+    return Mission(padded, sweep_width=sweep_width, corner_counts=counts)
 
 
 def read_project(path: str | os.PathLike) -> SavedPlan:
@@ -190,7 +209,7 @@ def read_project_json(path: str | os.PathLike) -> tuple[Mission, Plan, GeoFrame 
             raise ValueError(f"{path}: missing object {key!r}")
     m, p = doc["mission"], doc["plan"]
     try:
-        mission = Mission(np.asarray(m["corners"], dtype=np.float64), sweep_width=float(m["sweep_width"]))
+        mission = _mission(m["corners"], float(m["sweep_width"]))
         plan = make_plan(
             mission,
             p["order"],
