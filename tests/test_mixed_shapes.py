@@ -328,3 +328,18 @@ def test_cli_plans_mixed_shapes_into_qgc_json_geojson_and_a_picture(tmp_path, ca
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "feature 1 (id 'hex'): self-intersecting" in err[0] and str(bad) in err[0]
     assert list(outs.iterdir()) == []
+
+
+def test_shipped_policy_plays_areas_with_fewer_corners_than_it_was_trained_on() -> None:
+    """Triangles only (K = 3) through the K = 4 policy's player: padded to 4 corners and masked."""
+    from rf_sb3.planner import Planner
+
+    m = Mission.from_polygons([TRIANGLE, TRIANGLE_2, TRIANGLE + np.array([0.0, 0.6])])
+    assert m.n_corners == 3
+    player = Planner.load().backend.player
+    (episode,) = player.greedy([m])
+    actions = episode.plan_actions[0].cpu().numpy()  # (T, heads): area, start, pattern
+    order, corners, patterns = actions[:, 0], actions[:, 1], actions[:, 2]
+    assert sorted(order.tolist()) == [0, 1, 2] and np.all(corners < 3)
+    ref = reference_cost(m, order, corners, patterns, "transit")
+    assert float(episode.costs[0]) == pytest.approx(ref, rel=1e-5)  # the policy prices in float32

@@ -14,7 +14,7 @@ import torch as th
 from gymnasium import spaces
 
 from envs.batch import CoverageBatch
-from envs.config import EnvConfig, build_spaces
+from envs.config import N_CORNERS, EnvConfig, build_spaces
 from envs.mission import Mission
 
 
@@ -23,11 +23,14 @@ def env_config(
     cost_model: str = "transit",
     fixed_heads: Mapping[str, int] | None = None,
     solved_heads: Sequence[str] = (),
+    n_corners: int = N_CORNERS,
 ) -> EnvConfig:
-    """The joint-mode env configuration of a policy serving missions of up to ``max_areas`` areas."""
+    """The joint-mode env configuration of a policy serving missions of up to ``max_areas`` areas
+    (and up to ``n_corners`` corners per area: fewer are padded and masked)."""
     return EnvConfig.make(
         n_areas=max_areas,
         max_areas=max_areas,
+        n_corners=n_corners,
         action_mode="joint",
         cost_model=cost_model,
         fixed_heads=fixed_heads,
@@ -41,19 +44,22 @@ def reset_observation(
     cost_model: str = "transit",
     fixed_heads: Mapping[str, int] | None = None,
     solved_heads: Sequence[str] = (),
+    n_corners: int = N_CORNERS,
 ) -> dict[str, np.ndarray]:
     """The step-0 observation of each mission, stacked into ``(B, ...)`` arrays.
 
-    :param missions: missions with ``K = 4`` corners per area
+    :param missions: missions of up to ``n_corners`` corners per area (areas with fewer are padded;
+        ``corner_mask`` masks the padded slots)
     :param max_areas: padding size ``N`` (default: the largest mission)
     :param cost_model: ``"transit"``, ``"mission"`` or ``"tsp"``
     :param fixed_heads: e.g. ``{"pattern": 0}``: that head's mask allows only the given value
     :param solved_heads: e.g. ``("start", "pattern")``: their masks allow only the placeholder 0
+    :param n_corners: ``K`` of the observation (the policy's)
     """
     if not missions:
         raise ValueError("reset_observation needs at least one mission")
     n = max(m.n_areas for m in missions) if max_areas is None else int(max_areas)
-    batch = CoverageBatch(len(missions), env_config(n, cost_model, fixed_heads, solved_heads))
+    batch = CoverageBatch(len(missions), env_config(n, cost_model, fixed_heads, solved_heads, n_corners))
     batch.load_missions(np.arange(len(missions)), missions)
     return batch.observe()
 

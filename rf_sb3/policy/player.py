@@ -205,7 +205,7 @@ class EpisodePlayer:
     def observe(self, missions: Sequence[Mission]) -> dict[str, th.Tensor]:
         """The reset observation of ``missions``, padded to :attr:`max_areas`, on the policy's device.
 
-        :raises ValueError: naming a mission with more areas, or other corners, than the policy takes
+        :raises ValueError: naming a mission with more areas, or more corners, than the policy takes
         """
         k = int(self.policy.observation_space["corners"].shape[1])
         for b, m in enumerate(missions):
@@ -213,12 +213,12 @@ class EpisodePlayer:
                 raise ValueError(
                     f"mission {b} has {m.n_areas} areas; the policy takes at most {self.max_areas} (max_areas)"
                 )
-            if m.n_corners != k:
+            if m.n_corners > k:  # fewer corners are padded and masked
                 raise ValueError(
-                    f"mission {b} has {m.n_corners}-corner areas; the policy takes {k}-corner areas"
+                    f"mission {b} has {m.n_corners}-corner areas; the policy takes at most {k} corners per area"
                 )
         obs = reset_observation(
-            missions, self.max_areas, self.cost_model, self.fixed_heads or None, self.solved_heads
+            missions, self.max_areas, self.cost_model, self.fixed_heads or None, self.solved_heads, k
         )
         return to_tensors(obs, self.policy.device)
 
