@@ -145,7 +145,7 @@ def test_two_processes_against_one_database_url(tmp_path):
     that server (a study name unique to this run is used); without it, a fresh sqlite file (the same
     code path).
     """
-    url = os.environ.get("RF_SB3_TEST_DB_URL") or f"sqlite:///{tmp_path / 'two.db'}"
+    url = _database_url(tmp_path, "two.db")
     name = f"two_{os.getpid()}_{time.time_ns()}"
     extra = ["--n-trials", "2", "-n", "200", "--sampler", "random", "--study-name", name]
     procs = [_worker(url, tmp_path / f"out{i}", *extra) for i in range(2)]
@@ -201,12 +201,22 @@ def test_two_workers_share_one_study(tmp_path):
 
 
 # --------------------------------------------------------------------------- dead workers
+def _database_url(tmp_path: Path, name: str) -> str:
+    """``RF_SB3_TEST_DB_URL`` (a real server: ``.ci/run`` starts a local PostgreSQL and sets it),
+    else a fresh sqlite file (the same RDB code path)."""
+    return os.environ.get("RF_SB3_TEST_DB_URL") or f"sqlite:///{tmp_path / name}"
+
+
 @pytest.mark.slow
-def test_a_worker_killed_mid_trial_has_its_trial_retried(tmp_path):
-    storage = f"journal:{tmp_path / 'k.log'}"
+@pytest.mark.parametrize("kind", ["journal", "database"])
+def test_a_worker_killed_mid_trial_has_its_trial_retried(tmp_path, kind):
+    storage = f"journal:{tmp_path / 'k.log'}" if kind == "journal" else _database_url(tmp_path, "k.db")
+    name = f"killed_{os.getpid()}_{time.time_ns()}"  # unique on a shared server
     worker = _worker(
         storage,
         tmp_path,
+        "--study-name",
+        name,
         "--n-trials",
         "1",
         "-n",
@@ -216,7 +226,7 @@ def test_a_worker_killed_mid_trial_has_its_trial_retried(tmp_path):
         "--grace-period",
         "3",
     )
-    killed = _wait_for_running(storage, "s", worker)
+    killed = _wait_for_running(storage, name, worker)
     worker.send_signal(signal.SIGKILL)
     worker.communicate(timeout=60)
     assert worker.returncode == -signal.SIGKILL
@@ -225,7 +235,7 @@ def test_a_worker_killed_mid_trial_has_its_trial_retried(tmp_path):
         "reinforce",
         1,
         storage=storage,
-        study_name="s",
+        study_name=name,
         out_dir=tmp_path,
         heartbeat_interval=1,
         grace_period=3,
@@ -238,6 +248,8 @@ def test_a_worker_killed_mid_trial_has_its_trial_retried(tmp_path):
     assert retries[0].params == trials[killed].params
     assert not retries[0].user_attrs.get("error")
     assert result.best_trial is not None
+    if kind == "database":
+        optuna.delete_study(study_name=name, storage=open_storage(storage))
 
 
 @pytest.mark.slow

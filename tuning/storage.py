@@ -119,6 +119,18 @@ def _check_interval(heartbeat_interval: int, grace_period: int) -> None:
         )
 
 
+def _postgres_driver(url):
+    """A plain ``postgresql://`` URL names SQLAlchemy's default driver, psycopg2; when only psycopg
+    3 is installed (``pip install -e ".[postgres]"``, the test extra) it is used instead."""
+    import importlib.util
+
+    if url.drivername != "postgresql" or importlib.util.find_spec("psycopg2") is not None:
+        return url
+    if importlib.util.find_spec("psycopg") is None:
+        return url  # the driver error names psycopg2, the default
+    return url.set(drivername="postgresql+psycopg")
+
+
 def _rdb_url(spec: str):
     """The parsed URL, with its driver checked (one-line errors)."""
     import sqlalchemy
@@ -131,6 +143,7 @@ def _rdb_url(spec: str):
             f"storage {spec!r} is neither a database URL (sqlite:///tune.db, postgresql://user@host/db, "
             "mysql+pymysql://user@host/db) nor a journal file (journal:PATH or a .log path)"
         ) from None
+    url = _postgres_driver(url)
     try:
         dialect = url.get_dialect()
         (dialect.import_dbapi if hasattr(dialect, "import_dbapi") else dialect.dbapi)()
@@ -141,7 +154,7 @@ def _rdb_url(spec: str):
     except ImportError as exc:
         raise StorageError(
             f"storage {url.render_as_string()!r}: the database driver is not installed ({exc}); "
-            "e.g. pip install psycopg2-binary (PostgreSQL) or pymysql (MySQL)"
+            "e.g. pip install 'psycopg[binary]' (PostgreSQL) or pymysql (MySQL)"
         ) from None
     if url.drivername.startswith("sqlite") and url.database not in (None, "", ":memory:"):
         folder = Path(url.database).resolve().parent
