@@ -267,6 +267,60 @@ def _legacy_masks(path: Path, env: Any) -> bool:
     return upgraded
 
 
+def _space_shapes(space) -> dict[str, tuple]:
+    from gymnasium import spaces
+
+    if isinstance(space, spaces.Dict):
+        return {k: tuple(v.shape or ()) for k, v in space.spaces.items()}
+    return {"": tuple(space.shape or ())}
+
+
+def load_problem(path: Path, env, exc: Exception, max_keys: int = 3) -> str:
+    """Why ``path`` does not load for ``env``, in one short line (SB3's own messages dump both
+    observation spaces, kilobytes long, or name a parameter: ``Key baseline.policy is an invalid
+    object name``).
+
+    :param path: the model or checkpoint zip (already trusted: it was being loaded)
+    :param env: the env it was loaded for
+    :param exc: the error SB3 raised
+    :param max_keys: the most differing observation keys named
+    """
+    text = str(exc).strip()
+    first = text.splitlines()[0] if text else type(exc).__name__
+    if first.startswith(("Observation spaces do not match", "Action spaces do not match")):
+        which = "observation" if first.startswith("Observation") else "action"
+        try:
+            from stable_baselines3.common.save_util import load_from_zip_file
+
+            data, _, _ = load_from_zip_file(path, device="cpu", load_data=True, print_system_info=False)
+            saved = _space_shapes(data[f"{which}_space"])
+        except Exception:  # unreadable: fall back to the short form
+            saved = None
+        here = _space_shapes(getattr(env, f"{which}_space"))
+        if saved is not None:
+            diffs = [
+                f"{k or which} {saved.get(k, 'absent')} there, {here.get(k, 'absent')} here"
+                for k in [*saved, *(k for k in here if k not in saved)]
+                if saved.get(k) != here.get(k)
+            ]
+            more = f" and {len(diffs) - max_keys} more" if len(diffs) > max_keys else ""
+            return (
+                f"its {which} space differs from this env's: {'; '.join(diffs[:max_keys])}{more}; "
+                "it was trained with other env kwargs (n_areas, max_areas, action_mode, heads?)"
+            )
+        return f"its {which} space differs from this env's (other env kwargs?)"
+    if "is an invalid object name" in first:
+        try:
+            with zipfile.ZipFile(path) as zf:
+                names = zf.namelist()
+        except (OSError, zipfile.BadZipFile):
+            names = []
+        saver = " (REINFORCE: it holds a baseline policy)" if "baseline.policy.pth" in names else ""
+        key = first.removeprefix("Key ").split(" is an invalid object name")[0]
+        return f"it holds parameters {key!r} this algorithm does not have: saved by another algorithm{saver}; pass the --algo that saved it"
+    return f"{type(exc).__name__}: {first[:300]}{'...' if len(first) > 300 else ''}"
+
+
 def build_model(
     algo: str,
     config: Mapping[str, Any],
@@ -323,7 +377,7 @@ def build_model(
                 )
         except (KeyError, TypeError, ValueError, RuntimeError, OSError, zipfile.BadZipFile) as exc:
             raise ValueError(
-                f"cannot load {load_path} as a {algo_cls.__name__} model for this env ({type(exc).__name__}: {exc})"
+                f"cannot load {load_path} as a {algo_cls.__name__} model for this env ({load_problem(load_path, env, exc)})"
             ) from exc
         return model, n_timesteps
     policy = meta.get("policy", "RouteFormerPolicy")

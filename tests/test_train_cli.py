@@ -454,6 +454,36 @@ def test_progress_flag_shows_sb3_progress_bar(tmp_path, progress_bars):
     assert len(progress_bars) == 1 and progress_bars[0].total == 40 and progress_bars[0].n == 40
 
 
+def test_progress_bar_total_is_the_rounded_number_of_steps(tmp_path, progress_bars):
+    """-n 30 trains to 40 (two updates of 20): the bar ended at 40/30 before."""
+    assert main(["train", *SMALL, "-n", "30", "--out", str(tmp_path / "m.zip"), "--progress", "-v", "0"]) == 0
+    assert len(progress_bars) == 1 and progress_bars[0].total == 40 and progress_bars[0].n == 40
+
+
+def test_checkpoints_are_pruned_by_default_across_calls(tmp_path):
+    logs = tmp_path / "logs"
+    out = str(tmp_path / "m.zip")
+    every = ["--log-dir", str(logs), "--checkpoint-freq", "1", "-v", "0"]
+    assert main(train_argv(4 * STEPS_PER_UPDATE, out, *every)) == 0
+    steps = lambda: sorted(int(p.name.split("_")[1]) for p in (logs / "checkpoints").glob("*.zip"))  # noqa: E731
+    assert steps() == [20, 40, 60, 80]
+    assert main(train_argv(7 * STEPS_PER_UPDATE, out, *every, "--resume", "latest")) == 0
+    assert steps() == [60, 80, 100, 120, 140]  # the newest 5 (the default), the first call's included
+    assert (
+        main(train_argv(8 * STEPS_PER_UPDATE, out, *every, "--resume", "latest", "--keep-checkpoints", "0"))
+        == 0
+    )
+    assert steps() == [60, 80, 100, 120, 140, 160]  # 0: keep all
+
+
+def test_help_shows_the_defaults(capsys):
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "n_timesteps, reinforce: 256,000,000" in text
+    assert "(default: models/routeformer.zip)" in text and "(default: 0)" in text
+
+
 def test_ppo_mask_resumes_to_a_total(tmp_path, capsys):
     out = tmp_path / "p.zip"
     args = ["train", "--algo", "ppo_mask", "--params", "n_envs:4", "n_steps:5", "batch_size:10", "n_epochs:1"]
@@ -514,7 +544,9 @@ def test_resume_of_another_algorithm_or_env_is_one_clear_error(tmp_path, capsys)
         "n_areas:5",
     ]
     assert main([*ppo, "-n", "40", "--resume", str(out), "--out", str(tmp_path / "p.zip")]) == 2
-    assert f"cannot load {out} as a MaskablePPO model" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert f"cannot load {out} as a MaskablePPO model" in err
+    assert "saved by another algorithm (REINFORCE" in err and "invalid object name" not in err
     bigger = [
         "train",
         *SMALL[:-1],
@@ -527,7 +559,11 @@ def test_resume_of_another_algorithm_or_env_is_one_clear_error(tmp_path, capsys)
         str(tmp_path / "q.zip"),
     ]
     assert main(bigger) == 2
-    assert f"cannot load {out} as a REINFORCE model" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert f"cannot load {out} as a REINFORCE model" in err
+    # one short line naming what differs, not SB3's dump of both observation spaces
+    assert len(err.strip().splitlines()) == 1 and len(err) < 500
+    assert "area_mask (5,) there, (6,) here" in err and "Dict(" not in err
 
 
 def test_tensorboard_logs_when_installed(tmp_path):

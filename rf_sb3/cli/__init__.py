@@ -23,6 +23,26 @@ SUBCOMMANDS: dict[str, str] = {
 }
 
 
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Help that shows each option's default, unless its help already says it or there is none to
+    show (``None``, ``False``, an empty list): ``--seed SEED  (default: 0)``."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        default = action.default
+        if (
+            not action.option_strings
+            or "default" in text.lower()
+            or default is None
+            or default is False
+            or default == []
+            or default == argparse.SUPPRESS
+            or isinstance(action, argparse._HelpAction)
+        ):
+            return action.help
+        return f"{text} (default: %(default)s)".lstrip()
+
+
 def _module(name: str):
     return importlib.import_module(f"rf_sb3.cli.{name}")
 
@@ -32,7 +52,7 @@ def build_parser(argv: Sequence[str]) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     wanted = next((a for a in argv if not a.startswith("-")), None)
     for name, help_text in SUBCOMMANDS.items():
-        p = sub.add_parser(name, help=help_text, description=help_text)
+        p = sub.add_parser(name, help=help_text, description=help_text, formatter_class=DefaultsHelpFormatter)
         if name == wanted:  # only the chosen subcommand's module is imported
             try:
                 _module(name).add_arguments(p)

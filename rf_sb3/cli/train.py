@@ -26,6 +26,8 @@ from rf_sb3.train_config import (
 
 #: exit status after a signal stopped training (the shell convention 128 + signal number)
 SIGNAL_EXIT = 128
+#: checkpoints kept by default (a 20-area REINFORCE checkpoint is about 7 MB)
+KEEP_CHECKPOINTS = 5
 
 
 def add_override_arguments(parser: argparse.ArgumentParser, params_help: str) -> None:
@@ -39,6 +41,20 @@ def add_override_arguments(parser: argparse.ArgumentParser, params_help: str) ->
         "--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE", help="env keyword arguments"
     )
     parser.add_argument("--params", nargs="*", default=[], metavar="KEY:VALUE", help=params_help)
+
+
+def _config_steps() -> str:
+    """The shipped configs' ``n_timesteps``, for ``--help`` (``reinforce: 256,000,000, ...``)."""
+    from rf_sb3.train_config import DEFAULT_CONFIGS, load_config
+
+    out = []
+    for name in ("reinforce", "ppo_mask", "imitation"):
+        try:
+            steps = int(float(load_config(DEFAULT_CONFIGS / f"{name}.yml").get("n_timesteps", 0)))
+        except (OSError, ValueError):
+            continue
+        out.append(f"{name}: {steps:,}".replace("%", "%%"))
+    return ", ".join(out) or "see the YAML"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -57,10 +73,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--n-timesteps",
         type=int,
         default=None,
-        help="total env steps (area decisions), rounded up to whole updates; with --resume the run's total",
+        help="total env steps (area decisions), rounded up to whole updates; with --resume the run's total "
+        f"(default: the config's n_timesteps, {_config_steps()})",
     )
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--device", default="auto")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the model and the missions")
+    parser.add_argument("--device", default="auto", help="torch device: auto (CUDA when present), cpu, cuda")
     parser.add_argument("--out", type=Path, default=Path("models/routeformer.zip"), help="model zip to write")
     parser.add_argument(
         "--log-dir", type=Path, default=None, help="stdout/csv logs, and checkpoints in <log-dir>/checkpoints"
@@ -78,7 +95,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="minutes between checkpoints (0: none; needs --log-dir)",
     )
     parser.add_argument(
-        "--keep-checkpoints", type=int, default=None, help="keep only the newest K checkpoints (default all)"
+        "--keep-checkpoints",
+        type=int,
+        default=KEEP_CHECKPOINTS,
+        metavar="K",
+        help="keep only the newest K checkpoints of this run's name in the checkpoint folder, older "
+        f"calls' included (default {KEEP_CHECKPOINTS}; 0: keep all)",
     )
     parser.add_argument(
         "--resume",
@@ -86,12 +108,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="PATH|latest",
         help="continue from a saved model or checkpoint; 'latest': the newest readable checkpoint",
     )
-    parser.add_argument("--max-minutes", type=float, default=None, help="wall-clock budget of this call")
+    parser.add_argument(
+        "--max-minutes", type=float, default=None, help="wall-clock budget of this call (default: none)"
+    )
     parser.add_argument("--progress", action="store_true", help="show SB3's progress bar (tqdm + rich)")
     parser.add_argument(
         "--tensorboard", action="store_true", help="also log to tensorboard in --log-dir (needs --log-dir)"
     )
-    parser.add_argument("-v", "--verbose", type=int, default=1)
+    parser.add_argument("-v", "--verbose", type=int, default=1, help="0: quiet, 1: progress lines and logs")
 
 
 def _check_options(args: argparse.Namespace) -> None:
@@ -106,8 +130,8 @@ def _check_options(args: argparse.Namespace) -> None:
                 raise ValueError(f"{flag} needs --log-dir (where the logs and checkpoints go)")
     if args.checkpoint_freq < 0 or args.checkpoint_minutes < 0:
         raise ValueError("--checkpoint-freq and --checkpoint-minutes must be >= 0")
-    if args.keep_checkpoints is not None and args.keep_checkpoints < 1:
-        raise ValueError(f"--keep-checkpoints must be >= 1, got {args.keep_checkpoints}")
+    if args.keep_checkpoints < 0:
+        raise ValueError(f"--keep-checkpoints must be >= 0 (0: keep all), got {args.keep_checkpoints}")
     if args.max_minutes is not None and not args.max_minutes > 0:
         raise ValueError(f"--max-minutes must be positive, got {args.max_minutes}")
     if args.n_timesteps is not None and args.n_timesteps <= 0:
@@ -126,6 +150,20 @@ def checkpoint_location(args: argparse.Namespace) -> tuple[Path, str]:
     if args.log_dir is not None:
         return args.log_dir / "checkpoints", args.algo.rpartition(".")[2].lower()
     return args.out.parent, args.out.stem
+
+
+def _existing_checkpoints(folder: Path, prefix: str) -> list[Path]:
+    """``<prefix>_<steps>_steps.zip`` files in ``folder``, fewest steps first."""
+    from rf_sb3.callbacks import checkpoint_steps
+
+    if not folder.is_dir():
+        return []
+    found = []
+    for path in folder.glob(f"{prefix}_*_steps.zip"):
+        steps = checkpoint_steps(path)
+        if steps is not None and path.name == f"{prefix}_{steps}_steps.zip":  # not 'prefix_other_...'
+            found.append((steps, path))
+    return [path for _, path in sorted(found)]
 
 
 def _resume_path(args: argparse.Namespace) -> Path | None:
@@ -205,9 +243,11 @@ def run(args: argparse.Namespace) -> int:
         name_prefix=prefix,
         save_freq=args.checkpoint_freq,
         save_minutes=args.checkpoint_minutes,
-        keep_last=args.keep_checkpoints,
+        keep_last=args.keep_checkpoints or None,
         verbose=args.verbose,
     )
+    if checkpoints.keep_last is not None:  # earlier calls' checkpoints count towards K too
+        checkpoints.saved = _existing_checkpoints(folder, prefix)
     callbacks = [checkpoints]
     budget = None
     if args.max_minutes is not None:
@@ -215,7 +255,7 @@ def run(args: argparse.Namespace) -> int:
         callbacks.append(budget)
     try:
         model.learn(
-            remaining,
+            planned - done,  # whole updates: the progress bar's total is what is trained
             callback=callbacks,
             reset_num_timesteps=resume is None,
             progress_bar=args.progress,
