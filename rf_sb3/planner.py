@@ -22,7 +22,8 @@ Decoding (model planners):
 * ``"clusters"``: for missions larger than :data:`CLUSTER_SIZE` areas, the tour is built from
   sub-missions of about that size, each ordered by the model (:mod:`rf_sb3.decompose`: k-means
   clusters of the areas, their order and every path inside them decoded by the model in the 8
-  symmetries); smaller missions are decoded greedily as they are. Its plans have the exact modes
+  symmetries; :data:`CLUSTER_CONSTRUCTIONS` clusterings, the cheapest kept); smaller missions
+  are decoded greedily as they are. Its plans have the exact modes
   of their order (the mode DP), whatever the model's heads.
 * ``"two_stage"`` (a hybrid, for ``refine="redecode"``): the starting tour is the ``two_stage``
   solver's plan (a TSP over the centers, then the exact modes), which the model then re-decodes;
@@ -67,6 +68,9 @@ TOUR_DECODES: tuple[str, ...] = ("clusters", "two_stage")
 REFINES: tuple[str | None, ...] = (None, "mode_dp", "local_search", "redecode")
 #: areas per cluster of ``decode="clusters"`` (about the size the shipped models were trained on)
 CLUSTER_SIZE = 18
+#: clusterings tried by ``decode="clusters"`` (the cheapest tour kept; chosen on validation missions:
+#: 4 instead of 1 took the re-decoded gap from 4.1 to 3.0 % at n = 50 and 5.0 to 4.2 % at n = 100)
+CLUSTER_CONSTRUCTIONS = 4
 #: areas per window of ``refine="redecode"`` (sub-missions of ``window + 2`` areas)
 REDECODE_WINDOW = 18
 #: ``method="auto"``: the exact solver up to this many areas, local search beyond
@@ -377,16 +381,15 @@ class Planner:
     ) -> list[Plan]:
         """``decode="clusters"`` (tours built from model-ordered clusters) or ``"two_stage"`` (the
         solver's tours), with the exact modes of their orders, then refined."""
-        from rf_sb3.decompose import cluster_orders
+        from rf_sb3.decompose import best_cluster_orders
         from rf_sb3.solvers import solve
         from rf_sb3.solvers._common import make_problem, to_plan
         from rf_sb3.solvers._mode_dp_kernels import mode_dp
 
         problems = [make_problem(m, self.cost_model) for m in missions]
         if decode == "clusters":
-            orders = cluster_orders(
-                self.backend, missions, [p.D for p in problems], cluster_size=CLUSTER_SIZE
-            )
+            Ds = [p.D for p in problems]
+            orders = best_cluster_orders(self.backend, missions, Ds, CLUSTER_SIZE, CLUSTER_CONSTRUCTIONS)
         else:
             orders = [
                 solve(m, "two_stage", cost_model=self.cost_model, seed=self.seed).order for m in missions

@@ -161,3 +161,18 @@ def test_planner_refuses_bad_combinations(backend) -> None:
         planner.plan(m, refine="redecode", rounds=1.5)
     with pytest.raises(ValueError, match="refine='redecode' needs a model"):
         Planner(method="two_stage").plan(m, refine="redecode")
+
+
+def test_best_of_several_clusterings_is_never_worse(backend) -> None:
+    from envs.mode_dp import mode_dp
+    from rf_sb3.decompose import best_cluster_orders
+
+    missions = envs.make_missions("paper", 30, 2, seed=10)
+    Ds = [make_problem(m).D for m in missions]
+    one = best_cluster_orders(backend, missions, Ds, cluster_size=6, constructions=1)
+    three = best_cluster_orders(backend, missions, Ds, cluster_size=6, constructions=3)
+    for D, a, b, m in zip(Ds, one, three, missions):
+        assert sorted(b.tolist()) == list(range(m.n_areas))
+        assert mode_dp(D, b)[0] <= mode_dp(D, a)[0] + 1e-12
+    with pytest.raises(ValueError, match="constructions must be a positive integer"):
+        best_cluster_orders(backend, missions, Ds, constructions=0)
