@@ -265,6 +265,12 @@ def test_sigterm_marks_the_running_trial_failed_and_queues_its_retry(tmp_path):
     assert trials[number].user_attrs["error"] == "interrupted by SIGTERM"
     waiting = [t for t in trials if t.state == TrialState.WAITING]
     assert [retried_trial_number(t) for t in waiting] == [number]
+    assert "Traceback" not in err and "SIGTERM: trial" in err  # one line, no traceback
+    import csv
+
+    (table,) = tmp_path.glob("*trials*.csv")
+    rows = {int(r["number"]): r for r in csv.DictReader(table.open())}
+    assert rows[waiting[0].number]["retry_of"] == str(number) and rows[number]["retry_of"] == ""
 
 
 def test_a_signal_during_a_storage_write_is_raised_after_the_write():

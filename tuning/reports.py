@@ -19,6 +19,7 @@ import yaml
 
 from envs import ENV_ID
 from rf_sb3.io.atomic import write_text_atomic
+from tuning.storage import retried_trial_number
 
 #: user attributes shown as CSV columns (after number, state, value, duration)
 ATTR_COLUMNS: tuple[str, ...] = ("val_cost", "val_gap", "timesteps", "notes", "error")
@@ -71,16 +72,19 @@ def _cell(value: Any) -> Any:
 
 
 def trial_rows(trials: Sequence[optuna.trial.FrozenTrial]) -> tuple[list[str], list[list[Any]]]:
-    """Header and rows: number, state, value, duration, one column per searched dimension, attributes.
+    """Header and rows: number, state, value, duration, ``retry_of`` (the number of the failed trial a
+    retry re-runs with the same parameters, empty otherwise), one column per searched dimension,
+    attributes.
 
     :param trials: the study's trials
     """
     params = sorted({name for t in trials for name in t.params})
-    header = ["number", "state", "value", "duration_s", *params, *ATTR_COLUMNS]
+    header = ["number", "state", "value", "duration_s", "retry_of", *params, *ATTR_COLUMNS]
     rows = []
     for t in trials:
         duration = t.duration.total_seconds() if t.duration is not None else None
         row = [t.number, t.state.name, t.value, None if duration is None else round(duration, 2)]
+        row.append(retried_trial_number(t))  # the failed trial (killed worker) this one re-runs
         row += [t.params.get(p) for p in params]
         row += [t.user_attrs.get(a) for a in ATTR_COLUMNS]
         rows.append([_cell(v) for v in row])

@@ -8,6 +8,7 @@ SIGTERM``), queues a retry of it and exits.
 from __future__ import annotations
 
 import importlib
+import logging
 import multiprocessing
 import os
 import signal
@@ -90,6 +91,18 @@ def _in_storage(frame: FrameType | None) -> bool:
     return False
 
 
+class _NoInterruptTraceback(logging.Filter):
+    """Optuna logs a trial that fails with its traceback; for a signal's ``KeyboardInterrupt`` (the
+    user stopping the worker, not a bug) its one line, which names the signal, is enough."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        if isinstance(exc, KeyboardInterrupt) and str(exc).startswith("interrupted by SIG"):
+            record.exc_info = None
+            record.exc_text = None
+        return True
+
+
 @contextmanager
 def _interrupts_fail_the_trial() -> Iterator[list[int]]:
     """SIGTERM raises ``KeyboardInterrupt`` (as SIGINT does), which Optuna turns into a failed trial.
@@ -111,6 +124,9 @@ def _interrupts_fail_the_trial() -> Iterator[list[int]]:
             raise KeyboardInterrupt(f"interrupted by {signal.Signals(signum).name}")
 
     previous = {}
+    quiet = _NoInterruptTraceback()
+    optuna_logger = logging.getLogger("optuna.study._optimize")
+    optuna_logger.addFilter(quiet)
     try:
         for sig in (signal.SIGTERM, signal.SIGINT):
             try:
@@ -119,6 +135,7 @@ def _interrupts_fail_the_trial() -> Iterator[list[int]]:
                 break
         yield got
     finally:
+        optuna_logger.removeFilter(quiet)
         for sig, old in previous.items():
             signal.signal(sig, old)
 
