@@ -4,7 +4,9 @@
 (coloured by pattern), the transit legs between areas (dashed arrows, the closing leg included),
 entry (circle) and exit (cross) markers and the visiting order (numbers). :func:`save_plan_figure`
 writes a PNG or SVG (by the file's suffix) atomically. With a :class:`~rf_sb3.io.frame.GeoFrame`
-the axes are metres east/north of the frame's center, otherwise unit-square coordinates.
+the axes are metres east/north of the frame's center, whose latitude/longitude the x label gives,
+with a scale bar in the lower-left corner and, when given, the home (launch and return point)
+marked; otherwise unit-square coordinates.
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ def draw_plan(
     numbers: bool = True,
     outlines: Sequence[np.ndarray] = (),
     names: Sequence[str] | None = None,
+    home: tuple[float, float] | None = None,
 ) -> Axes:
     """Draw a mission and (optionally) a plan of it (the shapes are drawn by ``envs.render``).
 
@@ -60,7 +63,11 @@ def draw_plan(
     :param outlines: source polygons (unit square) drawn dashed, e.g. the non-convex fields whose
         convex hull or bounding box was planned
     :param names: one name per area (e.g. the GeoJSON fields' names), written at its center
+    :param home: ``(lat, lon)`` of the launch and return point, marked (needs ``frame``)
+    :raises ValueError: for names that do not match the areas, or a home without a frame
     """
+    if home is not None and frame is None:
+        raise ValueError("home is a latitude/longitude: it needs a geographic frame")
     to_axes = _mapper(frame)
     labels = None
     if names is not None:
@@ -73,19 +80,85 @@ def draw_plan(
     for ring in outlines:
         pts = _to_axes(ring, frame)
         ax.add_patch(Polygon(pts, closed=True, fill=False, edgecolor="0.35", lw=1.0, ls=":", zorder=3))
+    home_xy = None
+    if home is not None:
+        home_xy = frame.lonlat_to_local(np.array([[home[1], home[0]]], dtype=np.float64))[0]
     if plan is not None:
-        _draw_routes(ax, mission, plan, frame, numbers, outlined=len(outlines) > 0)
+        _draw_routes(ax, mission, plan, frame, numbers, outlined=len(outlines) > 0, home=home_xy is not None)
     fit_axes(ax, mission, to_axes)
-    ax.set_xlabel("east (m)" if frame is not None else "x")
-    ax.set_ylabel("north (m)" if frame is not None else "y")
+    if home_xy is not None:
+        ax.plot(*home_xy, marker="^", ms=10, mfc="gold", mec="k", ls="", zorder=8)
+        ax.annotate(
+            "H",
+            xy=tuple(home_xy),
+            xytext=(0, -14),
+            textcoords="offset points",
+            ha="center",
+            fontsize=7,
+            fontweight="bold",
+            zorder=8,
+        )
+        _include(ax, home_xy)
+    if frame is not None:
+        ns, ew = "N" if frame.lat0 >= 0 else "S", "E" if frame.lon0 >= 0 else "W"
+        ax.set_xlabel(f"east (m); origin {abs(frame.lat0):.6f}° {ns}, {abs(frame.lon0):.6f}° {ew} (WGS84)")
+        ax.set_ylabel("north (m)")
+        _scale_bar(ax)
+    else:
+        ax.set_xlabel("x")
+        ax.set_ylabel("y")
     if title is None:
         title = _summary(mission, plan, frame)
     ax.set_title(title, fontsize=9)
     return ax
 
 
+def _include(ax: Axes, xy: np.ndarray, pad: float = 0.04) -> None:
+    """Widen the (equal-aspect) limits so that ``xy`` is inside them."""
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    margin = pad * max(x1 - x0, y1 - y0)
+    ax.set_xlim(min(x0, xy[0] - margin), max(x1, xy[0] + margin))
+    ax.set_ylim(min(y0, xy[1] - margin), max(y1, xy[1] + margin))
+
+
+def scale_length(span: float) -> float:
+    """A round length (1, 2 or 5 times a power of ten) of about a fifth of ``span``."""
+    target = max(span, 1e-12) / 5.0
+    power = 10.0 ** np.floor(np.log10(target))
+    return float(max(m * power for m in (1.0, 2.0, 5.0) if m * power <= target))
+
+
+def _scale_bar(ax: Axes) -> None:
+    """A scale bar in metres (or km) in the lower-left corner of an axes in metres."""
+    from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
+
+    x0, x1 = ax.get_xlim()
+    length = scale_length(x1 - x0)
+    label = f"{length / 1000:g} km" if length >= 1000 else f"{length:g} m"
+    bar = AnchoredSizeBar(
+        ax.transData,
+        length,
+        label,
+        "lower left",
+        pad=0.4,
+        sep=3,
+        frameon=True,
+        size_vertical=0,
+        fontproperties={"size": 7},
+    )
+    bar.patch.set_alpha(0.8)
+    bar.set_gid("scale-bar")
+    ax.add_artist(bar)
+
+
 def _draw_routes(
-    ax: Axes, mission: Mission, plan: Plan, frame: GeoFrame | None, numbers: bool, outlined: bool = False
+    ax: Axes,
+    mission: Mission,
+    plan: Plan,
+    frame: GeoFrame | None,
+    numbers: bool,
+    outlined: bool = False,
+    home: bool = False,
 ) -> None:
     draw_visits(ax, mission, plan.order, plan.corners, plan.patterns, _mapper(frame), closed=True)
     if numbers:
@@ -115,6 +188,10 @@ def _draw_routes(
     ]
     if outlined:
         handles.append(Line2D([], [], color="0.35", lw=1.0, ls=":", label="source outline"))
+    if home:
+        handles.append(
+            Line2D([], [], ls="", marker="^", ms=8, mfc="gold", mec="k", label="home")
+        )
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
 
 
@@ -144,17 +221,19 @@ def plan_figure(
     width: float = 9.0,
     outlines: Sequence[np.ndarray] = (),
     names: Sequence[str] | None = None,
+    home: tuple[float, float] | None = None,
 ) -> Figure:
     """A new figure (Agg canvas) with :func:`draw_plan` on it, its height fitted to the mission's shape.
 
     :param width: figure width in inches (the legend takes about 1.8 of them)
+    :param home: ``(lat, lon)`` of the launch and return point (see :func:`draw_plan`)
     """
     span = np.ptp(mission.corners.reshape(-1, 2), axis=0)
     aspect = float(span[1] / max(span[0], 1e-12))
     height = float(np.clip((width - 2.6) * aspect + 1.2, 3.5, 12.0))
     fig = Figure(figsize=(width, height), layout="constrained")
     FigureCanvasAgg(fig)
-    draw_plan(fig.add_subplot(), mission, plan, frame, title, outlines=outlines, names=names)
+    draw_plan(fig.add_subplot(), mission, plan, frame, title, outlines=outlines, names=names, home=home)
     return fig
 
 
@@ -167,12 +246,14 @@ def render_plan_figure(
     dpi: int = 150,
     outlines: Sequence[np.ndarray] = (),
     names: Sequence[str] | None = None,
+    home: tuple[float, float] | None = None,
 ) -> bytes:
     """Draw a plan and return the encoded picture (``fmt`` ``"png"`` or ``"svg"``)."""
     if f".{fmt}" not in FORMATS:
         raise ValueError(f"picture format {fmt!r} not supported; use one of {[f[1:] for f in FORMATS]}")
     buf = io.BytesIO()
-    plan_figure(mission, plan, frame, title, outlines=outlines, names=names).savefig(buf, dpi=dpi, format=fmt)
+    fig = plan_figure(mission, plan, frame, title, outlines=outlines, names=names, home=home)
+    fig.savefig(buf, dpi=dpi, format=fmt)
     return buf.getvalue()
 
 
@@ -198,10 +279,11 @@ def save_plan_figure(
     dpi: int = 150,
     outlines: Sequence[np.ndarray] = (),
     names: Sequence[str] | None = None,
+    home: tuple[float, float] | None = None,
 ) -> None:
     """Draw and write a PNG or SVG (by suffix) atomically (no file on error).
 
     :raises ValueError: for another suffix
     """
-    data = render_plan_figure(mission, plan, frame, title, picture_format(path), dpi, outlines, names)
+    data = render_plan_figure(mission, plan, frame, title, picture_format(path), dpi, outlines, names, home)
     write_bytes_atomic(path, data)

@@ -189,3 +189,19 @@ def test_bad_speed_or_width_is_one_error_line_and_no_file(tmp_path, capsys, opti
     assert main(["plan", str(FIELDS), "--out", str(out), *PLAN, *option]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("rf-sb3 plan: error: ") and not out.exists()
+
+
+def test_picture_home_is_the_plans_home():
+    """The picture marks the home the .plan uses: --home, else the path's first point."""
+    import argparse
+
+    from rf_sb3.cli.export import picture_home
+    from rf_sb3.planner import Planner
+
+    geo = read_geojson(FIELDS)
+    plan = Planner(method="nearest", cost_model="mission").plan(geo.mission)
+    lon, lat = geo.frame.unit_to_lonlat(plan.info["waypoints"][:1])[0]
+    assert picture_home(argparse.Namespace(home=None), geo.frame, plan.info["waypoints"]) == (lat, lon)
+    given = argparse.Namespace(home="47.3990,8.5350")
+    assert picture_home(given, geo.frame, plan.info["waypoints"]) == (47.399, 8.535)
+    assert picture_home(given, None, plan.info["waypoints"]) is None

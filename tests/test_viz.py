@@ -64,3 +64,30 @@ def test_bad_format_writes_nothing(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"picture format '\.jpg' not supported"):
         save_plan_figure(tmp_path / "plan.jpg", m, _plan(m))
     assert list(tmp_path.iterdir()) == []
+
+
+def test_geographic_picture_has_home_scale_bar_and_coordinates() -> None:
+    """A pilot's picture: the home marked (where it is), a scale bar of a round length, and the
+    latitude/longitude of the metric axes' origin."""
+    from matplotlib.colors import to_rgb
+
+    from rf_sb3.viz import scale_length
+
+    geo = read_geojson(DATA / "fields_zurich.geojson")
+    plan = Planner(method="nearest", cost_model="mission").plan(geo.mission)
+    home = (47.3990, 8.5350)
+    fig = plan_figure(geo.mission, plan, geo.frame, home=home)
+    ax = fig.axes[0]
+    assert f"{geo.frame.lat0:.6f}° N, {geo.frame.lon0:.6f}° E" in ax.get_xlabel()
+    bars = [a for a in ax.artists if a.get_gid() == "scale-bar"]
+    assert len(bars) == 1 and bars[0].txt_label.get_text() in ("200 m", "500 m")
+    (marker,) = [ln for ln in ax.lines if ln.get_marker() == "^"]
+    expected = geo.frame.lonlat_to_local(np.array([[home[1], home[0]]]))[0]
+    np.testing.assert_allclose(np.ravel(marker.get_xydata()), expected)
+    assert "home" in [t.get_text() for t in ax.get_legend().get_texts()]
+    fig.canvas.draw()
+    img = np.asarray(fig.canvas.buffer_rgba())[..., :3].astype(float) / 255
+    assert np.all(np.abs(img - np.array(to_rgb("gold"))) < 0.03, axis=-1).sum() > 20  # drawn
+    assert [scale_length(s) for s in (1.0, 1600.0, 4999.0, 12_000.0)] == [0.2, 200.0, 500.0, 2000.0]
+    with pytest.raises(ValueError, match="needs a geographic frame"):
+        plan_figure(geo.mission, plan, None, home=home)

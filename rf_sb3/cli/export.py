@@ -16,6 +16,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 OUT_SUFFIXES = (".plan", ".geojson")
 
 
@@ -81,6 +83,22 @@ def flight_options(args: argparse.Namespace) -> dict:
     }
 
 
+def picture_home(args: argparse.Namespace, frame, waypoints) -> tuple[float, float] | None:
+    """The home marked on the picture, as the ``.plan`` has it: ``--home``, else the path's first
+    point (``None`` without a geographic frame).
+
+    :param frame: the mission's :class:`~rf_sb3.io.frame.GeoFrame`, or ``None``
+    :param waypoints: the flight path in unit-square coordinates
+    """
+    if frame is None:
+        return None
+    home = parse_home(args.home)
+    if home is not None:
+        return home
+    lon, lat = frame.unit_to_lonlat(np.asarray(waypoints, dtype=np.float64)[:1])[0]
+    return float(lat), float(lon)
+
+
 def home_note(doc: dict, args: argparse.Namespace) -> None:
     """Say where the default home is (a pilot must know where the mission expects the launch)."""
     if args.home is None:
@@ -133,8 +151,16 @@ def run(args: argparse.Namespace) -> int:
         texts[args.out] = json.dumps(doc, indent=1, allow_nan=False)
     picture = None
     if args.png is not None:
+        from rf_sb3.io.project import plan_path
+
+        waypoints = plan_path(saved.mission, saved.plan, saved.waypoints)[0]
         picture = render_plan_figure(
-            saved.mission, saved.plan, saved.frame, fmt=picture_format(args.png), names=names
+            saved.mission,
+            saved.plan,
+            saved.frame,
+            fmt=picture_format(args.png),
+            names=names,
+            home=picture_home(args, saved.frame, waypoints),
         )
     for path, text in texts.items():
         write_text_atomic(path, text)

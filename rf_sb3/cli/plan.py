@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rf_sb3.cli.export import add_flight_options, flight_options, home_note
+from rf_sb3.cli.export import add_flight_options, flight_options, home_note, picture_home
 from rf_sb3.io.geojson import DEFAULT_SWEEP_WIDTH_M
 
 OUT_SUFFIXES = (".plan", ".geojson", ".json")
@@ -295,7 +295,13 @@ def run(args: argparse.Namespace) -> int:
     if args.png is not None:
         outlines = geo.outlines if geo is not None and args.shape != "exact" else ()
         picture = render_plan_figure(
-            mission, plan, frame, fmt=picture_format(args.png), outlines=outlines, names=names
+            mission,
+            plan,
+            frame,
+            fmt=picture_format(args.png),
+            outlines=outlines,
+            names=names,
+            home=picture_home(args, frame, plan.info["waypoints"]),
         )
     for path, text in texts.items():
         write_text_atomic(path, text)
