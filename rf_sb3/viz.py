@@ -189,9 +189,7 @@ def _draw_routes(
     if outlined:
         handles.append(Line2D([], [], color="0.35", lw=1.0, ls=":", label="source outline"))
     if home:
-        handles.append(
-            Line2D([], [], ls="", marker="^", ms=8, mfc="gold", mec="k", label="home")
-        )
+        handles.append(Line2D([], [], ls="", marker="^", ms=8, mfc="gold", mec="k", label="home"))
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
 
 
