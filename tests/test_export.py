@@ -205,3 +205,16 @@ def test_picture_home_is_the_plans_home():
     given = argparse.Namespace(home="47.3990,8.5350")
     assert picture_home(given, geo.frame, plan.info["waypoints"]) == (47.399, 8.535)
     assert picture_home(given, None, plan.info["waypoints"]) is None
+
+
+def test_plan_exact_honours_omp_num_threads(monkeypatch):
+    import argparse
+
+    from rf_sb3.cli.plan import _make_planner
+
+    args = argparse.Namespace(model=None, method="exact", cost_model="mission", seed=0)
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    assert _make_planner(args).solver_options == {"workers": 1}
+    assert _make_planner(argparse.Namespace(**{**vars(args), "method": "local_search"})).solver_options == {}
+    monkeypatch.delenv("OMP_NUM_THREADS")
+    assert _make_planner(args).solver_options == {}

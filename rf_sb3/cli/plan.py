@@ -212,6 +212,12 @@ def _make_planner(args: argparse.Namespace):
         raise ValueError(f"--model plans with the model; it cannot be combined with --method {args.method}")
     if args.model is not None or args.method == "policy":
         return Planner.load(args.model, algo=args.algo, trusted=args.trust_checkpoint, **common)
+    from rf_sb3.benchmarking.methods import thread_budget
+    from rf_sb3.solvers import solver_names, solver_options
+
+    budget = thread_budget()  # exact's CP-SAT runs 2 threads unless OMP_NUM_THREADS says otherwise
+    if args.method in solver_names() and "workers" in solver_options(args.method) and budget is not None:
+        common["solver_options"] = {"workers": budget}
     return Planner(method=args.method, **common)
 
 
