@@ -309,10 +309,10 @@ class Planner:
                     f"{self.backend.max_areas} (its max_areas): load it without max_areas to plan "
                     "any size, or use a solver (method=...)"
                 )
-            if m.n_corners != self.backend.n_corners:
+            if m.n_corners > self.backend.n_corners:  # fewer are padded and masked by the player
                 raise ValueError(
-                    f"mission {b} has {m.n_corners}-corner areas; this model was trained on "
-                    f"{self.backend.n_corners}-corner areas"
+                    f"mission {b} has areas of up to {m.n_corners} corners; this model reads at most "
+                    f"{self.backend.n_corners} corners per area (its encoder embeds that many): plan it with a solver (method=...)"
                 )
 
     def _decode(

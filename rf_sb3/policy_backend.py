@@ -289,10 +289,10 @@ class SB3PolicyBackend:
                     f"mission {b} has {m.n_areas} areas; this planner is capped at {self.max_areas} "
                     "(its max_areas); load it without max_areas to plan any size, or use a solver (method=...)"
                 )
-            if m.n_corners != self.n_corners:
+            if m.n_corners > self.n_corners:  # fewer are padded and masked by the player
                 raise ValueError(
-                    f"mission {b} has {m.n_corners}-corner areas; this model was trained on "
-                    f"{self.n_corners}-corner areas"
+                    f"mission {b} has areas of up to {m.n_corners} corners; this model reads at most "
+                    f"{self.n_corners} corners per area (its encoder embeds that many): plan it with a solver (method=...)"
                 )
 
     def padded_areas(self, missions: Sequence[Mission]) -> int:

@@ -95,7 +95,13 @@ def window_mission(mission: Mission, areas: np.ndarray) -> Mission:
     flat = corners.reshape(-1, 2)
     lo, hi = flat.min(0), flat.max(0)
     scale = (1.0 - 2 * MARGIN) / max(float((hi - lo).max()), 1e-12)
-    return Mission((corners - lo) * scale + MARGIN, sweep_width=mission.sweep_width * scale, validate=False)
+    counts = mission.corner_counts[areas] if mission.padded else None  # areas of mixed corner counts
+    return Mission(
+        (corners - lo) * scale + MARGIN,
+        sweep_width=mission.sweep_width * scale,
+        validate=False,
+        corner_counts=counts,
+    )
 
 
 def _windows(n: int, window: int, offset: int) -> list[tuple[int, np.ndarray]]:

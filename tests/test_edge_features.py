@@ -159,7 +159,7 @@ def test_warm_start_of_corner_features_from_a_center_model_is_exact(tmp_path) ->
     for k, v in target.policy.state_dict().items():
         assert th.equal(v, loaded.policy.state_dict()[k]), k
     shipped = load_weights(
-        export_checkpoint(tmp_path / "corners.zip", tmp_path / "w.zip", ModelInfo(name="w"))
+        export_checkpoint(tmp_path / "corners.zip", tmp_path / "w.zip", ModelInfo(name="w"), trusted=True)
     )
     assert shipped.policy.encoder.edge_features == "corners"  # the option travels in policy_kwargs
     assert th.equal(shipped.policy.encoder.edge_embed.weight, target.policy.encoder.edge_embed.weight)

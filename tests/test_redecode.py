@@ -176,3 +176,18 @@ def test_best_of_several_clusterings_is_never_worse(backend) -> None:
         assert mode_dp(D, b)[0] <= mode_dp(D, a)[0] + 1e-12
     with pytest.raises(ValueError, match="constructions must be a positive integer"):
         best_cluster_orders(backend, missions, Ds, constructions=0)
+
+
+def test_triangles_beside_squares_are_re_decoded_on_their_real_corners(backend) -> None:
+    squares = envs.make_missions("paper", 14, 1, seed=11)[0]
+    polygons = [c[:3] if i % 3 == 0 else c for i, c in enumerate(squares.corners)]  # every third a triangle
+    mission = envs.Mission.from_polygons(polygons)
+    assert mission.padded
+    sub = window_mission(mission, np.array([0, 1, 2, 3]))
+    assert sub.corner_counts.tolist() == [3, 4, 4, 3]
+    res = SegmentRedecoder(backend, window=4).improve([mission], [np.arange(14)], rounds=4)[0]
+    p = envs.N_PATTERNS
+    plan = envs.make_plan(mission, res.order, res.modes // p, res.modes % p)  # refuses a padded corner
+    assert plan.cost == pytest.approx(res.cost, rel=1e-12) and res.cost <= res.start_cost + 1e-12
+    planned = Planner(backend=backend).plan(mission, decode="clusters", refine="redecode", rounds=2)
+    assert planned.cost == pytest.approx(envs.plan_cost(mission, planned), rel=1e-12)
