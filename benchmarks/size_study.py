@@ -9,9 +9,11 @@ n)`` (used for choosing decode options and checkpoints only, never reported: the
 ``benchmarks/scaling.py`` use other seeds). Gap = cost / best known - 1, best known = the cheaper
 of ``two_stage`` and ``local_search`` on the mission (cached in ``<out>/reference_n<n>.npz``).
 
-A checkpoint's training CPU-minutes are read from its run: the minutes between the run's log
-directory being made and the checkpoint being written, on one core (``--cpu-minutes-offset``
-adds the cost of the weights it started from, e.g. 0 for a fine-tune counted on its own).
+A checkpoint's training minutes are read from its run's ``progress.csv`` (SB3's logger, in the
+``--log-dir`` of ``rf-sb3 train``): ``time/time_elapsed`` at the first row with at least the
+checkpoint's steps (``*_<steps>_steps.zip``), one core per run, so it is wall time on that core
+and counts any load beside it; ``--cpu-minutes-offset`` adds the cost of the weights it started
+from (0 counts a fine-tune on its own).
 
 Writes ``<out>/size_study.csv`` (run, file, CPU-minutes, n, decode, gap, time per mission, load)
 and ``<out>/size_study.png`` (gap against training CPU-minutes, one panel per size); unless
@@ -63,12 +65,20 @@ def reference(n: int, count: int, out: Path) -> np.ndarray:
 
 
 def cpu_minutes(path: Path, offset: float) -> float:
-    """Training minutes of a checkpoint: its mtime minus its run directory's creation (one core)."""
-    run_dir = path.parent.parent if path.parent.name == "checkpoints" else None
-    if run_dir is None:
+    """Training minutes of a checkpoint ``<log-dir>/checkpoints/*_<steps>_steps.zip`` from its run's
+    ``<log-dir>/progress.csv``; ``offset`` for a file that is not such a checkpoint."""
+    import re
+
+    hit = re.search(r"_(\d+)_steps\.zip$", path.name)
+    progress = path.parent.parent / "progress.csv"
+    if hit is None or path.parent.name != "checkpoints" or not progress.exists():
         return offset
-    start = min(p.stat().st_mtime for p in run_dir.iterdir())
-    return offset + (path.stat().st_mtime - start) / 60.0
+    steps = int(hit.group(1))
+    with progress.open() as f:
+        for row in csv.DictReader(f):
+            if row.get("time/total_timesteps") and float(row["time/total_timesteps"]) >= steps:
+                return offset + float(row["time/time_elapsed"]) / 60.0
+    return offset
 
 
 def grade(model: str, decodes: list[str], out: Path, trusted: bool) -> list[dict]:
