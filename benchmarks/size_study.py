@@ -141,7 +141,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--run", action="append", required=True, help="LABEL=GLOB of model files")
+    parser.add_argument(
+        "--run", action="append", required=True, help="LABEL=GLOB of model files (no '=' in LABEL)"
+    )
     parser.add_argument("--decodes", default="greedy", help=f"comma-separated, of {sorted(DECODES)}")
     parser.add_argument("--cpu-minutes-offset", type=float, default=0.0)
     parser.add_argument("--trust-checkpoint", action="store_true", help="the checkpoints are your own runs")
@@ -161,6 +163,8 @@ def main() -> None:
     done = {(r["run"], r["file"], r["decode"]) for r in rows}
     for spec in args.run:
         label, _, pattern = spec.partition("=")
+        if not label or not pattern:
+            parser.error(f"--run {spec!r}: expected LABEL=GLOB (the label without '=')")
         files = sorted(glob.glob(pattern), key=os.path.getmtime) or [pattern]  # a shipped name
         for file in files:
             if all((label, file, d) in done for d in decodes):
