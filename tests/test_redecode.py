@@ -8,7 +8,6 @@ import itertools
 
 import numpy as np
 import pytest
-import torch as th
 
 import envs
 from rf_sb3.decompose import cluster_orders, kmeans
@@ -18,14 +17,6 @@ from rf_sb3.redecode import SegmentRedecoder, decode_with_forced_start, path_cos
 from rf_sb3.solvers._common import make_problem
 
 TINY = dict(embed_dim=16, n_heads=2, n_layers=2, mode_dim=8)
-
-
-@pytest.fixture(autouse=True)
-def _one_thread():
-    n = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(n)
 
 
 @pytest.fixture(scope="module", params=[(), ("start", "pattern")], ids=["learned_heads", "solved_heads"])
