@@ -261,40 +261,88 @@ def test_docs_models_has_the_card_markers() -> None:
 
 
 # --------------------------------------------------------------------------- demo
+def _demo_table(out: str) -> list[list[str]]:
+    """The demo table's rows, split on whitespace (regime first)."""
+    return [line.split() for line in out.splitlines() if line.split()[:1] and line.split()[0] in envs.REGIMES]
+
+
 def test_demo_without_a_shipped_model_shows_the_solvers(models_dir, tmp_path, capsys) -> None:
     from rf_sb3.cli import main
 
     png = tmp_path / "demo.png"
-    assert main(["demo", "--n", "6", "--png", str(png)]) == 0
+    assert main(["demo", "--n", "6", "--missions", "3", "--png", str(png)]) == 0
     out = capsys.readouterr().out
     assert sum("no shipped model 'paper'" in line for line in out.splitlines()) == 1
-    table = [
-        line.split() for line in out.splitlines() if line.split()[:1] in (["two_stage"], ["local_search"])
-    ]
-    assert [r[0] for r in table] == ["two_stage", "local_search"] and all(r[3] == "%" for r in table)
-    assert min(float(r[2]) for r in table) == 0.0  # gaps against the best plan shown
+    assert sum("no shipped model 'dense'" in line for line in out.splitlines()) == 1
+    table = _demo_table(out)
+    assert [r[:2] for r in table] == [
+        ["paper", "two_stage"], ["paper", "local_search"], ["dense", "two_stage"], ["dense", "local_search"]
+    ]  # fmt: skip
+    assert all(r[3] == "%" and r[5] == "/" and r[6] == "3" and r[-1] == "ms" for r in table)
+    for regime in ("paper", "dense"):  # gaps against the best plan shown of each mission
+        gaps = [float(r[2]) for r in table if r[0] == regime]
+        assert min(gaps) >= 0.0 and max(int(r[4]) for r in table if r[0] == regime) >= 2
+    assert "mission 0 of paper, plan of " in out
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_demo_with_a_model(weights, models_dir, capsys) -> None:
     from rf_sb3.cli import main
+    from rf_sb3.solvers import solve
 
     (models_dir / "paper.zip").write_bytes(weights.read_bytes())
-    assert main(["demo", "--n", "6", "--solvers", "local_search"]) == 0
-    out = capsys.readouterr().out
-    row = next(
-        line
-        for line in out.splitlines()
-        if line.startswith("routeformer paper (symmetry x 4 starts + mode_dp)")
+    assert (
+        main(["demo", "--n", "6", "--missions", "3", "--regime", "paper", "--solvers", "local_search"]) == 0
     )
-    mission = envs.make_missions("paper", 6, 1, seed=0)[0]
-    cost = Planner.load(weights).plan(mission, decode="symmetry", refine="mode_dp", starts=4).cost
-    assert f"{cost:.4f}" in row and "plan of routeformer paper" in out
-    assert main(["demo", "--n", str(MAX_AREAS + 1), "--solvers", "nearest"]) == 0  # any size plans
-    assert "routeformer paper (symmetry x 4 starts + mode_dp)" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    label = "routeformer paper (symmetry x 4 starts + mode_dp)"
+    table = _demo_table(out)
+    assert [r[0] for r in table] == ["paper", "paper"] and " ".join(table[1][1:2]) == "local_search"
+    missions = envs.make_missions("paper", 6, 3, seed=0)
+    planned = Planner.load(weights).plan(missions, decode="symmetry", refine="mode_dp", starts=4)
+    model = np.array([p.cost for p in planned])
+    solver = np.array([solve(m, "local_search", seed=0).cost for m in missions])
+    best = np.minimum(model, solver)
+    row = next(line for line in out.splitlines() if line.startswith(f"paper   {label}"))
+    assert f"{100 * np.mean(model / best - 1):.2f} %" in row
+    assert f"{int(np.sum(model <= best * (1 + 1e-9)))} / 3" in row
+    assert f"mission 0 of paper, plan of {label}: cost (transit) {model[0]:.4f}" in out
+    assert "one batched call" in out
+    assert (
+        main(["demo", "--n", str(MAX_AREAS + 1), "--missions", "2", "--solvers", "nearest"]) == 0
+    )  # any size
+    out = capsys.readouterr().out
+    assert label in out and "no shipped model 'dense'" in out  # each regime its own model
     assert main(["demo", "--model", "dense"]) == 2
     assert "no shipped model named 'dense'" in capsys.readouterr().err
     assert main(["demo", "--png", "x.gif"]) == 2
+
+
+def test_demo_pins_torch_to_one_thread_unless_told(models_dir, monkeypatch, capsys) -> None:
+    from rf_sb3.cli import main
+
+    calls: list[int] = []
+    monkeypatch.setattr(th, "set_num_threads", calls.append)
+    argv = ["demo", "--n", "4", "--missions", "1", "--solvers", "nearest", "--regime", "paper"]
+    assert main(argv) == 0 and calls == [1]
+    assert "torch threads 1" in capsys.readouterr().out
+    assert main([*argv, "--threads", "3"]) == 0 and calls == [1, 3]
+    assert main([*argv, "--threads", "0"]) == 0 and calls == [1, 3]  # torch's own default
+    assert "torch threads default" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    "option, value",
+    [("--missions", "0"), ("--threads", "-1"), ("--n", "0"), ("--starts", "0"), ("--solvers", "nope")],
+)
+def test_demo_refuses_bad_input(option, value, models_dir, tmp_path, capsys) -> None:
+    from rf_sb3.cli import main
+
+    png = tmp_path / "d.png"
+    assert main(["demo", option, value, "--png", str(png)]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.startswith(f"rf-sb3 demo: error: {option}:") and len(captured.err.splitlines()) == 1
+    assert captured.out == "" and not png.exists()
 
 
 def test_card_names_the_command_that_regenerates_it() -> None:

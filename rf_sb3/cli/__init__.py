@@ -12,7 +12,7 @@ import sys
 from collections.abc import Sequence
 
 SUBCOMMANDS: dict[str, str] = {
-    "demo": "plan a seeded mission with the shipped model and solvers, side by side",
+    "demo": "seeded missions per regime planned by its shipped model and by solvers: gap and time",
     "data": "make seeded mission datasets",
     "train": "train a RouteFormer policy",
     "benchmark": "compare planners on a dataset",
