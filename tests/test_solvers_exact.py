@@ -12,7 +12,7 @@ import envs
 from rf_sb3.solvers import _mode_dp_kernels as mdk
 from rf_sb3.solvers import solve_with_info
 from rf_sb3.solvers._common import Problem, make_problem
-from rf_sb3.solvers.exact import held_karp, root_mode_classes
+from rf_sb3.solvers.exact import DEFAULT_WORKERS, default_workers, held_karp, root_mode_classes
 
 
 @functools.lru_cache(maxsize=8)
@@ -122,6 +122,37 @@ def test_cpsat_backend_agrees_with_held_karp() -> None:
     assert cp.cost == pytest.approx(hk.cost, rel=1e-9)
     assert info["lower_bound"] <= hk.cost + 1e-12
     assert info["lower_bound"] == pytest.approx(hk.cost, rel=1e-5)
+
+
+@pytest.mark.parametrize(
+    "env, expected", [("1", 1), ("3", 3), (None, DEFAULT_WORKERS), ("", 2), ("0", 2), ("x", 2)]
+)
+def test_exact_default_workers_follow_omp_num_threads(env, expected, monkeypatch) -> None:
+    if env is None:
+        monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    else:
+        monkeypatch.setenv("OMP_NUM_THREADS", env)
+    assert default_workers() == expected
+
+
+def test_exact_cpsat_runs_the_resolved_workers(monkeypatch) -> None:
+    """``solve(m, "exact")`` and ``Planner(method="exact")`` honour ``OMP_NUM_THREADS`` by default;
+    an explicit ``workers`` wins."""
+    from rf_sb3.planner import Planner
+
+    mission = envs.make_missions("large", 5, 1, seed=5)[0]
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    _, info = solve_with_info(mission, "exact", backend="cpsat", time_limit=30)
+    assert info["backend"] == "cpsat" and info["workers"] == 1
+    _, info = solve_with_info(mission, "exact", backend="cpsat", time_limit=30, workers=2)
+    assert info["workers"] == 2
+    plan = Planner(method="exact", solver_options={"backend": "cpsat", "time_limit": 30}).plan(mission)
+    assert plan.info["solver"]["workers"] == 1
+    monkeypatch.delenv("OMP_NUM_THREADS")
+    _, info = solve_with_info(mission, "exact", backend="cpsat", time_limit=30)
+    assert info["workers"] == DEFAULT_WORKERS
+    with pytest.raises(ValueError, match="option 'workers' must be a positive integer"):
+        solve_with_info(mission, "exact", backend="cpsat", workers=0)
 
 
 def test_exact_beyond_max_n_is_a_clear_error() -> None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -14,6 +15,18 @@ from rf_sb3.solvers._mode_dp_kernels import mode_dp
 #: default largest ``n`` for Held-Karp (memory ``2^(n-1) · (n-1) · M · 8`` bytes: 214 MB at n = 18)
 DEFAULT_MAX_N = 18
 BACKENDS = ("auto", "held_karp", "cpsat")
+#: CP-SAT worker threads when ``OMP_NUM_THREADS`` does not say
+DEFAULT_WORKERS = 2
+
+
+def default_workers() -> int:
+    """CP-SAT's worker threads by default: ``OMP_NUM_THREADS`` when it is a positive integer
+    (``OMP_NUM_THREADS=1``: one thread, as the benchmark harness gives), else :data:`DEFAULT_WORKERS`."""
+    try:
+        n = int(os.environ.get("OMP_NUM_THREADS", ""))
+    except ValueError:
+        return DEFAULT_WORKERS
+    return n if n > 0 else DEFAULT_WORKERS
 
 
 def root_mode_classes(
@@ -171,7 +184,7 @@ def solve_exact(
     time_limit: float | None = None,
     backend: str = "auto",
     max_n: int = DEFAULT_MAX_N,
-    workers: int = 2,
+    workers: int | None = None,
     fixed_modes: object = None,
 ) -> tuple[Plan, dict]:
     """Proven-optimal plan.
@@ -183,9 +196,11 @@ def solve_exact(
         run time is fixed by ``n``: about 0.2 s at n = 15 here)
     :param backend: ``"held_karp"``, ``"cpsat"`` or ``"auto"`` (Held-Karp up to ``max_n``, else CP-SAT)
     :param max_n: the largest ``n`` Held-Karp accepts (memory grows as ``2^n``)
-    :param workers: CP-SAT worker threads
+    :param workers: CP-SAT worker threads; ``None``: :func:`default_workers` (``OMP_NUM_THREADS``
+        when set, else 2); Held-Karp and enumeration run one thread
     :param fixed_modes: fix every area's mode in advance (see ``make_problem``)
-    :return: ``(plan, info)`` with ``optimal`` (proven), ``lower_bound``, ``backend``, ``time_s``;
+    :return: ``(plan, info)`` with ``optimal`` (proven), ``lower_bound``, ``backend``, ``time_s``
+        and, for CP-SAT, ``workers`` (the threads it ran);
         CP-SAT's optimality and bound hold up to integer rounding of ``1e-7`` of the largest leg per leg
     :raises ValueError: for an unknown backend, or ``backend="held_karp"`` with ``n > max_n``
     """
@@ -194,6 +209,8 @@ def solve_exact(
         raise ValueError(f"option 'backend' must be one of {list(BACKENDS)}, got {backend!r}")
     check_positive("max_n", max_n, integer=True)
     check_positive("time_limit", time_limit, allow_none=True)
+    if workers is None:
+        workers = default_workers()
     check_positive("workers", workers, integer=True)
     run = SolverRun.start(mission, cost_model, seed, fixed_modes, t0=t0)
     problem, seed = run.problem, run.seed
@@ -224,6 +241,7 @@ def solve_exact(
         cost, order, modes, optimal, bound = _cpsat(
             problem, 60.0 if time_limit is None else time_limit, seed, workers, (ub_order, ub_modes)
         )
+        info["workers"] = int(workers)
         if ub_cost < cost:
             cost, order, modes = ub_cost, ub_order, ub_modes
     info.update(optimal=bool(optimal), lower_bound=float(bound))
