@@ -141,8 +141,10 @@ def test_nonconvex_is_an_error_unless_hull_or_box() -> None:
         read_geojson(path)
     hull = read_geojson(path, shape="hull")
     assert hull.mission.n_corners == 5  # an L's hull drops its inner corner
+    assert hull.hulled == tuple(lab for lab in hull.labels if "L-" in lab) and len(hull.hulled) >= 1
     box = read_geojson(path, shape="box")
-    assert box.mission.n_corners == 4
+    assert box.mission.n_corners == 4 and box.hulled == ()
+    assert read_geojson(FIELDS, shape="hull").hulled == ()  # convex fields are planned as they are
     # hull and box cover the original L (a superset): areas grow in that order
     area = lambda c: 0.5 * abs(np.sum(c[:, 0] * np.roll(c[:, 1], -1) - np.roll(c[:, 0], -1) * c[:, 1]))  # noqa: E731
     assert area(hull.mission.corners[0]) < area(box.mission.corners[0])

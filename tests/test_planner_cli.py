@@ -9,7 +9,7 @@ import pytest
 
 from envs import make_missions
 from rf_sb3.cli import main
-from rf_sb3.io import qgc_waypoints, read_project_json
+from rf_sb3.io import qgc_waypoints, read_geojson, read_project_json
 
 DATA = Path(__file__).parent / "data"
 FIELDS = str(DATA / "fields_zurich.geojson")
@@ -63,10 +63,26 @@ def test_bad_input_gives_its_error_and_writes_nothing(
     assert list(outs.iterdir()) == []
 
 
-def test_nonconvex_with_hull(tmp_path: Path) -> None:
+def test_nonconvex_with_hull(tmp_path: Path, capsys) -> None:
     out = tmp_path / "m.plan"
-    assert main(["plan", str(DATA / "nonconvex_fields.geojson"), "--out", str(out), "--shape", "hull"]) == 0
+    source = DATA / "nonconvex_fields.geojson"
+    assert main(["plan", str(source), "--out", str(out), "--shape", "hull"]) == 0
     assert out.exists()
+    captured = capsys.readouterr()
+    hulled = [
+        line for line in captured.out.splitlines() if line.startswith("planned through their convex hull")
+    ]
+    assert len(hulled) == 1 and "feature 0 (id 'L-west')" in hulled[0]
+    concave = [
+        line for line in captured.err.splitlines() if "is not convex: planned as its convex hull" in line
+    ]
+    with pytest.warns(UserWarning, match="is not convex"):
+        labels = read_geojson(source, shape="hull").hulled
+    assert len(labels) == len(concave) >= 1  # the line names each field warned about
+    for label in labels:
+        assert label in hulled[0] and any(f": {label} is not convex" in line for line in concave)
+    assert main(["plan", str(DATA / "fields_zurich.geojson"), "--out", str(out), "--shape", "hull"]) == 0
+    assert "convex hull" not in capsys.readouterr().out  # convex fields: no such line
 
 
 def test_unit_square_mission_needs_a_place_for_geographic_output(tmp_path: Path, capsys) -> None:

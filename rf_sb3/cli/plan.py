@@ -326,6 +326,11 @@ def run(args: argparse.Namespace) -> int:
     )
     if frame is not None:
         print(_flight_summary(args, geo, length * scale))
+    if geo is not None and geo.hulled:
+        fields = "; ".join(geo.hulled)
+        print(
+            f"planned through their convex hull (not convex; the flight covers more than each field): {fields}"
+        )
     for path in [*texts, *([args.png] if args.png else [])]:
         print(f"wrote {path}")
     return 0

@@ -118,6 +118,8 @@ class GeoMission:
         ``"properties.sweep_width_m"``, or ``"default"``: :data:`DEFAULT_SWEEP_WIDTH_M`)
     :param skipped: the labels of the source features left out of the mission (far from the
         others); ``labels``, ``properties`` and ``outlines`` describe the planned areas only
+    :param hulled: the labels of the planned areas that are not convex and were planned as their
+        convex hull (``shape="hull"``; each also gives a ``UserWarning`` when parsed)
     """
 
     mission: Mission
@@ -128,6 +130,7 @@ class GeoMission:
     outlines: tuple[np.ndarray, ...] = field(default=(), compare=False)
     sweep_width_from: str = field(default="sweep_width_m", compare=False)
     skipped: tuple[str, ...] = field(default=(), compare=False)
+    hulled: tuple[str, ...] = field(default=(), compare=False)
 
     @property
     def names(self) -> tuple[str | None, ...]:
@@ -322,6 +325,7 @@ def parse_geojson(
             stacklevel=2,
         )
     polys = []  # each area keeps its own number of corners (the mission pads them)
+    hulled = []
     for ring, lab in zip(rings, labels):
         unit = frame.lonlat_to_unit(ring)
         try:
@@ -330,6 +334,7 @@ def parse_geojson(
             raise ValueError(f"{source}: {lab}: {exc}") from None
         if shape == "hull" and not is_convex(unit):
             extra = abs(signed_area(polys[-1])) / abs(signed_area(drop_duplicates(unit))) - 1.0
+            hulled.append(lab)
             warnings.warn(
                 f"{source}: {lab} is not convex: planned as its convex hull ({polys[-1].shape[0]} corners, "
                 f"{100 * extra:.1f} % more area than the field)",
@@ -362,7 +367,9 @@ def parse_geojson(
         for f in features
     )
     outlines = tuple(frame.lonlat_to_unit(r) for r in rings)
-    return GeoMission(mission, frame, sweep_width_m, labels, props, outlines, width_from, skipped)
+    return GeoMission(
+        mission, frame, sweep_width_m, labels, props, outlines, width_from, skipped, tuple(hulled)
+    )
 
 
 def _ccw(p: np.ndarray) -> np.ndarray:
