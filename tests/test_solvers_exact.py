@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import envs
-from rf_sb3.solvers import _mode_dp_kernels as mdk
+from envs import mode_dp as mdk
 from rf_sb3.solvers import solve_with_info
 from rf_sb3.solvers._common import Problem, make_problem
 from rf_sb3.solvers.exact import DEFAULT_WORKERS, default_workers, held_karp, root_mode_classes

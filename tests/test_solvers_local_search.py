@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 import envs
+from envs import mode_dp as mdk
 from rf_sb3.solvers import SOLVERS, solve, solve_with_info
 from rf_sb3.solvers import _fast_descent_kernels as fdk
-from rf_sb3.solvers import _mode_dp_kernels as mdk
 from rf_sb3.solvers import _move_eval_kernels as mek
 from rf_sb3.solvers._common import make_problem
 from rf_sb3.solvers.local_search import neighbour_lists, reverse_modes

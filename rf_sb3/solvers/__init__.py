@@ -10,9 +10,8 @@ Common options: ``cost_model`` (``"transit"``, ``"mission"``, ``"tsp"``), ``seed
 are the keyword arguments of each ``solve_*`` function. The solvers import only ``envs`` and their
 own kernels — never the policy or the algorithms.
 
-Each solver's numba kernels sit beside it (``_mode_dp_kernels``: the mode DP and tour cost every
-solver uses, defined in ``envs/mode_dp.py`` because the env's solved heads use them too;
-``_held_karp_kernels``: ``exact``; ``_nearest_kernels``: ``nearest``;
+Each solver's numba kernels sit beside it (the mode DP and tour cost every solver uses are in
+``envs/mode_dp.py``, because the env's solved heads use them too; ``_held_karp_kernels``: ``exact``; ``_nearest_kernels``: ``nearest``;
 ``_exact_polish_kernels``, ``_insertion_scoring``, ``_move_eval_kernels`` and
 ``_fast_descent_kernels``: ``local_search``), built from the min-plus products of ``_minplus``.
 They are compiled on first use and cached (``cache=True``); numba's cache checks only the file of

@@ -11,7 +11,7 @@ import numpy as np
 
 import envs
 from envs import Mission, Plan
-from rf_sb3.solvers._mode_dp_kernels import mode_dp, tour_cost
+from envs.mode_dp import mode_dp, tour_cost
 
 #: relative tolerance between a solver's own tour arithmetic and the geometry's ``make_plan`` cost
 COST_RTOL = 1e-9

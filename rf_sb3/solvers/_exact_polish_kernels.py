@@ -4,7 +4,7 @@ A move is scored exactly by the anchor-mode decomposition: with ``order[0]`` (th
 mode ``a0``, forward vectors ``P[t]`` and backward vectors ``Q[t]`` (:mod:`rf_sb3.solvers._insertion_scoring`) give the
 cheapest paths from and back to the anchor per mode, and a moved segment is priced by its transfer
 matrix (min-plus products in :mod:`rf_sb3.solvers._minplus`). One pass is ``O(n²)`` moves. Works on
-the cost tensor ``D`` ``(n, M, n, M)`` (see :mod:`rf_sb3.solvers._mode_dp_kernels`).
+the cost tensor ``D`` ``(n, M, n, M)`` (see :mod:`envs.mode_dp`).
 """
 
 from __future__ import annotations
@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from envs.mode_dp import mode_dp
 from rf_sb3.solvers._insertion_scoring import first_insertion, prefix_suffix
 from rf_sb3.solvers._minplus import leg_mat, leg_vec, mat_leg, set_identity, vec_leg, vec_mat_vec
-from rf_sb3.solvers._mode_dp_kernels import mode_dp
 
 INF = np.inf
 

@@ -5,7 +5,7 @@ lists (``neigh[a]``: the ``k`` nearest areas of ``a``) so that one of the legs a
 ``a`` to a candidate, and scored exactly by :mod:`rf_sb3.solvers._move_eval_kernels`. A move is
 applied, with the modes its scoring chose, only if its cost is below the current one, so the cost
 never goes up; at the end of a descent the modes of the whole order are re-solved by the exact
-mode DP (:func:`rf_sb3.solvers._mode_dp_kernels.mode_dp`), which can only lower it further. Areas
+mode DP (:func:`envs.mode_dp.mode_dp`), which can only lower it further. Areas
 are processed from a queue with don't-look bits (an area leaves the queue when no move from it
 improves, and re-enters when a leg next to it changes). One pass is
 ``O(n · k · max_seg · win · M²)``.
@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from rf_sb3.solvers._mode_dp_kernels import mode_dp
+from envs.mode_dp import mode_dp
 from rf_sb3.solvers._move_eval_kernels import _MAX_SEGS, _MAX_VISITS, _build, apply_move, evaluate, prepare
 
 INF = np.inf

@@ -1,6 +1,6 @@
 """Numba kernel of ``exact``: Held-Karp over areas x modes for one class of root modes.
 
-Works on the cost tensor ``D`` ``(n, M, n, M)`` (see :mod:`rf_sb3.solvers._mode_dp_kernels`).
+Works on the cost tensor ``D`` ``(n, M, n, M)`` (see :mod:`envs.mode_dp`).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Numba kernels scoring a move of the scalable local search exactly, from at most three segments.
 
 A tour is ``order`` (areas by position) and ``modes`` (mode of each position) on the cost tensor
-``D`` ``(n, M, n, M)`` (see :mod:`rf_sb3.solvers._mode_dp_kernels`). A move (2-opt, or-opt,
+``D`` ``(n, M, n, M)`` (see :mod:`envs.mode_dp`). A move (2-opt, or-opt,
 relocate, and the perturbation's segment swap) rebuilds the cyclic tour from at most three
 *segments* of the current one — ``(start position, length, reversed)`` in the new visiting order.
 Its cost is computed exactly for one concrete assignment of modes: inside a forward segment every
@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from rf_sb3.solvers._mode_dp_kernels import mode_dp
+from envs.mode_dp import mode_dp
 
 INF = np.inf
 #: most segments a move is made of, widest window, and most visits of the chain DP

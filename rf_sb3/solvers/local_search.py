@@ -37,11 +37,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from envs import Mission, Plan
+from envs.mode_dp import mode_dp
 from rf_sb3.solvers._common import Problem, SolverRun, check_order, check_positive, enumerate_small
 from rf_sb3.solvers._exact_polish_kernels import descent
 from rf_sb3.solvers._fast_descent_kernels import descend, kick
 from rf_sb3.solvers._local_search_inputs import candidate_matrix, neighbour_lists, reverse_modes
-from rf_sb3.solvers._mode_dp_kernels import mode_dp
 from rf_sb3.solvers._move_eval_kernels import _MAX_WIN
 from rf_sb3.solvers._nearest_kernels import nearest_neighbour
 

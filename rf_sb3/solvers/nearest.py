@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from envs import Mission, Plan
+from envs.mode_dp import mode_dp
 from rf_sb3.solvers._common import SolverRun, check_positive
-from rf_sb3.solvers._mode_dp_kernels import mode_dp
 from rf_sb3.solvers._nearest_kernels import nearest_neighbour
 
 

@@ -14,8 +14,8 @@ import time
 import numpy as np
 
 from envs import Mission, Plan
+from envs.mode_dp import mode_dp
 from rf_sb3.solvers._common import SolverRun, check_positive, enumerate_small
-from rf_sb3.solvers._mode_dp_kernels import mode_dp
 
 _INT_SCALE = 1_000_000
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from envs import Mission, Plan
+from envs.mode_dp import mode_dp
 from rf_sb3.solvers._common import SolverRun
 from rf_sb3.solvers._lkh_backend import run_lkh
-from rf_sb3.solvers._mode_dp_kernels import mode_dp
 
 
 def center_tour(centers: np.ndarray, *, seed: int = 0, runs: int = 1, max_candidates: int = 5) -> np.ndarray:
