@@ -10,6 +10,8 @@ from pathlib import Path
 import torch as th
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+#: the one weight a source may lack: the learned alpha of a distance bias (``learn_distance_bias``)
+DISTANCE_ALPHA_KEY = "decoders.area.distance_alpha"
 #: the one weight whose shape may differ: the edge embedding of an encoder with more edge features
 EDGE_EMBED_KEY = "encoder.edge_embed.weight"
 
@@ -117,8 +119,10 @@ def init_policy_from(
     new columns zero, everything else copied, so the model then plans as the source does (to float
     rounding). A second one: a source whose encoder has fewer layers (``n_layers``) starts a
     deeper model, its layers copied and the new ones starting near identity
-    (:func:`deepen_encoder_state`), so the model first plans as the source does. Any other shape
-    difference, and the reverse directions, is an error.
+    (:func:`deepen_encoder_state`), so the model first plans as the source does. A third: a model
+    with a learned distance bias (``learn_distance_bias``) started from one without keeps its
+    initial ``α`` (the only weight the source lacks). Any other shape difference, and the reverse
+    directions, is an error.
 
     :param model: the model to start (its policy must have the same architecture)
     :param source: the model or zip whose policy weights are copied
@@ -158,6 +162,10 @@ def init_policy_from(
     missing = sorted(set(own) - set(state))
     unexpected = sorted(set(state) - set(own))
     shapes = sorted(k for k in set(own) & set(state) if tuple(own[k].shape) != tuple(state[k].shape))
+    kept = {}
+    if missing == [DISTANCE_ALPHA_KEY]:  # a learned distance bias starts at its given alpha
+        kept = {DISTANCE_ALPHA_KEY: own[DISTANCE_ALPHA_KEY]}
+        missing = []
     widened = None
     if shapes == [EDGE_EMBED_KEY]:
         widened = widen_edge_embed(own[EDGE_EMBED_KEY], state[EDGE_EMBED_KEY])
@@ -176,7 +184,7 @@ def init_policy_from(
         )
     if widened is not None:
         state = {**state, EDGE_EMBED_KEY: widened}
-    model.policy.load_state_dict(state)
+    model.policy.load_state_dict({**state, **kept})
     baseline = getattr(model, "baseline", None)
     if baseline is not None:
         baseline.setup(model)

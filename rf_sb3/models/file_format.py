@@ -82,6 +82,8 @@ POLICY_KWARGS: dict[str, tuple[tuple[type, ...], tuple[float, float] | None]] = 
     "compile_encoder": ((bool,), None),
     "normalize_images": ((bool,), None),
     "edge_features": ((str,), None),
+    "distance_bias": ((int, float), (-1e6, 1e6)),
+    "learn_distance_bias": ((bool,), None),
 }
 
 #: observation keys of ``docs/observation.md`` (joint mode), plus a registered head's ``*_mask``

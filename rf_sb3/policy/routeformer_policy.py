@@ -85,6 +85,10 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         distances, computed from the observation's corners; see
         :mod:`rf_sb3.policy.encoder`). A ``"corners"`` policy can be warm-started exactly from a
         ``"center"`` one (:func:`rf_sb3.algos.warm_start.init_policy_from`)
+    :param distance_bias: ``α`` of the area head's bias ``-α · log2(n) · d`` (the shortest leg from
+        the current position into each area; :mod:`rf_sb3.policy.distance_bias`); ``0``: none,
+        the paper's form. With a bias the policy decodes through the general step loop
+    :param learn_distance_bias: learn ``α`` (initialized at ``distance_bias``) instead of fixing it
     :param tanh_clip: ``M`` of the ``M · tanh`` logit clipping
     :param mode_dim: embedding ``d2 = d3`` of Networks II and III
     :param head_context: add the chosen area's encoder embedding to the queries of Networks II/III
@@ -120,6 +124,8 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         normalize_images: bool = False,
         n_heads: int | None = None,
         edge_features: str = "center",
+        distance_bias: float = 0.0,
+        learn_distance_bias: bool = False,
     ):
         if n_heads is not None:  # the old name: an explicit non-default new name must agree with it
             given = (
@@ -150,6 +156,13 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         self.mode_dim, self.head_context, self.heads = mode_dim, head_context, heads
         self.compile_encoder = compile_encoder
         self.edge_features = edge_features
+        if isinstance(distance_bias, bool) or not isinstance(distance_bias, (int, float)):
+            raise ValueError(f"distance_bias must be a number (alpha; 0: off), got {distance_bias!r}")
+        if not np.isfinite(distance_bias):
+            raise ValueError(f"distance_bias must be finite, got {distance_bias!r}")
+        if learn_distance_bias and distance_bias == 0:
+            raise ValueError("learn_distance_bias needs a nonzero distance_bias to start from")
+        self.distance_bias, self.learn_distance_bias = float(distance_bias), bool(learn_distance_bias)
         self._sizes = (n, k, p)
         self._nvec = nvec
         super().__init__(
@@ -197,6 +210,12 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
             n_patterns=p,
         )
         self.decoders = nn.ModuleDict({name: make_decoder(name, cfg) for name in self.heads})
+        if self.distance_bias != 0 and "area" in self.decoders:
+            from rf_sb3.policy.distance_bias import DistanceBiasedAreaDecoder
+
+            self.decoders["area"] = DistanceBiasedAreaDecoder(
+                cfg, self.distance_bias, self.learn_distance_bias
+            )
         sizes = [d.n_choices for d in self.decoders.values()]
         if sizes != self._nvec:
             raise ValueError(f"heads {self.heads} have sizes {sizes} but the action space is {self._nvec}")
@@ -220,6 +239,8 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
                 heads=self.heads,
                 compile_encoder=self.compile_encoder,
                 edge_features=self.edge_features,
+                distance_bias=self.distance_bias,
+                learn_distance_bias=self.learn_distance_bias,
                 optimizer_class=self.optimizer_class,
                 optimizer_kwargs=self.optimizer_kwargs,
             )
