@@ -3,8 +3,8 @@
 Every function here is vectorised over any leading batch shape, so a batched env can compute the
 modes of thousands of missions at once: :func:`mode_points` / :func:`exits_and_lengths` run one
 compiled (numba) pass per polygon, whose result depends on that polygon alone (a batch gives its
-members' values bit for bit); :func:`coverage_waypoints` is the independent numpy reference the
-tests compare them with. Conventions (``docs/problem.md``):
+members' values bit for bit); :func:`envs.waypoints.coverage_waypoints` is the independent numpy
+reference the tests compare them with. Conventions (``docs/problem.md``):
 
 * an area is a convex polygon ``C`` of shape ``(K, 2)``, counter-clockwise, corner 0 the
   bottom-left-most (smallest y, then smallest x); its center ``p`` is the mean of its corners;
@@ -422,12 +422,3 @@ def mode_points(
     exits, lengths = exits_and_lengths(corners, sweep_width, with_length, counts=counts)
     entries = np.broadcast_to(corners[..., :, None, :], exits.shape).copy()
     return entries, exits, lengths
-
-
-def __getattr__(name: str) -> object:
-    """The waypoint functions moved to :mod:`envs.waypoints`; still importable from here."""
-    if name in ("coverage_waypoints", "plan_waypoints", "coverage_paths"):
-        from envs import waypoints
-
-        return getattr(waypoints, name)
-    raise AttributeError(f"module 'envs.geometry' has no attribute {name!r}")
