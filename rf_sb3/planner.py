@@ -381,10 +381,10 @@ class Planner:
     ) -> list[Plan]:
         """``decode="clusters"`` (tours built from model-ordered clusters) or ``"two_stage"`` (the
         solver's tours), with the exact modes of their orders, then refined."""
+        from envs.mode_dp import mode_dp
         from rf_sb3.decompose import best_cluster_orders
         from rf_sb3.solvers import solve
         from rf_sb3.solvers._common import make_problem, to_plan
-        from rf_sb3.solvers._mode_dp_kernels import mode_dp
 
         problems = [make_problem(m, self.cost_model) for m in missions]
         if decode == "clusters":
@@ -467,8 +467,8 @@ class Planner:
         """
         if refine != "mode_dp":
             return [self._local_search_from(mission, p) for p in plans]
+        from envs.mode_dp import mode_dp
         from rf_sb3.solvers._common import make_problem, to_plan
-        from rf_sb3.solvers._mode_dp_kernels import mode_dp
 
         problem = make_problem(mission, self.cost_model)
         solved: dict[bytes, Plan] = {}

@@ -8,9 +8,9 @@ import time
 import numpy as np
 
 from envs import Mission, Plan
+from envs.mode_dp import mode_dp
 from rf_sb3.solvers._common import Problem, SolverRun, check_positive, enumerate_small
 from rf_sb3.solvers._held_karp_kernels import held_karp_class
-from rf_sb3.solvers._mode_dp_kernels import mode_dp
 
 #: default largest ``n`` for Held-Karp (memory ``2^(n-1) · (n-1) · M · 8`` bytes: 214 MB at n = 18)
 DEFAULT_MAX_N = 18
