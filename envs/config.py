@@ -7,9 +7,6 @@ three take the same keyword arguments and agree on the spaces.
 
 from __future__ import annotations
 
-import os
-import sys
-import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
@@ -22,20 +19,26 @@ from envs.generators import REGIMES
 from envs.geometry import N_PATTERNS
 from envs.heads import DEFAULT_CYCLE, SOLVABLE_HEADS, Head, Layout, resolve_cycle
 
+#: the keys of the joint-mode observation (``docs/observation.md``; a cost model with per-mode
+#: costs adds :data:`envs.costs.PENALTY_KEY`, a registered head its ``<name>_mask``)
+OBSERVATION_KEYS: tuple[str, ...] = (
+    "corners",
+    "centers",
+    "exits",
+    "lengths",
+    "area_mask",
+    "visited",
+    "current",
+    "first_area",
+    "last_area",
+    "step",
+    "action_mask",
+    "corner_mask",
+    "pattern_mask",
+)
 MODES: tuple[str, ...] = ("joint", "sequential")
 INVALID_ACTIONS: tuple[str, ...] = ("raise", "penalize")
 N_CORNERS = 4  # every generator draws quadrilaterals; the default corner slots per area
-
-
-def _caller_level() -> int:
-    """The ``warnings`` stack level of the first caller outside this package (and dataclass code)."""
-    here = os.path.dirname(os.path.abspath(__file__))
-    frame, level = sys._getframe(1), 1
-    while frame is not None and (
-        frame.f_code.co_filename.startswith(here) or frame.f_code.co_filename == "<string>"
-    ):
-        frame, level = frame.f_back, level + 1
-    return level
 
 
 def _positive_int(name: str, value: object, floor: int = 1, what: str = "a positive integer") -> int:
@@ -71,9 +74,9 @@ class EnvConfig:
     pass them here. Every field has one validator, ``_valid_<field>``, run in field order at
     construction; it raises ``ValueError`` naming the argument and the accepted values, and returns
     the value to store (defaults filled in: ``max_areas=None`` is ``n_areas``, ``cost_model=None``
-    is ``"tsp"`` with ``tsp_mode`` and ``"transit"`` otherwise, ``max_steps=None`` in
-    ``"penalize"`` mode is ``4 * max_areas`` per free decision, TSP mode fixes ``start`` and
-    ``pattern`` to 0 unless they are solved).
+    is ``"transit"``, ``max_steps=None`` in ``"penalize"`` mode is ``4 * max_areas`` per free
+    decision, a cost model of areas as points (``"tsp"``) fixes ``start`` and ``pattern`` to 0
+    unless they are solved).
 
     A head is of one of three kinds (:func:`envs.heads.head_kind`): *learned* (the agent picks it),
     *fixed* (``fixed_heads``: a constant) or *solved* (``solved_heads``: decided exactly by the mode
@@ -82,9 +85,7 @@ class EnvConfig:
     which then refuses a head that is both.
 
     ``action_mode`` is how an action is taken (``"joint"``: one area per step, ``"sequential"``: one
-    head per step), not a coverage mode (an area's ``(corner, pattern)``); its old name ``mode`` is
-    deprecated (a ``DeprecationWarning``; it still works, in :meth:`make` and so in every env). ``tsp_mode=True`` is deprecated
-    (a ``DeprecationWarning``; it still works): it is ``cost_model="tsp"``, which sets ``tsp_mode``.
+    head per step), not a coverage mode (an area's ``(corner, pattern)``).
     """
 
     n_areas: int = 20
@@ -95,7 +96,6 @@ class EnvConfig:
     invalid_action: str = "raise"
     sweep_width: float = 0.01
     invalid_penalty: float = 1.0
-    tsp_mode: bool = False
     cost_model: str | None = None
     heads: Sequence[str] = DEFAULT_CYCLE
     solved_heads: Sequence[str] | None = ()
@@ -114,8 +114,6 @@ class EnvConfig:
         :raises TypeError: naming an unknown keyword and listing the known ones
         :raises ValueError: naming the argument and the accepted values
         """
-        if "mode" in options:
-            options = _renamed_mode(options)
         unknown = [k for k in options if k not in OPTION_NAMES]
         if unknown:
             raise TypeError(f"unknown env option {unknown[0]!r}; the options are {list(OPTION_NAMES)}")
@@ -150,24 +148,10 @@ class EnvConfig:
     def _valid_invalid_penalty(self, value: object) -> float:
         return _finite("invalid_penalty", value, 0.0, False, "a finite number >= 0")
 
-    def _valid_tsp_mode(self, value: object) -> bool:
-        if value:
-            warnings.warn(
-                "tsp_mode=True is deprecated: it is cost_model='tsp' (areas as points), which fixes "
-                "heads 'start' and 'pattern' to 0 by itself",
-                DeprecationWarning,
-                stacklevel=_caller_level(),
-            )
-        return bool(value)
-
     def _valid_cost_model(self, value: object) -> str:
         if value is None:
-            return "tsp" if self.tsp_mode else "transit"
-        model = get_cost_model(value)  # type: ignore[arg-type]
-        if self.tsp_mode and not model.points:
-            raise ValueError(f"tsp_mode=True uses cost_model 'tsp' (areas as points), got {value!r}")
-        object.__setattr__(self, "tsp_mode", model.points)  # areas as points: TSP mode
-        return model.name
+            return "transit"
+        return get_cost_model(value).name  # type: ignore[arg-type]
 
     def _valid_heads(self, value: object) -> tuple[str, ...]:
         heads = tuple(value)  # type: ignore[call-overload]
@@ -202,13 +186,14 @@ class EnvConfig:
         for name in fixed:
             if name in self.solved_heads:
                 raise ValueError(f"head {name!r} is in both fixed_heads and solved_heads; give it one kind")
-        if self.tsp_mode:
+        if get_cost_model(self.cost_model).points:  # areas as points: every mode costs the same
             for name in ("start", "pattern"):
                 if name in self.solved_heads:
                     continue  # the mode DP picks mode 0 where every mode costs the same
                 if fixed.get(name, 0) != 0:
                     raise ValueError(
-                        f"tsp_mode fixes head {name!r} to 0, got fixed_heads[{name!r}]={fixed[name]}"
+                        f"cost_model {self.cost_model!r} (areas as points) fixes head {name!r} to 0, "
+                        f"got fixed_heads[{name!r}]={fixed[name]}"
                     )
                 fixed[name] = 0
         for name, v in fixed.items():
@@ -238,39 +223,16 @@ class EnvConfig:
     def layout(self) -> Layout:
         return Layout(self.max_areas, self.n_corners, N_PATTERNS)  # type: ignore[arg-type]
 
-    @property
-    def mode(self) -> str:
-        """The old name of :attr:`action_mode` (read-only alias)."""
-        return self.action_mode
-
     def make_heads(self) -> list[Head]:
         """Fresh head objects of the cycle."""
         return resolve_cycle(self.heads, self.layout)  # type: ignore[arg-type]
 
     def kwargs(self) -> dict:
-        """The keyword arguments that rebuild this configuration (``tsp_mode`` is in ``cost_model``)."""
-        out = {f.name: getattr(self, f.name) for f in fields(self) if f.init and f.name != "tsp_mode"}
+        """The keyword arguments that rebuild this configuration."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.init}
         out["fixed_heads"] = dict(self.fixed_heads)  # type: ignore[arg-type]
         out["solved_heads"] = tuple(self.solved_heads)  # type: ignore[arg-type]
         return out
-
-
-def _renamed_mode(options: dict[str, Any]) -> dict[str, Any]:
-    """``options`` with the deprecated ``mode`` renamed ``action_mode`` (warning the caller)."""
-    options = dict(options)
-    old = options.pop("mode")
-    if "action_mode" in options and options["action_mode"] != old:
-        raise ValueError(
-            f"mode={old!r} (the deprecated name of action_mode) conflicts with action_mode={options['action_mode']!r}"
-        )
-    warnings.warn(
-        "the env option mode= is deprecated: it is action_mode= ('joint' or 'sequential', how an action "
-        "is taken; not a coverage mode)",
-        DeprecationWarning,
-        stacklevel=_caller_level(),
-    )
-    options.setdefault("action_mode", old)
-    return options
 
 
 #: the keyword arguments of :class:`EnvConfig` (the env options)

@@ -38,6 +38,8 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+from envs.config import OBSERVATION_KEYS as ENV_OBSERVATION_KEYS
+from envs.costs import PENALTY_KEY
 from rf_sb3.models.registry import METADATA_KEY, ModelInfo
 
 #: the ``data`` key holding the format version (absent in format 1, the SB3-pickled spaces)
@@ -87,22 +89,7 @@ POLICY_KWARGS: dict[str, tuple[tuple[type, ...], tuple[float, float] | None]] = 
 }
 
 #: observation keys of ``docs/observation.md`` (joint mode), plus a registered head's ``*_mask``
-OBSERVATION_KEYS = (
-    "corners",
-    "centers",
-    "exits",
-    "lengths",
-    "area_mask",
-    "visited",
-    "current",
-    "first_area",
-    "last_area",
-    "step",
-    "action_mask",
-    "corner_mask",
-    "pattern_mask",
-    "mode_penalty",
-)
+OBSERVATION_KEYS = (*ENV_OBSERVATION_KEYS, PENALTY_KEY)
 _HEAD_MASK_KEY = re.compile(r"^[a-z][a-z0-9_]{0,30}_mask$")
 _WEIGHT_KEY = re.compile(r"^[A-Za-z0-9_.]{1,200}$")
 _BOUND_WORDS = {"inf": math.inf, "-inf": -math.inf}

@@ -14,23 +14,10 @@ from dataclasses import dataclass, field, fields, replace
 import torch as th
 from gymnasium import spaces
 
+from envs.config import OBSERVATION_KEYS
 from envs.heads import required_choices
 
-OBS_KEYS: tuple[str, ...] = (
-    "corners",
-    "centers",
-    "exits",
-    "lengths",
-    "area_mask",
-    "visited",
-    "current",
-    "first_area",
-    "last_area",
-    "step",
-    "action_mask",
-    "corner_mask",
-    "pattern_mask",
-)
+OBS_KEYS: tuple[str, ...] = OBSERVATION_KEYS  # the env's joint-mode observation keys
 
 
 def check_observation_space(observation_space: spaces.Space) -> tuple[int, int, int]:
