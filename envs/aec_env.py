@@ -15,7 +15,7 @@ class CoverageRoutingAEC(AECEnv):
     """The coverage-routing env as an agent-environment cycle: the heads take turns.
 
     Agents are the names of the heads that are not fixed, in cycle order (``["area", "start",
-    "pattern"]`` by default, ``["area"]`` in TSP mode). Each agent observes
+    "pattern"]`` by default, ``["area"]`` with ``cost_model="tsp"``). Each agent observes
     ``{"observation": ..., "action_mask": ...}``: ``"observation"`` is the sequential-mode
     observation of ``CoverageRoutingEnv`` without its ``"action_mask"``, and ``"action_mask"``
     ``(n_actions,)`` int8 is the agent's own mask (all zeros when it is not its turn). The reward is
@@ -23,8 +23,8 @@ class CoverageRoutingAEC(AECEnv):
     ``-plan_cost``. The episode ends for every agent at once; ``infos[agent]["plan"]`` then holds the
     plan. Dynamics are those of ``CoverageRoutingEnv(action_mode="sequential")`` (the same batch code).
 
-    :param kwargs: the keyword arguments of ``CoverageRoutingEnv`` (``mode`` must be ``"sequential"``;
-        ``render_mode`` as there)
+    :param action_mode: must be ``"sequential"`` (the AEC view takes one head per turn)
+    :param kwargs: the other keyword arguments of ``CoverageRoutingEnv`` (``render_mode`` as there)
     """
 
     metadata: dict[str, Any] = {
@@ -36,11 +36,10 @@ class CoverageRoutingAEC(AECEnv):
 
     def __init__(self, action_mode: str = "sequential", **kwargs: Any) -> None:
         super().__init__()
-        for name, value in (("action_mode", action_mode), ("mode", kwargs.get("mode", "sequential"))):
-            if value != "sequential":
-                raise ValueError(
-                    f"the AEC view takes one head per turn: {name} must be 'sequential', got {value!r}"
-                )
+        if action_mode != "sequential":
+            raise ValueError(
+                f"the AEC view takes one head per turn: action_mode must be 'sequential', got {action_mode!r}"
+            )
         self.env = CoverageRoutingEnv(action_mode="sequential", **kwargs)
         batch = self.env.batch
         self._heads = {batch.names[h]: h for h in batch.free}

@@ -25,7 +25,7 @@ class CoverageRoutingEnv(gym.Env):
     which corner to enter by (head ``start``) and which coverage pattern to fly (head ``pattern``,
     ``0 = lawnmower_v``, ``1 = lawnmower_h``, ``2 = spiral``), which fixes where the drone leaves
     the area. The heads are a registry (``envs.heads``); a head is learned, fixed (``fixed_heads``,
-    ``tsp_mode``) or solved (``solved_heads``: the mode DP decides it at episode end;
+    ``cost_model="tsp"``) or solved (``solved_heads``: the mode DP decides it at episode end;
     ``envs.heads.head_kind``), and new ones can be added. Missions are padded to ``max_areas`` so that one policy
     serves every ``n <= max_areas``.
 
@@ -95,11 +95,10 @@ class CoverageRoutingEnv(gym.Env):
     :param n_areas: areas of the generated missions
     :param max_areas: padded size ``N`` of the observation and action spaces (default ``n_areas``)
     :param regime: mission generator: ``"paper"``, ``"large"``, ``"dense"`` or ``"polygons"``
-    :param action_mode: ``"joint"`` (one area per step) or ``"sequential"`` (one head per step); the
-        old name ``mode`` still works, with a ``DeprecationWarning``
+    :param action_mode: ``"joint"`` (one area per step) or ``"sequential"`` (one head per step)
     :param cost_model: ``"transit"`` (default), ``"mission"`` (transit + coverage), ``"tsp"``
-        (areas as points; implies ``tsp_mode``) or another cost model registered with
-        ``envs.costs.register_cost_model``
+        (areas as points; fixes ``start`` and ``pattern`` to 0 unless they are solved) or another
+        cost model registered with ``envs.costs.register_cost_model``
     :param sweep_width: sensor footprint ``w`` of the generated missions
     :param invalid_action: ``"raise"`` (the class default: a ``ValueError`` naming the head and the
         index; the state is unchanged) or ``"penalize"`` (the registered id's default)
@@ -109,8 +108,6 @@ class CoverageRoutingEnv(gym.Env):
     :param solved_heads: heads decided exactly by the mode DP at episode end for the order chosen,
         e.g. ``("start", "pattern")`` (only these two can be; not the first head, not a fixed one;
         with a learned or fixed ``start``, ``("pattern",)`` solves the pattern given each corner)
-    :param tsp_mode: deprecated (a ``DeprecationWarning``): ``cost_model="tsp"``, which fixes ``start``
-        and ``pattern`` to 0
     :param heads: the decision cycle (registered head names; must contain area, start, pattern in order)
     :param render_mode: ``None``, ``"rgb_array"`` (:meth:`render` returns an ``(H, W, 3)`` uint8 frame
         of the plan so far: the areas, the visits made, the drone's position) or ``"human"`` (the
@@ -143,10 +140,6 @@ class CoverageRoutingEnv(gym.Env):
     @property
     def max_areas(self) -> int:
         return self.config.max_areas
-
-    @property
-    def mode(self) -> str:
-        return self.config.mode
 
     @property
     def cost_model(self) -> str:

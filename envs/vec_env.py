@@ -58,7 +58,7 @@ class CoverageRoutingVecEnv(VecEnv):
     :param render_mode: ``None`` or ``"rgb_array"`` (:meth:`get_images` / ``render()``: the plan so far
         of every env, tiled)
     :param env_options: the env options of ``CoverageRoutingEnv``: the fields of ``envs.config.EnvConfig``
-        (``n_areas``, ``max_areas``, ``regime``, ``mode``, ``cost_model``, ...), validated there
+        (``n_areas``, ``max_areas``, ``regime``, ``action_mode``, ``cost_model``, ...), validated there
     """
 
     def __init__(
@@ -249,7 +249,7 @@ class CoverageRoutingVecEnv(VecEnv):
             if not self._started:
                 raise RuntimeError("call reset() before reading the missions")
             return [self._batch.mission(i) for i in idx]
-        if attr_name in CONFIG_FIELDS:  # every env option (and tsp_mode, n_corners) of the config
+        if attr_name in CONFIG_FIELDS:  # every env option of the config
             return [getattr(self.config, attr_name)] * len(idx)
         if attr_name.startswith("_") or not hasattr(self, attr_name):
             raise AttributeError(f"{type(self).__name__} has no per-env attribute {attr_name!r}")

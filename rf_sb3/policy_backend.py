@@ -219,7 +219,7 @@ class SB3PolicyBackend:
     :param model: an SB3 algorithm with a ``Dict`` observation space as in ``docs/observation.md``
         and a ``RouteFormerPolicy``
     :param env_kwargs: keyword arguments of the env the model was trained with that change the
-        episode (``cost_model``, ``tsp_mode``, ``fixed_heads``, ``solved_heads``); others are accepted
+        episode (``cost_model``, ``fixed_heads``, ``solved_heads``); others are accepted
         and unused
     :param batch_size: missions decoded together
     :param max_areas: refuse missions of more areas (a memory cap); ``None``: any size. Batches up
@@ -260,7 +260,7 @@ class SB3PolicyBackend:
         self.max_areas: int | None = None if max_areas is None else int(max_areas)
         self.n_corners = int(spaces["corners"].shape[1])
         self.env_kwargs = dict(env_kwargs or {})
-        kept = ("cost_model", "tsp_mode", "fixed_heads", "solved_heads")
+        kept = ("cost_model", "fixed_heads", "solved_heads")
         keep = {k: v for k, v in self.env_kwargs.items() if k in kept}
         try:
             cfg = EnvConfig.make(

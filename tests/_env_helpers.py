@@ -49,7 +49,7 @@ def rollout(env: Any, rng: np.random.Generator, **reset_kwargs: Any) -> tuple[li
     obs, _ = env.reset(**reset_kwargs)
     observations, ret, done, info = [obs], 0.0, False, {}
     while not done:
-        obs, reward, term, trunc, info = env.step(masked_action(obs, env.config.mode, rng))
+        obs, reward, term, trunc, info = env.step(masked_action(obs, env.config.action_mode, rng))
         observations.append(obs)
         ret += reward
         done = term or trunc

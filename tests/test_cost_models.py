@@ -62,7 +62,7 @@ def test_builtin_models_are_data() -> None:
 
 @pytest.mark.parametrize("mode", ["joint", "sequential"])
 def test_a_registered_cost_model_prices_everything_alike(turns, mode: str) -> None:
-    env = CoverageRoutingVecEnv(4, n_areas=5, max_areas=6, cost_model="turns", mode=mode, seed=0)
+    env = CoverageRoutingVecEnv(4, n_areas=5, max_areas=6, cost_model="turns", action_mode=mode, seed=0)
     assert PENALTY_KEY in env.observation_space.spaces
     episodes = _episodes(env, 6, seed=1)
     for ret, plan, mission in episodes:

@@ -16,7 +16,7 @@ from envs import CoverageRoutingAEC, CoverageRoutingEnv, make_missions, plan_cos
     [
         {"n_areas": 5},
         {"n_areas": 3, "max_areas": 6, "cost_model": "mission"},
-        {"n_areas": 4, "tsp_mode": True},
+        {"n_areas": 4, "cost_model": "tsp"},
         {"n_areas": 4, "fixed_heads": {"pattern": 2}},
     ],
 )
@@ -39,7 +39,7 @@ def test_pettingzoo_style_factory() -> None:
 
 def test_agents_follow_the_heads() -> None:
     assert CoverageRoutingAEC(n_areas=3).possible_agents == ["area", "start", "pattern"]
-    assert CoverageRoutingAEC(n_areas=3, tsp_mode=True).possible_agents == ["area"]
+    assert CoverageRoutingAEC(n_areas=3, cost_model="tsp").possible_agents == ["area"]
     assert CoverageRoutingAEC(n_areas=3, fixed_heads={"start": 1}).possible_agents == ["area", "pattern"]
     with pytest.raises(ValueError, match="mode must be 'sequential'"):
         CoverageRoutingAEC(n_areas=3, action_mode="joint")

@@ -6,7 +6,6 @@ from __future__ import annotations
 import ast
 import subprocess
 import sys
-import warnings
 from dataclasses import fields
 from pathlib import Path
 
@@ -36,11 +35,13 @@ def test_every_option_has_one_validator() -> None:
         ({"sweep_width": 0.0}, "sweep_width must be a positive finite number, got 0.0"),
         ({"invalid_penalty": -1.0}, "invalid_penalty must be a finite number >= 0, got -1.0"),
         ({"cost_model": "fuel"}, "unknown cost_model 'fuel'"),
-        ({"tsp_mode": True, "cost_model": "mission"}, "tsp_mode=True uses cost_model 'tsp'"),
         ({"heads": ("area", "pattern", "start")}, "must come in that order"),
         ({"fixed_heads": {"area": 1}}, "head 'area' \\(the first of the cycle\\) cannot be fixed"),
         ({"fixed_heads": {"pattern": 3}}, r"fixed_heads\['pattern'\] must be an index in \[0, 3\), got 3"),
-        ({"tsp_mode": True, "fixed_heads": {"start": 2}}, "tsp_mode fixes head 'start' to 0"),
+        (
+            {"cost_model": "tsp", "fixed_heads": {"start": 2}},
+            r"cost_model 'tsp' \(areas as points\) fixes head 'start' to 0",
+        ),
         ({"max_steps": 0}, "max_steps must be a positive integer or None, got 0"),
     ],
 )
@@ -56,17 +57,16 @@ def test_each_field_is_validated_by_name(options: dict, message: str) -> None:
 
 def test_defaults_and_derived_values() -> None:
     cfg = EnvConfig()
-    assert (cfg.n_areas, cfg.max_areas, cfg.cost_model, cfg.mode, cfg.max_steps) == (
+    assert (cfg.n_areas, cfg.max_areas, cfg.cost_model, cfg.action_mode, cfg.max_steps) == (
         20,
         20,
         "transit",
         "joint",
         None,
     )
-    tsp = EnvConfig(n_areas=5, tsp_mode=True, invalid_action="penalize", action_mode="sequential")
+    tsp = EnvConfig(n_areas=5, cost_model="tsp", invalid_action="penalize", action_mode="sequential")
     assert tsp.cost_model == "tsp" and tsp.fixed_heads == {"start": 0, "pattern": 0}
     assert tsp.max_steps == 4 * 5 * 1  # one free head: area
-    assert EnvConfig(cost_model="tsp").tsp_mode
     assert EnvConfig(**tsp.kwargs()) == tsp
 
 
@@ -163,29 +163,16 @@ def test_envs_has_no_import_cycle() -> None:
     )  # the cycle batch -> config -> heads -> batch
 
 
-def test_tsp_mode_is_a_deprecated_spelling_of_cost_model_tsp() -> None:
-    with pytest.warns(
-        DeprecationWarning, match="tsp_mode=True is deprecated: it is cost_model='tsp'"
-    ) as caught:
-        env = CoverageRoutingEnv(n_areas=3, tsp_mode=True)
-    assert caught[0].filename == __file__  # points at the caller, not at envs
-    assert env.config == EnvConfig(n_areas=3, cost_model="tsp") and env.config.tsp_mode
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        again = EnvConfig.make(**env.config.kwargs())  # the rebuild keywords name only cost_model
-    assert again == env.config and "tsp_mode" not in env.config.kwargs()
-
-
-def test_mode_is_a_deprecated_spelling_of_action_mode() -> None:
-    with pytest.warns(DeprecationWarning, match="mode= is deprecated: it is action_mode=") as record:
-        env = CoverageRoutingEnv(n_areas=4, mode="sequential")
-    assert record[0].filename == __file__  # points at the caller
-    assert env.config == EnvConfig(n_areas=4, action_mode="sequential")
-    assert env.config.mode == "sequential"  # the old attribute reads the new field
-    with pytest.warns(DeprecationWarning):
-        vec = CoverageRoutingVecEnv(2, n_areas=4, mode="sequential")
-    assert vec.config.action_mode == "sequential"
-    with pytest.raises(ValueError, match=r"mode='joint' .* conflicts with action_mode='sequential'"):
-        EnvConfig.make(mode="joint", action_mode="sequential")
-    with pytest.raises(ValueError, match="the AEC view takes one head per turn: mode must be 'sequential'"):
-        CoverageRoutingAEC(mode="joint")
+def test_the_removed_option_names_fail_clearly() -> None:
+    """``tsp_mode`` (now ``cost_model="tsp"``) and ``mode`` (now ``action_mode``) are unknown options."""
+    for old in ({"tsp_mode": True}, {"mode": "sequential"}):
+        for make in (
+            EnvConfig.make,
+            lambda **kw: CoverageRoutingEnv(**kw),
+            lambda **kw: CoverageRoutingVecEnv(2, **kw),
+            lambda **kw: CoverageRoutingAEC(**kw),
+        ):
+            with pytest.raises(TypeError, match=f"unknown env option {next(iter(old))!r}; the options are"):
+                make(n_areas=3, **old)
+    assert not hasattr(EnvConfig(), "mode") and not hasattr(EnvConfig(), "tsp_mode")
+    assert not hasattr(CoverageRoutingEnv(n_areas=3), "mode")

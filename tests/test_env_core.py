@@ -105,7 +105,7 @@ def test_transit_and_tsp_geometry_in_observation() -> None:
     m = make_missions("paper", 3, 1, seed=4)[0]
     obs, _ = CoverageRoutingEnv(n_areas=3).reset(options={"mission": m})
     np.testing.assert_array_equal(obs["lengths"], mode_geometry(m, "transit")[2].astype(np.float32))
-    env = CoverageRoutingEnv(n_areas=3, tsp_mode=True)
+    env = CoverageRoutingEnv(n_areas=3, cost_model="tsp")
     obs, _ = env.reset(options={"mission": m})
     assert env.cost_model == "tsp"
     np.testing.assert_array_equal(
@@ -282,8 +282,7 @@ def test_step_before_reset_and_after_end() -> None:
         ({"fixed_heads": {"colour": 1}}, "unknown head 'colour'"),
         ({"fixed_heads": {"pattern": 3}}, r"fixed_heads\['pattern'\] must be an index in \[0, 3\)"),
         ({"fixed_heads": {"area": 0}}, "cannot be fixed"),
-        ({"tsp_mode": True, "cost_model": "mission"}, "tsp_mode"),
-        ({"tsp_mode": True, "fixed_heads": {"start": 2}}, "tsp_mode fixes head 'start'"),
+        ({"cost_model": "tsp", "fixed_heads": {"start": 2}}, "areas as points\\) fixes head 'start'"),
         ({"heads": ("area", "pattern", "start")}, "in that order"),
         ({"heads": ("area", "start")}, "missing"),
         ({"max_steps": 0}, "max_steps"),
@@ -327,7 +326,7 @@ def test_new_head(direction_head) -> None:
 
 
 def test_heads_cycle_without_fixed_pattern() -> None:
-    env = CoverageRoutingEnv(n_areas=2, action_mode="sequential", tsp_mode=True)
+    env = CoverageRoutingEnv(n_areas=2, action_mode="sequential", cost_model="tsp")
     obs, _ = env.reset(seed=0)
     assert env.batch.free == [0]
     obs, *_ = env.step(int(np.flatnonzero(obs["action_mask"])[0]))

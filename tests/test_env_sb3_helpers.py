@@ -105,7 +105,7 @@ def test_masks_are_multibinary_and_vecnormalize_leaves_them_alone() -> None:
         (A2C, {}, {"n_steps": 8}),
         (
             DQN,
-            {"mode": "sequential"},
+            {"action_mode": "sequential"},
             {"learning_starts": 0, "buffer_size": 500, "exploration_fraction": 1.0, "train_freq": 4},
         ),
         # exact masking: in raise mode one action outside the masks would fail

@@ -29,8 +29,8 @@ def _assert_plans_equal(a, b, where: str) -> None:
     ("kwargs", "sizes"),
     [
         ({"n_areas": 5, "max_areas": 8}, [5, 3, 8, 1, 6]),
-        ({"n_areas": 4, "max_areas": 6, "mode": "sequential", "cost_model": "mission"}, [4, 6, 2]),
-        ({"n_areas": 6, "max_areas": 6, "tsp_mode": True}, [6, 6, 3]),
+        ({"n_areas": 4, "max_areas": 6, "action_mode": "sequential", "cost_model": "mission"}, [4, 6, 2]),
+        ({"n_areas": 6, "max_areas": 6, "cost_model": "tsp"}, [6, 6, 3]),
         ({"n_areas": 3, "max_areas": 7, "regime": "polygons", "fixed_heads": {"pattern": 1}}, [3, 7, 5, 2]),
     ],
 )
@@ -55,7 +55,7 @@ def test_vec_equals_single_step_by_step(kwargs: dict, sizes: list[int]) -> None:
             _assert_obs_equal(single_obs[i], obs, i, f"step {t} env {i}")
         masks = vec.action_masks()
         np.testing.assert_array_equal(masks, np.stack(vec.env_method("action_masks")))
-        actions = batch_masked_actions(obs, vec.config.mode, rng)
+        actions = batch_masked_actions(obs, vec.config.action_mode, rng)
         obs, rewards, dones, infos = vec.step(actions)
         assert rewards.dtype == np.float64
         for i, env in enumerate(singles):

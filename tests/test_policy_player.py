@@ -23,7 +23,7 @@ CONFIGS = {
         {"cost_model": "mission", "fixed_heads": {"pattern": 2}},
         {"cost_model": "mission", "fixed_heads": {"pattern": 2}},
     ),
-    "tsp-mode": ({"tsp_mode": True}, {"cost_model": "tsp"}),
+    "tsp-mode": ({"cost_model": "tsp"}, {"cost_model": "tsp"}),
     # solved heads (the mode DP at episode end): both, and the pattern given a learned corner
     "solved-start-pattern-mission": (
         {"cost_model": "mission", "solved_heads": ("start", "pattern")},

@@ -18,7 +18,7 @@ TINY = dict(embed_dim=32, n_attention_heads=4, n_layers=2)
 
 
 def make_algo(baseline: str = "rollout", num_envs: int = 16, n_areas: int = 6, **kwargs) -> REINFORCE:
-    env = CoverageRoutingVecEnv(num_envs, n_areas=n_areas, seed=0, tsp_mode=kwargs.pop("tsp_mode", False))
+    env = CoverageRoutingVecEnv(num_envs, n_areas=n_areas, seed=0, cost_model=kwargs.pop("cost_model", None))
     kwargs.setdefault("epoch_size", 4 * (num_envs // kwargs.get("_rollouts", 1)))
     kwargs.pop("_rollouts", None)
     return REINFORCE("RouteFormerPolicy", env, baseline=baseline, policy_kwargs=TINY, seed=0, **kwargs)
@@ -93,7 +93,7 @@ def test_tiny_run_lowers_greedy_cost():
     algo = make_algo(
         "rollout",
         num_envs=64,
-        tsp_mode=True,
+        cost_model="tsp",
         learning_rate=1e-3,
         epoch_size=640,
         baseline_kwargs={"n_eval": 64},
