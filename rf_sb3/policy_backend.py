@@ -167,11 +167,8 @@ def load_model(
 
         model = load_trusted_legacy_weights(path, device=device)
     else:
-        from rf_sb3.policy.legacy_names import saved_policy_kwargs
-
         name = algo or detect_algo(path)
-        with saved_policy_kwargs():  # a zip saved before a policy keyword was renamed: no warning
-            model = _algo_class(name).load(path, device=device)
+        model = _algo_class(name).load(path, device=device)
     return model if max_areas is None else with_max_areas(model, int(max_areas))
 
 

@@ -164,29 +164,15 @@ def load_config(path: str | Path | None, env_id: str = ENV_ID, algo: str | None 
     entry = data[env_id]
     if not isinstance(entry, Mapping):
         raise ValueError(f"{what}: entry {env_id!r} must be a mapping of hyper-parameters")
-    return _renamed_policy_kwargs(dict(entry))
-
-
-def _renamed_policy_kwargs(config: dict[str, Any]) -> dict[str, Any]:
-    """``config`` with old ``policy_kwargs`` names (``n_heads``) translated, silently (configs
-    written before the rename keep working; ``rf_sb3.policy.legacy_names``)."""
-    if isinstance(config.get("policy_kwargs"), Mapping):
-        from rf_sb3.policy.legacy_names import translate_policy_kwargs
-
-        config["policy_kwargs"] = translate_policy_kwargs(config["policy_kwargs"])
-    return config
+    return dict(entry)
 
 
 def deep_merge(base: Mapping[str, Any], update: Mapping[str, Any]) -> dict[str, Any]:
     """``base`` with ``update`` merged in; nested mappings merge key by key, other values replace.
 
-    Old ``policy_kwargs`` names (``n_heads``) are translated on both sides first, so an override
-    with the old name replaces the config's value under the new one.
-
     :param base: the starting mapping (not modified)
     :param update: the values that win
     """
-    base, update = _renamed_policy_kwargs(dict(base)), _renamed_policy_kwargs(dict(update))
     out: dict[str, Any] = {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in base.items()}
     for key, value in update.items():
         if isinstance(value, Mapping) and isinstance(out.get(key), Mapping):
@@ -220,7 +206,7 @@ def parse_overrides(items: list[str] | None) -> dict[str, Any]:
         for part in reversed(key.split(".")[1:]):
             parsed = {part: parsed}
         out = deep_merge(out, {key.split(".")[0]: parsed})
-    return _renamed_policy_kwargs(out)
+    return out
 
 
 def split_config(algo_cls: type, config: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -363,18 +349,15 @@ def build_model(
         if not load_path.is_file():
             raise ValueError(f"model file {load_path} does not exist")
         custom = {"observation_space": env.observation_space} if _legacy_masks(load_path, env) else None
-        from rf_sb3.policy.legacy_names import saved_policy_kwargs
-
         try:
-            with saved_policy_kwargs():  # a checkpoint saved before a policy keyword was renamed
-                model = algo_cls.load(
-                    load_path,
-                    env=env,
-                    device=device,
-                    verbose=verbose,
-                    tensorboard_log=tensorboard_log,
-                    custom_objects=custom,
-                )
+            model = algo_cls.load(
+                load_path,
+                env=env,
+                device=device,
+                verbose=verbose,
+                tensorboard_log=tensorboard_log,
+                custom_objects=custom,
+            )
         except (KeyError, TypeError, ValueError, RuntimeError, OSError, zipfile.BadZipFile) as exc:
             raise ValueError(
                 f"cannot load {load_path} as a {algo_cls.__name__} model for this env ({load_problem(load_path, env, exc)})"

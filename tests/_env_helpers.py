@@ -111,7 +111,7 @@ def save_tiny_maskable_ppo(path: Path, n_areas: int, max_areas: int) -> Path:
         env,
         n_steps=16,
         batch_size=16,
-        policy_kwargs={"embed_dim": 16, "n_layers": 1, "n_heads": 2, "mode_dim": 8},
+        policy_kwargs={"embed_dim": 16, "n_layers": 1, "n_attention_heads": 2, "mode_dim": 8},
         seed=0,
         device="cpu",
     )
@@ -137,6 +137,6 @@ TINY_TUNE_ARGV = [
 TINY_TUNE_PARAMS = [
     "n_envs:8",
     "baseline_kwargs:{n_eval: 8}",
-    "policy_kwargs:{embed_dim: 16, n_heads: 2, n_layers: 1}",
+    "policy_kwargs:{embed_dim: 16, n_attention_heads: 2, n_layers: 1}",
 ]
 TINY_TUNE_OVERRIDES = ["--env-kwargs", "n_areas:5", "--params", *TINY_TUNE_PARAMS]

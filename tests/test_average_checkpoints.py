@@ -14,7 +14,7 @@ from rf_sb3 import Imitation
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import average_checkpoints as ac
 
-TINY = dict(embed_dim=16, n_heads=2, n_layers=2)
+TINY = dict(embed_dim=16, n_attention_heads=2, n_layers=2)
 
 
 def _saved(tmp_path: Path, name: str, updates: int, embed_dim: int = 16) -> Path:

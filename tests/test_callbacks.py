@@ -24,7 +24,7 @@ from rf_sb3.callbacks import (
 )
 from rf_sb3.io.atomic import save_model_atomic, write_text_atomic
 
-TINY = dict(embed_dim=16, n_heads=2, n_layers=1)
+TINY = dict(embed_dim=16, n_attention_heads=2, n_layers=1)
 STEPS = 4 * 5  # env steps per REINFORCE update (4 rows, 5 areas)
 
 

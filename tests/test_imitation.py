@@ -19,7 +19,7 @@ from rf_sb3.cli import main
 from rf_sb3.policy import to_tensors
 from rf_sb3.train_config import build_model, load_config
 
-TINY = dict(embed_dim=16, n_heads=2, n_layers=2)
+TINY = dict(embed_dim=16, n_attention_heads=2, n_layers=2)
 N = 5
 
 
@@ -342,7 +342,7 @@ def test_zoo_config_and_cli_train(tmp_path):
             "n_envs:4",
             "n_workers:0",
             "val_missions:4",
-            "policy_kwargs:{embed_dim: 16, n_heads: 2, n_layers: 2}",
+            "policy_kwargs:{embed_dim: 16, n_attention_heads: 2, n_layers: 2}",
             "--env-kwargs",
             "n_areas:5",
             "-n",

@@ -17,7 +17,7 @@ from rf_sb3.policy import RouteFormerPolicy
 from rf_sb3.policy.observation import action_space, observation_space
 
 TRAIN_N = 6
-TINY = dict(embed_dim=16, n_heads=2, n_layers=2, mode_dim=8)
+TINY = dict(embed_dim=16, n_attention_heads=2, n_layers=2, mode_dim=8)
 
 
 @pytest.fixture(autouse=True)

@@ -146,7 +146,7 @@ def test_reinforce_zip_plans_like_its_own_greedy_decoder(tmp_path: Path) -> None
         batch_size=4,
         epoch_size=8,
         baseline="exponential",
-        policy_kwargs={"embed_dim": 16, "n_layers": 1, "n_heads": 2, "mode_dim": 8},
+        policy_kwargs={"embed_dim": 16, "n_layers": 1, "n_attention_heads": 2, "mode_dim": 8},
         seed=0,
         device="cpu",
     )

@@ -16,7 +16,7 @@ from rf_sb3.policy_backend import SB3PolicyBackend
 from rf_sb3.redecode import SegmentRedecoder, decode_with_forced_start, path_costs, window_mission
 from rf_sb3.solvers._common import make_problem
 
-TINY = dict(embed_dim=16, n_heads=2, n_layers=2, mode_dim=8)
+TINY = dict(embed_dim=16, n_attention_heads=2, n_layers=2, mode_dim=8)
 
 
 @pytest.fixture(scope="module", params=[(), ("start", "pattern")], ids=["learned_heads", "solved_heads"])

@@ -19,7 +19,7 @@ from envs.vec_env import CoverageRoutingVecEnv
 from rf_sb3 import REINFORCE, Imitation
 from rf_sb3.callbacks import CheckpointCallback, TimeBudgetCallback
 
-TINY = dict(embed_dim=16, n_heads=2, n_layers=2)
+TINY = dict(embed_dim=16, n_attention_heads=2, n_layers=2)
 N, ROWS = 5, 8
 
 

@@ -15,7 +15,7 @@ from rf_sb3 import Imitation
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 import select_checkpoint as sc
 
-TINY = dict(embed_dim=16, n_heads=2, n_layers=2)
+TINY = dict(embed_dim=16, n_attention_heads=2, n_layers=2)
 SMALL = ["--n", "5", "--count", "6", "--seed", "11"]
 
 

@@ -20,7 +20,7 @@ from rf_sb3.train_config import (
     resolve_dotted,
 )
 
-TINY = ["policy_kwargs:{embed_dim: 16, n_heads: 2, n_layers: 1}"]
+TINY = ["policy_kwargs:{embed_dim: 16, n_attention_heads: 2, n_layers: 1}"]
 
 
 @pytest.mark.parametrize("algo", ["reinforce", "ppo_mask"])
@@ -144,7 +144,7 @@ def test_zoo_registration(tmp_path, monkeypatch):
         "-params",
         "n_envs:4",
         "epoch_size:8",
-        "policy_kwargs:dict(embed_dim=16, n_heads=2, n_layers=1)",
+        "policy_kwargs:dict(embed_dim=16, n_attention_heads=2, n_layers=1)",
         "baseline_kwargs:dict(n_eval=4)",
         "--verbose",
         "0",

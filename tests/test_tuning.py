@@ -22,7 +22,7 @@ from tuning import Objective, Validator, run_study
 from tuning.params import deep_merge, flatten, unflatten
 from tuning.samplers import make_pruner
 
-TINY = {"policy_kwargs": {"embed_dim": 16, "n_heads": 2, "n_layers": 1}}
+TINY = {"policy_kwargs": {"embed_dim": 16, "n_attention_heads": 2, "n_layers": 1}}
 FIXED = {
     "reinforce": {**TINY, "n_envs": 8, "baseline_kwargs": {"n_eval": 8}},
     "ppo_mask": {**TINY, "n_envs": 8},

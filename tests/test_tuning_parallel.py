@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parent.parent
 TINY_PARAMS = {
     "n_envs": 8,
     "baseline_kwargs": {"n_eval": 8},
-    "policy_kwargs": {"embed_dim": 16, "n_heads": 2, "n_layers": 1},
+    "policy_kwargs": {"embed_dim": 16, "n_attention_heads": 2, "n_layers": 1},
 }
 TINY = dict(
     n_timesteps=200,

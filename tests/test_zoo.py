@@ -16,7 +16,7 @@ from rf_sb3.zoo import convert_params, main, register
 matplotlib.use("Agg")  # enjoy renders with render_mode="human": drawn, not shown
 torch.set_num_threads(1)
 ENV = "RouteFormer/CoverageRouting-v0"
-TINY_POLICY = {"embed_dim": 16, "n_heads": 2, "n_layers": 1}
+TINY_POLICY = {"embed_dim": 16, "n_attention_heads": 2, "n_layers": 1}
 
 
 def _yaml(path, **entry) -> str:

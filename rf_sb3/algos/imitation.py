@@ -20,7 +20,6 @@ from rf_sb3.algos.labels import FileLabels, LabelBatch, LabelSource, SolverLabel
 from rf_sb3.algos.route_algorithm import RouteFormerAlgorithm
 from rf_sb3.algos.warm_start import init_policy_from
 from rf_sb3.callbacks import call_update_end
-from rf_sb3.policy.legacy_names import translate_policy_kwargs
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 
 SelfImitation = TypeVar("SelfImitation", bound="Imitation")
@@ -117,7 +116,6 @@ class Imitation(RouteFormerAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
-        policy_kwargs = translate_policy_kwargs(policy_kwargs, warn=True)  # n_heads: deprecated
         env = env_from_id(env, "Imitation", batch_size, seed, env_kwargs)
         super().__init__(
             policy,

@@ -22,7 +22,6 @@ from rf_sb3.algos.mission_arrays import arrays_for_missions, missions_for_arrays
 from rf_sb3.algos.route_algorithm import RouteFormerAlgorithm
 from rf_sb3.algos.warm_start import init_policy_from
 from rf_sb3.callbacks import TimeBudgetCallback, call_update_end
-from rf_sb3.policy.legacy_names import translate_policy_kwargs
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 
 SelfREINFORCE = TypeVar("SelfREINFORCE", bound="REINFORCE")
@@ -113,7 +112,6 @@ class REINFORCE(RouteFormerAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
-        policy_kwargs = translate_policy_kwargs(policy_kwargs, warn=True)  # n_heads: deprecated
         self.baseline_name = baseline
         self.baseline_kwargs = dict(baseline_kwargs or {})
         self.baseline: Baseline = make_baseline(baseline, **self.baseline_kwargs)

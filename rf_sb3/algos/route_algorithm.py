@@ -18,7 +18,6 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv
 
 from rf_sb3.algos.rng_state import global_rng_states, set_global_rng_states
-from rf_sb3.policy.legacy_names import translate_policy_kwargs
 from rf_sb3.policy.player import EpisodePlayer
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 
@@ -56,11 +55,9 @@ class RouteFormerAlgorithm(BaseAlgorithm):
     # ------------------------------------------------------------------ setup
     def _build_policy(self) -> None:
         """SB3's policy construction (learning-rate schedule, seeding, device), checked to be a
-        :class:`RouteFormerPolicy`; a model saved before a policy keyword was renamed is
-        translated silently (and saved renamed)."""
+        :class:`RouteFormerPolicy`."""
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
-        self.policy_kwargs = translate_policy_kwargs(self.policy_kwargs)
         self.policy = self.policy_class(  # type: ignore[assignment]
             self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
         )

@@ -53,7 +53,7 @@ MEMBERS = ("data", "policy.pth")
 #: policy classes a weights-only zip may name (no import of arbitrary names from a file)
 POLICY_CLASSES = ("RouteFormerPolicy",)
 #: env keyword arguments the planner sets per mission (not storable in ``ModelInfo.env_kwargs``)
-PLANNER_ENV_KWARGS = ("n_areas", "max_areas", "action_mode", "mode", "sweep_width", "invalid_action")
+PLANNER_ENV_KWARGS = ("n_areas", "max_areas", "action_mode", "sweep_width", "invalid_action")
 
 #: the largest weights-only zip read at all (bytes on disk)
 MAX_FILE_BYTES = 64 * 2**20
@@ -73,7 +73,6 @@ POLICY_KWARGS: dict[str, tuple[tuple[type, ...], tuple[float, float] | None]] = 
     "n_layers": ((int,), (0, 64)),
     "embed_dim": ((int,), (1, 8192)),
     "n_attention_heads": ((int,), (1, 1024)),
-    "n_heads": ((int,), (1, 1024)),  # the old name of n_attention_heads (translated on load)
     "norm": ((str,), None),
     "aggregation": ((str,), None),
     "knn": ((int, type(None)), (1, 1_000_000)),

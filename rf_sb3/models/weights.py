@@ -114,7 +114,6 @@ def save_weights(model: Any, path: str | os.PathLike, info: ModelInfo) -> Path:
         :data:`MAX_BYTES`, or weights that do not load back into a rebuilt policy
     """
     from rf_sb3.io.atomic import atomic_path
-    from rf_sb3.policy.legacy_names import translate_policy_kwargs
 
     path = Path(path)
     if path.suffix != ".zip":
@@ -125,7 +124,7 @@ def save_weights(model: Any, path: str | os.PathLike, info: ModelInfo) -> Path:
     kwargs = dict(getattr(model, "policy_kwargs", None) or {})
     if isinstance(model, WeightsOnlyModel):
         kwargs = dict(model.info.policy_kwargs)
-    kwargs = {k: v for k, v in translate_policy_kwargs(kwargs).items() if k not in TRAINING_ONLY_KWARGS}
+    kwargs = {k: v for k, v in kwargs.items() if k not in TRAINING_ONLY_KWARGS}
     clash = sorted(set(info.env_kwargs) & set(PLANNER_ENV_KWARGS))
     if clash:
         raise ValueError(
@@ -166,13 +165,11 @@ def build_policy(contents: WeightsFile, where: str, device: str = "cpu") -> Any:
     import torch as th
     from stable_baselines3.common.utils import get_device
 
-    from rf_sb3.policy.legacy_names import saved_policy_kwargs, translate_policy_kwargs
-
     cls = _policy_class(contents.policy_class)
-    kwargs = translate_policy_kwargs(contents.policy_kwargs)  # saved before a rename: silently
+    kwargs = dict(contents.policy_kwargs)
     obs, act = contents.observation_space, contents.action_space
     try:
-        with th.device("meta"), saved_policy_kwargs():
+        with th.device("meta"):
             skeleton = cls(obs, act, _constant_lr, **kwargs)
     except Exception as exc:  # anything the constructor refuses: the file describes no policy
         raise ModelFileError(
@@ -190,8 +187,7 @@ def build_policy(contents: WeightsFile, where: str, device: str = "cpu") -> Any:
         raise ModelFileError(
             f"{where}: the weights do not fit the policy its data describes: {'; '.join(detail)}"
         )
-    with saved_policy_kwargs():
-        policy = cls(obs, act, _constant_lr, **kwargs)
+    policy = cls(obs, act, _constant_lr, **kwargs)
     try:
         policy.load_state_dict(contents.state, strict=True)
     except RuntimeError as exc:  # dtypes: checked by read_weights_zip, so not expected

@@ -22,7 +22,6 @@ from torch import nn
 from rf_sb3.policy.decoders import DecoderConfig, make_decoder
 from rf_sb3.policy.distribution import RouteFormerDistribution
 from rf_sb3.policy.encoder import GatedGCNEncoder
-from rf_sb3.policy.legacy_names import translate_policy_kwargs, warn_renamed
 from rf_sb3.policy.rollout import Rollout
 from rf_sb3.policy.state import DecodeState, Encoding, MissionTensors, check_observation_space
 
@@ -99,8 +98,6 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
     :param optimizer_class: optimizer
     :param optimizer_kwargs: optimizer keyword arguments (Adam default: ``eps=1e-5``, as SB3)
     :param normalize_images: unused (no images); kept for SB3's constructor contract
-    :param n_heads: deprecated name of ``n_attention_heads`` (translated with a ``DeprecationWarning``;
-        silently when a saved model is loaded, see :mod:`rf_sb3.policy.legacy_names`)
     """
 
     def __init__(
@@ -122,19 +119,10 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = False,
-        n_heads: int | None = None,
         edge_features: str = "center",
         distance_bias: float = 0.0,
         learn_distance_bias: bool = False,
     ):
-        if n_heads is not None:  # the old name: an explicit non-default new name must agree with it
-            given = (
-                {"n_heads": n_heads}
-                if n_attention_heads == 8
-                else {"n_heads": n_heads, "n_attention_heads": n_attention_heads}
-            )
-            n_attention_heads = translate_policy_kwargs(given)["n_attention_heads"]
-            warn_renamed("n_heads")
         n, k, p = check_observation_space(observation_space)
         if not isinstance(action_space, spaces.MultiDiscrete):
             raise ValueError(
@@ -179,12 +167,6 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
             optimizer_class=optimizer_class,
             optimizer_kwargs=optimizer_kwargs,
         )
-
-    @property
-    def n_heads(self) -> int:
-        """Deprecated name of :attr:`n_attention_heads`."""
-        warn_renamed("n_heads", stacklevel=3)
-        return self.n_attention_heads
 
     # ------------------------------------------------------------- building
     def _build(self, lr_schedule: Schedule) -> None:
