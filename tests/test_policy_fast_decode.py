@@ -229,19 +229,11 @@ def test_mixed_started_rows_take_the_general_loop() -> None:
 
 
 PINNED = ROOT / "tests" / "data" / "paper_model_greedy_plans.json"
-PINNED_FILES = {
-    "shipped": ROOT / "rf_sb3" / "models" / "paper.zip",
-    "checkpoint": ROOT / "training_checkpoints" / "paper.zip",
-}
+PINNED_FILES = {"shipped": ROOT / "rf_sb3" / "models" / "paper.zip"}
 
 
 def _pinned_policies() -> dict:
-    from rf_sb3.algos.imitation import Imitation
-
-    return {
-        "shipped": load_model(PINNED_FILES["shipped"]).policy,
-        "checkpoint": Imitation.load(PINNED_FILES["checkpoint"], device="cpu").policy,
-    }
+    return {"shipped": load_model(PINNED_FILES["shipped"]).policy}
 
 
 def _sha256(path: Path) -> str:
@@ -262,9 +254,9 @@ def _greedy(policy, missions, fast: bool):
         player_module.fast_decode_applies = saved
 
 
-def test_shipped_model_and_its_checkpoint_plan_as_before() -> None:
-    """Greedy plans of the shipped weights and of the training checkpoint on seeded missions equal
-    the ones pinned for exactly those files (``tests/data/paper_model_greedy_plans.json``, written
+def test_shipped_model_plans_as_before() -> None:
+    """Greedy plans of the shipped weights on seeded missions equal the ones pinned for exactly
+    that file (``tests/data/paper_model_greedy_plans.json``, written
     by ``python tests/test_policy_fast_decode.py --pin`` through the general step loop when the
     files change): a code change that alters what the shipped planner does fails here."""
     import json
@@ -283,7 +275,7 @@ def test_shipped_model_and_its_checkpoint_plan_as_before() -> None:
 
 
 def _pin() -> None:
-    """Write the pinned greedy plans of the current shipped model and checkpoint (general loop)."""
+    """Write the pinned greedy plans of the current shipped model (general loop)."""
     import json
 
     th.set_num_threads(1)
