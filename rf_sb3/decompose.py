@@ -110,7 +110,11 @@ def best_cluster_orders(
     """
     from envs.mode_dp import mode_dp
 
-    if isinstance(constructions, bool) or not isinstance(constructions, (int, np.integer)) or constructions < 1:
+    if (
+        isinstance(constructions, bool)
+        or not isinstance(constructions, (int, np.integer))
+        or constructions < 1
+    ):
         raise ValueError(f"constructions must be a positive integer, got {constructions!r}")
     best: list[tuple[float, np.ndarray]] = []
     for c in range(int(constructions)):
