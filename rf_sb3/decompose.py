@@ -180,9 +180,7 @@ def cluster_orders(
         entries[b] = ent
         for i, g in enumerate(gs):
             rest = np.array([a for a in g if a != ent[i]], dtype=np.int64)
-            if len(rest) == 0:
-                paths[(b, i)] = rest
-            elif len(rest) == 1:
+            if len(rest) <= 1:  # nothing to order
                 paths[(b, i)] = rest
             else:
                 jobs.append((b, i, np.r_[ent[(i + 1) % len(gs)], ent[i], rest]))

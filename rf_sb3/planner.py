@@ -364,17 +364,26 @@ class Planner:
                     info["start"] = start  # 0: the greedy tour; j: first area at its position j * n // k
                 plan = make_plan(missions[b], order, corners, patterns, self.cost_model, info=info)
                 candidates[b].append(plan)
+        from rf_sb3.solvers._common import make_problem
+
+        redecode = refine == "redecode"
+        # one cost tensor per mission for every exact-modes step and the re-decoding
+        problems = [make_problem(m, self.cost_model) if exact_modes or redecode else None for m in missions]
         out = []
         for b, m in enumerate(missions):
-            cands = self._refine_all(m, candidates[b], "mode_dp") if exact_modes else candidates[b]
-            if not final:  # "redecode": the exact modes of every candidate, then the best re-decoded
-                cands = self._refine_all(m, cands, "mode_dp" if refine == "redecode" else refine)
+            cands = candidates[b]
+            if (
+                exact_modes or redecode
+            ):  # "redecode": the exact modes of every candidate, then the best re-decoded
+                cands = self._refine_all(m, cands, "mode_dp", problems[b])
+            if not final and not redecode:
+                cands = self._refine_all(m, cands, refine)
             plan = min(cands, key=lambda p: p.cost)  # the first of equal costs, in job order
             info = {**plan.info, "candidates": decoded[b]}
             if decode != "symmetry":
                 info.pop("transform")
             out.append(dataclasses.replace(plan, info=info))
-        return self._redecode(missions, out, rounds) if refine == "redecode" else out
+        return self._redecode(missions, out, rounds, problems) if redecode else out
 
     def _tour_decode(
         self, missions: list[Mission], decode: str, refine: str | None, rounds: int | None
@@ -459,10 +468,13 @@ class Planner:
                 results[t] = list(enumerate(g))  # (start, decisions)
         return results
 
-    def _refine_all(self, mission: Mission, plans: list[Plan], refine: str) -> list[Plan]:
+    def _refine_all(
+        self, mission: Mission, plans: list[Plan], refine: str, problem: object | None = None
+    ) -> list[Plan]:
         """Each plan refined (kept as it is where refining would make it worse).
 
-        ``"mode_dp"`` builds the mission's cost tensor once and solves the modes of each distinct
+        ``"mode_dp"`` builds the mission's cost tensor once (or uses ``problem``, the caller's
+        ``solvers._common.make_problem`` of the mission) and solves the modes of each distinct
         order with the exact dynamic program; ``"local_search"`` starts one search per plan.
         """
         if refine != "mode_dp":
@@ -470,7 +482,8 @@ class Planner:
         from envs.mode_dp import mode_dp
         from rf_sb3.solvers._common import make_problem, to_plan
 
-        problem = make_problem(mission, self.cost_model)
+        if problem is None:
+            problem = make_problem(mission, self.cost_model)
         solved: dict[bytes, Plan] = {}
         out = []
         for p in plans:

@@ -301,9 +301,8 @@ class SB3PolicyBackend:
         own for missions up to :attr:`trained_areas`, else one of a policy rebuilt for the largest
         (:meth:`RouteFormerPolicy.with_max_areas`, same weights; the last :attr:`CACHED_SIZES` kept).
 
-        :raises ValueError: for a mission above :attr:`max_areas` or with other corners
+        The callers check the missions first (:meth:`check_fits`, with their indices in the call).
         """
-        self.check_fits(missions)
         n = self.padded_areas(missions)
         if n == self.trained_areas:
             return self.player
