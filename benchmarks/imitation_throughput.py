@@ -13,8 +13,7 @@ configuration of the policy (L = 3, d = 128, 8 heads):
 
     python benchmarks/imitation_throughput.py --n 20 --batch 128 --updates 3 --rounds 2
 
-Writes ``results/imitation_throughput.md`` and ``### Throughput (n = 20, paper configuration)`` in
-the ``## Imitation`` section of ``docs/benchmarks.md`` (``--no-write``: print only).
+Writes ``imitation_throughput.md`` under ``--out`` (default ``results/imitation_throughput``).
 """
 
 from __future__ import annotations
@@ -29,7 +28,6 @@ from pathlib import Path
 import torch as th
 
 ROOT = Path(__file__).resolve().parents[1]
-TITLE = "Throughput (n = 20, paper configuration)"
 
 
 def label_rate(solver: str, n: int, count: int) -> float:
@@ -107,8 +105,9 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=3, help="timed updates per run")
     parser.add_argument("--rounds", type=int, default=2, help="rounds of all training runs")
     parser.add_argument("--ls-missions", type=int, default=16, help="missions timed for local_search")
-    parser.add_argument("--out", type=Path, default=ROOT / "results" / "imitation_throughput.md")
-    parser.add_argument("--no-write", action="store_true", help="do not edit docs/benchmarks.md")
+    parser.add_argument(
+        "--out", type=Path, default=ROOT / "results" / "imitation_throughput", help="output folder"
+    )
     args = parser.parse_args()
     th.set_num_threads(1)
     from rf_sb3.algos.labels import SolverLabels, generate_labels, save_labels
@@ -184,11 +183,10 @@ def main() -> None:
         "`learn` call would start its worker anew; here it is started, with a batch ready, before "
         "the clock, as in the middle of one long `learn`.",
     ]
-    text = "\n".join(lines) + "\n"
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from policy_common import write_report
+    from bench_common import write_report
 
-    write_report(text, args.out, TITLE, "## Imitation", docs=not args.no_write)
+    write_report("\n".join(lines), args.out / "imitation_throughput.md")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Multi-start decoding of the shipped models: gap and time against the number of starts (run by hand).
 
-    python benchmarks/multistart.py --out docs/multistart.md
-    python benchmarks/multistart.py --models paper --missions 256 --starts 1,4 --out /tmp/ms.md
+    python benchmarks/multistart.py --missions 512 --out results/multistart    # multistart.md + .csv
+    python benchmarks/multistart.py --models paper --missions 256 --starts 1,4 --out /tmp/ms
 
 For each model (its own regime, n = 20) the first ``--missions`` missions of its fixed evaluation
 set (``rf_sb3.benchmarking.EVAL_SETS``: ``paper_n20``, ``dense_n20``; never used in training or
@@ -10,7 +10,8 @@ checkpoint selection) are planned by ``Planner.plan(decode, starts=k, refine="mo
 - 1 per mission, averaged (``local_search`` with its defaults, one mission at a time, same run).
 Time: process CPU time and wall time per mission, in batches of ``--batch-size`` missions (every
 batch of the set, after one warm-up batch) and one mission per call (the first ``--alone``
-missions). 1 torch thread. The table, with the load average, goes to ``--out``.
+missions). 1 torch thread. The table, with the load average, goes to ``--out``/``multistart.md``,
+one CSV row per model, decode and number of starts to ``multistart.csv``.
 """
 
 from __future__ import annotations
@@ -47,11 +48,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--starts", default="1,2,4,8")
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--alone", type=int, default=16, help="missions planned one per call for the alone column")
-    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--out", type=Path, required=True, help="output folder")
     args = p.parse_args(argv)
     th.set_num_threads(1)
     starts = [int(k) for k in args.starts.split(",")]
     load = [os.getloadavg()[0]]
+    rows: list[dict] = []
     lines = [
         "| model | set | decode | starts | rollouts | gap mean | gap max | CPU ms / mission, batched | "
         "wall ms, batched | CPU ms, alone | wall ms, alone |",
@@ -81,20 +83,37 @@ def main(argv: list[str] | None = None) -> int:
                     f"| {cpu / len(missions) * 1e3:.1f} | {wall / len(missions) * 1e3:.1f} "
                     f"| {np.mean([a[1] for a in alone]) * 1e3:.1f} | {np.mean([a[2] for a in alone]) * 1e3:.1f} |"
                 )
+                rows.append(
+                    {
+                        "model": name,
+                        "set": f"{s.name}[:{len(missions)}]",
+                        "decode": decode,
+                        "starts": k,
+                        "rollouts": rollouts,
+                        "gap_mean_pct": gap.mean() * 100,
+                        "gap_max_pct": gap.max() * 100,
+                        "cpu_ms_batched": cpu / len(missions) * 1e3,
+                        "wall_ms_batched": wall / len(missions) * 1e3,
+                        "cpu_ms_alone": np.mean([a[1] for a in alone]) * 1e3,
+                        "wall_ms_alone": np.mean([a[2] for a in alone]) * 1e3,
+                    }
+                )
                 load.append(os.getloadavg()[0])
                 print(lines[-1], flush=True)
     now = datetime.datetime.now(datetime.timezone.utc)
     head = (
         f"`python benchmarks/multistart.py {' '.join(argv if argv is not None else sys.argv[1:])}` "
-        f'({now:%Y-%m-%d %H:%M} UTC): `Planner.plan(missions, decode, starts=k, refine="mode_dp")` of '
+        f'({now:%Y-%m-%d}): `Planner.plan(missions, decode, starts=k, refine="mode_dp")` of '
         f"the shipped models on the first {args.missions} missions of their fixed evaluation set, gap "
         f"to `local_search`; batches of {args.batch_size} missions, alone = the first {args.alone} "
         "missions one per call; 1 torch thread. 1-minute load average during the run: "
-        f"{', '.join(f'{x:.2f}' for x in load)} (2 shared cores)."
+        f"{min(load):.2f}-{max(load):.2f}."
     )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(head + "\n\n" + "\n".join(lines) + "\n")
-    print(f"wrote {args.out}")
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_common import write_csv, write_report
+
+    write_report(head + "\n\n" + "\n".join(lines), args.out / "multistart.md")
+    write_csv(rows, args.out / "multistart.csv")
     return 0
 
 

@@ -1,6 +1,6 @@
 """Learned-planner memory: the estimate of ``rf_sb3.planner_memory`` against a measurement.
 
-    python benchmarks/planner_memory.py            # writes ### Learned planner memory in docs/benchmarks.md
+    python benchmarks/planner_memory.py --out results/planner_memory   # planner_memory.md + .csv
 
 Each configuration (areas N, missions decoded together B, dense or k-NN encoder) runs in a fresh
 Python process: a random-initialised ``RouteFormerPolicy`` (d = 128, 3 layers, CPU, 1 thread)
@@ -70,10 +70,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--no-docs", action="store_true")
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "planner_memory", help="output folder")
     args = parser.parse_args()
     from rf_sb3.planner_memory import DEFAULT_LIMIT_MB, planner_memory_bytes
 
+    csv_rows: list[dict] = []
     rows = [
         "| N | B | encoder | measured | estimate |",
         "|---:|---:|---|---:|---:|",
@@ -83,6 +84,9 @@ def main() -> None:
         est = planner_memory_bytes(n, b, 128, knn)
         graph = "dense" if knn is None else f"knn={knn}"
         rows.append(f"| {n} | {b} | {graph} | {got / 2**20:.0f} MiB | {est / 2**20:.0f} MiB |")
+        csv_rows.append(
+            {"N": n, "B": b, "encoder": graph, "measured_mib": got / 2**20, "estimate_mib": est / 2**20}
+        )
         print(rows[-1], flush=True)
     limit_n = max(
         n for n in range(10, 2000, 10) if planner_memory_bytes(n, 8, 128, None) <= DEFAULT_LIMIT_MB * 2**20
@@ -98,12 +102,11 @@ def main() -> None:
         f"with the default limit, 8 symmetries of one dense mission fit up to N = {limit_n}.\n\n"
         + "\n".join(rows)
     )
-    print(body)
-    if not args.no_docs:
-        sys.path.insert(0, str(ROOT / "benchmarks"))
-        from policy_common import write_subsection
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_common import write_csv, write_report
 
-        write_subsection("Learned planner memory", body)
+    write_report(body, args.out / "planner_memory.md")
+    write_csv(csv_rows, args.out / "planner_memory.csv")
 
 
 if __name__ == "__main__":

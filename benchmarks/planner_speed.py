@@ -1,40 +1,34 @@
-"""Planner speed with a model (n = 20, paper configuration, 1 thread): this checkout against an older commit.
+"""Planner speed at n = 20 (1 torch thread): the learned planner's decodes, batched and alone.
 
-One REINFORCE model zip (paper configuration, untrained unless ``--model`` is given: the work
-does not depend on the weights) is planned with by ``Planner.load(zip)`` of this checkout and of
-``--old`` (a ``git archive`` of it run in a subprocess, in the same run), on the same 32
-paper-regime missions of 20 areas:
+A model (default: the shipped ``paper``; ``--model`` takes a name or a zip, ``--untrained`` an
+untrained paper-configuration REINFORCE model: the work does not depend on the weights) plans the
+same 32 paper-regime missions of 20 areas:
 
 * the episode player's own greedy decode (reset observation + encode + 20 decoder steps), batched
   and one mission at a time, the references the planner is compared with;
 * ``Planner.plan(missions)`` greedy, 32 missions in one call, and one mission per call;
 * ``decode="symmetry", refine="mode_dp"``, batched and alone.
 
-Figures are ms per mission, best of ``--repeats`` passes. The plans are compared: greedy plans
-and unrefined symmetry plans must be identical to the old commit's (refinement changed on
-purpose: every candidate is refined now, not only the best, so refined plans can only be cheaper).
+Figures are ms per mission, best of ``--repeats`` passes, wall clock and process CPU time.
 
-    python benchmarks/planner_speed.py --old 5edbcd5 --repeats 3
-
-Writes ``results/planner_speed.md`` and ``### Planner speed`` in the ``## Policy`` section of
-``docs/benchmarks.md`` (``--no-write``: print only).
+    python benchmarks/planner_speed.py --out results/planner_speed    # planner_speed.md + .csv
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from bench_common import best_cpu_seconds, write_csv, write_report  # noqa: E402
+
 ROOT = HERE.parent
 N = 20
-TITLE = "Planner speed"
 
 
 def make_model(path: Path) -> None:
@@ -130,8 +124,6 @@ def alone_parts(player, missions: list, repeats: int) -> dict[str, float]:
     policy = player.policy
     obs = [player.observe([m]) for m in missions]
 
-    from policy_common import best_cpu_seconds
-
     def cpu(fn) -> float:
         return best_cpu_seconds(fn, repeats) / len(missions) * 1e3
 
@@ -139,24 +131,11 @@ def alone_parts(player, missions: list, repeats: int) -> dict[str, float]:
         encs = [policy.encode(o) for o in obs]
         return {
             "reset observation": cpu(lambda: [player.observe([m]) for m in missions]),
-            "encoding (3 layers + the heads' precomputation)": cpu(lambda: [policy.encode(o) for o in obs]),
+            "encoding (encoder layers + the heads' precomputation)": cpu(lambda: [policy.encode(o) for o in obs]),
             "20 decoder steps": cpu(
                 lambda: [decode(policy, e, DecodeState.from_obs(o), True) for e, o in zip(encs, obs)]
             ),
         }
-
-
-def run_old(src: Path, model: Path, repeats: int, with_player: bool = False) -> dict:
-    """:func:`measure` in a fresh interpreter importing the code under ``src``."""
-    env = {**os.environ, "PYTHONPATH": str(src), "OMP_NUM_THREADS": "1"}
-    code = (
-        f"import sys, json; sys.path.insert(0, {str(HERE)!r}); from planner_speed import measure; "
-        f"print(json.dumps(measure({str(model)!r}, {repeats}, {with_player})))"
-    )
-    res = subprocess.run([sys.executable, "-c", code], cwd=src, env=env, capture_output=True, text=True)
-    if res.returncode != 0:
-        raise RuntimeError(f"old planner run failed:\n{res.stderr[-3000:]}")
-    return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 def _verdict(value: float, goal: float) -> str:
@@ -167,125 +146,64 @@ def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--old", default="5edbcd5")
-    parser.add_argument("--model", type=Path, default=None, help="a trained n = 20 model zip")
+    parser.add_argument("--model", default="paper", help="a shipped model name or a model zip")
+    parser.add_argument("--untrained", action="store_true", help="an untrained paper-configuration model")
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--out", type=Path, default=ROOT / "results" / "planner_speed.md")
-    parser.add_argument("--before", default=None, help="also time this commit (e.g. before a round of work)")
-    parser.add_argument("--no-write", action="store_true")
+    parser.add_argument("--out", type=Path, default=ROOT / "results" / "planner_speed", help="output folder")
     args = parser.parse_args()
-    sys.path.insert(0, str(HERE))
-    from reinforce_throughput import export_commit
-
     loads = [os.getloadavg()[0]]
     with tempfile.TemporaryDirectory(prefix="rf_planner_") as tmp:
-        model = args.model or Path(tmp) / "model.zip"
-        if args.model is None:
-            make_model(model)
-        (Path(tmp) / "old").mkdir()
-        old = run_old(export_commit(args.old, Path(tmp) / "old"), model, args.repeats)
-        loads.append(os.getloadavg()[0])
-        before = None
-        if args.before:
-            (Path(tmp) / "before").mkdir()
-            before = run_old(export_commit(args.before, Path(tmp) / "before"), model, args.repeats, True)
-            loads.append(os.getloadavg()[0])
-        new = measure(str(model), args.repeats, True)
-        loads.append(os.getloadavg()[0])
-
-    def same(key: str) -> int:
-        return sum(a[:3] == b[:3] for a, b in zip(old[key], new[key]))
-
-    cheaper = sum(b[3] <= a[3] + 1e-9 for a, b in zip(old["plans_sym_dp"], new["plans_sym_dp"]))
+        model = str(args.model)
+        if args.untrained:
+            model = str(Path(tmp) / "model.zip")
+            make_model(Path(model))
+        new = measure(model, args.repeats, True)
+    loads.append(os.getloadavg()[0])
     player = new["player_batch"]
     cpu = new["cpu"]
     rows = [
-        ("player's batched greedy decode (32 missions)", None, "player_batch", None),
-        ("`Planner.plan`, greedy, 32 missions per call", old["greedy_batch"], "greedy_batch", 1.5 * player),
-        ("of which the flight paths (`Plan.waypoints`, envs)", old["waypoints"], "waypoints", None),
-        ("player's greedy decode, one mission per call", None, "player_alone", None),
-        ("the same through the general step loop (no fast path)", None, "player_alone_general", None),
-        ("`Planner.plan`, greedy, one mission per call", old["greedy_alone"], "greedy_alone", 10.0),
-        ('`decode="symmetry", refine="mode_dp"`, 32 per call', old["sym_dp_batch"], "sym_dp_batch", 25.0),
-        ('`decode="symmetry", refine="mode_dp"`, one per call', old["sym_dp_alone"], "sym_dp_alone", 40.0),
+        ("player's batched greedy decode (32 missions)", "player_batch", None),
+        ("`Planner.plan`, greedy, 32 missions per call", "greedy_batch", 1.5 * player),
+        ("of which the flight paths (`envs.plans_waypoints`)", "waypoints", None),
+        ("player's greedy decode, one mission per call", "player_alone", None),
+        ("the same through the general step loop (no fast path)", "player_alone_general", None),
+        ("`Planner.plan`, greedy, one mission per call", "greedy_alone", 10.0),
+        ('`decode="symmetry", refine="mode_dp"`, 32 per call', "sym_dp_batch", 25.0),
+        ('`decode="symmetry", refine="mode_dp"`, one per call', "sym_dp_alone", 40.0),
     ]
-    stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
-    what = "an untrained" if args.model is None else f"the trained `{args.model.name}`"
+    what = "an untrained paper-configuration model" if args.untrained else f"the model `{args.model}`"
     lines = [
-        f"`python benchmarks/planner_speed.py --old {args.old} --repeats {args.repeats}"
-        + (f" --before {args.before}" if args.before else "")
-        + f"` ({stamp}): {what} "
-        "REINFORCE model zip, paper configuration (L = 3, d = 128, 8 attention heads), 32 paper-regime missions of "
-        f"20 areas, 1 torch thread, ms per mission (best of {args.repeats} passes). `old` is commit "
-        f"{args.old} (one env per mission, `model.predict` — a full re-encoding — at every decoder step) "
-        "run from a `git archive` in a subprocess of the same run; `new` is this checkout (the episode "
-        "player: one batch, encode once; the fast decode path's step loop under TorchScript)"
-        + (f", `before` commit {args.before} run as `old`" if args.before else "")
-        + ". Every plan carries its whole flight path (`info['waypoints']`, "
-        "envs' geometry; the same points in both: `old` builds it point by point, plan by plan, `new` "
-        "in one vectorized pass over all areas of all plans of the call, `envs.plans_waypoints`). "
-        "1-minute load average before, between and "
-        f"after: {', '.join(f'{x:.2f}' for x in loads)} (2 cores shared with other jobs).",
+        f"`python benchmarks/planner_speed.py --repeats {args.repeats}"
+        + (" --untrained" if args.untrained else f" --model {args.model}")
+        + f"`: {what}, 32 paper-regime missions of 20 areas, 1 torch thread, ms per mission (best of "
+        f"{args.repeats} passes; every plan carries its flight path). 1-minute load average before and "
+        f"after: {', '.join(f'{x:.2f}' for x in loads)}.",
         "",
-        "`new CPU ms` is the same pass timed by the process's own CPU time: with one torch thread it is "
-        "what the wall clock shows on a machine nobody else uses, while the wall-clock columns include "
-        "the time the other jobs held the cores; goals are judged on both.",
-        "",
-        "| what | old ms | "
-        + ("before ms | before CPU ms | " if before else "")
-        + "new ms | new CPU ms | goal (wall / CPU) | speed-up |",
-        "|---|---:|" + ("---:|---:|" if before else "") + "---:|---:|---:|---:|",
+        "| what | wall ms | CPU ms | goal (wall / CPU) |",
+        "|---|---:|---:|---:|",
     ]
-
-    def ms(value: float | None) -> str:
-        return "" if value is None else f"{value:.1f}"
-
-    for name, o, key, goal in rows:
-        n_, c_ = new[key], cpu.get(key)
+    csv_rows = []
+    for name, key, goal in rows:
+        wall, c_ = new[key], cpu.get(key)
         goal_s = ""
         if goal is not None:
-            goal_s = f"≤ {goal:.1f}: {_verdict(n_, goal)}" + (f" / {_verdict(c_, goal)}" if c_ else "")
-        speed = "" if o is None else f"{o / n_:.1f}×"
-        was = f"{ms(before.get(key))} | {ms(before['cpu'].get(key))} | " if before else ""
-        lines.append(f"| {name} | {ms(o)} | {was}{n_:.1f} | {ms(c_)} | {goal_s} | {speed} |")
+            goal_s = f"≤ {goal:.1f}: {_verdict(wall, goal)}" + (f" / {_verdict(c_, goal)}" if c_ else "")
+        lines.append(f"| {name} | {wall:.1f} | {'' if c_ is None else f'{c_:.1f}'} | {goal_s} |")
+        csv_rows.append({"what": key, "wall_ms": wall, "cpu_ms": c_, "goal_ms": goal})
     lines += [
         "",
-        f"Same plans: greedy {same('plans_greedy')}/32 identical to the old commit's, symmetry (no "
-        f'refinement) {same("plans_sym")}/32; with `refine="mode_dp"` (now every candidate is refined '
-        f"before the best is kept) {cheaper}/32 plans cost the same or less than before and "
-        f"{same('plans_sym_dp')}/32 are identical.",
-    ]
-    if before:
-        identical = {
-            key: sum(a == b for a, b in zip(before[key], new[key]))
-            for key in ("plans_greedy", "plans_sym", "plans_sym_dp")
-        }
-        lines += [
-            "",
-            f"Against `before` ({args.before}): greedy {identical['plans_greedy']}/32, symmetry "
-            f"{identical['plans_sym']}/32 and symmetry + mode_dp {identical['plans_sym_dp']}/32 plans "
-            "identical (order, corners, patterns and cost).",
-        ]
-    parts = [
-        (name, before["parts_alone"][name] if before else None, c) for name, c in new["parts_alone"].items()
-    ]
-    lines += [
+        "One mission alone, where the player's greedy decode spends its time (CPU ms per mission):",
         "",
-        "One mission alone, where the player's greedy decode spends its time (CPU ms per mission, "
-        "best of the passes, same run):",
-        "",
-        "| part | " + ("before CPU ms | " if before else "") + "new CPU ms |",
-        "|---|" + ("---:|" if before else "") + "---:|",
+        "| part | CPU ms |",
+        "|---|---:|",
+        *(f"| {name} | {c:.1f} |" for name, c in new["parts_alone"].items()),
     ]
-    lines += [f"| {name} | " + (f"{ms(b)} | " if before else "") + f"{c:.1f} |" for name, b, c in parts]
-    text = "\n".join(lines) + "\n"
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(text)
-    print(text)
-    if not args.no_write:
-        from policy_common import write_subsection
-
-        write_subsection(TITLE, text)
+    csv_rows += [
+        {"what": name, "wall_ms": None, "cpu_ms": c, "goal_ms": None}
+        for name, c in new["parts_alone"].items()
+    ]
+    write_report("\n".join(lines), args.out / "planner_speed.md")
+    write_csv(csv_rows, args.out / "planner_speed.csv")
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 
     python benchmarks/recipe_study.py train --minutes 20 --parallel 2      # background, ~1 h for 6 recipes
     python benchmarks/recipe_study.py evaluate                             # every checkpoint on validation
-    python benchmarks/recipe_study.py report                               # docs/recipes.md + curve PNG
+    python benchmarks/recipe_study.py report                               # report.md + curve PNG
 
 Each recipe is one or two ``python -m rf_sb3 train`` runs (1 torch thread each, ``--parallel`` of
 them at a time so both cores work and the runs share the machine's load) with the same budget of
@@ -16,8 +16,7 @@ refined by ``mode_dp``) and takes the gap ``cost / local_search − 1``. ``repor
 recipe's checkpoint with the lowest validation symmetry + mode_dp gap and plans the **evaluation**
 set ``paper_n20`` (the fixed set of ``rf_sb3.benchmarking.datasets``, seed 3020, which no training
 or validation draw uses) with it, against ``nearest`` and ``two_stage`` on the same missions; the
-table goes between the ``recipe-study`` markers of ``docs/recipes.md``, the validation curve to
-``docs/img/recipe_study.png``.
+table goes to ``--out``/``report.md``, the validation curve to ``--out``/``recipe_study.png``.
 
 Everything is kept under ``--out`` (default ``results/recipes``): per recipe ``<recipe>/stage<k>/``
 (logs, checkpoints, ``manifest.json``), and ``validation.json``.
@@ -46,7 +45,6 @@ DECODES: dict[str, dict[str, str]] = {
     "symmetry+mode_dp": {"decode": "symmetry", "refine": "mode_dp"},
 }
 RULE = "symmetry+mode_dp"
-BEGIN, END = "<!-- recipe-study:begin -->", "<!-- recipe-study:end -->"
 
 
 @dataclass(frozen=True)
@@ -329,11 +327,13 @@ def report(args: argparse.Namespace) -> str:
             "",
             *lines,
             "",
-            "![validation gap against CPU-minutes](img/recipe_study.png)",
+            f"![validation gap against CPU-minutes]({args.png.name})",
         ]
     )
     plot_curves(val, args.png)
-    write_section(args.doc, body)
+    from rf_sb3.io.atomic import write_text_atomic
+
+    write_text_atomic(args.out / "report.md", body + "\n")
     return body
 
 
@@ -362,19 +362,6 @@ def plot_curves(val: dict, png: Path) -> None:
     tmp.replace(png)
 
 
-def write_section(doc: Path, body: str) -> None:
-    """Replace the text between the markers of ``doc`` (atomically); append the markers if absent."""
-    text = doc.read_text() if doc.exists() else "# Training recipes on CPU\n"
-    if BEGIN in text and END in text:
-        head, rest = text.split(BEGIN, 1)
-        text = head + BEGIN + "\n" + body + "\n" + END + rest.split(END, 1)[1]
-    else:
-        text = text.rstrip("\n") + "\n\n" + BEGIN + "\n" + body + "\n" + END + "\n"
-    tmp = doc.with_suffix(".tmp")
-    tmp.write_text(text)
-    tmp.replace(doc)
-
-
 def recipe_list(text: str) -> list[str]:
     names = [s for s in text.split(",") if s]
     unknown = [s for s in names if s not in RECIPES]
@@ -397,13 +384,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--extra-params", nargs="*", default=[], help="more --params for every stage (tests)")
     p.add_argument("--val", type=int, default=128, help="validation missions (seed 5020)")
     p.add_argument("--eval", type=int, default=256, help="missions of the evaluation set paper_n20")
-    p.add_argument("--doc", type=Path, default=REPO / "docs" / "recipes.md")
-    p.add_argument("--png", type=Path, default=REPO / "docs" / "img" / "recipe_study.png")
+    p.add_argument("--png", type=Path, default=None, help="the curve (default: OUT/recipe_study.png)")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.png is None:
+        args.png = args.out / "recipe_study.png"
     if args.command == "train":
         train(args)
     elif args.command == "evaluate":

@@ -1,21 +1,21 @@
-"""REINFORCE training throughput: this checkout against an older commit, in one run; profile of an update.
+"""REINFORCE training throughput (fused against eager edge update, optionally compiled); profile of an update.
 
-Both engines train ``RouteFormerPolicy`` (paper configuration: L = 3, d = 128, 8 heads) with the
-rollout baseline (its greedy episode of the frozen policy included) on ``n``-area paper-regime
-missions, ``batch`` missions per update, 1 torch thread. The older commit runs from a
-``git archive`` of it in a temporary directory, in a subprocess (its own imports), alternating
-with this checkout round by round so both see the same machine load; each figure is the best
-round (missions per second; a mission = one whole ``n``-area episode). With ``--compile`` a third
-engine, this checkout with ``policy_kwargs={"compile_encoder": True}`` (the encoder's layers through
-``torch.compile``; its compile time, in the warm-up updates, is reported apart), alternates with
-them. The profile times the parts of one update of this checkout (default, eager).
+Each engine trains ``RouteFormerPolicy`` (paper configuration: L = 3, d = 128, 8 attention heads)
+with the rollout baseline (its greedy episode of the frozen policy included) on ``n``-area
+paper-regime missions, ``batch`` missions per update, 1 torch thread, in a fresh interpreter;
+the engines alternate round by round so all see the same machine load, and each figure is the
+best round (missions per second; a mission = one whole ``n``-area episode). The engines: the
+default (the training edge update in fused numba kernels), the eager edge update
+(``fused_edge.ENABLED = False``) and, with ``--compile``, ``policy_kwargs={"compile_encoder":
+True}`` (its compile time, in the warm-up updates, is reported apart). Then imitation updates
+(fused and eager), a same-seed loss check of fused against eager, the parts of one update and a
+bound for the encoder's forward + backward.
 
-    python benchmarks/reinforce_throughput.py --n 20 --batch 128 --updates 4 --rounds 3 --old 5edbcd5 --compile
+    python benchmarks/reinforce_throughput.py --n 20 --batch 128 --updates 4 --rounds 3 --compile
 
-Writes ``results/reinforce_throughput.md`` and ``### Training throughput (n = 20, paper
-configuration)`` in the ``## REINFORCE`` section of ``docs/benchmarks.md`` (``--no-write``: print only).
-With ``--memory`` it measures only the resident memory of a fresh training process at its stages
-(fused and eager edge update), into ``### Peak resident memory of a training process``.
+Writes ``reinforce_throughput.md`` and ``reinforce_throughput.csv`` (one row per engine and
+round) under ``--out``. With ``--memory`` it measures only the resident memory of a fresh training
+process at its stages (fused and eager edge update): ``reinforce_memory_stages.md``.
 """
 
 from __future__ import annotations
@@ -25,7 +25,6 @@ import json
 import os
 import subprocess
 import sys
-import tarfile
 import tempfile
 import time
 from pathlib import Path
@@ -35,8 +34,8 @@ if TYPE_CHECKING:
     from rf_sb3 import REINFORCE
 
 ROOT = Path(__file__).resolve().parents[1]
-TITLE = "Training throughput (n = 20, paper configuration)"
-MEMORY_TITLE = "Peak resident memory of a training process (n = 20, paper configuration)"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_common import best_cpu_seconds, write_csv, write_report  # noqa: E402
 
 
 def make_reinforce(n: int, batch: int, compile_encoder: bool = False) -> REINFORCE:
@@ -63,7 +62,7 @@ def make_reinforce(n: int, batch: int, compile_encoder: bool = False) -> REINFOR
 
 def set_fused(fused: bool) -> None:
     """Switch the fused training edge update (``rf_sb3.policy.fused_edge.ENABLED``) of the imported
-    ``rf_sb3``; a no-op for an older commit that has none."""
+    ``rf_sb3``."""
     try:
         from rf_sb3.policy import fused_edge
     except ImportError:
@@ -76,7 +75,7 @@ def reinforce_rate(
 ) -> tuple[float, float, float]:
     """Missions per second of ``updates`` REINFORCE updates after warm-up updates (one; two with
     ``compile_encoder``, whose first calls compile) of whatever ``rf_sb3`` is importable (this
-    checkout, or the old commit in the subprocess): per second of wall-clock time and per second of
+    checkout, or a fresh interpreter): per second of wall-clock time and per second of
     this process's CPU time (less sensitive to the other jobs on the shared cores, which take turns
     on them), and the warm-up's wall-clock seconds. ``fused=False``: the eager edge update."""
     set_fused(fused)
@@ -113,18 +112,6 @@ def run_rate(
     call = f"reinforce_rate({n}, {batch}, {updates}, {compile_encoder}, {fused})"
     wall, cpu, warm = _in_fresh_interpreter(src, call, "throughput run")
     return float(wall), float(cpu), float(warm)
-
-
-def export_commit(commit: str, dest: Path) -> Path:
-    """Extract ``commit``'s tree into ``dest`` (``git archive``; no worktree, no change to the repo)."""
-    archive = dest / "src.tar"
-    with archive.open("wb") as fh:
-        subprocess.run(["git", "archive", commit], cwd=ROOT, stdout=fh, check=True)
-    src = dest / "src"
-    src.mkdir()
-    with tarfile.open(archive) as tar:
-        tar.extractall(src, filter="data")
-    return src
 
 
 def label_file(n: int, batch: int, dest: Path) -> Path:
@@ -335,8 +322,6 @@ def encoder_bound(n: int, batch: int, repeats: int = 3) -> dict[str, float]:
     edge_layers = sum(1 for layer in policy.encoder.layers if layer.update_edges)
     kernel_passes = KERNEL_PASSES["rank1"] + (edge_layers - 1) * KERNEL_PASSES["dense"]
 
-    from policy_common import best_cpu_seconds
-
     def best(fn) -> float:  # CPU time of this process, as the profile
         return best_cpu_seconds(fn, repeats)
 
@@ -473,54 +458,34 @@ def main() -> None:
     parser.add_argument("--n", type=int, default=20)
     parser.add_argument("--batch", type=int, default=128)
     parser.add_argument("--updates", type=int, default=4, help="timed updates per round")
-    parser.add_argument("--rounds", type=int, default=3, help="alternating old/new rounds")
-    parser.add_argument("--old", default="5edbcd5", help="the commit to compare against")
-    parser.add_argument("--out", type=Path, default=ROOT / "results" / "reinforce_throughput.md")
-    parser.add_argument("--before", default=None, help="also time this commit (e.g. before a round of work)")
+    parser.add_argument("--rounds", type=int, default=3, help="alternating rounds")
+    parser.add_argument(
+        "--out", type=Path, default=ROOT / "results" / "reinforce_throughput", help="output folder"
+    )
     parser.add_argument("--compile", action="store_true", help="also time compile_encoder=True")
     parser.add_argument("--match-updates", type=int, default=3, help="updates of the fused/eager loss check")
-    parser.add_argument("--no-write", action="store_true", help="do not edit docs/benchmarks.md")
     parser.add_argument(
-        "--memory",
-        action="store_true",
-        help="only the resident-memory stages (fused and eager), its own subsection",
+        "--memory", action="store_true", help="only the resident-memory stages (fused and eager)"
     )
     args = parser.parse_args()
     if args.memory:
-        sys.path.insert(0, str(Path(__file__).resolve().parent))
-        from policy_common import write_report
-
-        out = args.out.with_name("reinforce_memory_stages.md")
-        write_report(
-            memory_report(args.n, args.batch), out, MEMORY_TITLE, "## REINFORCE", docs=not args.no_write
-        )
+        write_report(memory_report(args.n, args.batch), args.out / "reinforce_memory_stages.md")
         return
 
     loads = [os.getloadavg()[0]]
-    # (name, commit or None for this checkout, compile_encoder, fused edge update)
-    engines = [("old", args.old, False, True)]
-    if args.before:
-        engines.append(("before", args.before, False, True))
-    engines.append(("new", None, False, True))
-    engines.append(("new, eager edge update", None, False, False))
+    # (name, compile_encoder, fused edge update)
+    engines = [("fused", False, True), ("eager", False, False)]
     if args.compile:
-        engines.append(("new, compile_encoder", None, True, True))
+        engines.append(("compile_encoder", True, True))
     names = [e[0] for e in engines]
     rates: dict[str, list[float]] = {name: [] for name in names}
     cpu_rates: dict[str, list[float]] = {name: [] for name in names}
     warmups: dict[str, list[float]] = {name: [] for name in names}
     imitation = {"fused": ([], []), "eager": ([], [])}
-    with tempfile.TemporaryDirectory(prefix="rf_old_") as tmp:
-        sources = {}
-        for name, commit, _, _ in engines:
-            if commit is None:
-                sources[name] = ROOT
-            else:
-                (Path(tmp) / name).mkdir()
-                sources[name] = export_commit(commit, Path(tmp) / name)
+    with tempfile.TemporaryDirectory(prefix="rf_throughput_") as tmp:
         for r in range(args.rounds):
-            for name, _, compiled, fused in engines:
-                wall, cpu, warm = run_rate(sources[name], args.n, args.batch, args.updates, compiled, fused)
+            for name, compiled, fused in engines:
+                wall, cpu, warm = run_rate(ROOT, args.n, args.batch, args.updates, compiled, fused)
                 rates[name].append(wall)
                 cpu_rates[name].append(cpu)
                 warmups[name].append(warm)
@@ -547,53 +512,34 @@ def main() -> None:
     loads.append(os.getloadavg()[0])
     bound = encoder_bound(args.n, args.batch)
     loads.append(os.getloadavg()[0])
-    old, old_cpu = max(rates["old"]), max(cpu_rates["old"])
-    stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    eager, eager_cpu_rate = max(rates["eager"]), max(cpu_rates["eager"])
     fmt = ", ".join
-    flags = (f" --before {args.before}" if args.before else "") + (" --compile" if args.compile else "")
+    flags = " --compile" if args.compile else ""
     labels_ = {
-        "old": f"old ({args.old})",
-        "before": f"before this round ({args.before})",
-        "new": "new (this checkout, fused edge update)",
-        "new, eager edge update": "new, eager edge update (`fused_edge.ENABLED = False`)",
-        "new, compile_encoder": "new, `compile_encoder=True`",
+        "fused": "fused edge update (default)",
+        "eager": "eager edge update (`fused_edge.ENABLED = False`)",
+        "compile_encoder": "`compile_encoder=True`",
     }
     lines = [
         f"`python benchmarks/reinforce_throughput.py --n {args.n} --batch {args.batch} --updates "
-        f"{args.updates} --rounds {args.rounds} --old {args.old}{flags}` ({stamp}): REINFORCE with the "
-        f"rollout baseline, paper configuration (L = 3, d = 128, 8 attention heads), {args.batch} "
-        f"paper-regime missions of {args.n} areas per update, 1 torch thread. `old` is commit {args.old} "
-        "(each decoder step went through the numpy VecEnv) run from a `git archive` in a subprocess"
-        + (f", `before` commit {args.before} the same way" if args.before else "")
-        + ", `new` this checkout (the episode player: encode once, torch-side state, no env stepping; the "
-        "training episode sampled without autograd and scored in one pass over its steps; the encoder's "
-        "gated message sum with a hand-written backward; the training edge update in fused numba "
-        "kernels, `rf_sb3/policy/fused_edge.py`; the fast decode path's step loop under TorchScript), "
-        "`new, eager edge update` the same checkout with the fused kernels switched off"
-        + (
-            ", `compile_encoder=True` this checkout with the encoder's layers through `torch.compile` "
-            "(opt-in: equal to eager only to float rounding; warm-up = its compile time, not in the rates)"
-            if args.compile
-            else ""
-        )
-        + f"; the engines alternate round by round, {args.updates} timed updates per round after the "
-        "warm-up, best round kept. Missions per second of wall-clock time and per second of the "
-        "process's own CPU time (the other jobs on the two shared cores take turns with it: CPU time is "
-        "the steadier measure of the work, though a busy sibling core slows it too). 1-minute load "
-        f"average during the run: {fmt(f'{x:.2f}' for x in loads)} (2 cores shared with other engineers' "
-        "jobs: absolute figures are inflated and noisy, the ratios are measured under the same load).",
+        f"{args.updates} --rounds {args.rounds}{flags}`: REINFORCE with the rollout baseline, paper "
+        f"configuration (L = 3, d = 128, 8 attention heads), {args.batch} paper-regime missions of "
+        f"{args.n} areas per update, 1 torch thread, each engine in a fresh interpreter, alternating "
+        f"round by round, {args.updates} timed updates per round after the warm-up, best round kept. "
+        "Missions per second of wall-clock time and per second of the process's own CPU time (the "
+        "steadier measure on a shared machine). 1-minute load average during the run: "
+        f"{min(loads):.2f}-{max(loads):.2f}.",
         "",
-        "| engine | missions/s (wall), each round | best | ratio | missions per CPU-second, each round "
-        "| best | ratio | warm-up s |",
+        "| engine | missions/s (wall), each round | best | ratio to eager | missions per CPU-second, "
+        "each round | best | ratio to eager | warm-up s |",
         "|---|---|---:|---:|---|---:|---:|---:|",
     ]
     for name in names:
         best_wall, best_cpu = max(rates[name]), max(cpu_rates[name])
-        bold = "**" if name != "old" else ""
         lines.append(
             f"| {labels_[name]} | {fmt(f'{x:.1f}' for x in rates[name])} | {best_wall:.1f} | "
-            f"{bold}{best_wall / old:.2f}×{bold} | {fmt(f'{x:.1f}' for x in cpu_rates[name])} | "
-            f"{best_cpu:.1f} | {bold}{best_cpu / old_cpu:.2f}×{bold} | {min(warmups[name]):.1f} |"
+            f"{best_wall / eager:.2f}× | {fmt(f'{x:.1f}' for x in cpu_rates[name])} | "
+            f"{best_cpu:.1f} | {best_cpu / eager_cpu_rate:.2f}× | {min(warmups[name]):.1f} |"
         )
     eager_cpu = max(imitation["eager"][1])
     lines += [
@@ -627,7 +573,7 @@ def main() -> None:
         )
     lines += [
         "",
-        f"Where the time of one update goes in the new engine (default; best of 3, ms of CPU "
+        f"Where the time of one update goes (default engine; best of 3, ms of CPU "
         f"time, same run; {args.batch} missions):",
         "",
         "| part | ms | missions/s if it were alone |",
@@ -658,11 +604,24 @@ def main() -> None:
         f"| measured, eager edge update | {bound['measured_eager_ms']:.0f} ms |",
         f"| measured, fused edge update | {bound['measured_ms']:.0f} ms |",
     ]
-    text = "\n".join(lines) + "\n"
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from policy_common import write_report
-
-    write_report(text, args.out, TITLE, "## REINFORCE", docs=not args.no_write)
+    write_report("\n".join(lines), args.out / "reinforce_throughput.md")
+    rows = [
+        {"engine": name, "round": r, "missions_per_s": w, "missions_per_cpu_s": c, "warmup_s": u}
+        for name in names
+        for r, (w, c, u) in enumerate(zip(rates[name], cpu_rates[name], warmups[name]))
+    ]
+    rows += [
+        {
+            "engine": f"imitation, {kind}",
+            "round": r,
+            "missions_per_s": w,
+            "missions_per_cpu_s": c,
+            "warmup_s": None,
+        }
+        for kind, (walls, cpus) in imitation.items()
+        for r, (w, c) in enumerate(zip(walls, cpus))
+    ]
+    write_csv(rows, args.out / "reinforce_throughput.csv")
 
 
 if __name__ == "__main__":

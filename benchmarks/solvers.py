@@ -2,16 +2,12 @@
 
     python benchmarks/solvers.py --out results/solvers            # the scaled-down plan below
     python benchmarks/solvers.py --out results/solvers --only paper_n10
-    python benchmarks/solvers.py --old 4671114 --out results/refactor  # old code against this tree
 
 Each stage runs some methods on the first ``count`` missions of a fixed evaluation set
 (``rf_sb3.benchmarking.EVAL_SETS``) through the cached harness, and writes
-``<out>/<stage>.md|.csv``; ``<out>/solvers_section.md`` collects every table for
-``docs/benchmarks.md``. The issue's full sizes (1280 missions, LKH with 20 candidates x 5 runs at
+``<out>/<stage>.md|.csv``; ``<out>/solvers.md`` collects every table. The full sizes (1280 missions, LKH with 20 candidates x 5 runs at
 18 s per instance) do not fit a session on 2 shared cores, so the counts and LKH's budget are
-reduced here; the counts are printed in every table title. ``--old REV`` instead times the
-solvers of revision ``REV`` against this tree, alternating, in one run
-(:mod:`solver_refactor_check`).
+reduced here; the counts are printed in every table title.
 """
 
 from __future__ import annotations
@@ -52,14 +48,7 @@ def main() -> None:
     parser.add_argument("--out", default="results/solvers", help="output directory (tables and cache)")
     parser.add_argument("--only", default=None, help="comma-separated stage names")
     parser.add_argument("--cost-model", default="transit")
-    parser.add_argument("--old", help="time the solvers of this revision against this tree instead")
-    parser.add_argument("--docs", action="store_true", help="with --old: write the table into docs/")
     args = parser.parse_args()
-    if args.old is not None:
-        from solver_refactor_check import refactor_check
-
-        print(refactor_check(args.old, Path(args.out), tests=True, docs=args.docs))
-        return
     out = Path(args.out)
     wanted = None if args.only is None else set(args.only.split(","))
     sections = []
@@ -85,7 +74,7 @@ def main() -> None:
         sections.append(table)
         print(table, flush=True)
         print(f"[{stage}] {time.perf_counter() - t0:.0f} s wall", flush=True)
-    (out / "solvers_section.md").write_text("\n".join(sections))
+    (out / "solvers.md").write_text("\n".join(sections))
 
 
 if __name__ == "__main__":

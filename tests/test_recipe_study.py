@@ -1,8 +1,7 @@
-"""``benchmarks/recipe_study.py``: recipe commands, checkpoint bookkeeping, the docs section writer.
+"""``benchmarks/recipe_study.py``: recipe commands and checkpoint bookkeeping.
 
 The training itself is ``rf-sb3 train`` (tested in ``tests/test_train_cli.py``); here the study's
-own logic: what each stage runs, how CPU-minutes and missions accumulate over stages, and that the
-report section is replaced in place.
+own logic: what each stage runs and how CPU-minutes and missions accumulate over stages.
 """
 
 from __future__ import annotations
@@ -73,17 +72,6 @@ def test_checkpoints_accumulate_cpu_minutes_and_missions_over_stages(tmp_path: P
 def test_unknown_recipe_is_rejected_by_name() -> None:
     with pytest.raises(argparse.ArgumentTypeError, match=r"unknown recipe\(s\) \['bogus'\]"):
         rs.recipe_list("imitation,bogus")
-
-
-def test_write_section_replaces_between_markers_and_keeps_the_rest(tmp_path: Path) -> None:
-    doc = tmp_path / "recipes.md"
-    doc.write_text("# Title\n\nintro\n")
-    rs.write_section(doc, "first table")
-    rs.write_section(doc, "second table")
-    text = doc.read_text()
-    assert text.startswith("# Title\n\nintro\n") and text.count(rs.BEGIN) == 1
-    assert "second table" in text and "first table" not in text
-    assert not list(tmp_path.glob("*.tmp"))
 
 
 def test_pomo_recipes_count_distinct_missions(tmp_path: Path) -> None:
