@@ -1,11 +1,9 @@
-"""Shipped-model registry, weights-only zips, the ``routeformer`` benchmark method, the model card
-script and ``rf-sb3 demo``, on a tiny REINFORCE model trained here (5 areas, seconds)."""
+"""Shipped-model registry, weights-only zips, the ``routeformer`` benchmark method, ``rf-sb3 model
+export`` / ``card`` and ``rf-sb3 demo``, on a tiny REINFORCE model trained here (5 areas, seconds)."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import os
 import zipfile
 from pathlib import Path
 
@@ -21,13 +19,6 @@ from rf_sb3.planner import Planner
 REPO = Path(__file__).resolve().parent.parent
 MAX_AREAS = 10
 TINY = dict(embed_dim=16, n_attention_heads=2, n_layers=1, mode_dim=8)
-
-
-def _script(name: str):
-    spec = importlib.util.spec_from_file_location(f"_bench_{name}", REPO / "benchmarks" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @pytest.fixture(scope="module")
@@ -126,23 +117,32 @@ def test_export_refuses_bad_input_and_leaves_no_file(checkpoint, tmp_path, monke
     assert list(tmp_path.iterdir()) == []
 
 
-def test_export_script(checkpoint, tmp_path, capsys) -> None:
-    export = _script("export_model")
+def test_model_export_records_the_card_fields(checkpoint, tmp_path, capsys) -> None:
+    from rf_sb3.cli import main
+
     out = tmp_path / "paper.zip"
-    argv = [str(checkpoint), "--name", "paper", "--out", str(out), "--cpu-hours", "0.5", "--missions", "64"]
-    assert export.main([*argv, "--env-kwargs", "[1]"]) == 2
+    argv = ["model", "export", str(checkpoint), str(out), "--trust-checkpoint", "--name", "paper"]
+    argv += ["--cpu-hours", "0.5", "--missions", "64"]
+    assert main([*argv, "--env-kwargs", "[1]"]) == 2
     assert "--env-kwargs: expected a JSON object" in capsys.readouterr().err and not out.exists()
-    assert export.main([*argv, "--env-kwargs", "{bad"]) == 2
-    assert export.main([str(tmp_path / "nope.zip"), "--name", "x"]) == 2
-    assert "does not exist" in capsys.readouterr().err
-    assert export.main([*argv, "--zoo-config", "zoo_configs/reinforce.yml"]) == 0
+    assert main([*argv, "--env-kwargs", "{bad"]) == 2
+    assert main(["model", "export", str(tmp_path / "nope.zip"), str(out), "--name", "x"]) == 2
+    assert "no such file" in capsys.readouterr().err
+    assert main([*argv[:-4], "--name", "a/b"]) == 2
+    assert "a plain name" in capsys.readouterr().err and not out.exists()
+    assert main([*argv, "--zoo-config", "zoo_configs/reinforce.yml", "--regime", "dense"]) == 0
     meta = registry.read_info(out)
-    assert (meta.name, meta.cpu_hours, meta.missions, meta.zoo_config) == (
+    assert (meta.name, meta.cpu_hours, meta.missions, meta.zoo_config, meta.regime) == (
         "paper",
         0.5,
         64,
         "zoo_configs/reinforce.yml",
+        "dense",
     )
+    again = tmp_path / "again.zip"  # a weights-only source keeps its card; a given field replaces one
+    assert main(["model", "export", str(out), str(again), "--recipe", "r2"]) == 0
+    kept = registry.read_info(again)
+    assert (kept.name, kept.cpu_hours, kept.regime, kept.recipe) == ("paper", 0.5, "dense", "r2")
 
 
 # --------------------------------------------------------------------------- registry
@@ -168,7 +168,7 @@ def test_load_by_name_default_and_path(weights, models_dir, missions) -> None:
 
 
 def test_a_checkpoint_has_no_card(checkpoint) -> None:
-    with pytest.raises(ValueError, match=r"training checkpoint.*export_model"):
+    with pytest.raises(ValueError, match=r"training checkpoint.*rf-sb3 model export"):
         registry.info(checkpoint)
 
 
@@ -211,53 +211,76 @@ def test_benchmark_cli_runs_routeformer(weights, tmp_path, capsys) -> None:
 
 # --------------------------------------------------------------------------- model card
 def test_model_card_end_to_end(weights, tmp_path, capsys) -> None:
-    card = _script("model_card")
-    doc = tmp_path / "models.md"
-    begin, end = card.markers("tiny")
-    doc.write_text(f"# Models\n\nintro stays\n\n{begin}\nold card\n{end}\n\ntail stays\n")
-    argv = ["--model", str(weights), "--missions", "2", "--sets", "paper_n10", "--solvers", "nearest,exact"]
-    argv += ["--doc", str(doc), "--out", str(tmp_path / "out")]
-    assert card.main(argv) == 0
-    text = doc.read_text()
-    assert text.startswith("# Models\n\nintro stays\n") and text.rstrip().endswith("tail stays")
-    assert "old card" not in text and text.count(begin) == 1 and text.count(end) == 1
+    from rf_sb3.cli import main
+    from rf_sb3.models.card import MODEL_ROWS
+
+    out = tmp_path / "card"
+    argv = [
+        "model",
+        "card",
+        str(weights),
+        "--missions",
+        "2",
+        "--sets",
+        "paper_n10",
+        "--solvers",
+        "nearest,exact",
+    ]
+    assert main([*argv, "--out", str(out)]) == 0
+    text = (out / "card.md").read_text()
+    assert text.startswith("## Model `tiny`")  # a file's card is named by its metadata
     assert "REINFORCE, exponential baseline, 4 updates" in text and "0.001 CPU-hours" in text
-    curve = Path(os.path.relpath(REPO / "docs" / "img" / "tiny_curve.png", tmp_path)).as_posix()
-    assert f"![learning curve]({curve})" in text  # relative to the doc's folder
+    assert f"`rf-sb3 model card {weights} --missions 2 --sets paper_n10 --solvers nearest,exact" in text
     rows = {line.split(" | ")[1]: line for line in text.splitlines() if line.startswith("| paper_n10")}
-    assert set(rows) == {"nearest", "exact", *(row[0] for row in card.MODEL_ROWS)}
+    assert set(rows) == {"nearest", "exact", *(row[0] for row in MODEL_ROWS)}
     missions = envs.make_missions("paper", 10, 1280, seed=3010)[:2]
     greedy = np.mean([p.cost for p in Planner.load(weights).plan(missions)])
     assert f"| {greedy:.4f} |" in rows["routeformer greedy"]
     assert "| 0.00 % | 0.00 % | 2 |" in rows["exact"]  # exact is the best known on every mission
-    assert (tmp_path / "out" / "paper_n10.md").exists()
-    # a second run rewrites the same section only
-    assert card.main(argv) == 0
-    assert doc.read_text().count(begin) == 1
-    # a broken marker pair fails before anything runs, the doc untouched
-    doc.write_text(f"{begin}\nno end marker\n")
-    assert card.main(argv) == 2
-    assert "has no" in capsys.readouterr().err and doc.read_text() == f"{begin}\nno end marker\n"
+    assert (out / "paper_n10.md").exists() and (out / "cache").is_dir()
+    csv_rows = (out / "card.csv").read_text().splitlines()
+    assert csv_rows[0].startswith("set,missions,proven_optimal,method,") and len(csv_rows) == 1 + len(rows)
+    assert "wrote" in capsys.readouterr().out
 
 
 def test_model_card_of_a_shipped_model_uses_its_registry_name(weights, models_dir, tmp_path) -> None:
-    card = _script("model_card")
+    from rf_sb3.cli import main
+
     (models_dir / "paper.zip").write_bytes(weights.read_bytes())  # metadata name "tiny"
-    doc = tmp_path / "models.md"
-    argv = ["--model", "paper", "--missions", "1", "--sets", "paper_n10", "--solvers", "nearest"]
-    assert card.main([*argv, "--doc", str(doc), "--out", str(tmp_path / "out"), "--no-cache"]) == 0
-    text = doc.read_text()
-    assert card.markers("paper")[0] in text and "## Model `paper`" in text
-    assert card.markers("tiny")[0] not in text
-    assert not (tmp_path / "out" / "cache").exists()
+    out = tmp_path / "card"
+    argv = ["model", "card", "paper", "--missions", "1", "--sets", "paper_n10", "--solvers", "nearest"]
+    assert main([*argv, "--out", str(out), "--no-cache"]) == 0
+    assert (out / "card.md").read_text().startswith("## Model `paper`")
+    assert not (out / "cache").exists()
 
 
-def test_docs_models_has_the_card_markers() -> None:
+@pytest.mark.parametrize(
+    "option, value, said",
+    [
+        ("--missions", "0", "missions must be"),
+        ("--solvers", "nope", "'nope' is not a spec"),
+        ("--sets", "x", "x"),
+    ],
+)
+def test_model_card_refuses_bad_input_before_running(weights, tmp_path, capsys, option, value, said) -> None:
+    from rf_sb3.cli import main
+
+    out = tmp_path / "card"
+    assert main(["model", "card", str(weights), option, value, "--out", str(out)]) == 2
+    assert said in capsys.readouterr().err and not out.exists()
+
+
+def test_model_card_refuses_a_checkpoint(checkpoint, tmp_path, capsys) -> None:
+    from rf_sb3.cli import main
+
+    assert main(["model", "card", str(checkpoint), "--out", str(tmp_path / "c")]) == 2
+    assert "training checkpoint" in capsys.readouterr().err
+
+
+def test_docs_models_has_a_card_for_every_documented_model() -> None:
     text = (REPO / "docs" / "models.md").read_text()
-    card = _script("model_card")
     for name in registry.DOCUMENTED_MODELS:
-        begin, end = card.markers(name)
-        assert text.count(begin) == 1 and text.count(end) == 1 and text.index(begin) < text.index(end)
+        assert text.count(f"## `{name}`") == 1, name
 
 
 # --------------------------------------------------------------------------- demo
@@ -343,17 +366,3 @@ def test_demo_refuses_bad_input(option, value, models_dir, tmp_path, capsys) -> 
     captured = capsys.readouterr()
     assert captured.err.startswith(f"rf-sb3 demo: error: {option}:") and len(captured.err.splitlines()) == 1
     assert captured.out == "" and not png.exists()
-
-
-def test_card_names_the_command_that_regenerates_it() -> None:
-    card = _script("model_card")
-    args = card.build_parser().parse_args(
-        ["--model", "paper", "--missions", "1024", "--sets", "paper_n20", "--solvers", "nearest,local_search",
-         "--doc", str(REPO / "docs" / "card_x.md")]
-    )  # fmt: skip
-    assert card.regenerate_command(args) == (
-        "python benchmarks/model_card.py --model paper --missions 1024 --sets paper_n20 "
-        "--solvers nearest,local_search --doc docs/card_x.md"
-    )
-    plain = card.build_parser().parse_args(["--model", "dense"])
-    assert card.regenerate_command(plain) == "python benchmarks/model_card.py --model dense --missions 16"

@@ -19,7 +19,7 @@ SUBCOMMANDS: dict[str, str] = {
     "plan": "plan a GeoJSON mission and export it for QGroundControl",
     "export": "write a saved project plan as it was saved (QGroundControl .plan, GeoJSON, picture)",
     "tune": "Optuna hyper-parameter search",
-    "model": "model files: export a weights-only zip (pure data, safe to share), check one",
+    "model": "model files and release tooling: export, check, card, average, labels, select, curve",
 }
 
 

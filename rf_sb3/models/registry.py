@@ -2,7 +2,7 @@
 
 Nothing but the zips is needed: the registry is the folder's ``*.zip`` files, and each file's
 :class:`ModelInfo` (regime, size, recipe, the exact command, budget, ...) is stored in the zip
-itself by :func:`rf_sb3.models.weights.save_weights` (``benchmarks/export_model.py``).
+itself by :func:`rf_sb3.models.weights.save_weights` (``rf-sb3 model export``).
 
 Documented names (see ``docs/models.md``): :data:`DEFAULT_MODEL` (``"paper"``: the paper regime at
 n = 20, what ``Planner.load()`` loads) and ``"dense"`` (the dense regime at n = 20).
@@ -181,6 +181,7 @@ def info(name: str | os.PathLike | None = None) -> ModelInfo:
     if meta is None:
         raise ValueError(
             f"{path}: a training checkpoint, not a weights-only model zip (no metadata); "
-            "export it with `rf-sb3 model export` (benchmarks/export_model.py for a shipped model)"
+            "export it with `rf-sb3 model export CHECKPOINT OUT.zip --trust-checkpoint` (with the card "
+            "options --regime, --recipe, --command, ... for a shipped model)"
         )
     return meta
