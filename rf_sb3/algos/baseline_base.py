@@ -61,6 +61,9 @@ class Baseline:
     n_rollouts = 1
     #: square symmetries each mission is played in (only the shared baseline uses more than one)
     augment = 1
+    #: judges a batch of any one size (REINFORCE's ``mission_sizes``); the rollout baseline's
+    #: frozen policy and held evaluation set are of one size
+    mixes_sizes = True
 
     @property
     def rows_per_mission(self) -> int:

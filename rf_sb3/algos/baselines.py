@@ -93,6 +93,7 @@ class RolloutBaseline(Baseline):
     """
 
     name = "rollout"
+    mixes_sizes = False
 
     def __init__(
         self, n_eval: int = 1024, alpha: float = 0.05, warmup_epochs: int = 1, warmup_beta: float = 0.8

@@ -37,6 +37,51 @@ def _runs_of_the_same_mission(missions: list[Mission]) -> tuple[list[Mission], t
     return [missions[i] for i in starts], th.repeat_interleave(th.arange(len(starts)), lengths)
 
 
+def _check_mission_sizes(
+    sizes: list[int] | None, weights: list[float] | None, baseline: Baseline
+) -> tuple[list[int] | None, list[float] | None]:
+    """``mission_sizes`` as ints and ``mission_size_weights`` as probabilities (lists: saved as JSON).
+
+    :raises ValueError: naming the bad size or weight, or a baseline that cannot mix sizes
+    """
+    if sizes is None:
+        if weights is not None:
+            raise ValueError("mission_size_weights needs mission_sizes")
+        return None, None
+    sizes = list(sizes) if isinstance(sizes, (list, tuple)) else [sizes]
+    if not sizes:
+        raise ValueError("mission_sizes is empty (None: the env's n_areas)")
+    for i, n in enumerate(sizes):
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
+            raise ValueError(f"mission_sizes[{i}] = {n!r}: every size must be an integer >= 2")
+    if not baseline.mixes_sizes:
+        raise ValueError(
+            f"mission_sizes needs a baseline that judges each mission by its own rows (shared, "
+            f"exponential, critic, none); baseline {baseline.name!r} holds missions of one size"
+        )
+    if min(sizes) < baseline.n_rollouts:
+        raise ValueError(
+            f"mission_sizes: {min(sizes)} areas are fewer than the shared baseline's "
+            f"n_rollouts={baseline.n_rollouts} (its forced first areas)"
+        )
+    if weights is None:
+        probs = np.full(len(sizes), 1.0 / len(sizes))
+    else:
+        weights = list(weights) if isinstance(weights, (list, tuple)) else [weights]
+        if len(weights) != len(sizes):
+            raise ValueError(
+                f"mission_size_weights has {len(weights)} entries for {len(sizes)} mission_sizes"
+            )
+        for i, w in enumerate(weights):
+            if isinstance(w, bool) or not isinstance(w, (int, float, np.number)) or not w >= 0:
+                raise ValueError(f"mission_size_weights[{i}] = {w!r}: weights must be numbers >= 0")
+        total = float(sum(weights))
+        if not total > 0 or not np.isfinite(total):
+            raise ValueError(f"mission_size_weights sum to {total}: at least one must be > 0 (and finite)")
+        probs = np.asarray(weights, dtype=np.float64) / total
+    return [int(n) for n in sizes], [float(p) for p in probs]
+
+
 class REINFORCE(RouteFormerAlgorithm):
     """
     REINFORCE (Williams, 1992) for coverage routing, with the baselines of the RouteFormer paper.
@@ -75,6 +120,16 @@ class REINFORCE(RouteFormerAlgorithm):
         the validation gap ``cost / reference − 1``
     :param eval_freq: updates between two validation decodes of ``val_missions``; ``None``: at
         every epoch end
+    :param mission_sizes: mixed-size training: the areas per mission are drawn anew for every
+        update from these sizes (all missions of one update share a size), e.g.
+        ``[20, 30, 50, 75, 100]``; each size is played by a view of the policy for that size
+        (:meth:`RouteFormerPolicy.with_max_areas` with shared parameters), so a batch is padded to
+        its own size, not to the largest. Every size must be at least 2 and at most the env's
+        ``max_areas``. ``None``: the env's ``n_areas`` for every update. Needs a baseline that
+        works at any size (all but ``"rollout"``, whose frozen policy and held
+        evaluation set are of one size)
+    :param mission_size_weights: relative probabilities of ``mission_sizes`` (default: equal);
+        e.g. ``1 / n`` spends about the same time on each size
     :param init_from: warm start: a saved model zip (REINFORCE or MaskablePPO with a
         RouteFormerPolicy of the same architecture) whose policy weights replace the initial
         ones; the baseline is built around them (the rollout baseline's frozen copy included)
@@ -102,6 +157,8 @@ class REINFORCE(RouteFormerAlgorithm):
         val_missions: list[Mission] | int | None = None,
         reference_costs: np.ndarray | None = None,
         eval_freq: int | None = None,
+        mission_sizes: list[int] | None = None,
+        mission_size_weights: list[float] | None = None,
         init_from: str | Path | None = None,
         env_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -115,6 +172,9 @@ class REINFORCE(RouteFormerAlgorithm):
         self.baseline_name = baseline
         self.baseline_kwargs = dict(baseline_kwargs or {})
         self.baseline: Baseline = make_baseline(baseline, **self.baseline_kwargs)
+        self.mission_sizes, self.mission_size_weights = _check_mission_sizes(
+            mission_sizes, mission_size_weights, self.baseline
+        )
         per_mission = self.baseline.rows_per_mission
         env = env_from_id(env, "REINFORCE", (batch_size or 128) * per_mission, seed, env_kwargs)
         super().__init__(
@@ -142,6 +202,13 @@ class REINFORCE(RouteFormerAlgorithm):
             batch_size = rows
         elif batch_size is None:
             batch_size = 128
+        if self.env is not None and self.mission_sizes is not None:
+            largest = int(self.observation_space["area_mask"].shape[0])
+            if max(self.mission_sizes) > largest:
+                raise ValueError(
+                    f"mission_sizes: {max(self.mission_sizes)} areas exceed the env's max_areas={largest} "
+                    f"(give env_kwargs max_areas >= {max(self.mission_sizes)})"
+                )
         if eval_freq is not None and eval_freq < 1:
             raise ValueError(f"eval_freq must be >= 1 update (or None: every epoch end), got {eval_freq}")
         if batch_size < 1:
@@ -161,6 +228,7 @@ class REINFORCE(RouteFormerAlgorithm):
         self._epoch = 0
         self._missions_done = 0
         self._mission_rng = np.random.default_rng(seed)
+        self._size_views: dict[int, RouteFormerPolicy] = {}
         if _init_setup_model:
             self._setup_model()
             if init_from is not None:
@@ -169,6 +237,7 @@ class REINFORCE(RouteFormerAlgorithm):
     # ------------------------------------------------------------------ setup
     def _setup_model(self) -> None:
         self._build_policy()
+        self._size_views = {}  # views of the (new) policy for smaller mission sizes
         # The baseline is built once, in __init__; a load replaces the pickled attributes
         # (baseline_name, baseline_kwargs) after __init__ ran with the defaults, so it is rebuilt
         # only when those differ from what it was built from.
@@ -186,7 +255,7 @@ class REINFORCE(RouteFormerAlgorithm):
         self.val_missions = missions_for_arrays(self.val_missions)
         self._take_saved_rng_state()  # applied when it learns: ``load`` leaves the global RNG alone
         if isinstance(self.val_missions, int) and self.env is not None:
-            self.val_missions = self.draw_missions(self.val_missions)
+            self.val_missions = self.draw_validation_missions(self.val_missions)
         if self.env is not None:
             self._set_episode_kwargs()
         self.baseline.setup(self)  # REINFORCE is the baseline's context (policy, player, draw_missions)
@@ -214,14 +283,42 @@ class REINFORCE(RouteFormerAlgorithm):
             )
         return num_envs // baseline.rows_per_mission
 
-    def draw_missions(self, count: int) -> list[Mission]:
-        """Draw ``count`` missions of the env's regime and size (seeded by the algorithm's seed).
+    def draw_missions(self, count: int, n_areas: int | None = None) -> list[Mission]:
+        """Draw ``count`` missions of the env's regime (seeded by the algorithm's seed).
 
         :param count: number of missions
+        :param n_areas: their areas (default: the env's ``n_areas``)
         """
         cfg = self._env_config()
-        corners = make_corners(cfg.regime, cfg.n_areas, count, self._mission_rng)
+        n = cfg.n_areas if n_areas is None else int(n_areas)
+        corners = make_corners(cfg.regime, n, count, self._mission_rng)
         return [Mission(c, sweep_width=cfg.sweep_width, validate=False) for c in corners]
+
+    def draw_size(self) -> int:
+        """The areas per mission of the next update: the env's ``n_areas``, or with
+        ``mission_sizes`` one of them drawn with ``mission_size_weights`` (the mission RNG)."""
+        if self.mission_sizes is None:
+            return int(self._env_config().n_areas)
+        if len(self.mission_sizes) == 1:  # no draw: the same missions as without mission_sizes
+            return int(self.mission_sizes[0])
+        index = self._mission_rng.choice(len(self.mission_sizes), p=self.mission_size_weights)
+        return int(self.mission_sizes[index])
+
+    def policy_for_size(self, n_areas: int) -> RouteFormerPolicy:
+        """The trained policy, or for a smaller ``n_areas`` a view of it for that size sharing its
+        parameters (cached), in the same training mode: batches of small missions are padded to
+        their own size, and gradients land on the trained policy's tensors.
+
+        :param n_areas: the areas of every mission of the batch
+        """
+        if n_areas >= int(self.policy.observation_space["area_mask"].shape[0]):
+            return self.policy
+        view = self._size_views.get(n_areas)
+        if view is None:
+            view = self._size_views[n_areas] = self.policy.with_max_areas(n_areas, share_parameters=True)
+        if view.training != self.policy.training:
+            view.set_training_mode(self.policy.training)
+        return view
 
     # ------------------------------------------------------------- episodes
     def play(
@@ -296,9 +393,35 @@ class REINFORCE(RouteFormerAlgorithm):
     def greedy_costs(self, policy: RouteFormerPolicy, missions: list[Mission]) -> np.ndarray:
         """Greedy costs of ``policy`` on any number of missions of any sizes (eval mode, no autograd).
 
+        For the trained policy, the missions of each size are played together by its view for
+        that size (:meth:`policy_for_size`), so small missions are not padded to the largest.
+
         :return: ``(len(missions),)``
         """
-        return self.player_for(policy).greedy_costs(missions)
+        if policy is not self.policy:
+            return self.player_for(policy).greedy_costs(missions)
+        sizes = np.array([m.n_areas for m in missions])
+        costs = np.empty(len(missions), dtype=np.float64)
+        for n in np.unique(sizes):
+            rows = np.flatnonzero(sizes == n)
+            player = self.player_for(self.policy_for_size(int(n)))
+            costs[rows] = player.greedy_costs([missions[i] for i in rows])
+        return costs
+
+    def draw_validation_missions(self, count: int) -> list[Mission]:
+        """``count`` validation missions: of the env's size, or spread evenly over
+        ``mission_sizes`` (the first ``count mod len(mission_sizes)`` sizes get one more).
+
+        :param count: number of missions
+        """
+        if self.mission_sizes is None:
+            return self.draw_missions(count)
+        k = len(self.mission_sizes)
+        return [
+            m
+            for i, n in enumerate(self.mission_sizes)
+            for m in self.draw_missions(count // k + (i < count % k), n)
+        ]
 
     # --------------------------------------------------------------- update
     def train(self, costs: th.Tensor, log_prob: th.Tensor, entropy: th.Tensor, values: th.Tensor) -> None:
@@ -327,12 +450,14 @@ class REINFORCE(RouteFormerAlgorithm):
         }
 
     def _one_update(self, callback: BaseCallback) -> bool:
-        missions = self.draw_missions(self.batch_size)
+        n_areas = self.draw_size()
+        missions = self.draw_missions(self.batch_size, n_areas)
         rows = self.baseline.expand(missions)  # the shared baseline: starts x symmetries per mission
-        first = self.baseline.first_areas(len(missions), min(m.n_areas for m in missions))
+        first = self.baseline.first_areas(len(missions), n_areas)
         self.policy.set_training_mode(True)
+        policy = self.policy_for_size(n_areas)
         callback.on_rollout_start()
-        played = self.play(self.policy, rows, deterministic=False, first_areas=first, callback=callback)
+        played = self.play(policy, rows, deterministic=False, first_areas=first, callback=callback)
         if played is None:
             return False
         costs, log_prob, entropy, obs0 = played
@@ -341,6 +466,7 @@ class REINFORCE(RouteFormerAlgorithm):
         self.train(costs, log_prob, entropy, values)
         self._train_logs.update(self.baseline.update(costs))
         self._train_logs["train/entropy"] = float(entropy.mean().item())
+        self._train_logs["train/n_areas"] = float(n_areas)
         self._missions_done += len(missions)
         self._record_batch(costs, values, missions[0].n_areas)
         return True
@@ -513,7 +639,7 @@ class REINFORCE(RouteFormerAlgorithm):
             self.baseline.setup(self)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "baseline"]
+        return [*super()._excluded_save_params(), "baseline", "_size_views"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         names = ["policy", "policy.optimizer"]

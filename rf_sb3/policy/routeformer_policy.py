@@ -229,10 +229,16 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         )
         return data
 
-    def with_max_areas(self, max_areas: int) -> RouteFormerPolicy:
-        """A copy of this policy (same weights, device and mode) for missions of up to ``max_areas`` areas.
+    def with_max_areas(self, max_areas: int, share_parameters: bool = False) -> RouteFormerPolicy:
+        """A policy with this one's weights, device and mode for missions of up to ``max_areas`` areas.
 
         No parameter depends on ``N``, so a policy trained at one size evaluates at any other.
+
+        :param max_areas: the new policy's ``N``
+        :param share_parameters: the new policy holds *this* policy's parameter and buffer
+            tensors (a view for another size: what one trains, the other sees, and gradients
+            of either land on the same tensors; its ``optimizer`` is this policy's) instead of
+            copies of them. Mixed-size training plays each size with such a view.
         """
         from envs.config import EnvConfig, build_spaces
 
@@ -242,8 +248,18 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         data = self._get_constructor_parameters()
         data.update(observation_space=obs_space, action_space=act_space)
         new = type(self)(**data)
-        new.load_state_dict(self.state_dict())
-        new.to(self.device)
+        if share_parameters:
+            own = dict(self.named_modules())
+            for name, module in new.named_modules():
+                source = own[name]
+                for key in module._parameters:
+                    module._parameters[key] = source._parameters[key]
+                for key in module._buffers:
+                    module._buffers[key] = source._buffers[key]
+            new.optimizer = self.optimizer
+        else:
+            new.load_state_dict(self.state_dict())
+            new.to(self.device)
         new.set_training_mode(self.training)
         return new
 
