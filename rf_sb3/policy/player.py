@@ -32,6 +32,7 @@ import numpy as np
 import torch as th
 
 from envs import Mission
+from envs.corner_view import corner_view
 from envs.costs import check_cost_model
 from rf_sb3.policy.fast_decode import fast_decode, fast_decode_applies
 from rf_sb3.policy.observation import env_config, reset_observation, to_tensors
@@ -202,25 +203,38 @@ class EpisodePlayer:
         return int(self.policy.observation_space["area_mask"].shape[0])
 
     # ------------------------------------------------------------ observations
+    @property
+    def max_corners(self) -> int:
+        """``K``: the corner slots per area the policy reads."""
+        return int(self.policy.observation_space["corners"].shape[1])
+
     def observe(self, missions: Sequence[Mission]) -> dict[str, th.Tensor]:
         """The reset observation of ``missions``, padded to :attr:`max_areas`, on the policy's device.
 
-        :raises ValueError: naming a mission with more areas, or more corners, than the policy takes
+        Areas with fewer corners than :attr:`max_corners` are padded and masked; an area with more
+        is read through ``K`` of its corners (:func:`envs.corner_view.corner_view`), so the
+        episode's entry-corner actions index those ``K`` (:meth:`corner_index` maps them back).
+
+        :raises ValueError: naming a mission with more areas than the policy takes
         """
-        k = int(self.policy.observation_space["corners"].shape[1])
+        k = self.max_corners
         for b, m in enumerate(missions):
             if m.n_areas > self.max_areas:
                 raise ValueError(
                     f"mission {b} has {m.n_areas} areas; the policy takes at most {self.max_areas} (max_areas)"
                 )
-            if m.n_corners > k:  # fewer corners are padded and masked
-                raise ValueError(
-                    f"mission {b} has {m.n_corners}-corner areas; the policy takes at most {k} corners per area"
-                )
+        seen = [corner_view(m, k)[0] if m.n_corners > k else m for m in missions]
         obs = reset_observation(
-            missions, self.max_areas, self.cost_model, self.fixed_heads or None, self.solved_heads, k
+            seen, self.max_areas, self.cost_model, self.fixed_heads or None, self.solved_heads, k
         )
         return to_tensors(obs, self.policy.device)
+
+    def corner_index(self, mission: Mission) -> np.ndarray | None:
+        """``(n, K)`` the real corner index of each corner slot :meth:`observe` showed the policy
+        for ``mission``, or ``None`` when it was shown its own corners (at most :attr:`max_corners`)."""
+        if mission.n_corners <= self.max_corners:
+            return None
+        return corner_view(mission, self.max_corners)[1]
 
     # ------------------------------------------------------------------ episodes
     def play(
