@@ -10,8 +10,7 @@ Estimate, in bytes::
 
 with the constants fitted (rounded up) to the peak resident-set rise of a random-initialised
 ``RouteFormerPolicy`` (d = 128, 3 layers) decoding greedily in a fresh process
-(``benchmarks/planner_memory.py``; table in ``docs/benchmarks.md``, ``### Learned planner
-memory``). At N = 200 with the dense encoder the estimate is about 97 MiB for one mission and
+(``benchmarks/planner_memory.py``; table in ``docs/results.md``, *Planner memory*). At N = 200 with the dense encoder the estimate is about 97 MiB for one mission and
 152 MiB for the 8 symmetries of one mission. The default limit is 4 GiB per planner call; set the
 environment variable ``RF_SB3_PLANNER_MEMORY_MB`` (MiB) to change it.
 """

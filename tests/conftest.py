@@ -9,7 +9,7 @@ import torch as th
 @pytest.fixture(autouse=True, scope="session")
 def _one_torch_thread():
     """Every test runs torch on one thread: the CI machine has 2 shared cores, where more threads
-    only slow small models down (see docs/benchmarks.md)."""
+    only slow small models down."""
     n = th.get_num_threads()
     th.set_num_threads(1)
     yield

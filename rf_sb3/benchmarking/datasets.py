@@ -1,6 +1,6 @@
 """The fixed evaluation sets: regenerated bit for bit from (regime, n, count, seed), never committed.
 
-The same table is in ``docs/benchmarks.md``; ``rf-sb3 data eval`` writes these files.
+The same table is in ``docs/results.md``; ``rf-sb3 data eval`` writes these files.
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     make.add_argument("--seed", type=int, required=True, help="generator seed (same seed, same file)")
     make.add_argument("--sweep-width", type=float, default=0.01, help="sensor footprint w")
     make.add_argument("--out", required=True, help="output .npz (written atomically)")
-    ev = sub.add_parser("eval", help="regenerate the fixed evaluation sets of docs/benchmarks.md")
+    ev = sub.add_parser("eval", help="regenerate the fixed evaluation sets of docs/results.md")
     ev.add_argument("--dir", default="data", help="output directory (one <name>.npz per set)")
     ev.add_argument("--names", default=None, help="comma-separated set names (default: all)")
     ev.add_argument("--list", action="store_true", help="only list the sets")
