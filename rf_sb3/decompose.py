@@ -6,7 +6,7 @@ area head see ten times the density they were trained on), but decodes 20-area m
 Ye et al. 2024, with the model doing every ordering):
 
 1. split the areas into ``k = ceil(n / cluster_size)`` spatial clusters by k-means on the area
-   centers (seeded, deterministic; k-means++ start, a fixed number of Lloyd iterations);
+   centers (seeded, deterministic; k-means++ initial centers, a fixed number of Lloyd iterations);
 2. order the clusters: a sub-mission of ``k`` small squares at the clusters' centroids, decoded
    by the model as a closed tour (in the 8 symmetries of the square, the shortest centroid tour
    kept);
@@ -28,11 +28,13 @@ clusters is the model's.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
 from envs import Mission
-from rf_sb3.redecode import decode_with_forced_start, path_costs, window_mission
+from rf_sb3.policy_backend import PolicyBackend
+from rf_sb3.redecode import decode_with_forced_visits, path_costs, window_mission
 
 #: Lloyd iterations of the k-means clustering
 KMEANS_ITERATIONS = 12
@@ -40,9 +42,24 @@ KMEANS_ITERATIONS = 12
 CLUSTER_SQUARE = 0.01
 
 
+@dataclass(frozen=True)
+class _ClusterPath:
+    """One cluster's open path to decode: the sub-mission ``[next entry, entry, the rest]``.
+
+    :param mission: the mission's index in the call
+    :param position: the cluster's position in the mission's cluster order
+    :param areas: the sub-mission's areas (indices of the mission): the next cluster's entry, this
+        cluster's entry, then its other areas
+    """
+
+    mission: int
+    position: int
+    areas: np.ndarray
+
+
 def kmeans(points: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
     """Cluster labels ``(n,)`` of ``points`` ``(n, 2)`` into ``k`` non-empty clusters (k-means++
-    start, :data:`KMEANS_ITERATIONS` Lloyd steps; an emptied cluster takes the farthest point)."""
+    initial centers, :data:`KMEANS_ITERATIONS` Lloyd steps; an emptied cluster takes the farthest point)."""
     n = len(points)
     if not 1 <= k <= n:
         raise ValueError(f"k must be in [1, {n}], got {k}")
@@ -68,7 +85,7 @@ def kmeans(points: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
     return labels
 
 
-def _cluster_tour(backend: object, centroids: list[np.ndarray]) -> list[np.ndarray]:
+def _cluster_tour(backend: PolicyBackend, centroids: list[np.ndarray]) -> list[np.ndarray]:
     """Each mission's cluster order: the model's closed tour over squares at the centroids."""
     out: list[np.ndarray | None] = [None] * len(centroids)
     subs, rows = [], []
@@ -84,7 +101,7 @@ def _cluster_tour(backend: object, centroids: list[np.ndarray]) -> list[np.ndarr
         subs.append(Mission(corners, validate=False))
         rows.append(b)
     if subs:
-        orders = decode_with_forced_start(backend, subs, forced=0, transforms=8)
+        orders = decode_with_forced_visits(backend, subs, n_forced=0, transforms=8)
         for r, b in enumerate(rows):
             cen = centroids[b]
             cands = orders[r * 8 : (r + 1) * 8]
@@ -94,7 +111,7 @@ def _cluster_tour(backend: object, centroids: list[np.ndarray]) -> list[np.ndarr
 
 
 def best_cluster_orders(
-    backend: object,
+    backend: PolicyBackend,
     missions: Sequence[Mission],
     cost_tensors: Sequence[np.ndarray],
     cluster_size: int = 18,
@@ -132,7 +149,7 @@ def best_cluster_orders(
 
 
 def cluster_orders(
-    backend: object,
+    backend: PolicyBackend,
     missions: Sequence[Mission],
     cost_tensors: Sequence[np.ndarray],
     cluster_size: int = 18,
@@ -141,7 +158,7 @@ def cluster_orders(
 ) -> list[np.ndarray]:
     """Tours of ``missions`` built cluster by cluster (see the module docstring).
 
-    :param backend: an :class:`~rf_sb3.policy_backend.SB3PolicyBackend`
+    :param backend: a learned planner (:class:`~rf_sb3.policy_backend.PolicyBackend`)
     :param missions: the missions
     :param cost_tensors: each mission's ``(n, M, n, M)`` cost tensor (prices the paths)
     :param cluster_size: areas per cluster on average (``k = ceil(n / cluster_size)``)
@@ -167,7 +184,7 @@ def cluster_orders(
     tours = _cluster_tour(
         backend, [np.array([missions[b].centers[g].mean(0) for g in groups[b]]) for b in large]
     )
-    jobs = []  # (mission, cluster position, sub areas [next entry, entry, rest])
+    jobs: list[_ClusterPath] = []
     paths: dict[tuple[int, int], np.ndarray] = {}
     entries: dict[int, list[int]] = {}
     for b, tour in zip(large, tours):
@@ -183,18 +200,19 @@ def cluster_orders(
             if len(rest) <= 1:  # nothing to order
                 paths[(b, i)] = rest
             else:
-                jobs.append((b, i, np.r_[ent[(i + 1) % len(gs)], ent[i], rest]))
+                jobs.append(_ClusterPath(b, i, np.r_[ent[(i + 1) % len(gs)], ent[i], rest]))
     if jobs:
-        decoded = decode_with_forced_start(
+        decoded = decode_with_forced_visits(
             backend,
-            [window_mission(missions[b], areas) for b, _, areas in jobs],
-            forced=2,
+            [window_mission(missions[job.mission], job.areas) for job in jobs],
+            n_forced=2,
             transforms=transforms,
         )
-        for j, (b, i, areas) in enumerate(jobs):
+        for j, job in enumerate(jobs):
+            areas = job.areas
             inners = np.stack([areas[decoded[j * transforms + t]] for t in range(transforms)])
-            costs = path_costs(cost_tensors[b], areas[1], None, inners, areas[0], None)
-            paths[(b, i)] = inners[int(np.argmin(costs))]
+            costs = path_costs(cost_tensors[job.mission], areas[1], None, inners, areas[0], None)
+            paths[(job.mission, job.position)] = inners[int(np.argmin(costs))]
     for b in large:
         ent = entries[b]
         orders[b] = np.concatenate([np.r_[ent[i], paths[(b, i)]] for i in range(len(ent))]).astype(np.int64)

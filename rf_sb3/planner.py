@@ -25,7 +25,7 @@ Decoding (model planners):
   symmetries; :data:`CLUSTER_CONSTRUCTIONS` clusterings, the cheapest kept); smaller missions
   are decoded greedily as they are. Its plans have the exact modes
   of their order (the mode DP), whatever the model's heads.
-* ``"two_stage"`` (a hybrid, for ``refine="redecode"``): the starting tour is the ``two_stage``
+* ``"two_stage"`` (a hybrid, for ``refine="redecode"``): the initial tour is the ``two_stage``
   solver's plan (a TSP over the centers, then the exact modes), which the model then re-decodes;
   the solver's time is part of the plan's.
 
@@ -34,6 +34,8 @@ Decoding (model planners):
 area is forced to the areas at positions ``j * n // k`` of that tour (``n`` the mission's areas, at
 most ``n`` starts in all), all sharing one encoding of the mission; the cheapest is kept, so the
 plan is never worse than with ``starts=1``. ``decode="symmetry", starts=4`` decodes 32 rollouts.
+Such a plan's ``info["first_area"]`` is the first area its rollout was forced to (``None``: the
+greedy tour won).
 
 A model trained with solved heads (the env's ``solved_heads``: the mode DP decides the entry
 corner and pattern for the order the policy chose) plans with the exact modes of each decoded
@@ -54,13 +56,17 @@ from __future__ import annotations
 import dataclasses
 import os
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from envs import COST_MODELS, Mission, Plan, make_plan, plans_waypoints
+from envs import COST_MODELS, N_PATTERNS, Mission, Plan, make_plan, plans_waypoints
 from rf_sb3 import symmetry
-from rf_sb3.planner_memory import check_planner_memory
-from rf_sb3.policy_backend import PolicyBackend, SB3PolicyBackend, load_model
+from rf_sb3.models.loading import load_model, planning_env_kwargs
+from rf_sb3.policy_backend import Decisions, PolicyBackend, SB3PolicyBackend
+
+if TYPE_CHECKING:  # pragma: no cover
+    from rf_sb3.solvers import Problem
 
 DECODES: tuple[str, ...] = ("greedy", "sample", "symmetry", "clusters", "two_stage")
 #: decodes whose tour is built whole (not by the model's rollouts), then refined
@@ -79,34 +85,74 @@ AUTO_EXACT_MAX_N = 12
 DEFAULT_SAMPLES = 16
 
 
-#: relative margin of :func:`_near_the_best`: the backend's float32 costs agree with the plans'
-#: float64 ones to about 2.5e-7 relative (measured on the shipped models), 40 times less than this
+#: relative margin of :func:`_near_the_best`: a tour's cost on the cost tensor agrees with its
+#: plan's geometry cost to ``rf_sb3.solvers._common.COST_RTOL`` (1e-9), far less than this
 RANK_MARGIN = 1e-5
 
 
-def _near_the_best(missions: list[Mission], jobs: list, results: list[list]) -> list[list]:
-    """Each job's rollouts whose backend cost is within :data:`RANK_MARGIN` of its mission's best.
+@dataclasses.dataclass(frozen=True)
+class _Job:
+    """One rollout request of :meth:`Planner._decode`.
 
-    Used where a candidate's plan will cost what the backend scored (no refinement, or exact modes
-    refined by the DP the backend already ran), so only the near-best candidates are built as
-    ``Plan``s and the cheapest of them is the cheapest of all. A mission keeps all its rollouts
-    where a cost is unknown or the frames disagree (a symmetry of a mission whose areas are not
-    all axis-aligned rectangles: :func:`rf_sb3.symmetry.keeps_plan_costs`).
+    :param mission: the mission's index in the call
+    :param transform: the symmetry it is seen through (:data:`rf_sb3.symmetry.TRANSFORMS`)
+    :param seen: the mission through ``transform``
+    :param greedy: a greedy rollout (multi-start with ``starts > 1``), else a sampled one
     """
-    best = [np.inf] * len(missions)
-    agree: dict[int, bool] = {}  # mission index → its frames agree (checked once per mission)
-    for (b, name, *_), group in zip(jobs, results):
-        if name != "identity" and b not in agree:
-            agree[b] = symmetry.keeps_plan_costs(missions[b])
-        for _, d in group:
-            if d.cost is None or not agree.get(b, True):
-                best[b] = -np.inf  # keep all of this mission's rollouts
-            elif best[b] > -np.inf:
-                best[b] = min(best[b], d.cost)
-    return [
-        [(start, d) for start, d in group if best[b] <= 0 or d.cost <= best[b] * (1 + RANK_MARGIN)]
-        for (b, *_), group in zip(jobs, results)
-    ]
+
+    mission: int
+    transform: str
+    seen: Mission
+    greedy: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class _Candidate:
+    """One decoded rollout, mapped back to its mission's frame.
+
+    :param job: the job that decoded it
+    :param first_area: the forced first area of a multi-start rollout (``None``: a free one)
+    :param order: ``(n,)`` areas in visiting order
+    :param corners: ``(n,)`` entry corner of each visit
+    :param patterns: ``(n,)`` pattern of each visit
+    """
+
+    job: _Job
+    first_area: int | None
+    order: np.ndarray
+    corners: np.ndarray
+    patterns: np.ndarray
+
+
+def _ranking_costs(problem: Problem, candidates: list[_Candidate], exact_modes: bool) -> list[float]:
+    """The cost each candidate's plan will have: its tour on the cost tensor, with the exact modes
+    of its order when ``exact_modes`` (the mode DP the planner then runs; once per distinct order)."""
+    from envs.mode_dp import mode_dp, tour_cost
+
+    if not exact_modes:
+        return [float(tour_cost(problem.D, c.order, c.corners * N_PATTERNS + c.patterns)) for c in candidates]
+    solved: dict[bytes, float] = {}
+    for c in candidates:
+        order = np.ascontiguousarray(c.order, dtype=np.int64)
+        if order.tobytes() not in solved:
+            solved[order.tobytes()] = float(mode_dp(problem.D, order)[0])
+    return [solved[np.ascontiguousarray(c.order, dtype=np.int64).tobytes()] for c in candidates]
+
+
+def _near_the_best(problem: Problem, candidates: list[_Candidate], exact_modes: bool) -> list[_Candidate]:
+    """The candidates of one mission whose cost is within :data:`RANK_MARGIN` of the cheapest.
+
+    Used where a candidate's plan costs what :func:`_ranking_costs` says (no refinement, or exact
+    modes refined by the mode DP), so only the near-best candidates are built as ``Plan``s and the
+    cheapest of them is the cheapest of all.
+    """
+    if len(candidates) <= 1:
+        return candidates
+    costs = _ranking_costs(problem, candidates, exact_modes)
+    best = min(costs)
+    if best <= 0:
+        return candidates
+    return [c for c, cost in zip(candidates, costs) if cost <= best * (1 + RANK_MARGIN)]
 
 
 def best_solver(n_areas: int) -> str:
@@ -194,14 +240,14 @@ class Planner:
             built for, :class:`~rf_sb3.policy_backend.SB3PolicyBackend`); its encoder graph (dense
             or k-NN, ``policy_kwargs["knn"]``) is the model's own
         :param trusted: ``path`` is a training checkpoint you trust (SB3 unpickles it, which can run
-            code: :func:`~rf_sb3.policy_backend.load_model`); weights-only zips need no trust
+            code: :func:`~rf_sb3.models.loading.load_model`); weights-only zips need no trust
         :raises ModelNotFoundError: no such file, or no shipped model of that name
         :raises ValueError: for a ``max_areas`` that is not a positive integer, a malformed model
             file, or a checkpoint without ``trusted=True`` (``UntrustedCheckpointError``)
         """
         model = load_model(path, algo=algo, device=device, trusted=trusted)
         if env_kwargs is None:  # a weights-only model's, else what an algorithm saved of its env
-            env_kwargs = getattr(model, "env_kwargs", None) or getattr(model, "episode_kwargs", None)
+            env_kwargs = planning_env_kwargs(model)
         backend = SB3PolicyBackend(model, env_kwargs=env_kwargs, max_areas=max_areas)
         return cls(backend=backend, cost_model=cost_model, seed=seed)
 
@@ -280,12 +326,12 @@ class Planner:
                     f"decode={decode!r} needs a model (Planner.load); solver planners only decode 'greedy'"
                 )
             plans = [self._solve(m) for m in missions]
-        elif decode in TOUR_DECODES:
-            self._check_fits(missions)
-            plans = self._tour_decode(missions, decode, refine, rounds)
         else:
-            self._check_fits(missions)
-            plans = self._decode(missions, decode, int(samples), refine, int(starts), rounds)
+            self.backend.check_fits(missions)
+            if decode in TOUR_DECODES:
+                plans = self._tour_decode(missions, decode, refine, rounds)
+            else:
+                plans = self._decode(missions, decode, int(samples), refine, int(starts), rounds)
         if self.backend is None and refine is not None:
             plans = [self._refine_all(m, [p], refine)[0] for m, p in zip(missions, plans)]
         out = _with_paths(missions, plans, refine=refine)
@@ -300,101 +346,81 @@ class Planner:
         info = {"solver": dict(plan.info), "method": method, "decode": "greedy", "candidates": 1}
         return dataclasses.replace(plan, info=info)
 
-    def _check_fits(self, missions: Sequence[Mission]) -> None:
-        assert self.backend is not None
-        for b, m in enumerate(missions):
-            if self.backend.max_areas is not None and m.n_areas > self.backend.max_areas:
-                raise ValueError(
-                    f"mission {b} has {m.n_areas} areas; this planner is capped at "
-                    f"{self.backend.max_areas} (its max_areas): load it without max_areas to plan "
-                    "any size, or use a solver (method=...)"
-                )
-            if m.n_corners > self.backend.n_corners:  # fewer are padded and masked by the player
-                raise ValueError(
-                    f"mission {b} has areas of up to {m.n_corners} corners; this model reads at most "
-                    f"{self.backend.n_corners} corners per area (its encoder embeds that many): plan it with a solver (method=...)"
-                )
-
     def _decode(
         self,
         missions: list[Mission],
         decode: str,
         samples: int,
         refine: str | None,
-        starts: int = 1,
+        n_starts: int = 1,
         rounds: int | None = None,
     ) -> list[Plan]:
         """All rollouts of all missions in one batched backend call per decoding kind; every
         candidate is refined (when asked), then each mission's cheapest is kept."""
+        from rf_sb3.solvers import make_problem
+
         assert self.backend is not None
         names = list(symmetry.TRANSFORMS) if decode == "symmetry" else ["identity"]
-        jobs: list[tuple[int, str, Mission, bool]] = []  # (mission index, transform, mission seen, greedy)
+        jobs: list[_Job] = []
         for b, m in enumerate(missions):
             for name in names:
                 seen = symmetry.transform_mission(m, name)
                 if decode in ("greedy", "symmetry"):
-                    jobs.append((b, name, seen, True))
+                    jobs.append(_Job(b, name, seen, True))
                 if decode != "greedy":
-                    jobs.extend((b, name, seen, False) for _ in range(samples))
-        greedy_jobs = sum(j[3] for j in jobs)
-        together = max(greedy_jobs * starts, len(jobs) - greedy_jobs)
-        per_call = getattr(self.backend, "batch_size", None)  # the backend decodes in such batches
-        if per_call:
-            together = min(together, int(per_call))
-        padded = max([getattr(self.backend, "trained_areas", 1), *(m.n_areas for m in missions)])
-        check_planner_memory(getattr(self.backend, "model", None), [padded] * together)
-        results = self._play_jobs(jobs, starts)
+                    jobs.extend(_Job(b, name, seen, False) for _ in range(samples))
+        n_greedy = sum(j.greedy for j in jobs)
+        self.backend.check_memory(missions, max(n_greedy * n_starts, len(jobs) - n_greedy))
+        candidates: list[list[_Candidate]] = [[] for _ in missions]
+        for job, rollouts in zip(jobs, self._play_jobs(jobs, n_starts)):
+            for j, d in enumerate(rollouts):  # j > 0: a multi-start rollout with a forced first area
+                order, corners, patterns = symmetry.map_decisions_back(
+                    missions[job.mission], job.seen, job.transform, d.order, d.corners, d.patterns
+                )
+                first_area = int(order[0]) if j > 0 else None
+                candidates[job.mission].append(_Candidate(job, first_area, order, corners, patterns))
         # a model with solved heads: every candidate's modes are the exact DP's for its order
-        exact_modes = bool(getattr(self.backend, "solved_heads", ()))
-        decoded = [0] * len(missions)
-        for (b, *_), group in zip(jobs, results):
-            decoded[b] += len(group)
+        exact_modes = bool(self.backend.solved_heads)
+        redecode = refine == "redecode"
         # the candidates' costs are final when nothing is refined beyond the exact modes
         final = refine is None or (exact_modes and refine == "mode_dp")
-        if final and getattr(self.backend, "cost_model", None) == self.cost_model:
-            results = _near_the_best(missions, jobs, results)
-        candidates: list[list[Plan]] = [[] for _ in missions]
-        for (b, name, seen, greedy), group in zip(jobs, results):
-            for start, d in group:
-                order, corners, patterns = symmetry.map_decisions_back(
-                    missions[b], seen, name, d.order, d.corners, d.patterns
-                )
-                info = {"method": "policy", "decode": decode, "transform": name, "greedy": greedy}
-                if starts > 1 and greedy:
-                    info["start"] = start  # 0: the greedy tour; j: first area at its position j * n // k
-                plan = make_plan(missions[b], order, corners, patterns, self.cost_model, info=info)
-                candidates[b].append(plan)
-        from rf_sb3.solvers._common import make_problem
-
-        redecode = refine == "redecode"
-        # one cost tensor per mission for every exact-modes step and the re-decoding
-        problems = [make_problem(m, self.cost_model) if exact_modes or redecode else None for m in missions]
+        # one cost tensor per mission for the ranking, every exact-modes step and the re-decoding
+        needed = [exact_modes or redecode or (final and len(cands) > 1) for cands in candidates]
+        problems = [make_problem(m, self.cost_model) if need else None for m, need in zip(missions, needed)]
         out = []
         for b, m in enumerate(missions):
-            cands = candidates[b]
-            if (
-                exact_modes or redecode
-            ):  # "redecode": the exact modes of every candidate, then the best re-decoded
-                cands = self._refine_all(m, cands, "mode_dp", problems[b])
+            kept = _near_the_best(problems[b], candidates[b], exact_modes) if final else candidates[b]
+            plans = [self._candidate_plan(m, c, decode, n_starts) for c in kept]
+            if exact_modes or redecode:  # "redecode": every candidate's exact modes, then the best re-decoded
+                plans = self._refine_all(m, plans, "mode_dp", problems[b])
             if not final and not redecode:
-                cands = self._refine_all(m, cands, refine)
-            plan = min(cands, key=lambda p: p.cost)  # the first of equal costs, in job order
-            info = {**plan.info, "candidates": decoded[b]}
+                plans = self._refine_all(m, plans, refine)
+            plan = min(plans, key=lambda p: p.cost)  # the first of equal costs, in job order
+            info = {**plan.info, "candidates": len(candidates[b])}
             if decode != "symmetry":
                 info.pop("transform")
             out.append(dataclasses.replace(plan, info=info))
-        return self._redecode(missions, out, rounds, problems) if redecode else out
+        return self._redecode(missions, out, rounds, problems) if redecode else out  # type: ignore[arg-type]
+
+    def _candidate_plan(self, mission: Mission, candidate: _Candidate, decode: str, n_starts: int) -> Plan:
+        """The plan of a decoded candidate, priced in the planner's cost model."""
+        job = candidate.job
+        info = {"method": "policy", "decode": decode, "transform": job.transform, "greedy": job.greedy}
+        if n_starts > 1 and job.greedy:
+            info["first_area"] = candidate.first_area  # None: the greedy tour, else its forced first area
+        return make_plan(
+            mission, candidate.order, candidate.corners, candidate.patterns, self.cost_model, info=info
+        )
 
     def _tour_decode(
         self, missions: list[Mission], decode: str, refine: str | None, rounds: int | None
     ) -> list[Plan]:
         """``decode="clusters"`` (tours built from model-ordered clusters) or ``"two_stage"`` (the
         solver's tours), with the exact modes of their orders, then refined."""
-        from envs.mode_dp import mode_dp
         from rf_sb3.decompose import best_cluster_orders
-        from rf_sb3.solvers import solve
-        from rf_sb3.solvers._common import make_problem, to_plan
+        from rf_sb3.solvers import exact_modes_plan, make_problem, solve
 
+        assert self.backend is not None
         problems = [make_problem(m, self.cost_model) for m in missions]
         if decode == "clusters":
             Ds = [p.D for p in problems]
@@ -403,11 +429,10 @@ class Planner:
             orders = [
                 solve(m, "two_stage", cost_model=self.cost_model, seed=self.seed).order for m in missions
             ]
-        plans = []
-        for m, problem, order in zip(missions, problems, orders):
-            _, modes = mode_dp(problem.D, np.asarray(order, dtype=np.int64))
-            info = {"method": "policy", "decode": decode, "candidates": 1}
-            plans.append(to_plan(m, problem, order, modes, info=info))
+        plans = [
+            exact_modes_plan(m, p, order, info={"method": "policy", "decode": decode, "candidates": 1})
+            for m, p, order in zip(missions, problems, orders)
+        ]
         if refine == "redecode":
             return self._redecode(missions, plans, rounds, problems)
         if refine == "local_search":
@@ -415,22 +440,18 @@ class Planner:
         return plans  # already with the exact modes: "mode_dp" changes nothing
 
     def _redecode(
-        self, missions: list[Mission], plans: list[Plan], rounds: int | None, problems: list | None = None
+        self, missions: list[Mission], plans: list[Plan], rounds: int | None, problems: Sequence[Problem]
     ) -> list[Plan]:
-        """``refine="redecode"`` of one plan per mission, all missions' windows decoded together."""
+        """``refine="redecode"`` of one plan per mission (``problems``: each mission's, built by the
+        caller), all missions' windows decoded together."""
         from rf_sb3.redecode import SegmentRedecoder
-        from rf_sb3.solvers._common import make_problem, to_plan
+        from rf_sb3.solvers import to_plan
 
+        assert self.backend is not None
         redecoder = SegmentRedecoder(self.backend, window=REDECODE_WINDOW, cost_model=self.cost_model)
-        if problems is None:
-            problems = [make_problem(m, self.cost_model) for m in missions]
-        results = redecoder.improve(
-            missions,
-            [p.order for p in plans],
-            rounds=rounds,
-            seed=self.seed,
-            cost_tensors=[p.D for p in problems],
-        )
+        orders = [p.order for p in plans]
+        tensors = [p.D for p in problems]
+        results = redecoder.improve(missions, orders, rounds=rounds, seed=self.seed, cost_tensors=tensors)
         out = []
         for m, problem, plan, res in zip(missions, problems, plans, results):
             if res.cost > plan.cost:  # never worse than the plan it started from
@@ -440,22 +461,18 @@ class Planner:
             out.append(to_plan(m, problem, res.order, res.modes, info=info))
         return out
 
-    def _play_jobs(self, jobs: list[tuple[int, str, Mission, bool]], starts: int) -> list[list]:
-        """Each job's ``(start, Decisions)`` rollouts: greedy jobs in one backend call (multi-start
-        with ``starts > 1``), sampled ones in another (seeded, in a fork of torch's RNG)."""
+    def _play_jobs(self, jobs: list[_Job], n_starts: int) -> list[list[Decisions]]:
+        """Each job's rollouts: greedy jobs in one backend call (multi-start with ``n_starts > 1``:
+        the greedy rollout first), sampled ones in another (seeded, in a fork of torch's RNG)."""
         assert self.backend is not None
-        results: list[list] = [[] for _ in jobs]
+        results: list[list[Decisions]] = [[] for _ in jobs]
         for greedy in (True, False):
-            idx = [t for t, j in enumerate(jobs) if j[3] == greedy]
+            idx = [t for t, j in enumerate(jobs) if j.greedy == greedy]
             if not idx:
                 continue
-            seen = [jobs[t][2] for t in idx]
-            if greedy and starts > 1:
-                if not hasattr(self.backend, "rollout_starts"):
-                    raise ValueError(
-                        f"starts > 1: this backend ({type(self.backend).__name__}) has no rollout_starts"
-                    )
-                groups = self.backend.rollout_starts(seen, starts)
+            seen = [jobs[t].seen for t in idx]
+            if greedy and n_starts > 1:
+                groups = self.backend.rollout_multistart(seen, n_starts)
             elif greedy:
                 groups = [[d] for d in self.backend.rollout(seen, deterministic=True)]
             else:
@@ -465,22 +482,21 @@ class Planner:
                     torch.manual_seed(self.seed)
                     groups = [[d] for d in self.backend.rollout(seen, deterministic=False)]
             for t, g in zip(idx, groups):
-                results[t] = list(enumerate(g))  # (start, decisions)
+                results[t] = list(g)
         return results
 
     def _refine_all(
-        self, mission: Mission, plans: list[Plan], refine: str, problem: object | None = None
+        self, mission: Mission, plans: list[Plan], refine: str, problem: Problem | None = None
     ) -> list[Plan]:
         """Each plan refined (kept as it is where refining would make it worse).
 
-        ``"mode_dp"`` builds the mission's cost tensor once (or uses ``problem``, the caller's
-        ``solvers._common.make_problem`` of the mission) and solves the modes of each distinct
-        order with the exact dynamic program; ``"local_search"`` starts one search per plan.
+        ``"mode_dp"`` solves the modes of each distinct order exactly on ``problem`` (the mission's,
+        :func:`rf_sb3.solvers.make_problem` in the planner's cost model; built here when ``None``);
+        ``"local_search"`` starts one search per plan.
         """
         if refine != "mode_dp":
             return [self._local_search_from(mission, p) for p in plans]
-        from envs.mode_dp import mode_dp
-        from rf_sb3.solvers._common import make_problem, to_plan
+        from rf_sb3.solvers import exact_modes_plan, make_problem
 
         if problem is None:
             problem = make_problem(mission, self.cost_model)
@@ -490,8 +506,7 @@ class Planner:
             order = np.ascontiguousarray(p.order, dtype=np.int64)
             key = order.tobytes()
             if key not in solved:
-                _, modes = mode_dp(problem.D, order)
-                solved[key] = to_plan(mission, problem, order, modes)
+                solved[key] = exact_modes_plan(mission, problem, order)
             better = solved[key]
             if better.cost > p.cost:
                 out.append(p)
@@ -506,7 +521,9 @@ class Planner:
         """
         from rf_sb3.solvers import solve
 
-        better = solve(mission, "local_search", start=plan.order, cost_model=self.cost_model, seed=self.seed)
+        better = solve(
+            mission, "local_search", initial_order=plan.order, cost_model=self.cost_model, seed=self.seed
+        )
         if better.cost > plan.cost:
             return plan
         return dataclasses.replace(better, info={**plan.info, "unrefined_cost": plan.cost})

@@ -1,34 +1,40 @@
-"""Planning with a trained model: load an SB3 model zip and play its policy's episodes.
+"""Planning with a trained model: play a loaded SB3 model's policy on missions.
 
-:class:`PolicyBackend` is the small interface the :class:`~rf_sb3.planner.Planner` needs from a
-learned planner: its size cap (if any) and one rollout per mission.
-:class:`SB3PolicyBackend` implements it for any SB3 ``BaseAlgorithm`` whose policy is a
-``RouteFormerPolicy`` (``MaskablePPO``, this project's ``REINFORCE``) with the
+:class:`PolicyBackend` is the interface the :class:`~rf_sb3.planner.Planner` (and the re-decoding
+of :mod:`rf_sb3.redecode`, the cluster decoding of :mod:`rf_sb3.decompose`) needs from a learned
+planner: its limits and checks, and the three kinds of rollout (free, multi-start, with forced
+first visits). :class:`SB3PolicyBackend` implements it for any SB3 ``BaseAlgorithm`` whose policy
+is a ``RouteFormerPolicy`` (``MaskablePPO``, this project's ``REINFORCE``) with the
 :class:`~rf_sb3.policy.player.EpisodePlayer`: the missions of a call (any sizes: no parameter of
 the policy depends on the number of areas, so a batch larger than the trained size is played by a
 copy of the policy rebuilt for it, same weights) are padded into one batch, encoded once and
-decoded in torch with the env's dynamics — the same plans as stepping ``envs.CoverageRoutingEnv`` with ``model.predict``
-(``tests/test_planner_model.py`` checks it), without re-encoding at every step.
+decoded in torch with the env's dynamics — the same plans as stepping ``envs.CoverageRoutingEnv``
+with ``model.predict`` (``tests/test_planner_model.py`` checks it), without re-encoding at every
+step. Loading a model zip is :mod:`rf_sb3.models.loading`.
 """
 
 from __future__ import annotations
 
 import contextlib
-import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
 
 from envs import Mission
 from envs.heads import required_choices
-from rf_sb3.models.registry import DEFAULT_MODEL, MODELS_DIR, ModelNotFoundError, resolve
+from rf_sb3.models.loading import (
+    ALGOS,
+    SHIPPED_MODEL,
+    check_max_areas,
+    detect_algo,
+    load_model,
+    with_max_areas,
+)
+from rf_sb3.models.registry import ModelNotFoundError
+from rf_sb3.planner_memory import check_planner_memory
 
-#: the default shipped model's weights (``rf_sb3.models``; ``pyproject.toml`` packages ``rf_sb3/models/*.zip``)
-SHIPPED_MODEL = MODELS_DIR / f"{DEFAULT_MODEL}.zip"
-ALGOS = ("maskable_ppo", "reinforce", "imitation")
 __all__ = [
     "ALGOS",
     "SHIPPED_MODEL",
@@ -44,170 +50,53 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Decisions:
-    """One rollout's decisions, in visiting order."""
+    """One rollout's decisions, in visiting order.
+
+    :param order: ``(n,)`` areas in visiting order
+    :param corners: ``(n,)`` entry corner of each visit
+    :param patterns: ``(n,)`` pattern of each visit
+    :param cost: the rollout's cost as the backend scored it (its episodes' cost model, in the frame
+        it decoded; with solved heads that of the mode DP's plan), ``None`` when not known
+    """
 
     order: np.ndarray
     corners: np.ndarray
     patterns: np.ndarray
-    #: the rollout's cost as the backend scored it (its cost model, in the frame it decoded; with
-    #: solved heads that of the mode DP's plan), ``None`` when not known
     cost: float | None = None
 
 
 class PolicyBackend(Protocol):
-    """What the planner needs from a learned policy."""
+    """What the planner needs from a learned policy (every member is used)."""
 
     #: the largest mission it plans (``None``: any size)
     max_areas: int | None
+    #: corners per area its encoder reads (missions with fewer are padded)
     n_corners: int
-    # optional: ``batch_size``, the rollouts a backend decodes together (it plays a longer list in
-    # batches of that size); the planner's memory check counts one such batch, else the whole call
+    #: decision heads the mode DP decides for each decoded order (``()``: all learned)
+    solved_heads: tuple[str, ...]
+
+    def check_fits(self, missions: Sequence[Mission]) -> None:
+        """Raise ``ValueError`` naming the first mission it cannot plan."""
+        ...
+
+    def check_memory(self, missions: Sequence[Mission], n_rollouts: int) -> None:
+        """Raise ``PlannerMemoryError`` if ``n_rollouts`` rollouts of ``missions`` (the largest
+        sets the size) would exceed the memory limit (:mod:`rf_sb3.planner_memory`)."""
+        ...
 
     def rollout(self, missions: Sequence[Mission], deterministic: bool) -> list[Decisions]:
         """One episode per mission: greedy (``deterministic``) or sampled decisions."""
         ...
 
-    # optional: ``rollout_starts(missions, starts) -> list[list[Decisions]]``, greedy multi-start
-    # decoding (:meth:`SB3PolicyBackend.rollout_starts`); the planner's ``starts > 1`` needs it
+    def rollout_multistart(self, missions: Sequence[Mission], n_starts: int) -> list[list[Decisions]]:
+        """Greedy multi-start decoding: per mission its greedy episode, then up to ``n_starts - 1``
+        greedy episodes with forced first areas (:meth:`SB3PolicyBackend.rollout_multistart`)."""
+        ...
 
-
-def _algo_class(name: str) -> Any:
-    if name == "maskable_ppo":
-        from sb3_contrib import MaskablePPO
-
-        return MaskablePPO
-    if name == "reinforce":
-        from rf_sb3 import REINFORCE
-
-        return REINFORCE
-    if name == "imitation":
-        from rf_sb3.algos.imitation import Imitation
-
-        return Imitation
-    raise ValueError(f"unknown algo {name!r}; choose one of {list(ALGOS)}")
-
-
-def detect_algo(path: Path) -> str:
-    """Which algorithm saved a model zip: ``MaskablePPO`` saves PPO's ``clip_range``, this
-    project's ``REINFORCE`` its ``baseline_name``, ``Imitation`` its ``solver`` and ``rotate``.
-
-    Only the names of the zip's ``data`` JSON are looked at (:func:`rf_sb3.models.file_format.read_data`):
-    nothing is unpickled, so it is safe on any file.
-
-    :raises ValueError: for an unreadable zip, a weights-only zip (no algorithm to load it with)
-        or one saved by another algorithm
-    """
-    from rf_sb3.models.file_format import read_data, zip_kind
-
-    data = read_data(path)
-    if zip_kind(data) != "checkpoint":
-        raise ValueError(
-            f"{path}: a weights-only model zip, not a training checkpoint (no algorithm to detect)"
-        )
-    data = data or {}
-    if "clip_range" in data:
-        return "maskable_ppo"
-    if "baseline_name" in data:
-        return "reinforce"
-    if "solver" in data and "rotate" in data:
-        return "imitation"
-    raise ValueError(
-        f"{path}: cannot tell which algorithm saved this model (not MaskablePPO, REINFORCE or Imitation); "
-        f"pass algo= one of {list(ALGOS)}"
-    )
-
-
-def load_model(
-    path: str | os.PathLike | None = None,
-    algo: str | None = None,
-    device: str = "cpu",
-    max_areas: int | None = None,
-    trusted: bool = False,
-) -> Any:
-    """Load a model: a shipped one by name, a weights-only zip, or a trained SB3 model zip.
-
-    A weights-only zip (format 2, :mod:`rf_sb3.models.file_format`) is pure data: it is read and
-    checked without unpickling anything. A training checkpoint (and a weights-only zip of format
-    1) is loaded by SB3, which **unpickles** objects stored in it (code can run): only with
-    ``trusted=True``. The file's kind is told from its ``data`` JSON alone, before any SB3 loading.
-
-    :param path: a ``.zip`` (``MaskablePPO`` / ``REINFORCE`` / ``Imitation`` checkpoint, or a
-        weights-only zip of ``rf_sb3.models.weights``), a shipped model's name
-        (``rf_sb3.models.shipped_names()``), or ``None``: the default shipped model
-    :param algo: ``"maskable_ppo"``, ``"reinforce"`` or ``"imitation"`` for a checkpoint; ``None``: detected
-    :param device: torch device
-    :param max_areas: serve missions of up to this many areas (``N``) instead of the size the model
-        was trained with: the policy is rebuilt for ``N`` with the same weights (no parameter of a
-        ``RouteFormerPolicy`` depends on ``N``; see :func:`with_max_areas`). ``None``: as trained
-    :param trusted: load a checkpoint or a format-1 zip (SB3 unpickles it): a file you trained or
-        otherwise trust. Without it such a file raises ``UntrustedCheckpointError`` saying how to
-        export a weights-only copy (``rf-sb3 model export``)
-    :return: the SB3 algorithm, or a ``WeightsOnlyModel`` (its ``env_kwargs`` are the env
-        keyword arguments the model needs)
-    :raises ModelNotFoundError: for a missing file or a name with no shipped weights (naming it
-        and the shipped names)
-    :raises ValueError: for a ``max_areas`` that is not a positive integer, a model whose
-        policy is not a ``RouteFormerPolicy``, a malformed weights-only zip (``ModelFileError``) or
-        an untrusted checkpoint (``UntrustedCheckpointError``)
-    """
-    from rf_sb3.models.file_format import read_data, untrusted_error, zip_kind
-
-    if max_areas is not None:
-        _check_max_areas(max_areas)
-    path = resolve(path)
-    kind = zip_kind(read_data(path))
-    if kind == "weights":
-        from rf_sb3.models.weights import load_weights
-
-        model = load_weights(path, device=device)
-    elif not trusted:
-        raise untrusted_error(path, kind)
-    elif kind == "legacy_weights":
-        from rf_sb3.models.weights import load_trusted_legacy_weights
-
-        model = load_trusted_legacy_weights(path, device=device)
-    else:
-        name = algo or detect_algo(path)
-        model = _algo_class(name).load(path, device=device)
-    return model if max_areas is None else with_max_areas(model, int(max_areas))
-
-
-def _check_max_areas(max_areas: object) -> None:
-    if isinstance(max_areas, bool) or not isinstance(max_areas, (int, np.integer)) or max_areas < 1:
-        raise ValueError(f"max_areas must be a positive integer, got {max_areas!r}")
-
-
-def with_max_areas(model: Any, max_areas: int) -> Any:
-    """Give a loaded model a policy for missions of up to ``max_areas`` areas, same weights.
-
-    The model's ``policy``, ``observation_space`` and ``action_space`` are replaced in place (the
-    model is for planning afterwards: an SB3 algorithm's rollout buffer keeps the trained size).
-
-    :param model: an SB3 algorithm or a ``WeightsOnlyModel`` with a ``RouteFormerPolicy``
-    :param max_areas: ``N`` of the rebuilt policy
-    :return: ``model``
-    :raises ValueError: for a bad ``max_areas`` or a policy of another class
-    """
-    from rf_sb3.policy import RouteFormerPolicy
-
-    _check_max_areas(max_areas)
-    policy = getattr(model, "policy", None)
-    if not isinstance(policy, RouteFormerPolicy):
-        raise ValueError(
-            f"max_areas= rebuilds a RouteFormerPolicy; this model's policy is {type(policy).__name__}"
-        )
-    if int(policy.observation_space["area_mask"].shape[0]) == max_areas:
-        return model
-    k = int(policy.observation_space["corners"].shape[1])
-    new = policy.with_max_areas(int(max_areas))
-    if int(new.observation_space["corners"].shape[1]) != k:
-        raise ValueError(
-            f"max_areas= cannot rebuild a policy for {k}-corner areas (only the default corners)"
-        )
-    model.policy = new
-    model.observation_space = new.observation_space
-    model.action_space = new.action_space
-    return model
+    def forced_orders(self, missions: Sequence[Mission], n_forced: int) -> list[np.ndarray]:
+        """Greedy orders of missions whose first ``n_forced`` visits are their areas
+        ``0 … n_forced - 1``: per mission the ``(n - n_forced,)`` free areas in visiting order."""
+        ...
 
 
 class SB3PolicyBackend:
@@ -250,7 +139,7 @@ class SB3PolicyBackend:
                 f"the planner plays RouteFormerPolicy models; this model's policy is {type(policy).__name__}"
             )
         if max_areas is not None:
-            _check_max_areas(max_areas)
+            check_max_areas(max_areas)
         self.model = model
         #: ``N`` of the model's own policy (the size it was built and usually trained for)
         self.trained_areas = int(spaces["area_mask"].shape[0])
@@ -317,24 +206,31 @@ class SB3PolicyBackend:
         self._players[n] = player  # most recently used last
         return player
 
-    def rollout_starts(self, missions: Sequence[Mission], starts: int) -> list[list[Decisions]]:
+    def check_memory(self, missions: Sequence[Mission], n_rollouts: int) -> None:
+        """Raise ``PlannerMemoryError`` if ``n_rollouts`` rollouts of ``missions`` would exceed the
+        limit: they are decoded in batches of :attr:`batch_size`, so one batch counts, each padded
+        to :meth:`padded_areas` (:func:`rf_sb3.planner_memory.check_planner_memory`)."""
+        together = min(int(n_rollouts), self.batch_size)
+        check_planner_memory(self.model, [self.padded_areas(missions)] * together)
+
+    def rollout_multistart(self, missions: Sequence[Mission], n_starts: int) -> list[list[Decisions]]:
         """Greedy multi-start decoding (POMO's inference, Kwon et al. 2020): per mission the greedy
         episode, then ``k - 1`` greedy episodes whose first area is forced to the area at positions
-        ``j * n // k`` (``j = 1 … k - 1``) of that greedy tour, ``k = min(starts, n)``, ``n`` the
+        ``j * n // k`` (``j = 1 … k - 1``) of that greedy tour, ``k = min(n_starts, n)``, ``n`` the
         mission's areas. Each mission is encoded once; its ``k`` episodes share the encoding.
 
         :param missions: missions of :attr:`n_corners` corners (at most :attr:`max_areas` areas)
-        :param starts: episodes per mission (``1``: the greedy one only)
+        :param n_starts: episodes per mission (``1``: the greedy one only)
         :return: per mission its ``k`` decisions, the greedy episode's first
         """
         import torch as th
 
-        if isinstance(starts, bool) or not isinstance(starts, (int, np.integer)) or starts < 1:
-            raise ValueError(f"starts must be a positive integer, got {starts!r}")
+        if isinstance(n_starts, bool) or not isinstance(n_starts, (int, np.integer)) or n_starts < 1:
+            raise ValueError(f"starts must be a positive integer, got {n_starts!r}")
         self.check_fits(missions)
-        per_batch = max(1, self.batch_size // int(starts))  # rows decoded together stay <= batch_size
+        per_batch = max(1, self.batch_size // int(n_starts))  # rows decoded together stay <= batch_size
         out: list[list[Decisions]] = []
-        with self.inference():
+        with self._inference():
             for s in range(0, len(missions), per_batch):
                 chunk = list(missions[s : s + per_batch])
                 player = self.player_for(chunk)
@@ -343,10 +239,10 @@ class SB3PolicyBackend:
                 enc = policy.encode(obs)
                 numbers = range(s, s + len(chunk))  # the missions' indices in the call, for errors
                 greedy = self._decisions(chunk, player.play(obs, deterministic=True, encoding=enc), numbers)
-                rows, firsts = [], []
+                rows, first_areas = [], []
                 for b, (m, d) in enumerate(zip(chunk, greedy)):
-                    k = min(int(starts), m.n_areas)
-                    firsts.extend(int(d.order[(j * m.n_areas) // k]) for j in range(1, k))
+                    k = min(int(n_starts), m.n_areas)
+                    first_areas.extend(int(d.order[(j * m.n_areas) // k]) for j in range(1, k))
                     rows.extend([b] * (k - 1))
                 groups = [[d] for d in greedy]
                 if rows:
@@ -355,7 +251,7 @@ class SB3PolicyBackend:
                         {key: v[idx] for key, v in obs.items()},
                         deterministic=True,
                         encoding=enc.index(idx),
-                        first_areas=th.tensor(firsts, device=enc.nodes.device),
+                        first_areas=th.tensor(first_areas, device=enc.nodes.device),
                     )
                     extra = self._decisions([chunk[b] for b in rows], ep, [s + b for b in rows])
                     for b, d in zip(rows, extra):
@@ -363,8 +259,43 @@ class SB3PolicyBackend:
                 out.extend(groups)
         return out
 
+    def forced_orders(self, missions: Sequence[Mission], n_forced: int) -> list[np.ndarray]:
+        """Greedy orders of missions whose first ``n_forced`` visits are their areas
+        ``0 … n_forced - 1`` in index order (with the placeholder modes, as solved heads decode them).
+
+        All missions are padded to the largest (one :meth:`player_for`) and decoded in batches of
+        :attr:`batch_size`. The callers (:mod:`rf_sb3.redecode`, :mod:`rf_sb3.decompose`) make the
+        missions themselves: sub-missions of about the trained size, not checked against the cap.
+
+        :param missions: missions of more than ``n_forced`` areas
+        :param n_forced: visits forced first (``0``: a free greedy tour)
+        :return: per mission the ``(n - n_forced,)`` free areas (indices into the mission) in visiting order
+        """
+        import torch as th
+
+        from rf_sb3.policy.player import decode
+        from rf_sb3.policy.state import DecodeState
+
+        player = self.player_for(missions)
+        policy = player.policy
+        out: list[np.ndarray] = []
+        with self._inference():
+            for s in range(0, len(missions), player.batch_size):
+                chunk = list(missions[s : s + player.batch_size])
+                obs = player.observe(chunk)
+                enc = policy.encode(obs)
+                state = DecodeState.from_obs(obs)
+                for area in range(n_forced):
+                    act = th.zeros((len(chunk), 3), dtype=th.long, device=enc.nodes.device)
+                    act[:, 0] = area
+                    state = state.advance(enc.mission, act, check=False)
+                acts, _, _, _ = decode(policy, enc, state, deterministic=True)
+                areas = acts[..., 0].cpu().numpy()
+                out.extend(areas[r, : m.n_areas - n_forced].astype(np.int64) for r, m in enumerate(chunk))
+        return out
+
     @contextlib.contextmanager
-    def inference(self) -> Iterator[None]:
+    def _inference(self) -> Iterator[None]:
         """Eval mode and no autograd for the body; the policy's training mode is restored after
         (rebuilt policies are made from the model's in eval mode and stay so)."""
         import torch as th
@@ -408,7 +339,7 @@ class SB3PolicyBackend:
         """
         self.check_fits(missions)
         out = []
-        with self.inference():
+        with self._inference():
             for s in range(0, len(missions), self.batch_size):
                 chunk = list(missions[s : s + self.batch_size])
                 player = self.player_for(chunk)

@@ -27,7 +27,7 @@ so large tours are improved window by window, each window a small mission of the
 The decode is greedy, so a window that lost once loses again while its areas, their order and its
 two end modes are unchanged: such windows are skipped, and a mission stops once ``window + 1``
 rounds in a row improved nothing (every window of every phase then lost). The result is never
-worse than the starting order with its exact modes. Every decode of a round
+worse than the initial order with its exact modes. Every decode of a round
 (every window of every mission, every symmetry) is one batched model call.
 """
 
@@ -40,6 +40,7 @@ import numpy as np
 
 from envs import Mission
 from envs.mode_dp import mode_dp
+from rf_sb3.policy_backend import PolicyBackend
 
 #: the corners of a window's sub-mission are scaled into ``[MARGIN, 1 - MARGIN]²``
 MARGIN = 0.05
@@ -56,7 +57,7 @@ class RedecodeResult:
     :param order: ``(n,)`` areas in visiting order
     :param modes: ``(n,)`` the exact DP's mode (``corner * P + pattern``) of each visit
     :param cost: the tour's cost in the cost model
-    :param start_cost: the starting order's cost with its exact modes
+    :param initial_cost: the initial order's cost with its exact modes
     :param rounds: rounds played (fewer than asked once the tour stopped improving)
     :param accepted: rounds that improved the tour
     """
@@ -64,7 +65,7 @@ class RedecodeResult:
     order: np.ndarray
     modes: np.ndarray
     cost: float
-    start_cost: float
+    initial_cost: float
     rounds: int
     accepted: int
 
@@ -104,9 +105,28 @@ def window_mission(mission: Mission, areas: np.ndarray) -> Mission:
     )
 
 
-def _windows(n: int, window: int, offset: int) -> list[tuple[int, np.ndarray]]:
-    """``(start position, positions [after, before, w_1 … w_m])`` of a round's windows, positions
-    of the tour rolled by ``offset``; ``m = min(window, n - 2)``."""
+@dataclass(frozen=True)
+class _Window:
+    """One window of a round: the areas ``[after, before, w_1 … w_m]`` at tour positions
+    ``positions`` (of the tour rolled by the round's offset), the inner ones from ``first`` on.
+
+    :param mission: the mission's index in the call
+    :param first: position of ``w_1`` in the rolled tour
+    :param positions: ``(m + 2,)`` positions of ``after``, ``before``, ``w_1 … w_m``
+    :param areas: ``(m + 2,)`` the areas at those positions
+    :param key: the window's content and end modes (a window that lost is not decoded again)
+    """
+
+    mission: int
+    first: int
+    positions: np.ndarray
+    areas: np.ndarray
+    key: bytes
+
+
+def _windows(n: int, window: int) -> list[tuple[int, np.ndarray]]:
+    """``(first inner position, positions [after, before, w_1 … w_m])`` of a round's windows in a
+    tour of ``n`` areas; ``m = min(window, n - 2)``."""
     m = min(window, n - 2)
     out = []
     for s in range(0, n - m - 1, m + 1):
@@ -115,44 +135,24 @@ def _windows(n: int, window: int, offset: int) -> list[tuple[int, np.ndarray]]:
     return out
 
 
-def decode_with_forced_start(
-    backend: object, subs: Sequence[Mission], forced: int, transforms: int = 1
+def decode_with_forced_visits(
+    backend: PolicyBackend, subs: Sequence[Mission], n_forced: int, transforms: int = 1
 ) -> list[np.ndarray]:
-    """Greedy orders of sub-missions whose first ``forced`` visits are their areas ``0 … forced-1``.
+    """Greedy orders of sub-missions whose first ``n_forced`` visits are their areas ``0 … n_forced-1``.
 
-    :param backend: an :class:`~rf_sb3.policy_backend.SB3PolicyBackend`
-    :param subs: the sub-missions (each with more than ``forced`` areas)
-    :param forced: visits forced first, in index order (``0``: a free closed tour)
+    :param backend: a learned planner (:meth:`~rf_sb3.policy_backend.PolicyBackend.forced_orders`)
+    :param subs: the sub-missions (each with more than ``n_forced`` areas)
+    :param n_forced: visits forced first, in index order (``0``: a free closed tour)
     :param transforms: 1, or 8: each sub-mission is also decoded in the 7 other symmetries of the
         square (:mod:`rf_sb3.symmetry`; area indices are kept, so the orders compare directly)
     :return: ``len(subs) * transforms`` orders of the free areas (indices into the sub-mission),
         sub-mission by sub-mission, the identity first
     """
-    import torch as th
-
     from rf_sb3 import symmetry
-    from rf_sb3.policy.player import decode
-    from rf_sb3.policy.state import DecodeState
 
     names = list(symmetry.TRANSFORMS)[:transforms]
     seen = [symmetry.transform_mission(m, name) for m in subs for name in names]
-    player = backend.player_for(seen)
-    policy = player.policy
-    out: list[np.ndarray] = []
-    with backend.inference():
-        for s in range(0, len(seen), player.batch_size):
-            chunk = seen[s : s + player.batch_size]
-            obs = player.observe(chunk)
-            enc = policy.encode(obs)
-            state = DecodeState.from_obs(obs)
-            for area in range(forced):  # the placeholder modes, as solved heads decode them
-                act = th.zeros((len(chunk), 3), dtype=th.long, device=enc.nodes.device)
-                act[:, 0] = area
-                state = state.advance(enc.mission, act, check=False)
-            acts, _, _, _ = decode(policy, enc, state, deterministic=True)
-            areas = acts[..., 0].cpu().numpy()
-            out.extend(areas[r, : m.n_areas - forced].astype(np.int64) for r, m in enumerate(chunk))
-    return out
+    return backend.forced_orders(seen, n_forced)
 
 
 def path_costs(
@@ -172,9 +172,9 @@ def path_costs(
     :param after: the area visited last, in mode ``after_mode``
     :return: ``(Q,)`` float64
     """
-    start = D[before][:, inners[:, 0]]  # (M, Q, M)
-    start = start[before_mode] if before_mode is not None else start.min(0)
-    cur = start  # (Q, M): reach the first inner visit in each mode
+    first_leg = D[before][:, inners[:, 0]]  # (M, Q, M)
+    cur = first_leg[before_mode] if before_mode is not None else first_leg.min(0)  # (Q, M): reach
+    # the first inner visit in each mode
     for t in range(1, inners.shape[1]):
         legs = D[inners[:, t - 1], :, inners[:, t], :]  # (Q, M, M)
         cur = (cur[:, :, None] + legs).min(1)
@@ -186,15 +186,17 @@ def path_costs(
 class SegmentRedecoder:
     """Re-decode windows of tours with a model (see the module docstring).
 
-    :param backend: a :class:`~rf_sb3.policy_backend.SB3PolicyBackend` (any model; only its
-        decoded orders are used, the modes come from the exact DP)
+    :param backend: a learned planner (any model; only its decoded orders are used, the modes come
+        from the exact DP)
     :param window: areas re-decoded per window (the sub-missions have ``window + 2`` areas: keep
         it near the size the model was trained on)
     :param transforms: symmetries of the square each window is decoded in: 1 (as it is) or 8
     :param cost_model: ``"transit"`` or ``"mission"``: what the DP prices
     """
 
-    def __init__(self, backend: object, window: int = 18, transforms: int = 8, cost_model: str = "transit"):
+    def __init__(
+        self, backend: PolicyBackend, window: int = 18, transforms: int = 8, cost_model: str = "transit"
+    ) -> None:
         if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 2:
             raise ValueError(f"window must be an integer >= 2, got {window!r}")
         if transforms not in (1, 8):
@@ -205,7 +207,7 @@ class SegmentRedecoder:
         self.cost_model = cost_model
 
     def _decode(self, subs: list[Mission]) -> list[np.ndarray]:
-        return decode_with_forced_start(self.backend, subs, forced=2, transforms=self.transforms)
+        return decode_with_forced_visits(self.backend, subs, n_forced=2, transforms=self.transforms)
 
     def improve(
         self,
@@ -218,15 +220,15 @@ class SegmentRedecoder:
         """Re-decode the tours of ``missions`` for ``rounds`` rounds (default :func:`default_rounds`).
 
         :param missions: the missions
-        :param orders: a starting order of each mission (a permutation of its areas)
-        :param rounds: rounds per mission (``0``: only the exact modes of the starting orders)
+        :param orders: an initial order of each mission (a permutation of its areas)
+        :param rounds: rounds per mission (``0``: only the exact modes of the initial orders)
         :param seed: the first round's window offset (:func:`phase`)
         :param cost_tensors: each mission's ``(n, M, n, M)`` cost tensor in the cost model, if the
             caller has them (else they are built)
         :return: one :class:`RedecodeResult` per mission
         :raises ValueError: naming a mission whose order is not a permutation of its areas
         """
-        from rf_sb3.solvers._common import make_problem
+        from rf_sb3.solvers import make_problem
 
         if len(orders) != len(missions):
             raise ValueError(f"{len(orders)} orders for {len(missions)} missions")
@@ -240,7 +242,7 @@ class SegmentRedecoder:
             order = np.asarray(order, dtype=np.int64)
             if order.shape != (m.n_areas,) or not np.array_equal(np.sort(order), np.arange(m.n_areas)):
                 raise ValueError(
-                    f"mission {b}: the starting order is not a permutation of its {m.n_areas} areas"
+                    f"mission {b}: the initial order is not a permutation of its {m.n_areas} areas"
                 )
             D = make_problem(m, self.cost_model).D if given is None else given[b]
             cost_tensors.append(D)
@@ -250,7 +252,7 @@ class SegmentRedecoder:
             modes.append(mode)
             r = default_rounds(m.n_areas, self.window) if rounds is None else int(rounds)
             plan_rounds.append(r if m.n_areas >= 4 else 0)  # a window needs 2 areas between 2 fixed ones
-        start_costs = list(costs)
+        initial_costs = list(costs)
         accepted, played, idle = [0] * len(missions), [0] * len(missions), [0] * len(missions)
         tried: list[set[bytes]] = [set() for _ in missions]  # windows whose proposals lost
         periods = [min(self.window, m.n_areas - 2) + 1 for m in missions]
@@ -260,26 +262,25 @@ class SegmentRedecoder:
             active = [b for b in range(len(missions)) if r < plan_rounds[b] and idle[b] < periods[b]]
             if not active:
                 break
-            jobs: list[tuple[int, int, np.ndarray, np.ndarray, bytes]] = []
+            jobs: list[_Window] = []
             rolled_tours: dict[int, tuple[np.ndarray, np.ndarray, int]] = {}
             for b in active:
                 n = missions[b].n_areas
                 shift = phase(r, periods[b], seed)
                 rolled, rolled_modes = np.roll(tours[b], -shift), np.roll(modes[b], -shift)
                 rolled_tours[b] = (rolled, rolled_modes, shift)
-                for start, positions in _windows(n, self.window, 0):
+                for first, positions in _windows(n, self.window):
                     areas = rolled[positions]
                     key = areas.tobytes() + rolled_modes[positions[:2]].tobytes()
                     if key not in tried[b]:
-                        jobs.append((b, start, positions, areas, key))
+                        jobs.append(_Window(b, first, positions, areas, key))
                 played[b] += 1
             decoded = (
-                self._decode([window_mission(missions[b], areas) for b, _, _, areas, _ in jobs])
-                if jobs
-                else []
+                self._decode([window_mission(missions[w.mission], w.areas) for w in jobs]) if jobs else []
             )
             changed: set[int] = set()
-            for j, (b, start, positions, areas, key) in enumerate(jobs):
+            for j, w in enumerate(jobs):
+                b, positions, areas = w.mission, w.positions, w.areas
                 rolled, rolled_modes, _ = rolled_tours[b]
                 inners = np.stack(
                     [areas[2:], *(areas[decoded[j * self.transforms + t]] for t in range(self.transforms))]
@@ -294,10 +295,10 @@ class SegmentRedecoder:
                 )
                 best = int(np.argmin(paths))
                 if paths[best] < paths[0] - MIN_GAIN * max(1.0, abs(costs[b])):
-                    rolled[start : start + inners.shape[1]] = inners[best]
+                    rolled[w.first : w.first + inners.shape[1]] = inners[best]
                     changed.add(b)
                 else:
-                    tried[b].add(key)
+                    tried[b].add(w.key)
             for b in active:
                 if b not in changed:
                     idle[b] += 1
@@ -308,7 +309,9 @@ class SegmentRedecoder:
                 accepted[b] += 1
                 idle[b] = 0
         return [
-            RedecodeResult(tours[b], modes[b], float(costs[b]), float(start_costs[b]), played[b], accepted[b])
+            RedecodeResult(
+                tours[b], modes[b], float(costs[b]), float(initial_costs[b]), played[b], accepted[b]
+            )
             for b in range(len(missions))
         ]
 
@@ -316,7 +319,7 @@ class SegmentRedecoder:
 __all__ = [
     "RedecodeResult",
     "SegmentRedecoder",
-    "decode_with_forced_start",
+    "decode_with_forced_visits",
     "default_rounds",
     "path_costs",
     "phase",

@@ -83,18 +83,6 @@ def canonical_corners(corners: np.ndarray) -> np.ndarray:
     return np.take_along_axis(out, idx[..., None], axis=1)
 
 
-def keeps_plan_costs(mission: Mission) -> bool:
-    """Whether every mapped-back plan of ``mission`` costs what it cost in the transformed frame:
-    true when every area is an axis-aligned rectangle (four corners, two distinct x and two
-    distinct y values each; exact comparison, so noisy input counts as general quadrilaterals)."""
-    c = mission.corners
-    if c.shape[1] != 4 or mission.padded:
-        return False
-    xs, ys = np.sort(c[..., 0], axis=1), np.sort(c[..., 1], axis=1)
-    pairs = lambda v: (v[:, 0] == v[:, 1]) & (v[:, 2] == v[:, 3]) & (v[:, 1] < v[:, 2])  # noqa: E731
-    return bool((pairs(xs) & pairs(ys)).all())
-
-
 def transform_mission(mission: Mission, name: str) -> Mission:
     """The mission seen through ``g``: corners transformed and put back into the convention.
 

@@ -2,40 +2,14 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 import pytest
+from _fake_backend import FakeBackend
 
 from envs import Mission, make_missions, plan_cost
 from rf_sb3.planner import AUTO_EXACT_MAX_N, Planner, best_solver
-from rf_sb3.policy_backend import Decisions, ModelNotFoundError, SB3PolicyBackend
+from rf_sb3.policy_backend import ModelNotFoundError, SB3PolicyBackend
 from rf_sb3.symmetry import TRANSFORMS
-
-
-class FakeBackend:
-    """A policy stand-in: greedy = areas by x of their center, corner 0, pattern 0; sampled = random."""
-
-    def __init__(self, max_areas: int = 30, n_corners: int = 4, seed: int = 0) -> None:
-        self.max_areas, self.n_corners = max_areas, n_corners
-        self.calls: list[tuple[int, bool]] = []
-        self.seen: list[Mission] = []
-        self.rng = np.random.default_rng(seed)
-
-    def rollout(self, missions: Sequence[Mission], deterministic: bool) -> list[Decisions]:
-        self.calls.append((len(missions), deterministic))
-        self.seen.extend(missions)
-        out = []
-        for m in missions:
-            n = m.n_areas
-            if deterministic:
-                order = np.argsort(m.centers[:, 0], kind="stable")
-                out.append(Decisions(order, np.zeros(n, np.int64), np.zeros(n, np.int64)))
-            else:
-                out.append(
-                    Decisions(self.rng.permutation(n), self.rng.integers(0, 4, n), self.rng.integers(0, 3, n))
-                )
-        return out
 
 
 @pytest.fixture(scope="module")
@@ -155,13 +129,15 @@ def test_symmetry_with_samples(missions) -> None:
 
 
 def test_model_limits_are_clear_errors() -> None:
-    planner = Planner(backend=FakeBackend(max_areas=20))
+    backend = FakeBackend(max_areas=20)
+    planner = Planner(backend=backend)
     big = make_missions("paper", 25, 1, seed=0)[0]
     with pytest.raises(ValueError, match="mission 0 has 25 areas; this planner is capped at 20"):
         planner.plan(big)
     hexagon = Mission.from_polygons([np.array([[0.2, 0.1], [0.3, 0.15], [0.3, 0.25], [0.2, 0.3], [0.1, 0.25], [0.1, 0.15]])])  # fmt: skip
     with pytest.raises(ValueError, match="areas of up to 6 corners; this model reads at most 4 corners"):
         planner.plan(hexagon)
+    assert backend.calls == []  # refused before any rollout
 
 
 @pytest.mark.parametrize(
@@ -192,7 +168,7 @@ def test_bad_construction() -> None:
 
 
 def test_no_shipped_model_yet_is_explained(tmp_path) -> None:
-    from rf_sb3.policy_backend import SHIPPED_MODEL
+    from rf_sb3.models.loading import SHIPPED_MODEL
 
     if SHIPPED_MODEL.exists():
         pytest.skip("a shipped model exists in this version")

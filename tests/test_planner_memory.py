@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from types import SimpleNamespace
 
-import numpy as np
 import pytest
+from _fake_backend import FakeBackend
 
-from envs import Mission, make_missions
+from envs import make_missions
 from rf_sb3.planner import Planner
 from rf_sb3.planner_memory import (
     BASE,
@@ -19,20 +18,6 @@ from rf_sb3.planner_memory import (
     memory_limit_bytes,
     planner_memory_bytes,
 )
-from rf_sb3.policy_backend import Decisions
-
-
-class FakeBackend:
-    """A policy stand-in that visits areas in index order and records its calls."""
-
-    def __init__(self, max_areas: int) -> None:
-        self.max_areas, self.n_corners = max_areas, 4
-        self.calls: list[int] = []
-
-    def rollout(self, missions: Sequence[Mission], deterministic: bool) -> list[Decisions]:
-        self.calls.append(len(missions))
-        zeros = [np.zeros(m.n_areas, np.int64) for m in missions]
-        return [Decisions(np.arange(m.n_areas), z, z) for m, z in zip(missions, zeros)]
 
 
 def _model(knn: int | None = None, embed_dim: int = 128) -> SimpleNamespace:
@@ -100,15 +85,15 @@ def test_the_check_counts_one_backend_batch_not_the_whole_request(monkeypatch) -
     whole = planner_memory_bytes(20, 320)
     assert one_batch < whole
     monkeypatch.setenv("RF_SB3_PLANNER_MEMORY_MB", str((one_batch + whole) / 2 / 2**20))
-    unbatched = FakeBackend(20)
-    unbatched.model = _model()
+    unbatched = FakeBackend(20, model=_model())
     with pytest.raises(PlannerMemoryError, match="planning 320 rollout"):
         Planner(backend=unbatched).plan(missions, decode="symmetry")
     assert unbatched.calls == []
-    batched = FakeBackend(20)
-    batched.model, batched.batch_size = _model(), 32
+    batched = FakeBackend(20, model=_model(), batch_size=32)
     plans = Planner(backend=batched).plan(missions, decode="symmetry")
-    assert len(plans) == 40 and batched.calls == [320]  # the planner hands over all; the backend batches
+    assert len(plans) == 40 and batched.calls == [
+        (320, True)
+    ]  # the planner hands over all; the backend batches
     batched.batch_size = 320
     with pytest.raises(PlannerMemoryError, match="planning 320 rollout"):
         Planner(backend=batched).plan(missions, decode="symmetry")

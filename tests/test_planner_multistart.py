@@ -1,4 +1,5 @@
-"""Multi-start decoding (``Planner.plan(..., starts=k)``) and ranking candidates by the backend's costs."""
+"""Multi-start decoding (``Planner.plan(..., starts=k)``) and ranking candidates by their tours' costs
+on the mission's cost tensor."""
 
 from __future__ import annotations
 
@@ -11,7 +12,6 @@ from _env_helpers import save_tiny_maskable_ppo
 import rf_sb3.planner as planner_module
 from envs import Mission, make_missions, plan_cost
 from rf_sb3.planner import Planner
-from rf_sb3.symmetry import keeps_plan_costs
 
 MAX_AREAS = 10
 
@@ -37,17 +37,17 @@ def same_plans(a, b) -> bool:
     )
 
 
-@pytest.mark.parametrize("starts", [1, 4, 50])
+@pytest.mark.parametrize("n_starts", [1, 4, 50])
 def test_rollouts_start_with_the_greedy_tour_then_force_areas_of_it(
-    model_zip: Path, missions, starts: int
+    model_zip: Path, missions, n_starts: int
 ) -> None:
     planner = Planner.load(model_zip, trusted=True)
     greedy = planner.backend.rollout(missions, deterministic=True)
-    groups = planner.backend.rollout_starts(missions, starts)
+    groups = planner.backend.rollout_multistart(missions, n_starts)
     plans = planner.plan(missions)
     for m, g, group, plan in zip(missions, greedy, groups, plans, strict=True):
         assert group[0].cost == pytest.approx(plan.cost, rel=1e-6)  # the backend's cost is the plan's
-        k = min(starts, m.n_areas)  # at most one start per area
+        k = min(n_starts, m.n_areas)  # at most one start per area
         assert len(group) == k
         assert np.array_equal(group[0].order, g.order) and np.array_equal(group[0].corners, g.corners)
         for j, d in enumerate(group):
@@ -64,22 +64,23 @@ def test_starts_plans_are_never_worse_and_count_their_candidates(model_zip: Path
     for m, g, p, s, sp in zip(missions, greedy, multi, sym, sym_multi, strict=True):
         assert p.cost <= g.cost and sp.cost <= s.cost and sp.cost <= p.cost
         assert p.info["candidates"] == 3 and sp.info["candidates"] == 24
-        assert p.info["start"] in range(3) and sp.info["start"] in range(3)
+        for q in (p, sp):  # None: the greedy tour won; else the first area it was forced to
+            assert q.info["first_area"] is None or q.info["first_area"] == q.order[0]
         assert "transform" not in p.info and "transform" in sp.info
         assert sp.cost == pytest.approx(plan_cost(m, sp, "transit"), rel=1e-12)
-    assert "start" not in greedy[0].info  # starts=1: plans as before
+    assert "first_area" not in greedy[0].info  # starts=1: plans as before
 
 
 @pytest.mark.parametrize("refine", [None, "mode_dp"])
-def test_ranking_by_the_backends_costs_keeps_the_same_plans(
+def test_ranking_by_the_tour_costs_keeps_the_same_plans(
     model_zip: Path, missions, monkeypatch: pytest.MonkeyPatch, refine
 ) -> None:
     """Only near-best candidates become ``Plan``s; the chosen plan is the one building all gives,
-    for squares (every frame agrees) and polygons (a mission's symmetric frames keep everything)."""
+    for squares and polygons (every candidate is priced in its mission's frame)."""
     polygons = make_missions("polygons", 7, 2, seed=3)
     planner = Planner.load(model_zip, trusted=True)
     fast = [planner.plan(ms, decode="symmetry", starts=2, refine=refine) for ms in (missions, polygons)]
-    monkeypatch.setattr(planner_module, "_near_the_best", lambda missions, jobs, results: results)
+    monkeypatch.setattr(planner_module, "RANK_MARGIN", np.inf)  # every candidate is built
     full = [planner.plan(ms, decode="symmetry", starts=2, refine=refine) for ms in (missions, polygons)]
     for a, b in zip(fast, full):
         assert same_plans(a, b)
@@ -94,7 +95,7 @@ def test_the_shipped_models_rank_exactly_with_solved_heads(monkeypatch: pytest.M
     monkeypatch.setattr(planner_module, "make_plan", lambda *a, **k: built.append(1) or make_plan(*a, **k))
     fast = planner.plan(missions, decode="symmetry", starts=2, refine="mode_dp")
     n_fast, built[:] = len(built), []
-    monkeypatch.setattr(planner_module, "_near_the_best", lambda missions, jobs, results: results)
+    monkeypatch.setattr(planner_module, "RANK_MARGIN", np.inf)  # every candidate is built
     assert same_plans(fast, planner.plan(missions, decode="symmetry", starts=2, refine="mode_dp"))
     assert len(built) == 3 * 16 and n_fast < len(built)  # all 48 candidates, against the near-best
 
@@ -108,15 +109,6 @@ def test_bad_starts_are_rejected_by_name(model_zip: Path, missions) -> None:
         planner.plan(missions, decode="sample", starts=2)
     with pytest.raises(ValueError, match="starts > 1 needs a model"):
         Planner(method="nearest").plan(missions, starts=2)
-
-
-def test_frames_agree_only_for_axis_aligned_rectangles() -> None:
-    assert all(keeps_plan_costs(m) for m in make_missions("dense", 9, 2, seed=1))
-    assert not any(keeps_plan_costs(m) for m in make_missions("polygons", 9, 2, seed=1))
-    m = make_missions("paper", 5, 1, seed=2)[0]
-    noisy = m.corners.copy()
-    noisy[0, 0, 0] += 1e-9
-    assert not keeps_plan_costs(Mission(noisy, sweep_width=m.sweep_width, validate=False))
 
 
 def test_benchmark_method_takes_starts() -> None:

@@ -1,5 +1,5 @@
 """Segment re-decoding (``refine="redecode"``) and cluster decoding (``decode="clusters"``) with a tiny
-untrained model: valid tours, exact costs, never worse than their start; the pieces checked
+untrained model: valid tours, exact costs, never worse than their initial order; the pieces checked
 against brute force."""
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import envs
 from rf_sb3.decompose import cluster_orders, kmeans
 from rf_sb3.planner import Planner
 from rf_sb3.policy_backend import SB3PolicyBackend
-from rf_sb3.redecode import SegmentRedecoder, decode_with_forced_start, path_costs, window_mission
-from rf_sb3.solvers._common import make_problem
+from rf_sb3.redecode import SegmentRedecoder, decode_with_forced_visits, path_costs, window_mission
+from rf_sb3.solvers import make_problem
 
 TINY = dict(embed_dim=16, n_attention_heads=2, n_layers=2, mode_dim=8)
 
@@ -60,40 +60,40 @@ def test_path_costs_is_the_brute_force_minimum_over_modes() -> None:
             assert got[q] == pytest.approx(best)
 
 
-def test_forced_start_decodes_every_free_area_once(backend) -> None:
+def test_forced_visits_decode_every_free_area_once(backend) -> None:
     subs = envs.make_missions("paper", 6, 3, seed=1) + envs.make_missions("paper", 4, 1, seed=2)
-    for forced, transforms in ((2, 1), (2, 8), (0, 1)):
-        orders = decode_with_forced_start(backend, subs, forced=forced, transforms=transforms)
+    for n_forced, transforms in ((2, 1), (2, 8), (0, 1)):
+        orders = decode_with_forced_visits(backend, subs, n_forced=n_forced, transforms=transforms)
         assert len(orders) == len(subs) * transforms
         for r, order in enumerate(orders):
             n = subs[r // transforms].n_areas
-            assert sorted(order.tolist()) == list(range(forced, n))
+            assert sorted(order.tolist()) == list(range(n_forced, n))
 
 
 def test_improve_is_never_worse_and_prices_its_tour_exactly(backend) -> None:
     missions = envs.make_missions("paper", 15, 2, seed=4) + envs.make_missions("paper", 5, 1, seed=5)
-    starts = [np.random.default_rng(b).permutation(m.n_areas) for b, m in enumerate(missions)]
+    initial_orders = [np.random.default_rng(b).permutation(m.n_areas) for b, m in enumerate(missions)]
     redecoder = SegmentRedecoder(backend, window=4, transforms=8)
-    results = redecoder.improve(missions, starts, rounds=6, seed=0)
-    again = redecoder.improve(missions, starts, rounds=6, seed=0)
+    results = redecoder.improve(missions, initial_orders, rounds=6, seed=0)
+    again = redecoder.improve(missions, initial_orders, rounds=6, seed=0)
     improved = 0
     for m, res, res2 in zip(missions, results, again):
         assert sorted(res.order.tolist()) == list(range(m.n_areas))
-        assert res.cost <= res.start_cost + 1e-12
-        improved += res.cost < res.start_cost - 1e-9
+        assert res.cost <= res.initial_cost + 1e-12
+        improved += res.cost < res.initial_cost - 1e-9
         assert np.array_equal(res.order, res2.order)  # seeded
         p = envs.N_PATTERNS
         plan = envs.make_plan(m, res.order, res.modes // p, res.modes % p)
         assert plan.cost == pytest.approx(res.cost, rel=1e-12)
-    assert improved >= 1  # random starting tours of 15 areas are far from any local optimum
-    zero = redecoder.improve(missions, starts, rounds=0)
-    assert all(np.array_equal(z.order, s) and z.cost == z.start_cost for z, s in zip(zero, starts))
+    assert improved >= 1  # random initial tours of 15 areas are far from any local optimum
+    zero = redecoder.improve(missions, initial_orders, rounds=0)
+    assert all(np.array_equal(z.order, s) and z.cost == z.initial_cost for z, s in zip(zero, initial_orders))
 
 
 def test_improve_names_bad_input(backend) -> None:
     m = envs.make_missions("paper", 6, 1, seed=0)[0]
     redecoder = SegmentRedecoder(backend)
-    with pytest.raises(ValueError, match="mission 0: the starting order is not a permutation of its 6 areas"):
+    with pytest.raises(ValueError, match="mission 0: the initial order is not a permutation of its 6 areas"):
         redecoder.improve([m], [np.array([0, 1, 2, 3, 4, 4])])
     with pytest.raises(ValueError, match="rounds must be"):
         redecoder.improve([m], [np.arange(6)], rounds=-1)
@@ -179,6 +179,6 @@ def test_triangles_beside_squares_are_re_decoded_on_their_real_corners(backend) 
     res = SegmentRedecoder(backend, window=4).improve([mission], [np.arange(14)], rounds=4)[0]
     p = envs.N_PATTERNS
     plan = envs.make_plan(mission, res.order, res.modes // p, res.modes % p)  # refuses a padded corner
-    assert plan.cost == pytest.approx(res.cost, rel=1e-12) and res.cost <= res.start_cost + 1e-12
+    assert plan.cost == pytest.approx(res.cost, rel=1e-12) and res.cost <= res.initial_cost + 1e-12
     planned = Planner(backend=backend).plan(mission, decode="clusters", refine="redecode", rounds=2)
     assert planned.cost == pytest.approx(envs.plan_cost(mission, planned), rel=1e-12)

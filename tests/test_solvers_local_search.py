@@ -97,7 +97,7 @@ def test_never_worse_than_two_stage(regime: str, n: int) -> None:
         base = solve(mission, "two_stage", seed=seed).cost
         plan, info = solve_with_info(mission, "local_search", seed=seed, restarts=10)
         assert plan.cost <= base * (1 + 1e-12)
-        assert info["start_cost"] == pytest.approx(base, rel=1e-12)
+        assert info["initial_cost"] == pytest.approx(base, rel=1e-12)
 
 
 def test_improves_on_two_stage_at_scale() -> None:
@@ -125,11 +125,13 @@ def test_time_limit_is_anytime() -> None:
     assert more.cost <= plan.cost * (1 + 1e-12)
 
 
-def test_start_order_and_old_options_still_work() -> None:
+def test_initial_order_and_old_options_still_work() -> None:
     mission = envs.make_missions("large", 15, 1, seed=8)[0]
-    start = np.arange(15)[::-1].copy()
-    base = solve(mission, "mode_dp", order=start).cost
-    plan = solve(mission, "local_search", start=start, restarts=3, max_seg=2, use_2opt=False, anchors=2)
+    initial = np.arange(15)[::-1].copy()
+    base = solve(mission, "mode_dp", order=initial).cost
+    plan = solve(
+        mission, "local_search", initial_order=initial, restarts=3, max_seg=2, use_2opt=False, anchors=2
+    )
     assert plan.cost <= base
     for init in ("nearest", "two_stage", "random"):
         assert solve(mission, "local_search", init=init, restarts=3, neighbours=None).cost <= base

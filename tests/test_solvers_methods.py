@@ -131,11 +131,11 @@ def test_deterministic_for_a_seed(method: str) -> None:
     assert np.array_equal(a.order, b.order) and np.array_equal(a.modes, b.modes)
 
 
-def test_local_search_from_start_order_never_worse() -> None:
+def test_local_search_from_an_initial_order_never_worse() -> None:
     mission = envs.make_missions("large", 12, 1, seed=8)[0]
-    start = np.arange(12)[::-1].copy()
-    base = solve(mission, "mode_dp", order=start).cost
-    assert solve(mission, "local_search", start=start, restarts=0).cost <= base
+    initial = np.arange(12)[::-1].copy()
+    base = solve(mission, "mode_dp", order=initial).cost
+    assert solve(mission, "local_search", initial_order=initial, restarts=0).cost <= base
 
 
 def test_single_area_and_tiny_missions() -> None:

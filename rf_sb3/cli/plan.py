@@ -65,7 +65,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="greedy",
         choices=["greedy", "sample", "symmetry", "clusters", "two_stage"],
         help="how the model decodes (default greedy); clusters: large missions built from model-ordered "
-        "clusters of about 18 areas; two_stage: start from the two_stage solver's tour (a hybrid, for "
+        "clusters of about 18 areas; two_stage: the two_stage solver's tour as the initial one (a hybrid, for "
         "--refine redecode)",
     )
     parser.add_argument(

@@ -276,7 +276,7 @@ def export_checkpoint(
         (a file you trained or otherwise trust)
     :raises UntrustedCheckpointError: for a checkpoint or a format-1 zip without ``trusted``
     """
-    from rf_sb3.policy_backend import detect_algo, load_model
+    from rf_sb3.models.loading import detect_algo, load_model
 
     checkpoint = Path(checkpoint)
     kind = zip_kind(read_data(checkpoint))

@@ -18,12 +18,17 @@ They are compiled on first use and cached (``cache=True``); numba's cache checks
 the cached kernel itself, so after editing a kernel module that others call (``_minplus``,
 ``envs/mode_dp.py``, ``_move_eval_kernels``, ``_insertion_scoring``) delete
 ``rf_sb3/solvers/__pycache__`` (and ``envs/__pycache__``).
+
+For callers that refine many plans of one mission (the planner): :func:`make_problem` builds the
+mission's cost tensor once (a :class:`Problem`), :func:`exact_modes_plan` gives an order its exact
+modes on it, and :func:`to_plan` turns a tour in the problem's mode indices into a validated plan.
 """
 
 from __future__ import annotations
 
 from envs import Mission, Plan
-from rf_sb3.solvers._common import check_positive, check_seed
+from rf_sb3.solvers._common import Problem, check_positive, check_seed, make_problem, to_plan
+from rf_sb3.solvers.mode_dp import exact_modes_plan
 from rf_sb3.solvers.registry import SOLVERS, SolverFn, SolverSpec, get_solver, register_solver, solver_names
 
 
@@ -81,12 +86,16 @@ def solve(mission: Mission, method: str, **options: object) -> Plan:
 
 __all__ = [
     "SOLVERS",
+    "Problem",
     "SolverFn",
     "SolverSpec",
+    "exact_modes_plan",
     "get_solver",
+    "make_problem",
     "register_solver",
     "solve",
     "solve_with_info",
     "solver_names",
     "solver_options",
+    "to_plan",
 ]

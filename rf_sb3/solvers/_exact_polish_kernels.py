@@ -216,7 +216,7 @@ def descent(
     ``max_moves`` applied moves.
 
     :param D: ``(n, M, n, M)`` cost tensor
-    :param order: ``(n,)`` start order (not modified)
+    :param order: ``(n,)`` initial order (not modified)
     :param max_seg: longest or-opt segment
     :param use_2opt: include 2-opt moves
     :param anchors: anchors tried without improvement before stopping

@@ -87,7 +87,7 @@ def descend(
     lowers the cost the areas whose mode changed are woken and the descent goes on.
 
     :param D: ``(n, M, n, M)`` cost tensor, ``n ≥ 5``
-    :param order: ``(n,)`` start order (not modified)
+    :param order: ``(n,)`` initial order (not modified)
     :param modes: ``(n,)`` its modes by position (not modified)
     :param rev: ``(n, M)`` reverse mode of each (area, mode)
     :param neigh: ``(n, k)`` candidate neighbours of each area
@@ -98,7 +98,7 @@ def descend(
     :param max_moves: cap on applied moves
     :param final_dp: re-solve the modes exactly at the end (``O(n · M³)``)
     :param win: areas re-choosing their modes at each end of a moved segment (``1 ≤ win ≤ 4``)
-    :return: ``(cost, order, modes, n_moves)``; the cost is never above the start's, and with
+    :return: ``(cost, order, modes, n_moves)``; the cost is never above the initial order's, and with
         ``final_dp`` the returned modes are optimal for the returned order
     """
     n = order.shape[0]

@@ -1,14 +1,14 @@
 """``local_search``: an iterated local search that scales, started from the best construction.
 
-Every step only accepts improvements, so the result is never worse than its start:
+Every step only accepts improvements, so the result is never worse than its initial order:
 
-1. **Start.** ``init="best"`` (default): the cheaper of ``two_stage``'s tour (the LKH-3 tour over
+1. **Initial order.** ``init="best"`` (default): the cheaper of ``two_stage``'s tour (the LKH-3 tour over
    the area centers with the same ``seed``, both directions, exact modes by mode DP — the plan
    ``solve(m, "two_stage", seed=seed)`` returns) and a nearest-neighbour tour over modes. So by
-   default the result is never worse than ``two_stage``. ``start`` replaces the construction by a
-   given order (the result is then never worse than that order with exact modes).
-2. **Fast descent** (:func:`rf_sb3.solvers._fast_descent_kernels.descend`) from the start and from
-   its reverse (``both_directions``; the mode problem is asymmetric): 2-opt and or-opt of 1 to
+   default the result is never worse than ``two_stage``. ``initial_order`` replaces the construction
+   by a given order (the result is then never worse than that order with exact modes).
+2. **Fast descent** (:func:`rf_sb3.solvers._fast_descent_kernels.descend`) from the initial order and
+   from its reverse (``both_directions``; the mode problem is asymmetric): 2-opt and or-opt of 1 to
    ``max_seg`` areas (1 = relocate; forward or reversed), generated from neighbour lists (the
    ``neighbours`` nearest areas) with don't-look bits. A move is scored by an exact incremental
    cost in which the ``window`` areas at each end of every moved segment re-choose their modes by
@@ -26,7 +26,7 @@ Every step only accepts improvements, so the result is never worse than its star
 
 The result is a function of ``seed`` and the options when ``time_limit`` does not bind. With
 ``time_limit`` (seconds, counted from the call), no new round starts after it and the best tour so
-far is returned (anytime); the start and the first descent always run.
+far is returned (anytime); the initial order and the first descent always run.
 """
 
 from __future__ import annotations
@@ -69,8 +69,10 @@ def default_rounds(n: int) -> int:
     return max(20, min(5 * n, 400))
 
 
-def _start(problem: Problem, init: str, rng: np.random.Generator, seed: int) -> tuple[float, np.ndarray]:
-    """Cost and order of the construction named by ``init``."""
+def _initial_order(
+    problem: Problem, init: str, rng: np.random.Generator, seed: int
+) -> tuple[float, np.ndarray]:
+    """Cost and order of the construction named by ``init`` (the initial order)."""
     n = problem.n
     cands = []
     if init in ("best", "two_stage"):
@@ -99,7 +101,7 @@ def local_search(
     neighbours: int | None = 10,
     init: str = "best",
     max_moves: int = 100_000,
-    start: np.ndarray | None = None,
+    initial_order: np.ndarray | None = None,
     rev: np.ndarray | None = None,
     exact_max_n: int = EXACT_MAX_N,
     kick_span: int = KICK_SPAN,
@@ -119,17 +121,17 @@ def local_search(
     :param neighbours: candidate neighbours per area (``None``: every area)
     :param init: ``"best"``, ``"two_stage"``, ``"nearest"`` or ``"random"``
     :param max_moves: cap on applied moves per descent
-    :param start: ``(n,)`` start order (overrides ``init``)
+    :param initial_order: ``(n,)`` the order to start from (overrides ``init``)
     :param rev: ``(n, M)`` reverse mode of each (area, mode) (default: the identity)
     :param exact_max_n: run the exact-DP polish only up to this many areas
     :param kick_span: longest segment a perturbation moves
     :param accept: a round's tour becomes the one the next kick starts from if it costs less than
         ``1 + accept`` times the current one (``0``: only improvements; the best tour is kept apart)
     :param window: areas that re-choose their modes at each end of a moved segment (1 to 4)
-    :param both_directions: also descend from the reversed start, and try the reversed tour each
+    :param both_directions: also descend from the reversed initial order, and try the reversed tour each
         time the best improves (the mode problem is asymmetric)
     :return: ``(cost, order, modes, info)``; ``info`` has ``rounds``, ``time_limit_hit``,
-        ``start_cost`` and ``improved_rounds``
+        ``initial_cost`` and ``improved_rounds``
     """
     t0 = time.perf_counter()
     n = problem.n
@@ -140,14 +142,14 @@ def local_search(
             cost,
             order,
             modes,
-            {"rounds": 0, "time_limit_hit": False, "start_cost": cost, "improved_rounds": 0},
+            {"rounds": 0, "time_limit_hit": False, "initial_cost": cost, "improved_rounds": 0},
         )
     rng = np.random.default_rng(seed)
-    if start is not None:
-        order0 = np.asarray(start, dtype=np.int64)
-        start_cost = float(mode_dp(D, order0)[0])
+    if initial_order is not None:
+        order0 = np.asarray(initial_order, dtype=np.int64)
+        initial_cost = float(mode_dp(D, order0)[0])
     else:
-        start_cost, order0 = _start(problem, init, rng, seed)
+        initial_cost, order0 = _initial_order(problem, init, rng, seed)
     if rev is None:
         rev = np.tile(np.arange(problem.m, dtype=np.int64), (n, 1))
     near = candidate_matrix(D, neighbours) if n <= exact_max_n else None
@@ -162,14 +164,19 @@ def local_search(
         other = desc.polish(rev_order, mode_dp(D, rev_order)[1], desc.all_active())
         if other[0] < best[0]:
             best = other
-    if best[0] > start_cost:  # cannot happen (every step only improves); guard the promise anyway
-        best = (start_cost, order0, modes0)
+    if best[0] > initial_cost:  # cannot happen (every step only improves); guard the promise anyway
+        best = (initial_cost, order0, modes0)
     total_rounds = default_rounds(n) if restarts is None else restarts
     span = max(1, min(kick_span, (n - 1) // 2))
     best, rounds, hit, improved = _perturbation_rounds(
         desc, best, rng, total_rounds, span, accept, both_directions, t0, time_limit
     )
-    info = {"rounds": rounds, "time_limit_hit": hit, "start_cost": start_cost, "improved_rounds": improved}
+    info = {
+        "rounds": rounds,
+        "time_limit_hit": hit,
+        "initial_cost": initial_cost,
+        "improved_rounds": improved,
+    }
     return (*best, info)
 
 
@@ -298,7 +305,7 @@ def solve_local_search(
     use_2opt: bool = True,
     anchors: int = 3,
     init: str = "best",
-    start: np.ndarray | None = None,
+    initial_order: np.ndarray | None = None,
     neighbours: int | None = 10,
     exact_max_n: int = EXACT_MAX_N,
     kick_span: int = KICK_SPAN,
@@ -306,7 +313,7 @@ def solve_local_search(
     window: int = 2,
     fixed_modes: object = None,
 ) -> tuple[Plan, dict]:
-    """Iterated local search over orders with exact modes; never worse than its start (see the
+    """Iterated local search over orders with exact modes; never worse than its initial order (see the
     module docstring: by default never worse than ``two_stage`` with the same ``seed``).
 
     :param mission: the mission
@@ -320,7 +327,7 @@ def solve_local_search(
     :param anchors: anchors tried without improvement before the exact polish stops
     :param init: ``"best"`` (two_stage's tour or nearest neighbour, the cheaper), ``"two_stage"``,
         ``"nearest"`` or ``"random"``
-    :param start: ``(n,)`` order to start from (a permutation of the areas; overrides ``init``)
+    :param initial_order: ``(n,)`` order to start from (a permutation of the areas; overrides ``init``)
     :param neighbours: candidate neighbours per area for move generation (``None``: all areas)
     :param exact_max_n: the exact-DP polish runs up to this many areas (0: never)
     :param kick_span: longest segment a perturbation moves
@@ -344,7 +351,9 @@ def solve_local_search(
         use_2opt=bool(use_2opt),
         anchors=anchors,
         init=init,
-        start=None if start is None else check_order("start", start, run.problem.n),
+        initial_order=None
+        if initial_order is None
+        else check_order("initial_order", initial_order, run.problem.n),
         neighbours=neighbours,
         rev=reverse_modes(mission, run.problem),
         exact_max_n=exact_max_n,
