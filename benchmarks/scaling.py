@@ -3,7 +3,7 @@
     python benchmarks/scaling.py                       # the solvers and the shipped model; writes docs/scaling.csv + PNG
     python benchmarks/scaling.py --model m.zip --model-label "my model"   # another model's rows
 
-Missions: regime ``paper``; the first ``count`` missions of the fixed evaluation sets
+Missions: regime ``paper`` (``--regime dense`` for the dense one); the first ``count`` missions of the fixed evaluation sets
 ``paper_n20`` ... ``paper_n50`` (``rf_sb3.benchmarking.EVAL_SETS``), and for the other sizes
 ``envs.make_missions("paper", n, count, seed=4000 + n)``; no training, validation or selection
 draw uses these seeds. Per size and method: mean cost, gap to the best known (the cheapest plan
@@ -61,16 +61,16 @@ MODEL_ROWS: tuple[tuple[str, dict], ...] = (
 )
 
 
-def scaling_missions(n: int, count: int) -> tuple[list[Mission], str]:
+def scaling_missions(n: int, count: int, regime: str = "paper") -> tuple[list[Mission], str]:
     """The missions of one size and a line saying where they come from."""
-    name = f"paper_n{n}"
+    name = f"{regime}_n{n}"
     try:
         es = eval_set(name)
     except ValueError:
         seed = 4000 + n
         return envs.make_missions(
-            "paper", n, count, seed=seed
-        ), f"make_missions('paper', {n}, {count}, seed={seed})"
+            regime, n, count, seed=seed
+        ), f"make_missions({regime!r}, {n}, {count}, seed={seed})"
     return es.missions(count=count), f"{name}[:{count}] (seed {es.seed})"
 
 
@@ -164,16 +164,17 @@ def load_records(mission: Mission, rec: dict, cost_model: str) -> MethodResult:
 
 
 def run_size(
-    n: int, count: int, methods: list[tuple[str, object]], cost_model: str, cache: Path
+    n: int, count: int, methods: list[tuple[str, object]], cost_model: str, cache: Path, regime: str = "paper"
 ) -> tuple[list[dict], str]:
     """All rows of one size: ``(rows, missions line)``."""
-    missions, where = scaling_missions(n, count)
-    result = BenchmarkResult(f"paper n={n}", cost_model, len(missions))
+    missions, where = scaling_missions(n, count, regime)
+    result = BenchmarkResult(f"{regime} n={n}", cost_model, len(missions))
     memory: dict[str, float | None] = {}
     loads: dict[str, float] = {}
     cpus: dict[str, float] = {}
     for label, make in methods:
-        path = cache / f"n{n}_c{count}_{cost_model}_{label.replace('/', '_').replace(' ', '_')}.json"
+        tag = "" if regime == "paper" else f"{regime}_"
+        path = cache / f"{tag}n{n}_c{count}_{cost_model}_{label.replace('/', '_').replace(' ', '_')}.json"
         if path.exists():
             saved = json.loads(path.read_text())
         else:
@@ -220,7 +221,7 @@ def markdown(rows: list[dict], wheres: dict[int, str]) -> str:
     return "\n".join(out)
 
 
-def plot(rows: list[dict], path: Path, learned: str | None = None) -> None:
+def plot(rows: list[dict], path: Path, learned: str | None = None, regime: str = "paper") -> None:
     """Mean cost and gap against n, one line per method (dashed: labels starting with ``learned``)."""
     import matplotlib
 
@@ -237,7 +238,7 @@ def plot(rows: list[dict], path: Path, learned: str | None = None) -> None:
         gx.plot([p[0] for p in pts], [max(p[2], 1e-3) for p in pts], style, marker=marker, label=label)
     ax.set_xlabel("areas n")
     ax.set_ylabel("mean cost (transit, unit square)")
-    ax.set_title("Mean cost against mission size (paper regime)")
+    ax.set_title(f"Mean cost against mission size ({regime} regime)")
     gx.set_xlabel("areas n")
     gx.set_ylabel("mean gap to best known, % (0 drawn at 0.001)")
     gx.set_yscale("log")
@@ -269,8 +270,11 @@ def main() -> None:
     parser.add_argument("--out", default="results/scaling", help="output directory (tables and cache)")
     parser.add_argument("--sizes", default=",".join(map(str, SIZES)), help="comma-separated n")
     parser.add_argument("--cost-model", default="transit")
+    parser.add_argument("--regime", default="paper", choices=envs.REGIMES, help="mission regime")
     parser.add_argument(
-        "--model", default="paper", help="the learned planner's model (default: shipped 'paper')"
+        "--model",
+        default="paper",
+        help="the learned planner's model, or several comma-separated (default: shipped 'paper')",
     )
     parser.add_argument("--model-label", default="RouteFormer", help="name of the model's rows")
     parser.add_argument("--no-model", action="store_true", help="the solvers only")
@@ -282,19 +286,26 @@ def main() -> None:
     wheres: dict[int, str] = {}
     for n in sizes:
         methods: list[tuple[str, object]] = list(solver_specs(n))
-        if not args.no_model:
+        models = [] if args.no_model else args.model.split(",")
+        for model in models:
+            name = args.model_label if len(models) == 1 else f"{args.model_label} ({model})"
             for tag, options in MODEL_ROWS:
-                label = f"{args.model_label} {tag}"
+                label = f"{name} {tag}"
                 methods.append(
-                    (label, lambda o=options, lab=label: PlannerMethod(args.model, o, lab, args.cost_model))
+                    (label, lambda o=options, lab=label, m=model: PlannerMethod(m, o, lab, args.cost_model))
                 )
-        rows, wheres[n] = run_size(n, COUNTS.get(n, 8), methods, args.cost_model, out / "cache")
+        rows, wheres[n] = run_size(n, COUNTS.get(n, 8), methods, args.cost_model, out / "cache", args.regime)
         all_rows.extend(rows)
-        write_outputs(all_rows, wheres, out, docs=not args.no_docs, learned=args.model_label)
+        write_outputs(
+            all_rows, wheres, out, docs=not args.no_docs, learned=args.model_label, regime=args.regime
+        )
 
 
-def write_outputs(rows: list[dict], wheres: dict[int, str], out: Path, docs: bool, learned: str) -> None:
-    """The CSV and markdown table in ``out`` (and ``docs/scaling.csv`` + the PNG with ``docs``)."""
+def write_outputs(
+    rows: list[dict], wheres: dict[int, str], out: Path, docs: bool, learned: str, regime: str = "paper"
+) -> None:
+    """The CSV and markdown table in ``out`` (and ``docs/scaling.csv`` + the PNG with ``docs``;
+    ``docs/scaling_<regime>.csv`` and ``docs/img/scaling_<regime>.png`` for another regime)."""
     out.mkdir(parents=True, exist_ok=True)
     keys = ["n", *(c for c in COLUMNS if c != "proven_optimal"), "cpu_ms_mean", "peak_mb", "load1"]
     with (out / "scaling.csv").open("w", newline="") as f:
@@ -305,8 +316,9 @@ def write_outputs(rows: list[dict], wheres: dict[int, str], out: Path, docs: boo
     (out / "scaling.md").write_text(table + "\n")
     print(table, flush=True)
     if docs:
-        (ROOT / "docs" / "scaling.csv").write_text((out / "scaling.csv").read_text())
-        plot(rows, PLOT, learned=learned)
+        suffix = "" if regime == "paper" else f"_{regime}"
+        (ROOT / "docs" / f"scaling{suffix}.csv").write_text((out / "scaling.csv").read_text())
+        plot(rows, PLOT.with_name(f"scaling{suffix}.png"), learned=learned, regime=regime)
 
 
 if __name__ == "__main__":
