@@ -31,7 +31,7 @@ class CoverageRoutingEnv(gym.Env):
 
     ## Action Space
 
-    Joint mode: ``MultiDiscrete([N, K, P])`` (``N = max_areas``, ``K = 4``, ``P = 3``), the action
+    Joint mode: ``MultiDiscrete([N, K, P])`` (``N = max_areas``, ``K = n_corners``, default 4, ``P = 3``), the action
     ``(area, corner, pattern)``. A fixed head keeps its dimension but its mask allows only the fixed
     value. A solved head (``solved_heads``) keeps its dimension too; during the episode its mask
     allows only action 0 (a placeholder: the observation's ``current`` is the exit of that
@@ -163,7 +163,8 @@ class CoverageRoutingEnv(gym.Env):
         """Start an episode.
 
         :param seed: seeds ``self.np_random`` (the mission generator)
-        :param options: ``{"mission": envs.Mission}`` plays that mission (``n <= max_areas``, ``K = 4``)
+        :param options: ``{"mission": envs.Mission}`` plays that mission (``n <= max_areas``, areas of
+            at most ``n_corners`` corners; fewer are padded and masked)
         :return: observation and an empty info dict
         """
         super().reset(seed=seed)
