@@ -6,13 +6,14 @@ and prints the markdown; nothing here edits the documentation.
 
 from __future__ import annotations
 
-import csv
 import platform
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from pathlib import Path
 
 import torch as th
+
+from rf_sb3.benchmarking.tables import write_rows_csv as write_csv  # noqa: F401 (the scripts' CSV writer)
 
 
 def best_cpu_seconds(fn: Callable[[], object], repeats: int) -> float:
@@ -44,18 +45,3 @@ def write_report(text: str, out: Path) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text.rstrip("\n") + "\n")
     print(text)
-
-
-def write_csv(rows: Sequence[dict], out: Path) -> None:
-    """Write ``rows`` (dicts with the same keys, in order) as a CSV file with a header.
-
-    :param rows: at least one row
-    :param out: the ``.csv`` file to write
-    """
-    if not rows:
-        raise ValueError(f"{out}: no rows to write")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with out.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)

@@ -14,7 +14,7 @@ from rf_sb3.benchmarking.methods import (
     register_method,
 )
 from rf_sb3.benchmarking.runner import BenchmarkResult, run_benchmark
-from rf_sb3.benchmarking.tables import csv_table, markdown_table, summarize, write_tables
+from rf_sb3.benchmarking.tables import csv_table, markdown_table, summarize, write_rows_csv, write_tables
 
 __all__ = [
     "EVAL_SETS",
@@ -34,5 +34,6 @@ __all__ = [
     "register_method",
     "run_benchmark",
     "summarize",
+    "write_rows_csv",
     "write_tables",
 ]

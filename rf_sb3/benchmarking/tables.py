@@ -118,3 +118,22 @@ def write_tables(
         tmp.write_text(text)
         os.replace(tmp, paths[kind])
     return paths
+
+
+def write_rows_csv(rows: list[dict], path: str | os.PathLike) -> Path:
+    """Write ``rows`` (dicts with the same keys, in column order) as a CSV file with a header.
+
+    :param rows: at least one row
+    :param path: the ``.csv`` file (its folder is created)
+    :return: ``path``
+    :raises ValueError: for no rows
+    """
+    path = Path(path)
+    if not rows:
+        raise ValueError(f"{path}: no rows to write")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return path

@@ -251,26 +251,33 @@ def _average(args: argparse.Namespace) -> int:
     return 0
 
 
+#: options of ``labels`` / ``select`` passed through to :mod:`rf_sb3.models.release` as they are
+LABEL_OPTIONS = (
+    "regime",
+    "n",
+    "seed",
+    "chunks",
+    "first_chunk",
+    "chunk_size",
+    "decode",
+    "starts",
+    "sweep_width",
+)
+SELECT_OPTIONS = ("regime", "n", "count", "seed", "reference", "rule")
+
+
+def _options(args: argparse.Namespace, names: tuple[str, ...]) -> dict:
+    return {name: getattr(args, name) for name in names}
+
+
 def _labels(args: argparse.Namespace) -> int:
     import torch as th
 
     from rf_sb3.models.release import make_labels
 
     th.set_num_threads(args.threads)
-    count = make_labels(
-        args.model,
-        args.out,
-        regime=args.regime,
-        n=args.n,
-        seed=args.seed,
-        chunks=args.chunks,
-        first_chunk=args.first_chunk,
-        chunk_size=args.chunk_size,
-        decode=args.decode,
-        starts=args.starts,
-        sweep_width=args.sweep_width,
-        log=lambda line: print(line, flush=True),
-    )
+    log = lambda line: print(line, flush=True)  # noqa: E731
+    count = make_labels(args.model, args.out, **_options(args, LABEL_OPTIONS), log=log)
     print(f"wrote {args.out}: {count} labels")
     return 0
 
@@ -283,29 +290,18 @@ def _merge(args: argparse.Namespace) -> int:
 
 
 def _select(args: argparse.Namespace) -> int:
-    import csv
-
+    from rf_sb3.benchmarking.tables import write_rows_csv
     from rf_sb3.io.atomic import write_text_atomic
     from rf_sb3.models.release import parse_cap, select_checkpoint
 
+    caps = [parse_cap(c) for c in args.cap]
     text, rows, _ = select_checkpoint(
-        args.candidates,
-        regime=args.regime,
-        n=args.n,
-        count=args.count,
-        seed=args.seed,
-        reference=args.reference,
-        rule=args.rule,
-        caps=[parse_cap(c) for c in args.cap],
-        trusted=args.trust_checkpoint,
+        args.candidates, **_options(args, SELECT_OPTIONS), caps=caps, trusted=args.trust_checkpoint
     )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out, text + "\n")
-    with out.with_suffix(".csv").open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_rows_csv(rows, out.with_suffix(".csv"))
     print(text)
     return 0
 

@@ -139,7 +139,14 @@ def model_card(model: str, out: str | os.PathLike, opts: CardOptions = CardOptio
     """
     import torch as th
 
-    from rf_sb3.benchmarking import make_method, parse_spec, run_benchmark, summarize, write_tables
+    from rf_sb3.benchmarking import (
+        make_method,
+        parse_spec,
+        run_benchmark,
+        summarize,
+        write_rows_csv,
+        write_tables,
+    )
     from rf_sb3.benchmarking.routeformer_method import RouteFormerMethod
     from rf_sb3.io.atomic import write_text_atomic
     from rf_sb3.models.registry import info as model_info
@@ -252,10 +259,5 @@ def model_card(model: str, out: str | os.PathLike, opts: CardOptions = CardOptio
     text = "\n".join(lines) + "\n"
     out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "card.md", text)
-    import csv
-
-    with (out / "card.csv").open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(csv_rows[0]))
-        writer.writeheader()
-        writer.writerows(csv_rows)
+    write_rows_csv(csv_rows, out / "card.csv")
     return text
