@@ -148,17 +148,16 @@ def main() -> None:
                 loads.append(os.getloadavg()[0])
                 print(f"round {r}: {name} {rate:.1f} missions/s (load {loads[-1]:.2f})", flush=True)
     base = max(rates[runs[0]])
-    stamp = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     fmt = ", ".join
     lines = [
         f"`python benchmarks/imitation_throughput.py --n {args.n} --batch {args.batch} --updates "
-        f"{args.updates} --rounds {args.rounds}` ({stamp}): paper-regime missions of {args.n} areas, "
+        f"{args.updates} --rounds {args.rounds}`: paper-regime missions of {args.n} areas, "
         f"{args.batch} missions per update, policy in the paper configuration (L = 3, d = 128, 8 heads), "
         "1 torch thread. A mission is one whole labelled (or sampled) episode. Each training figure is "
         f"the best of {args.rounds} rounds of {args.updates} timed updates after a warm-up update; the "
         "runs alternate round by round so they see the same load. 1-minute load average during the "
-        f"run: {fmt(f'{x:.2f}' for x in loads)} (2 cores shared with other engineers' jobs: absolute "
-        "figures are inflated and noisy; the ratios are measured under the same load).",
+        f"run: {min(loads):.2f}-{max(loads):.2f} (on a shared machine absolute figures move between runs; "
+        "the ratios are measured under the same load).",
         "",
         "| label generation (one process, inline) | missions/s |",
         "|---|---:|",
@@ -176,10 +175,9 @@ def main() -> None:
         "An imitation update is one teacher-forced episode with its backward (no sampling, no "
         "baseline episode); REINFORCE also plays the rollout baseline's greedy episode. With inline "
         "labels the solver's time adds to every update; a background worker solves the next batches "
-        "while the policy trains, which pays off only where a core is free for it. On this machine "
-        "none is: the 2 cores are shared by several engineers' jobs and the kernel's autogroup "
-        "scheduling gives a job's processes one CPU share together, so a worker takes its time from "
-        "the training process (plus the cost of passing batches between processes). The timed "
+        "while the policy trains, which pays off only where a core is free for it (where none is, "
+        "a worker takes its time from the training process, plus the cost of passing batches "
+        "between processes). The timed "
         "`learn` call would start its worker anew; here it is started, with a batch ready, before "
         "the clock, as in the middle of one long `learn`.",
     ]
