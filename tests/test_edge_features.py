@@ -20,6 +20,7 @@ from rf_sb3.models.weights import export_checkpoint, load_weights
 from rf_sb3.policy import DecodeState, EpisodePlayer, reset_observation, to_tensors
 from rf_sb3.policy.encoder import corner_distances, n_edge_features
 from rf_sb3.policy.fast_decode import fast_decode_applies
+from rf_sb3.policy.player import rollout
 
 th.set_num_threads(1)
 TINY = dict(embed_dim=16, n_attention_heads=2, n_layers=2)
@@ -146,8 +147,8 @@ def test_warm_start_of_corner_features_from_a_center_model_is_exact(tmp_path) ->
     obs = obs_of(make_missions("dense", N, 6, seed=11), N)
     with th.inference_mode():
         a, b = source.policy.encode(obs).nodes, target.policy.encode(obs).nodes
-        ra = source.policy.rollout(obs, deterministic=True)
-        rb = target.policy.rollout(obs, deterministic=True)
+        ra = rollout(source.policy, obs, deterministic=True)
+        rb = rollout(target.policy, obs, deterministic=True)
     assert th.allclose(a, b, atol=1e-6)
     assert th.equal(ra.actions, rb.actions)
     assert th.allclose(ra.step_log_probs, rb.step_log_probs, atol=1e-6)

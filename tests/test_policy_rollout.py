@@ -10,6 +10,7 @@ from _env_helpers import small_policy as make_policy
 from envs import CoverageRoutingEnv, CoverageRoutingVecEnv, make_missions, make_plan, plan_cost
 from rf_sb3.policy import DecodeState, reset_observation, to_tensors, tour_cost
 from rf_sb3.policy.observation import action_space, observation_space
+from rf_sb3.policy.player import rollout
 
 th.set_num_threads(1)
 
@@ -34,7 +35,7 @@ def test_torch_rollout_follows_the_env_step_by_step(cost_model: str) -> None:
     policy = make_policy(6)
     obs0 = to_tensors(reset_observation(missions, max_areas=6, cost_model=cost_model))
     with th.no_grad():
-        roll = policy.rollout(obs0, deterministic=False)
+        roll = rollout(policy, obs0, deterministic=False)
         costs = tour_cost(roll.encoding.mission, roll.actions, roll.live, cost_model)
     env = CoverageRoutingEnv(**kwargs)
     for b, m in enumerate(missions):
@@ -64,23 +65,24 @@ def test_teacher_forced_episode_log_prob_from_a_stored_encoding() -> None:
     policy.set_training_mode(True)
     missions = make_missions("paper", 7, 3, seed=3) + make_missions("paper", 5, 1, seed=3)
     obs = to_tensors(reset_observation(missions, max_areas=7))
-    roll = policy.rollout(obs, deterministic=False, with_entropy=True)
+    roll = rollout(policy, obs, deterministic=False, with_entropy=True)
     assert roll.log_prob.requires_grad
-    replay = policy.rollout(obs, actions=roll.actions, encoding=roll.encoding)
+    replay = rollout(policy, obs, actions=roll.actions, encoding=roll.encoding)
     assert th.allclose(roll.log_prob, replay.log_prob, atol=1e-5)
     roll.log_prob.sum().backward()
     assert policy.encoder.node_embed.weight.grad is not None  # gradients reach the encoder
     assert (roll.entropy[~roll.live] == 0).all() and (roll.entropy[roll.live] >= 0).all()
     rows = th.arange(4).repeat_interleave(2)
     with th.no_grad():
-        twice = policy.rollout(
+        twice = rollout(
+            policy,
             {k: v[rows] for k, v in obs.items()},
             actions=roll.actions[rows],
             encoding=roll.encoding.index(rows),
         )
     assert th.allclose(twice.log_prob, roll.log_prob.detach()[rows], atol=1e-5)
     with pytest.raises(ValueError, match="not finished"):
-        policy.rollout(obs, actions=roll.actions[:, :3], encoding=roll.encoding)
+        rollout(policy, obs, actions=roll.actions[:, :3], encoding=roll.encoding)
 
 
 def test_greedy_rollout_is_deterministic_and_valid() -> None:
@@ -88,8 +90,8 @@ def test_greedy_rollout_is_deterministic_and_valid() -> None:
     missions = make_missions("dense", 9, 4, seed=4)
     obs = to_tensors(reset_observation(missions, max_areas=10))
     with th.no_grad():
-        r1 = policy.rollout(obs, deterministic=True)
-        r2 = policy.rollout(obs, deterministic=True)
+        r1 = rollout(policy, obs, deterministic=True)
+        r2 = rollout(policy, obs, deterministic=True)
     assert th.equal(r1.actions, r2.actions)
     for b, m in enumerate(missions):
         a = r1.actions[b, : m.n_areas].numpy()
@@ -124,10 +126,10 @@ def test_cuda_rollout_matches_cpu() -> None:
     policy = make_policy(8)
     obs = to_tensors(reset_observation(make_missions("paper", 8, 4, seed=6)))
     with th.no_grad():
-        cpu = policy.rollout(obs, deterministic=True)
+        cpu = rollout(policy, obs, deterministic=True)
         policy.to("cuda")
-        gpu = policy.rollout(
-            to_tensors(reset_observation(make_missions("paper", 8, 4, seed=6)), "cuda"), True
+        gpu = rollout(
+            policy, to_tensors(reset_observation(make_missions("paper", 8, 4, seed=6)), "cuda"), True
         )
     assert th.equal(cpu.actions, gpu.actions.cpu())
     assert th.allclose(cpu.log_prob, gpu.log_prob.cpu(), atol=1e-4)
@@ -139,6 +141,6 @@ def test_with_max_areas_keeps_weights_and_decisions() -> None:
     assert bigger.action_space == action_space(11) and not bigger.training
     missions = make_missions("paper", 6, 3, seed=7)
     with th.no_grad():
-        a = policy.rollout(to_tensors(reset_observation(missions, max_areas=6)), deterministic=True)
-        b = bigger.rollout(to_tensors(reset_observation(missions, max_areas=11)), deterministic=True)
+        a = rollout(policy, to_tensors(reset_observation(missions, max_areas=6)), deterministic=True)
+        b = rollout(bigger, to_tensors(reset_observation(missions, max_areas=11)), deterministic=True)
     assert th.equal(a.actions, b.actions) and th.allclose(a.log_prob, b.log_prob, atol=1e-5)

@@ -13,6 +13,7 @@ from stable_baselines3.common.monitor import Monitor
 from envs import CoverageRoutingEnv, CoverageRoutingVecEnv, make_missions
 from rf_sb3.policy import RouteFormerPolicy, reset_observation, to_tensors, tour_cost
 from rf_sb3.policy.observation import action_space, observation_space
+from rf_sb3.policy.player import rollout
 
 th.set_num_threads(1)
 SMALL = {"embed_dim": 32, "n_layers": 2, "n_attention_heads": 4, "mode_dim": 16}
@@ -58,7 +59,7 @@ def test_save_load_round_trip_gives_identical_outputs(tmp_path, norm: str) -> No
     for p in (model.policy, loaded.policy, policy_only):
         p.set_training_mode(False)
         with th.no_grad():
-            r = p.rollout(obs, deterministic=True, with_entropy=True)
+            r = rollout(p, obs, deterministic=True, with_entropy=True)
             outs.append((r.actions, r.log_prob, r.entropy, p.predict_values(obs)))
     for other in outs[1:]:
         for x, y in zip(outs[0], other):
@@ -101,7 +102,7 @@ def test_bad_spaces_raise_clear_errors() -> None:
 def _greedy_cost(policy: RouteFormerPolicy, obs: dict) -> float:
     policy.set_training_mode(False)
     with th.no_grad():
-        r = policy.rollout(obs, deterministic=True)
+        r = rollout(policy, obs, deterministic=True)
         return float(tour_cost(r.encoding.mission, r.actions, r.live).mean())
 
 

@@ -1,11 +1,12 @@
 """The RouteFormer policy: Gated-GCN encoder, one attention decoder per decision head, critic.
 
 Under ``MaskablePPO`` the policy is used through the SB3 interface (every call encodes its
-observation). Whole-episode algorithms encode once and decode on the encoding::
+observation). Whole-episode algorithms encode once and decode on the encoding
+(``rollout``: :func:`rf_sb3.policy.player.rollout`)::
 
     obs = to_tensors(reset_observation(missions), policy.device)   # or policy.obs_to_tensor(vec_obs)[0]
     enc = policy.encode(obs)                      # once per mission per episode (with gradients)
-    roll = policy.rollout(obs, encoding=enc)      # sample a whole episode: roll.actions (B, T, 3)
+    roll = rollout(policy, obs, encoding=enc)     # sample a whole episode: roll.actions (B, T, 3)
     cost = tour_cost(enc.mission, roll.actions, roll.live)          # (B,), = envs.plan_cost
     loss = ((cost - baseline) * roll.log_prob).mean()               # roll.log_prob (B,) = Σ_t log p
 
@@ -19,7 +20,7 @@ observation). Whole-episode algorithms encode once and decode on the encoding::
     state = state.advance(enc.mission, a)
 
     # log-probabilities of stored episodes, from the stored encoding (teacher forcing)
-    lp = policy.rollout(obs, actions=roll.actions, encoding=enc).log_prob
+    lp = rollout(policy, obs, actions=roll.actions, encoding=enc).log_prob
 
 ``enc.index(rows)`` repeats missions without re-encoding (several rollouts per mission).
 """

@@ -13,6 +13,9 @@ backend, tuning's validation and the benchmarks::
     player.play(obs, first_areas=th.tensor([...]))    # multi-start: forced first area per row
     player.greedy_costs(missions)                     # numpy (M,), eval mode, no autograd, batched
     player.symmetric(missions)                        # the 8 symmetry-transformed copies of each
+    with player.inference(): ...                      # eval mode + no autograd, training mode restored
+
+    roll = rollout(policy, obs)                       # the policy alone: a Rollout, no cost model
 
 The mission is encoded once per episode (:meth:`RouteFormerPolicy.encode`); every decoder step
 reads that encoding and a torch-side :class:`DecodeState` advanced with the env's dynamics
@@ -25,7 +28,8 @@ actions and checks every observation, log-probability and cost.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import contextlib
+from collections.abc import Iterator, Mapping, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -142,6 +146,31 @@ def decode(
         th.stack(lives, dim=1),
         th.stack(ents, dim=1) if with_entropy else None,
     )
+
+
+def rollout(
+    policy: RouteFormerPolicy,
+    obs: dict[str, th.Tensor],
+    deterministic: bool = False,
+    actions: th.Tensor | None = None,
+    encoding: Encoding | None = None,
+    with_entropy: bool = False,
+) -> Rollout:
+    """Decode whole episodes of ``policy`` from ``obs`` (usually the reset observation), encoding
+    once; no cost model, fixed or solved heads (:meth:`EpisodePlayer.play` adds them and the costs).
+
+    :param policy: the policy that decides
+    :param obs: dict of ``(B, ...)`` observation tensors
+    :param deterministic: greedy instead of sampling
+    :param actions: ``(B, T, H)`` teacher-forced actions whose log-probabilities are wanted
+    :param encoding: reuse an encoding of the same missions instead of encoding ``obs``
+    :param with_entropy: also return per-step exact joint entropies
+    """
+    enc = policy.encode(obs) if encoding is None else encoding
+    acts, lps, live, ents = decode(
+        policy, enc, DecodeState.from_obs(obs), deterministic, actions, with_entropy=with_entropy
+    )
+    return Rollout(acts, lps, live, ents, enc)
 
 
 class EpisodePlayer:
@@ -294,6 +323,26 @@ class EpisodePlayer:
             ep.costs = tour_cost(ep.encoding.mission, ep.actions, ep.live, self.cost_model)
         return ep
 
+    @contextlib.contextmanager
+    def inference(self) -> Iterator[bool]:
+        """The inference context of the policy: eval mode and ``torch.inference_mode`` for the
+        block, the policy's training mode restored after it (:meth:`greedy`, :meth:`sample` and
+        the planner's backend play in it).
+
+        :return: (as the ``with`` target) whether the policy was in training mode and was
+            switched to eval mode for the block (a policy in eval mode already is left alone:
+            no module walk, e.g. while planning)
+        """
+        was_training = self.policy.training
+        if was_training:
+            self.policy.set_training_mode(False)
+        try:
+            with th.inference_mode():
+                yield was_training
+        finally:
+            if was_training:
+                self.policy.set_training_mode(True)
+
     def _batches(self, missions: Sequence[Mission]) -> list[list[Mission]]:
         missions = list(missions)
         if not missions:
@@ -304,17 +353,8 @@ class EpisodePlayer:
         """Greedy episodes of any number of missions (any sizes up to :attr:`max_areas`), in
         batches of :attr:`batch_size`, in eval mode and without autograd; the policy's training
         mode is restored afterwards."""
-        was_training = self.policy.training
-        if was_training:  # a module walk: skipped when the policy is in eval mode already (planning)
-            self.policy.set_training_mode(False)
-        try:
-            with th.inference_mode():
-                return [
-                    self.play(self.observe(chunk), deterministic=True) for chunk in self._batches(missions)
-                ]
-        finally:
-            if was_training:
-                self.policy.set_training_mode(True)
+        with self.inference():
+            return [self.play(self.observe(chunk), deterministic=True) for chunk in self._batches(missions)]
 
     def greedy_costs(self, missions: Sequence[Mission]) -> np.ndarray:
         """Greedy plan cost of every mission.
@@ -326,16 +366,11 @@ class EpisodePlayer:
     def sample(self, missions: Sequence[Mission], generator_seed: int | None = None) -> list[Rollout]:
         """Sampled episodes (eval mode, no autograd), in batches; ``generator_seed`` seeds torch's
         global RNG inside a fork (the caller's RNG state is left alone)."""
-        was_training = self.policy.training
-        self.policy.set_training_mode(False)
         devices = [self.policy.device] if self.policy.device.type == "cuda" else []
-        try:
-            with th.random.fork_rng(devices=devices), th.inference_mode():
-                if generator_seed is not None:
-                    th.manual_seed(generator_seed)
-                return [self.play(self.observe(chunk)) for chunk in self._batches(missions)]
-        finally:
-            self.policy.set_training_mode(was_training)
+        with th.random.fork_rng(devices=devices), self.inference():
+            if generator_seed is not None:
+                th.manual_seed(generator_seed)
+            return [self.play(self.observe(chunk)) for chunk in self._batches(missions)]
 
     @staticmethod
     def symmetric(missions: Sequence[Mission]) -> list[tuple[str, Mission]]:

@@ -3,7 +3,7 @@
 Under ``MaskablePPO`` every call (``forward``, ``evaluate_actions``, ``get_distribution``,
 ``predict_values``) encodes the observation it is given. Algorithms that decode whole episodes
 (REINFORCE, greedy planning) call :meth:`RouteFormerPolicy.encode` once and then
-:meth:`RouteFormerPolicy.decode_step` / :meth:`RouteFormerPolicy.rollout` on that encoding.
+:meth:`RouteFormerPolicy.decode_step` on that encoding (whole episodes: :mod:`rf_sb3.policy.player`).
 """
 
 from __future__ import annotations
@@ -22,7 +22,6 @@ from torch import nn
 from rf_sb3.policy.decoders import DecoderConfig, make_decoder
 from rf_sb3.policy.distribution import RouteFormerDistribution
 from rf_sb3.policy.encoder import GatedGCNEncoder
-from rf_sb3.policy.rollout import Rollout
 from rf_sb3.policy.state import DecodeState, Encoding, MissionTensors, check_observation_space
 
 DEFAULT_HEADS: tuple[str, ...] = ("area", "start", "pattern")
@@ -300,30 +299,6 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         return RouteFormerDistribution(
             list(self.decoders.values()), encoding, state, action_masks=action_masks, allow_empty=allow_empty
         )
-
-    def rollout(
-        self,
-        obs: PyTorchObs,
-        deterministic: bool = False,
-        actions: th.Tensor | None = None,
-        encoding: Encoding | None = None,
-        with_entropy: bool = False,
-    ) -> Rollout:
-        """Decode whole episodes from ``obs`` (usually the reset observation), encoding once.
-
-        :param obs: dict of ``(B, ...)`` tensors
-        :param deterministic: greedy instead of sampling
-        :param actions: ``(B, T, H)`` teacher-forced actions whose log-probabilities are wanted
-        :param encoding: reuse an encoding of the same missions instead of encoding ``obs``
-        :param with_entropy: also return per-step exact joint entropies
-        """
-        from rf_sb3.policy.player import decode
-
-        enc = self.encode(obs) if encoding is None else encoding
-        acts, lps, live, ents = decode(
-            self, enc, DecodeState.from_obs(obs), deterministic, actions, with_entropy=with_entropy
-        )
-        return Rollout(acts, lps, live, ents, enc)
 
     # ------------------------------------------------------- SB3 interface
     def _distribution_and_state(
