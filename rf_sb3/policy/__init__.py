@@ -27,7 +27,8 @@ observation). Whole-episode algorithms encode once and decode on the encoding
 
 from __future__ import annotations
 
-from rf_sb3.policy.decoders import DECODERS, DecoderConfig, HeadDecoder, register_decoder
+from rf_sb3.policy.decoder_base import DecoderConfig, HeadDecoder
+from rf_sb3.policy.decoders import DECODERS, register_decoder
 from rf_sb3.policy.distribution import RouteFormerDistribution
 from rf_sb3.policy.encoder import GatedGCNEncoder
 from rf_sb3.policy.norm import NORMS

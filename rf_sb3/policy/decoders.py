@@ -21,14 +21,14 @@ Deviations from the paper's Networks II/III, both about what the linear embeddin
   (``head_context=True``), so the corner and pattern choices can depend on where the rest of the
   mission lies — the exit point fixes the next leg. ``head_context=False`` gives the paper's form.
 
-A new head is one class registered with :func:`register_decoder` under the env head's name.
+A new head is one :class:`~rf_sb3.policy.decoder_base.HeadDecoder` subclass registered with
+:func:`register_decoder` under the env head's name.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 from typing import ClassVar
 
 import torch as th
@@ -43,37 +43,14 @@ from rf_sb3.policy.attention_ops import (
     gather_rows2,
     moved_query,
 )
+from rf_sb3.policy.decoder_base import DecoderConfig, HeadDecoder, Prefix, folded_logit_keys
 from rf_sb3.policy.state import DecodeState, Encoding
 
-Prefix = tuple[th.Tensor, ...]
 #: where the earlier heads' choices sit in a decoder's ``prefix`` (the cycle's order, by head name)
 AREA, START = head_position("area"), head_position("start")
 
 
-@dataclass(frozen=True)
-class DecoderConfig:
-    """Sizes and options shared by the decoder modules.
-
-    :param embed_dim: encoder embedding ``d`` (``d1``)
-    :param n_attention_heads: attention heads of Network I
-    :param mode_dim: embedding ``d2 = d3`` of Networks II and III
-    :param tanh_clip: ``M`` in ``M · tanh(·)``
-    :param head_context: add ``h_j^L`` to the queries of Networks II/III
-    :param n_areas: ``N`` (``max_areas``)
-    :param n_corners: ``K``
-    :param n_patterns: ``P``
-    """
-
-    embed_dim: int
-    n_attention_heads: int
-    mode_dim: int
-    tanh_clip: float
-    head_context: bool
-    n_areas: int
-    n_corners: int
-    n_patterns: int
-
-
+#: the decoder class of each decision head, by the head's name (:func:`register_decoder`)
 DECODERS: dict[str, type[HeadDecoder]] = {}
 
 
@@ -93,71 +70,6 @@ def make_decoder(name: str, cfg: DecoderConfig) -> HeadDecoder:
     if name not in DECODERS:
         raise ValueError(f"no decoder module registered for head {name!r}; registered: {sorted(DECODERS)}")
     return DECODERS[name](cfg)
-
-
-def folded_logit_keys(decoder: HeadDecoder, keys: th.Tensor, w_q: nn.Linear, w_o: nn.Linear) -> th.Tensor:
-    """Keys ``k'`` with ``(W_Q W_O g)ᵀ k / √d = gᵀ k'``: the per-step output projections move to the keys.
-
-    :param decoder: the module owning ``w_q`` and ``w_o`` (caches the folded matrix)
-    :param keys: ``(..., C, d)`` logit keys ``W_K h``
-    :return: ``(..., C, d)``
-    """
-    scale = 1.0 / math.sqrt(keys.shape[-1])
-    return keys @ decoder.folded("logit", lambda: w_q.weight @ w_o.weight * scale, w_q.weight, w_o.weight)
-
-
-class HeadDecoder(nn.Module):
-    """Base class of a decoder module for one decision head.
-
-    :param cfg: shared sizes and options
-    """
-
-    name: ClassVar[str] = ""
-
-    def __init__(self, cfg: DecoderConfig):
-        super().__init__()
-        self.cfg = cfg
-        self._folds: dict[str, tuple[tuple, th.Tensor]] = {}
-
-    def folded(self, key: str, fn: Callable[[], th.Tensor], *params: th.Tensor) -> th.Tensor:
-        """``fn()``, a product of weight matrices; without gradients it is cached until one of
-        ``params`` changes (new storage or an in-place update such as an optimizer step)."""
-        if th.is_grad_enabled():
-            return fn()
-        version = tuple((p.data_ptr(), p._version) for p in params)
-        hit = self._folds.get(key)
-        if hit is None or hit[0] != version:
-            hit = self._folds[key] = (version, fn())
-        return hit[1]
-
-    @property
-    def n_choices(self) -> int:
-        """Size of the head's action dimension."""
-        raise NotImplementedError
-
-    def precompute(self, enc: Encoding) -> dict[str, th.Tensor]:
-        """Tensors that depend only on the encoding (computed once per episode), batch first."""
-        return {}
-
-    def is_fixed(self, enc: Encoding) -> bool:
-        """Whether the observation's mask allows at most one choice everywhere (a fixed head)."""
-        return False
-
-    def mask(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
-        """Valid choices given the earlier heads' actions.
-
-        :param prefix: the earlier heads' actions, each ``(B, *S)`` long
-        :return: ``(B, *S, n_choices)`` bool
-        """
-        raise NotImplementedError
-
-    def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
-        """Clipped logits (unmasked).
-
-        :param prefix: the earlier heads' actions, each ``(B, *S)`` long
-        :return: ``(B, *S, n_choices)``
-        """
-        raise NotImplementedError
 
 
 @register_decoder("area")

@@ -24,7 +24,8 @@ from __future__ import annotations
 import torch as th
 from torch import nn
 
-from rf_sb3.policy.decoders import AreaDecoder, DecoderConfig, Prefix
+from rf_sb3.policy.decoder_base import DecoderConfig, Prefix
+from rf_sb3.policy.decoders import AreaDecoder
 from rf_sb3.policy.state import DecodeState, Encoding
 
 

@@ -25,7 +25,7 @@ import torch as th
 from sb3_contrib.common.maskable.distributions import MaskableDistribution
 
 from rf_sb3.policy.attention_ops import MASKED_LOGIT, masked
-from rf_sb3.policy.decoders import HeadDecoder
+from rf_sb3.policy.decoder_base import HeadDecoder
 from rf_sb3.policy.state import DecodeState, Encoding
 
 _MASKED = MASKED_LOGIT

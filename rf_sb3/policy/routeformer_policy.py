@@ -19,7 +19,8 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
-from rf_sb3.policy.decoders import DecoderConfig, make_decoder
+from rf_sb3.policy.decoder_base import DecoderConfig
+from rf_sb3.policy.decoders import make_decoder
 from rf_sb3.policy.distribution import RouteFormerDistribution
 from rf_sb3.policy.encoder import GatedGCNEncoder
 from rf_sb3.policy.state import DecodeState, Encoding, MissionTensors, check_observation_space
