@@ -24,17 +24,13 @@ import numpy as np
 
 from envs import Mission
 from envs.heads import required_choices
-from rf_sb3.models.loading import (
-    ALGOS,
-    SHIPPED_MODEL,
-    check_max_areas,
-    detect_algo,
-    load_model,
-    with_max_areas,
-)
+from rf_sb3.models.checkpoints import ALGOS, detect_algo
+from rf_sb3.models.loading import SHIPPED_MODEL, check_max_areas, load_model, with_max_areas
 from rf_sb3.models.registry import ModelNotFoundError
 from rf_sb3.planner_memory import check_planner_memory
 
+# the loading names are re-exported for the callers that import them from here (they live in
+# rf_sb3.models: loading and checkpoints)
 __all__ = [
     "ALGOS",
     "SHIPPED_MODEL",

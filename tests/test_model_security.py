@@ -111,8 +111,8 @@ def test_the_payload_does_run_when_unpickled(crafted, marker) -> None:
 
 # --------------------------------------------------------------------------- every entry point
 def test_load_weights_and_the_planner_refuse_the_crafted_zip(crafted, marker) -> None:
+    from rf_sb3.models.loading import load_model
     from rf_sb3.models.weights import load_weights
-    from rf_sb3.policy_backend import load_model
 
     for load in (load_weights, load_model, Planner.load):
         with pytest.raises(ModelFileError, match=r"observation_space: a ':serialized:' \(pickled\) entry"):
@@ -190,9 +190,10 @@ def test_init_from_a_crafted_checkpoint_reads_its_tensors_only(
 
 def test_a_checkpoint_needs_explicit_trust_everywhere(crafted_checkpoint, marker, tmp_path, capsys) -> None:
     from rf_sb3.cli import main
+    from rf_sb3.models.checkpoints import detect_algo
+    from rf_sb3.models.loading import load_model
     from rf_sb3.models.registry import read_info
     from rf_sb3.models.weights import export_checkpoint
-    from rf_sb3.policy_backend import detect_algo, load_model
 
     assert detect_algo(crafted_checkpoint) == "maskable_ppo"  # told from the JSON's key names
     assert read_info(crafted_checkpoint) is None

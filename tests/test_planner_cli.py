@@ -119,7 +119,7 @@ def test_unit_square_mission_needs_a_place_for_geographic_output(tmp_path: Path,
 )
 def test_bad_options(tmp_path: Path, capsys, monkeypatch, extra: list[str], message: str) -> None:
     monkeypatch.chdir(tmp_path)
-    from rf_sb3.policy_backend import SHIPPED_MODEL
+    from rf_sb3.models.loading import SHIPPED_MODEL
 
     if SHIPPED_MODEL.exists() and "policy" in extra:
         pytest.skip("a shipped model exists")

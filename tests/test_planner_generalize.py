@@ -118,7 +118,7 @@ def test_rebuilt_policies_are_cached_per_size_and_bounded(checkpoint) -> None:
 
 def test_load_model_override_keeps_the_model_kind(checkpoint) -> None:
     from rf_sb3 import REINFORCE
-    from rf_sb3.policy_backend import load_model
+    from rf_sb3.models.loading import load_model
 
     model = load_model(checkpoint, max_areas=40, trusted=True)
     assert isinstance(model, REINFORCE)

@@ -28,7 +28,7 @@ def missions():
 def test_load_detects_maskable_ppo(model_zip: Path) -> None:
     from sb3_contrib import MaskablePPO
 
-    from rf_sb3.policy_backend import detect_algo
+    from rf_sb3.models.checkpoints import detect_algo
 
     assert detect_algo(model_zip) == "maskable_ppo"
     planner = Planner.load(model_zip, trusted=True)
@@ -137,7 +137,7 @@ def test_cli_plans_with_a_model(model_zip: Path, tmp_path: Path, capsys) -> None
 def test_reinforce_zip_plans_like_its_own_greedy_decoder(tmp_path: Path) -> None:
     from envs.vec_env import CoverageRoutingVecEnv
     from rf_sb3 import REINFORCE
-    from rf_sb3.policy_backend import detect_algo
+    from rf_sb3.models.checkpoints import detect_algo
 
     env = CoverageRoutingVecEnv(4, n_areas=8, max_areas=MAX_AREAS, seed=0)
     model = REINFORCE(

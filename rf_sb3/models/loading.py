@@ -1,71 +1,24 @@
 """Loading a model zip: a shipped model by name, a weights-only zip, or a trained SB3 checkpoint.
 
-:func:`load_model` tells the file's kind from its ``data`` JSON alone (:mod:`rf_sb3.models.file_format`)
-before any SB3 loading: a weights-only zip is read as data (:mod:`rf_sb3.models.weights`), a
-checkpoint is unpickled by its algorithm only when trusted. :func:`with_max_areas` gives a loaded
-model a policy for larger missions with the same weights.
+:func:`load_model` tells the file's kind from its ``data`` JSON alone
+(:mod:`rf_sb3.models.file_format`) before any SB3 loading: a weights-only zip is read as data
+(:mod:`rf_sb3.models.weights`), a checkpoint is unpickled by its algorithm only when trusted
+(:mod:`rf_sb3.models.checkpoints`). :func:`with_max_areas` gives a loaded model a policy for larger
+missions with the same weights.
 """
 
 from __future__ import annotations
 
 import os
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from rf_sb3.models.checkpoints import load_checkpoint
 from rf_sb3.models.registry import DEFAULT_MODEL, MODELS_DIR, resolve
 
 #: the default shipped model's weights (``rf_sb3.models``; ``pyproject.toml`` packages ``rf_sb3/models/*.zip``)
 SHIPPED_MODEL = MODELS_DIR / f"{DEFAULT_MODEL}.zip"
-#: the algorithms whose checkpoints :func:`load_model` loads
-ALGOS = ("maskable_ppo", "reinforce", "imitation")
-
-
-def _algo_class(name: str) -> Any:
-    if name == "maskable_ppo":
-        from sb3_contrib import MaskablePPO
-
-        return MaskablePPO
-    if name == "reinforce":
-        from rf_sb3 import REINFORCE
-
-        return REINFORCE
-    if name == "imitation":
-        from rf_sb3.algos.imitation import Imitation
-
-        return Imitation
-    raise ValueError(f"unknown algo {name!r}; choose one of {list(ALGOS)}")
-
-
-def detect_algo(path: Path) -> str:
-    """Which algorithm saved a model zip: ``MaskablePPO`` saves PPO's ``clip_range``, this
-    project's ``REINFORCE`` its ``baseline_name``, ``Imitation`` its ``solver`` and ``rotate``.
-
-    Only the names of the zip's ``data`` JSON are looked at (:func:`rf_sb3.models.file_format.read_data`):
-    nothing is unpickled, so it is safe on any file.
-
-    :raises ValueError: for an unreadable zip, a weights-only zip (no algorithm to load it with)
-        or one saved by another algorithm
-    """
-    from rf_sb3.models.file_format import read_data, zip_kind
-
-    data = read_data(path)
-    if zip_kind(data) != "checkpoint":
-        raise ValueError(
-            f"{path}: a weights-only model zip, not a training checkpoint (no algorithm to detect)"
-        )
-    data = data or {}
-    if "clip_range" in data:
-        return "maskable_ppo"
-    if "baseline_name" in data:
-        return "reinforce"
-    if "solver" in data and "rotate" in data:
-        return "imitation"
-    raise ValueError(
-        f"{path}: cannot tell which algorithm saved this model (not MaskablePPO, REINFORCE or Imitation); "
-        f"pass algo= one of {list(ALGOS)}"
-    )
 
 
 def load_model(
@@ -118,8 +71,7 @@ def load_model(
 
         model = load_trusted_legacy_weights(path, device=device)
     else:
-        name = algo or detect_algo(path)
-        model = _algo_class(name).load(path, device=device)
+        model = load_checkpoint(path, algo, device=device)
     return model if max_areas is None else with_max_areas(model, int(max_areas))
 
 
@@ -177,10 +129,8 @@ def planning_env_kwargs(model: Any) -> dict:
 
 
 __all__ = [
-    "ALGOS",
     "SHIPPED_MODEL",
     "check_max_areas",
-    "detect_algo",
     "load_model",
     "planning_env_kwargs",
     "with_max_areas",

@@ -276,7 +276,7 @@ def export_checkpoint(
         (a file you trained or otherwise trust)
     :raises UntrustedCheckpointError: for a checkpoint or a format-1 zip without ``trusted``
     """
-    from rf_sb3.models.loading import detect_algo, load_model
+    from rf_sb3.models.checkpoints import detect_algo, load_checkpoint
 
     checkpoint = Path(checkpoint)
     kind = zip_kind(read_data(checkpoint))
@@ -284,7 +284,7 @@ def export_checkpoint(
         raise untrusted_error(checkpoint, kind)
     if kind == "checkpoint":
         algo = algo or detect_algo(checkpoint)
-        model = load_model(checkpoint, algo=algo, device="cpu", trusted=True)
+        model = load_checkpoint(checkpoint, algo, device="cpu")  # trusted: checked above
     else:
         loader = load_weights if kind == "weights" else load_trusted_legacy_weights
         model = loader(checkpoint, device="cpu")
