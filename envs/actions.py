@@ -5,15 +5,37 @@ Shapes: ``B`` missions, ``H`` heads in the cycle.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:  # pragma: no cover
-    from envs.batch import CoverageBatch
+from envs.heads import Head
+from envs.state import BatchState
 
 
-def as_actions(batch: CoverageBatch, actions: np.ndarray) -> np.ndarray:
+class HeadBatch(Protocol):
+    """What the action checks read of a batch (:class:`envs.batch.CoverageBatch` is one): its
+    size, its cycle of heads and their kinds, its state and the choices made so far."""
+
+    num: int
+    heads: Sequence[Head]
+    names: tuple[str, ...]
+    sizes: np.ndarray
+    fixed: dict[int, int]
+    free: list[int]
+    joint: bool
+    state: BatchState
+
+    @property
+    def all_rows(self) -> np.ndarray: ...
+
+    def rows_at(self, h: int) -> np.ndarray: ...
+
+    def choices(self, rows: np.ndarray, upto: int) -> dict[str, np.ndarray]: ...
+
+
+def as_actions(batch: HeadBatch, actions: np.ndarray) -> np.ndarray:
     """Check and convert actions: ``(B, H)`` (joint) or ``(B,)`` (sequential) int64.
 
     :raises ValueError: for a wrong shape or non-integer values
@@ -37,7 +59,7 @@ def as_actions(batch: CoverageBatch, actions: np.ndarray) -> np.ndarray:
     return a.astype(np.int64, copy=False)
 
 
-def check_actions(batch: CoverageBatch, act: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def check_actions(batch: HeadBatch, act: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Which rows' actions are valid.
 
     :param act: from :func:`as_actions`
@@ -73,7 +95,7 @@ def check_actions(batch: CoverageBatch, act: np.ndarray) -> tuple[np.ndarray, np
     return ok, fail
 
 
-def describe_action(batch: CoverageBatch, row: int, act: np.ndarray, h: int) -> str:
+def describe_action(batch: HeadBatch, row: int, act: np.ndarray, h: int) -> str:
     """Error message for head ``h`` of ``row``: ``"head 'area': index 7 is already visited"``."""
     s = batch.state
     head = batch.heads[h]

@@ -71,7 +71,9 @@ class CoverageBatch:
             next((j for j in self.free if j > h), len(self.heads)) for h in range(len(self.heads))
         ]
         self.joint = config.action_mode == "joint"
-        self.state = BatchState(self.num, config, self.names)
+        self.state = BatchState(
+            self.num, self.names, config.max_areas, config.n_corners, config.cost_model, config.sweep_width
+        )
         self._rows = np.arange(self.num)
         self._union: dict[int, np.ndarray] = {}  # head -> (B, N, n_h) valid actions per area
         self._counts: dict[int, np.ndarray] = {}  # head -> (B, n_h) unvisited areas allowing each action
@@ -413,7 +415,7 @@ class CoverageBatch:
 
     def solve_modes(self, rows: np.ndarray) -> np.ndarray:
         """:func:`envs.solved.solve_rows`: decide the solved heads of the complete ``rows``; their plans' costs."""
-        return solve_rows(self, rows)
+        return solve_rows(self.state, self.names, self.solved, self.solved_tables, rows)
 
     # ================================================================== finished episodes
     def mission(self, row: int) -> Mission:

@@ -11,15 +11,13 @@ Shapes: ``B`` orders, ``T`` visits (padding after each row's ``n``), ``N`` areas
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 from envs.episodes import cost_parts
 from envs.heads import head_position
-
-if TYPE_CHECKING:  # pragma: no cover
-    from envs.batch import CoverageBatch
+from envs.state import BatchState
 
 
 def solve_orders(
@@ -72,25 +70,32 @@ def solve_orders(
     return np.where(real, modes // p, 0), np.where(real, modes % p, 0)
 
 
-def solve_rows(batch: CoverageBatch, rows: np.ndarray) -> np.ndarray:
+def solve_rows(
+    s: BatchState,
+    names: Sequence[str],
+    solved: Sequence[int],
+    solved_tables: Mapping[str, np.ndarray],
+    rows: np.ndarray,
+) -> np.ndarray:
     """Decide the solved heads of the complete rows ``rows`` of a batch with the mode DP.
 
     The best modes for each row's order, among those the solved heads' own tables and the learned
     or fixed heads' choices allow, replace the placeholder 0 of the solved heads in
-    ``batch.state.decisions``.
+    ``s.decisions``.
 
-    :param batch: the env batch (``batch.solved``: the solved heads' cycle positions;
-        ``batch.solved_tables``: their mask tables before the placeholder restriction)
+    :param s: the batch's state (:attr:`envs.batch.CoverageBatch.state`)
+    :param names: the heads' names in cycle order
+    :param solved: the solved heads' cycle positions
+    :param solved_tables: their mask tables before the placeholder restriction, by head name
     :param rows: ``(R,)`` rows whose every area is visited
     :return: ``(R,)`` the cost of each row's plan, as :func:`envs.episodes.finished_plans` prices it
     """
-    s = batch.state
     n_max = s.decisions.shape[1]
     real = np.arange(n_max) < s.n[rows][:, None]
     dec = s.decisions[rows]
-    area, start, pattern = (head_position(h, batch.names) for h in ("area", "start", "pattern"))
+    area, start, pattern = (head_position(h, names) for h in ("area", "start", "pattern"))
     allowed = np.ones((rows.size, *s.exit_points.shape[1:4]), dtype=bool)  # (R, N, K, P)
-    for table in batch.solved_tables.values():  # (B, N, K) for start, (B, N, K, P) for pattern
+    for table in solved_tables.values():  # (B, N, K) for start, (B, N, K, P) for pattern
         allowed &= table[rows].reshape(rows.size, *table.shape[1:], *(1,) * (4 - table.ndim))
     order = dec[..., area]
     corner, pat = solve_orders(
@@ -100,10 +105,10 @@ def solve_rows(batch: CoverageBatch, rows: np.ndarray) -> np.ndarray:
         allowed,
         order,
         real,
-        start=None if start in batch.solved else dec[..., start],
-        pattern=None if pattern in batch.solved else dec[..., pattern],
+        start=None if start in solved else dec[..., start],
+        pattern=None if pattern in solved else dec[..., pattern],
     )
-    for h in batch.solved:
+    for h in solved:
         s.decisions[rows[:, None], np.arange(n_max)[None], h] = np.where(
             real, corner if h == start else pat, -1
         )

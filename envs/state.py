@@ -6,15 +6,11 @@ Shapes: ``B`` missions, ``N = max_areas``, ``K`` corners, ``P`` patterns, ``H`` 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from envs.costs import get_cost_model, penalty_of
 from envs.geometry import N_PATTERNS, exits_and_lengths, polygon_centers
-
-if TYPE_CHECKING:  # pragma: no cover
-    from envs.config import EnvConfig
 
 #: the dynamic fields and their value at the start of an episode
 _START: dict[str, float | int | bool] = {
@@ -52,14 +48,29 @@ class BatchState:
     ``pending (B, H)`` the choices of the current cycle (``-1`` until made), ``decisions (B, N, H)``
     the choices of every visit so far, and the pending visit ``visit_area (B,)``,
     ``visit_entry (B, 2)``, ``visit_exit (B, 2)``, ``visit_mode_cost (B,)`` that the heads fill.
+
+    :param num: ``B``, missions
+    :param cycle: the heads' names in cycle order (``H`` of them)
+    :param max_areas: ``N``
+    :param n_corners: ``K``
+    :param cost_model: the cost model's name (``envs.costs``)
+    :param sweep_width: the sweep width of missions before any is loaded
     """
 
-    def __init__(self, num: int, config: EnvConfig, cycle: Sequence[str]) -> None:
-        b, n, k, p, h = num, config.max_areas, config.n_corners, N_PATTERNS, len(cycle)
-        self.cost_model = get_cost_model(config.cost_model)
+    def __init__(
+        self,
+        num: int,
+        cycle: Sequence[str],
+        max_areas: int,
+        n_corners: int,
+        cost_model: str,
+        sweep_width: float,
+    ) -> None:
+        b, n, k, p, h = num, max_areas, n_corners, N_PATTERNS, len(cycle)
+        self.cost_model = get_cost_model(cost_model)
         self.cycle: tuple[str, ...] = tuple(cycle)
         self.n = np.zeros(b, dtype=np.int64)
-        self.widths = np.full(b, config.sweep_width)
+        self.widths = np.full(b, sweep_width)
         self.corners = np.zeros((b, n, k, 2))
         self.centers = np.zeros((b, n, 2))
         self.area_mask = np.zeros((b, n), dtype=bool)
