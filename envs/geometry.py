@@ -17,13 +17,13 @@ Exact rules (they hold for squares and for any convex polygon):
 same with the axes swapped). Let ``[a, b]`` be the polygon's extent along the sweep axis and
 ``m = max(1, ceil((b - a) / w))``. Lane ``i`` is the line at the strip center
 ``a + (i + 1/2)(b - a)/m`` clipped to the polygon, so every point of the polygon is within
-``w / 2`` of a lane along the sweep axis. Lanes are flown away from the start corner: in
-increasing sweep coordinate if the start corner lies at or before the center along that axis,
-otherwise decreasing. The first lane is flown away from the start corner's side along the lane
-axis (upwards if the start corner is at or below the center), then lanes alternate. The path is:
-start corner → start of the first lane → first lane → straight connection → ... → end of the
+``w / 2`` of a lane along the sweep axis. Lanes are flown away from the entry corner: in
+increasing sweep coordinate if the entry corner lies at or before the center along that axis,
+otherwise decreasing. The first lane is flown away from the entry corner's side along the lane
+axis (upwards if the entry corner is at or below the center), then lanes alternate. The path is:
+entry corner → start of the first lane → first lane → straight connection → ... → end of the
 last lane, which is the **exit**. For an axis-aligned square the exit lies on the far side, at the
-start corner's lane coordinate if ``m`` is even and at the opposite one if ``m`` is odd.
+entry corner's lane coordinate if ``m`` is even and at the opposite one if ``m`` is odd.
 
 **Spiral**: an inward spiral of ``R = max(1, ceil(d / w))`` rings, ``d`` the largest distance from
 the center to an edge line. Ring ``r`` is the polygon scaled about the center by

@@ -187,12 +187,12 @@ def plans_waypoints(missions: Sequence[Mission], plans: Sequence[Plan]) -> list[
     padded = [m.with_corners(k) for m in missions]
     polygons = np.concatenate([m.corners[np.asarray(p.order)] for m, p in zip(padded, plans)])
     counts = np.concatenate([m.corner_counts[np.asarray(p.order)] for m, p in zip(padded, plans)])
-    starts = np.concatenate([p.corners for p in plans])
+    entry_corners = np.concatenate([p.corners for p in plans])
     patterns = np.concatenate([p.patterns for p in plans])
     widths = np.concatenate(
         [np.full(len(p.order), m.sweep_width, dtype=np.float64) for m, p in zip(missions, plans)]
     )
-    flat, lengths = coverage_paths(polygons, starts, patterns, widths, counts=counts)
+    flat, lengths = coverage_paths(polygons, entry_corners, patterns, widths, counts=counts)
     areas = np.array([len(p.order) for p in plans])
     if np.any(areas == 0):
         raise ValueError(f"plan {int(np.flatnonzero(areas == 0)[0])} visits no area")

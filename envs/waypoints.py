@@ -25,7 +25,7 @@ def coverage_waypoints(
     """The coverage path of one area flown in one mode, entry to exit.
 
     :param polygon: ``(K, 2)`` convex counter-clockwise polygon
-    :param corner: start corner index ``k``
+    :param corner: entry corner index ``k``
     :param pattern: pattern index ``z``
     :param sweep_width: sensor footprint ``w``
     :return: ``(W, 2)`` waypoints; the first is corner ``k``, the last the mode's exit point
@@ -33,31 +33,31 @@ def coverage_waypoints(
     polygon = np.asarray(polygon, dtype=np.float64)
     k_corners = polygon.shape[0]
     if not 0 <= corner < k_corners:
-        raise ValueError(f"start corner {corner} out of range [0, {k_corners})")
+        raise ValueError(f"entry corner {corner} out of range [0, {k_corners})")
     if pattern not in (LAWNMOWER_V, LAWNMOWER_H, SPIRAL):
         raise ValueError(f"pattern {pattern} out of range [0, {N_PATTERNS})")
-    start = polygon[corner]
+    entry = polygon[corner]
     center = polygon.mean(axis=0)
     if pattern == SPIRAL:
         rings = int(_spiral_rings(polygon, sweep_width))
         scale = 1.0 - np.arange(rings) / rings  # ring r: 1 - r / R
         ccw = np.roll(polygon, -corner, axis=0)  # corners k, k + 1, ... counter-clockwise
         ring_pts = (center + scale[:, None, None] * (ccw - center)).reshape(-1, 2)
-        # ring 0 starts at the start corner itself, which is the path's first point
-        return np.concatenate([start[None], ring_pts[1:], center[None]], axis=0)
+        # ring 0 begins at the entry corner itself, which is the path's first point
+        return np.concatenate([entry[None], ring_pts[1:], center[None]], axis=0)
     axis = 0 if pattern == LAWNMOWER_V else 1
     other = 1 - axis
     m = int(_lane_counts(polygon, axis, sweep_width))
     lo_ext, hi_ext = polygon[:, axis].min(), polygon[:, axis].max()
     pos = lo_ext + (np.arange(m) + 0.5) * (hi_ext - lo_ext) / m
     lo, hi = _clip_line(polygon, axis, pos)
-    if start[axis] > center[axis] + _EPS:
+    if entry[axis] > center[axis] + _EPS:
         pos, lo, hi = pos[::-1], lo[::-1], hi[::-1]
-    up = start[other] <= center[other] + _EPS
-    flown_up = (np.arange(m) % 2 == 0) == up  # lanes alternate, the first one away from the start
+    up = entry[other] <= center[other] + _EPS
+    flown_up = (np.arange(m) % 2 == 0) == up  # lanes alternate, the first one away from the entry
     ends = np.where(flown_up[:, None], np.stack([lo, hi], axis=1), np.stack([hi, lo], axis=1))
     pts = np.empty((2 * m + 1, 2))
-    pts[0] = start
+    pts[0] = entry
     pts[1:, axis] = np.repeat(pos, 2)
     pts[1:, other] = ends.reshape(-1)
     return pts
@@ -66,7 +66,7 @@ def coverage_waypoints(
 def plan_waypoints(
     corners: np.ndarray,
     order: np.ndarray,
-    starts: np.ndarray,
+    entry_corners: np.ndarray,
     patterns: np.ndarray,
     sweep_width: float,
     counts: np.ndarray | None = None,
@@ -76,7 +76,7 @@ def plan_waypoints(
 
     :param corners: ``(N, K, 2)`` the mission's polygons
     :param order: ``(n,)`` visited areas in order
-    :param starts: ``(n,)`` start corner of each visited area
+    :param entry_corners: ``(n,)`` entry corner of each visited area
     :param patterns: ``(n,)`` pattern of each visited area
     :param sweep_width: sensor footprint ``w``
     :param counts: ``(N,)`` corners of each area (padded polygons, ``envs.geometry``), or ``None``
@@ -87,31 +87,31 @@ def plan_waypoints(
         raise ValueError("plan_waypoints needs at least one visited area")
     visited = None if counts is None else np.asarray(counts)[order]
     flat, _ = coverage_paths(
-        np.asarray(corners, dtype=np.float64)[order], starts, patterns, sweep_width, counts=visited
+        np.asarray(corners, dtype=np.float64)[order], entry_corners, patterns, sweep_width, counts=visited
     )
     return np.concatenate([flat, flat[:1]], axis=0)
 
 
 def _spiral_paths(
-    poly: np.ndarray, starts: np.ndarray, start: np.ndarray, center: np.ndarray, width: np.ndarray
+    poly: np.ndarray, entry_corners: np.ndarray, entry: np.ndarray, center: np.ndarray, width: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Spiral paths of ``S`` polygons, padded: ``(S, R K + 1, 2)`` points and ``(S,)`` lengths."""
     n, k_corners = poly.shape[:2]
     rings = _spiral_rings(poly, width)  # (S,)
     scale = 1.0 - np.arange(rings.max())[None] / rings[:, None]  # (S, R): ring r at 1 - r / R
-    ccw = poly[np.arange(n)[:, None], (starts[:, None] + np.arange(k_corners)) % k_corners]
+    ccw = poly[np.arange(n)[:, None], (entry_corners[:, None] + np.arange(k_corners)) % k_corners]
     ring_pts = center[:, None, None] + scale[..., None, None] * (ccw[:, None] - center[:, None, None])
     ring_pts = ring_pts.reshape(n, -1, 2)  # (S, R K, 2), padded rings at the end
-    used = rings * k_corners  # ring 0 starts at the start corner, the path's first point
+    used = rings * k_corners  # ring 0 begins at the entry corner, the path's first point
     path = np.empty((n, ring_pts.shape[1] + 1, 2))
-    path[:, 0] = start
+    path[:, 0] = entry
     path[:, 1:-1] = ring_pts[:, 1:]
     path[np.arange(n), used] = center  # the exit, right after the last real ring point
     return path, used + 1
 
 
 def _lawnmower_paths(
-    poly: np.ndarray, axis: int, start: np.ndarray, center: np.ndarray, width: np.ndarray
+    poly: np.ndarray, axis: int, entry: np.ndarray, center: np.ndarray, width: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Lawnmower paths (lanes across ``axis``) of ``L`` polygons, padded: ``(L, 2 M + 1, 2)``
     points and ``(L,)`` lengths."""
@@ -121,14 +121,14 @@ def _lawnmower_paths(
     lane = np.arange(m.max())[None]  # (1, M); lanes at or beyond m are padding
     pos = lo_ext[:, None] + (lane + 0.5) * (hi_ext - lo_ext)[:, None] / m[:, None]
     lo, hi = _clip_line(poly, axis, pos)
-    flip = start[:, axis] > center[:, axis] + _EPS  # lanes flown in decreasing sweep coordinate
+    flip = entry[:, axis] > center[:, axis] + _EPS  # lanes flown in decreasing sweep coordinate
     src = np.where(flip[:, None], m[:, None] - 1 - lane, lane).clip(0)
     pos, lo, hi = (np.take_along_axis(x, src, axis=1) for x in (pos, lo, hi))
-    up = start[:, other] <= center[:, other] + _EPS
+    up = entry[:, other] <= center[:, other] + _EPS
     flown_up = (lane % 2 == 0) == up[:, None]
     ends = np.where(flown_up[..., None], np.stack([lo, hi], -1), np.stack([hi, lo], -1))
     path = np.empty((poly.shape[0], 2 * lane.shape[1] + 1, 2))
-    path[:, 0] = start
+    path[:, 0] = entry
     path[:, 1:, axis] = np.repeat(pos, 2, axis=1)
     path[:, 1:, other] = ends.reshape(poly.shape[0], -1)
     return path, 2 * m + 1
@@ -136,7 +136,7 @@ def _lawnmower_paths(
 
 def coverage_paths(
     polygons: np.ndarray,
-    starts: np.ndarray,
+    entry_corners: np.ndarray,
     patterns: np.ndarray,
     sweep_width: float | np.ndarray,
     counts: np.ndarray | None = None,
@@ -144,40 +144,44 @@ def coverage_paths(
     """:func:`coverage_waypoints` of many (polygon, mode) pairs at once, concatenated.
 
     :param polygons: ``(A, K, 2)`` convex counter-clockwise polygons
-    :param starts: ``(A,)`` start corner of each
+    :param entry_corners: ``(A,)`` entry corner of each
     :param patterns: ``(A,)`` pattern of each
     :param sweep_width: ``w``, a float or ``(A,)`` (one per polygon)
     :param counts: ``(A,)`` corners of each polygon (the first ``counts[a]`` are real, the rest
-        padding: ``envs.geometry``), or ``None`` (all ``K``); a start must be a real corner
+        padding: ``envs.geometry``), or ``None`` (all ``K``); an entry corner must be a real one
     :return: ``(sum(lengths), 2)`` the paths one after the other, and ``lengths`` ``(A,)``
     """
     poly = np.asarray(polygons, dtype=np.float64)
     checked = check_counts(counts, poly.shape[:1], poly.shape[1]) if poly.ndim == 3 else None
     if checked is not None:
-        return _coverage_paths_padded(poly, starts, patterns, sweep_width, checked)
-    return _coverage_paths(poly, starts, patterns, sweep_width)
+        return _coverage_paths_padded(poly, entry_corners, patterns, sweep_width, checked)
+    return _coverage_paths(poly, entry_corners, patterns, sweep_width)
 
 
 def _coverage_paths_padded(
     poly: np.ndarray,
-    starts: np.ndarray,
+    entry_corners: np.ndarray,
     patterns: np.ndarray,
     sweep_width: float | np.ndarray,
     counts: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`coverage_paths` of padded polygons: each group of equal corner count on its real corners."""
-    starts = np.asarray(starts, dtype=np.int64)
+    entry_corners = np.asarray(entry_corners, dtype=np.int64)
     patterns = np.asarray(patterns, dtype=np.int64)
     n = poly.shape[0]
     width = np.broadcast_to(np.asarray(sweep_width, dtype=np.float64), (n,))
-    if starts.shape != (n,) or np.any((starts < 0) | (starts >= counts)):
-        bad = int(np.flatnonzero((starts < 0) | (starts >= counts))[0]) if starts.shape == (n,) else 0
-        raise ValueError(f"start corner of polygon {bad} out of range [0, {counts[bad]})")
+    if entry_corners.shape != (n,) or np.any((entry_corners < 0) | (entry_corners >= counts)):
+        bad = (
+            int(np.flatnonzero((entry_corners < 0) | (entry_corners >= counts))[0])
+            if entry_corners.shape == (n,)
+            else 0
+        )
+        raise ValueError(f"entry corner of polygon {bad} out of range [0, {counts[bad]})")
     paths: list[np.ndarray] = [np.empty((0, 2))] * n
     lengths = np.zeros(n, dtype=np.int64)
     for c in np.unique(counts):
         idx = np.flatnonzero(counts == c)
-        flat, length = _coverage_paths(poly[idx, :c], starts[idx], patterns[idx], width[idx])
+        flat, length = _coverage_paths(poly[idx, :c], entry_corners[idx], patterns[idx], width[idx])
         lengths[idx] = length
         for a, piece in zip(idx, np.split(flat, np.cumsum(length)[:-1])):
             paths[a] = piece
@@ -185,18 +189,18 @@ def _coverage_paths_padded(
 
 
 def _coverage_paths(
-    poly: np.ndarray, starts: np.ndarray, patterns: np.ndarray, sweep_width: float | np.ndarray
+    poly: np.ndarray, entry_corners: np.ndarray, patterns: np.ndarray, sweep_width: float | np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """:func:`coverage_paths` of polygons that use all their ``K`` corners."""
-    starts = np.asarray(starts, dtype=np.int64)
+    entry_corners = np.asarray(entry_corners, dtype=np.int64)
     patterns = np.asarray(patterns, dtype=np.int64)
     n, k_corners = poly.shape[:2]
     width = np.broadcast_to(np.asarray(sweep_width, dtype=np.float64), (n,))
-    if np.any((starts < 0) | (starts >= k_corners)):
-        raise ValueError(f"start corner out of range [0, {k_corners})")
+    if np.any((entry_corners < 0) | (entry_corners >= k_corners)):
+        raise ValueError(f"entry corner out of range [0, {k_corners})")
     if np.any((patterns < 0) | (patterns >= N_PATTERNS)):
         raise ValueError(f"pattern out of range [0, {N_PATTERNS})")
-    start = poly[np.arange(n), starts]  # (A, 2)
+    entry = poly[np.arange(n), entry_corners]  # (A, 2)
     center = poly.mean(axis=1)  # (A, 2)
     groups: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # (polygons, padded paths, lengths)
     spiral = np.flatnonzero(patterns == SPIRAL)
@@ -204,13 +208,15 @@ def _coverage_paths(
         groups.append(
             (
                 spiral,
-                *_spiral_paths(poly[spiral], starts[spiral], start[spiral], center[spiral], width[spiral]),
+                *_spiral_paths(
+                    poly[spiral], entry_corners[spiral], entry[spiral], center[spiral], width[spiral]
+                ),
             )
         )
     for pattern, axis in ((LAWNMOWER_V, 0), (LAWNMOWER_H, 1)):
         idx = np.flatnonzero(patterns == pattern)
         if idx.size:
-            groups.append((idx, *_lawnmower_paths(poly[idx], axis, start[idx], center[idx], width[idx])))
+            groups.append((idx, *_lawnmower_paths(poly[idx], axis, entry[idx], center[idx], width[idx])))
     lengths = np.zeros(n, dtype=np.int64)
     for idx, _, length in groups:
         lengths[idx] = length

@@ -26,7 +26,7 @@ def test_lawnmower_square_hand_computed(side: float, m: int) -> None:
     c = square(x0, y0, side)
     entries, exits, lengths = mode_points(c, W)
     s = side / m  # lane spacing
-    # every start corner: hop s/2 to the first lane, m lanes of length `side`, m-1 connections of s
+    # every entry corner: hop s/2 to the first lane, m lanes of length `side`, m-1 connections of s
     expected_len = s / 2 + m * side + (m - 1) * s
     np.testing.assert_allclose(lengths[:, LAWNMOWER_V], expected_len, rtol=1e-12)
     np.testing.assert_allclose(lengths[:, LAWNMOWER_H], expected_len, rtol=1e-12)
@@ -35,7 +35,7 @@ def test_lawnmower_square_hand_computed(side: float, m: int) -> None:
     x_far, x_near = x0 + (m - 0.5) * s, x0 + 0.5 * s
     y_far, y_near = y0 + (m - 0.5) * s, y0 + 0.5 * s
     # lawnmower_v from corner 0 (bottom-left): lanes swept to the right, exit on the right side,
-    # at the bottom (the start corner's y) when m is even, at the top when m is odd
+    # at the bottom (the entry corner's y) when m is even, at the top when m is odd
     np.testing.assert_allclose(exits[0, LAWNMOWER_V], [x_far, y0 if even else y0 + side], atol=1e-15)
     # from corner 2 (top-right): swept to the left, exit on the left side
     np.testing.assert_allclose(exits[2, LAWNMOWER_V], [x_near, y0 + side if even else y0], atol=1e-15)
@@ -113,7 +113,7 @@ def test_bad_sweep_width(bad: float) -> None:
 
 
 def test_waypoints_bad_indices() -> None:
-    with pytest.raises(ValueError, match="start corner 4"):
+    with pytest.raises(ValueError, match="entry corner 4"):
         coverage_waypoints(square(0.1, 0.1, 0.02), 4, 0)
     with pytest.raises(ValueError, match="pattern 3"):
         coverage_waypoints(square(0.1, 0.1, 0.02), 0, 3)

@@ -9,22 +9,22 @@ INF = np.inf
 
 
 @njit(cache=True)
-def nearest_neighbour(D: np.ndarray, start: int, start_mode: int) -> np.ndarray:
+def nearest_neighbour(D: np.ndarray, first_area: int, first_mode: int) -> np.ndarray:
     """Greedy order: from the current exit, go to the unvisited area whose cheapest mode is nearest.
 
     :param D: ``(n, M, n, M)`` cost tensor
-    :param start: first area
-    :param start_mode: its mode (fixes the first exit)
+    :param first_area: the area visited first
+    :param first_mode: its mode (fixes the first exit)
     :return: ``(n,)`` order
     """
     n = D.shape[0]
     m = D.shape[1]
     order = np.empty(n, dtype=np.int64)
     used = np.zeros(n, dtype=np.bool_)
-    order[0] = start
-    used[start] = True
-    cur = start
-    cur_mode = start_mode
+    order[0] = first_area
+    used[first_area] = True
+    cur = first_area
+    cur_mode = first_mode
     for t in range(1, n):
         best = INF
         bj = -1

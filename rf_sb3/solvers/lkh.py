@@ -58,10 +58,10 @@ def noon_bean_decode(tour: np.ndarray, n: int, m: int) -> tuple[np.ndarray, np.n
         consecutively along its zero-cost cycle (only then is the cost preserved exactly)
     """
     area = tour // m
-    starts = np.flatnonzero(area != np.roll(area, 1))
-    if starts.size == 0:  # a single area
+    changes = np.flatnonzero(area != np.roll(area, 1))  # positions where another area begins
+    if changes.size == 0:  # a single area
         return np.array([0], dtype=np.int64), np.array([tour[0] % m], dtype=np.int64), True
-    rolled = np.roll(tour, -int(starts[0]))
+    rolled = np.roll(tour, -int(changes[0]))
     area = rolled // m
     entered = np.flatnonzero(area != np.roll(area, 1))
     order, first = np.unique(area[entered], return_index=True)

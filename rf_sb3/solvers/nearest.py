@@ -20,13 +20,14 @@ def solve_nearest(
     fixed_modes: object = None,
 ) -> tuple[Plan, dict]:
     """Greedy construction: from the current exit go to the unvisited area and mode with the cheapest
-    leg; repeated from ``starts`` (area, mode) pairs, each order re-solved by exact mode DP; best kept.
+    leg; repeated from ``starts`` first (area, mode) pairs, each order re-solved by exact mode DP; best
+    kept.
 
     :param mission: the mission
     :param cost_model: ``"transit"``, ``"mission"`` or ``"tsp"``
-    :param seed: picks the start pairs (area 0 in mode 0 is always one of them)
+    :param seed: picks the first (area, mode) pairs (area 0 in mode 0 is always one of them)
     :param time_limit: unused; accepted for a uniform interface
-    :param starts: number of start (area, mode) pairs
+    :param starts: number of first (area, mode) pairs tried (the multi-start count)
     :param fixed_modes: fix every area's mode in advance (see ``make_problem``)
     :return: ``(plan, info)``
     """
