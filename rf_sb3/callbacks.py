@@ -291,3 +291,20 @@ class TimeBudgetCallback(UpdateEndCallback):
 
     def _on_step(self) -> bool:
         return self._hooked or not self._over()
+
+
+def with_time_budget(
+    callback: BaseCallback | list[BaseCallback] | None, max_minutes: float | None, verbose: int = 0
+) -> BaseCallback | list[BaseCallback] | None:
+    """``callback`` and, with ``max_minutes`` given, a :class:`TimeBudgetCallback` after it (as a list).
+
+    :param callback: the callback(s) given to ``learn`` (SB3's ``MaybeCallback``)
+    :param max_minutes: the wall-clock budget, or ``None`` (``callback`` unchanged)
+    :param verbose: the budget callback's verbosity
+    """
+    if max_minutes is None:
+        return callback
+    budget = TimeBudgetCallback(max_minutes, verbose=verbose)
+    if callback is None:
+        return [budget]
+    return [*callback, budget] if isinstance(callback, list) else [callback, budget]

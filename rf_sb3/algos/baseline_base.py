@@ -70,6 +70,38 @@ class Baseline:
         """Rows of a batch per drawn mission: ``n_rollouts * augment``."""
         return self.n_rollouts * self.augment
 
+    def rows_text(self) -> str:
+        """How a mission becomes rows, for error messages."""
+        if self.augment > 1:
+            return (
+                f"(n_rollouts={self.n_rollouts} starts x augment={self.augment} symmetries "
+                f"= {self.rows_per_mission} rows per mission)"
+            )
+        return f"n_rollouts={self.n_rollouts}"
+
+    def missions_per_update(self, num_envs: int, batch_size: int | None = None) -> int:
+        """Distinct missions per update of an env of ``num_envs`` rows: ``num_envs`` is
+        missions × starts × symmetries (:attr:`rows_per_mission`).
+
+        :param num_envs: the env's rows
+        :param batch_size: the missions per update asked for, checked against the env (``None``: any)
+        :raises ValueError: ``num_envs`` is not a multiple of :attr:`rows_per_mission`, or
+            ``batch_size`` differs from the env's missions per update
+        """
+        if num_envs % self.rows_per_mission:
+            raise ValueError(
+                f"env.num_envs={num_envs} is not a multiple of {self.rows_text()}: "
+                f"n_envs counts rows, missions x starts x symmetries"
+            )
+        missions = num_envs // self.rows_per_mission
+        if batch_size is not None and batch_size != missions:
+            raise ValueError(
+                f"batch_size={batch_size} conflicts with the env: {num_envs} env rows / "
+                f"{self.rows_text()} give {missions} missions per update (leave batch_size unset, "
+                f"or give an env of batch_size * {self.rows_per_mission} rows)"
+            )
+        return missions
+
     def setup(self, ctx: BaselineContext) -> None:
         """Bind the baseline to its context (called once the policy exists, and again after a load)."""
         self.ctx = ctx

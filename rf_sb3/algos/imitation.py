@@ -2,29 +2,29 @@
 
 from __future__ import annotations
 
+import contextlib
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
-from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from torch import nn
 
 from envs import Mission, make_corners
 from envs.heads import DEFAULT_CYCLE
-from rf_sb3.algos.batched_env import env_from_id
 from rf_sb3.algos.labels import FileLabels, LabelBatch, LabelSource, SolverLabels, check_solver
 from rf_sb3.algos.route_algorithm import RouteFormerAlgorithm
-from rf_sb3.algos.warm_start import init_policy_from
-from rf_sb3.callbacks import call_update_end
+from rf_sb3.algos.step_callbacks import emulate_env_steps
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 
 SelfImitation = TypeVar("SelfImitation", bound="Imitation")
 
-#: the wall clock of ``max_minutes`` and the throughput logs
+#: the wall clock of ``max_minutes``
 _clock = time.perf_counter
 #: entropy-tuple tag of the validation draws (never one of the training batches' ``[seed, i]``)
 _VAL_STREAM = (2**32 - 1, 7)
@@ -88,6 +88,10 @@ class Imitation(RouteFormerAlgorithm):
     :param _init_setup_model: build the network at creation
     """
 
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"RouteFormerPolicy": RouteFormerPolicy}
+    #: the wall-clock budget of the ``learn`` call in progress, in minutes
+    _budget_minutes: float | None = None
+
     def __init__(
         self,
         policy: str | type[RouteFormerPolicy],
@@ -116,20 +120,21 @@ class Imitation(RouteFormerAlgorithm):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ):
-        env = env_from_id(env, "Imitation", batch_size, seed, env_kwargs)
         super().__init__(
             policy,
             env,
-            learning_rate=learning_rate,
-            policy_kwargs=policy_kwargs,
+            learning_rate,
+            n_env_rows=batch_size,
+            max_grad_norm=max_grad_norm,
+            val_missions=val_missions,
+            reference_costs=reference_costs,
+            env_kwargs=env_kwargs,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
             verbose=verbose,
-            device=device,
-            support_multi_env=True,
-            monitor_wrapper=False,
             seed=seed,
-            supported_action_spaces=(spaces.MultiDiscrete,),
+            device=device,
         )
         if self.env is not None:
             batch_size = self.env.num_envs
@@ -147,23 +152,15 @@ class Imitation(RouteFormerAlgorithm):
         self.max_pending = int(max_pending)
         self.rotate = bool(rotate)
         self.augment = bool(augment)
-        self.max_grad_norm = max_grad_norm
         self.eval_freq = int(eval_freq)
-        self.val_missions = val_missions
-        self.reference_costs = (
-            None if reference_costs is None else np.asarray(reference_costs, dtype=np.float64)
-        )
         self.max_minutes = max_minutes
         # labels need a fixed seed to be resumable: without one, one is drawn now and saved
         self.label_seed = int(seed) if seed is not None else int(np.random.SeedSequence().entropy % 2**32)
-        self._n_updates = 0
         self._label_position = 0
-        self._missions_done = 0
         self.label_source: LabelSource | None = None
+        self._deadline: float | None = None  # of the ``learn`` call in progress
         if _init_setup_model:
-            self._setup_model()
-            if init_from is not None:
-                init_policy_from(self, init_from, what="init_from")
+            self._setup_and_warm_start(init_from)
 
     # ------------------------------------------------------------------ setup
     def _setup_model(self) -> None:
@@ -296,15 +293,45 @@ class Imitation(RouteFormerAlgorithm):
         self.train(labels)
         b, n = labels.order.shape
         self._missions_done += b
-        for _ in range(n):  # one env step per decision of every mission (as REINFORCE counts)
-            self.num_timesteps += b
-            callback.update_locals(locals())
-            if not callback.on_step():
-                return False
-        return True
+        # one env step per decision of every mission (as REINFORCE counts)
+        return emulate_env_steps(self, callback, np.full(b, n), n)
 
-    def _evaluate(self) -> dict[str, float]:
+    def _logs_after_update(self) -> dict[str, float]:
+        """Every ``eval_freq`` updates, the greedy cost (and gap) of ``val_missions``."""
+        if not (self.eval_freq and self.val_missions and self._n_updates % self.eval_freq == 0):
+            return {}
         return self._greedy_gap_logs(self.greedy_costs(self.val_missions))  # type: ignore[arg-type]
+
+    def _dump_due(self, log_interval: int, logs: dict[str, float]) -> bool:
+        """After every validation run, and every ``log_interval`` updates."""
+        return bool(logs) or super()._dump_due(log_interval, logs)
+
+    def _learn_callback(self, callback: MaybeCallback, max_minutes: float | None) -> MaybeCallback:
+        """``callback``; the budget (``max_minutes``, else the constructor's) is checked before
+        each update (:meth:`_out_of_time`)."""
+        if max_minutes is not None and not max_minutes > 0:
+            raise ValueError(f"max_minutes must be positive or None, got {max_minutes!r}")
+        self._budget_minutes = self.max_minutes if max_minutes is None else max_minutes
+        return callback
+
+    @contextlib.contextmanager
+    def _updates_session(self) -> Iterator[None]:
+        """The label source (background label workers run during the updates and are shut down
+        after them, also on an error) and the deadline of the budget."""
+        if self.label_source is None:
+            self.label_source = self._make_label_source()
+        budget = self._budget_minutes
+        self._deadline = None if budget is None else _clock() + 60.0 * budget
+        try:
+            if isinstance(self.label_source, SolverLabels):
+                self.label_source.start()
+            yield
+        finally:
+            self.label_source.close()
+            self._deadline = None
+
+    def _out_of_time(self) -> bool:
+        return self._deadline is not None and _clock() >= self._deadline
 
     def learn(
         self: SelfImitation,
@@ -317,7 +344,8 @@ class Imitation(RouteFormerAlgorithm):
         max_minutes: float | None = None,
     ) -> SelfImitation:
         """Train for ``total_timesteps`` env steps (one step = one area decision of one mission),
-        or until the time budget has passed. Background label workers run during the call and are
+        or until the time budget has passed, checked before each update
+        (:meth:`RouteFormerAlgorithm.learn`). Background label workers run during the call and are
         shut down when it returns (or raises).
 
         :param total_timesteps: env steps to train for
@@ -329,46 +357,15 @@ class Imitation(RouteFormerAlgorithm):
         :param max_minutes: this call's wall-clock budget (as ``REINFORCE.learn``'s); ``None``: the
             constructor's ``max_minutes``
         """
-        if max_minutes is not None and not max_minutes > 0:
-            raise ValueError(f"max_minutes must be positive or None, got {max_minutes!r}")
-        budget = self.max_minutes if max_minutes is None else max_minutes
-        self._check_reference_costs()
-        self._apply_saved_rng_state()
-        total_timesteps, callback = self._setup_learn(
-            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+            max_minutes=max_minutes,
         )
-        if self.label_source is None:
-            self.label_source = self._make_label_source()
-        callback.on_training_start(locals(), globals())
-        t_start = _clock()
-        deadline = None if budget is None else t_start + 60.0 * budget
-        steps_start, missions_start = self.num_timesteps, self._missions_done
-        try:
-            if isinstance(self.label_source, SolverLabels):
-                self.label_source.start()
-            while self.num_timesteps < total_timesteps:
-                if deadline is not None and _clock() >= deadline:
-                    break
-                self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
-                if not self._one_update(callback):
-                    break
-                for key, value in self._train_logs.items():
-                    self.logger.record_mean(key, value)
-                evaluated = bool(
-                    self.eval_freq and self.val_missions and self._n_updates % self.eval_freq == 0
-                )
-                if evaluated:
-                    for key, value in self._evaluate().items():
-                        self.logger.record(key, value)
-                if evaluated or (log_interval and self._n_updates % log_interval == 0):
-                    self._record_time_logs(steps_start, missions_start, _clock() - t_start)
-                    self.logger.dump(step=self.num_timesteps)
-                if not call_update_end(callback):  # checkpoints, signals, budgets: between updates
-                    break
-        finally:
-            self.label_source.close()
-        callback.on_training_end()
-        return self
 
     # ------------------------------------------------------------ save/load
     @classmethod
@@ -383,7 +380,7 @@ class Imitation(RouteFormerAlgorithm):
         return model
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "label_source"]
+        return [*super()._excluded_save_params(), "label_source", "_deadline", "_budget_minutes"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], []

@@ -2,87 +2,30 @@
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 import torch as th
-from gymnasium import spaces
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule, TensorDict
-from stable_baselines3.common.utils import safe_mean
 from torch import nn
 
-from envs import Mission, make_corners
+from envs import Mission
 from rf_sb3.algos.baselines import Baseline, make_baseline
-from rf_sb3.algos.batched_env import env_from_id
+from rf_sb3.algos.episodes import play_rows
 from rf_sb3.algos.mission_arrays import arrays_for_missions, missions_for_arrays
+from rf_sb3.algos.mission_sizes import MixedSizeMissions, SizeViews, check_mission_sizes, check_sizes_fit
 from rf_sb3.algos.route_algorithm import RouteFormerAlgorithm
-from rf_sb3.algos.warm_start import init_policy_from
-from rf_sb3.callbacks import TimeBudgetCallback, call_update_end
+from rf_sb3.algos.step_callbacks import emulate_env_steps
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 
 SelfREINFORCE = TypeVar("SelfREINFORCE", bound="REINFORCE")
 
 
-def _runs_of_the_same_mission(missions: list[Mission]) -> tuple[list[Mission], th.Tensor | None]:
-    """The first mission of each run of consecutive rows holding the same ``Mission`` object, and
-    the ``(len(missions),)`` index of each row's run (``None`` when every row is its own run)."""
-    starts = [i for i in range(len(missions)) if i == 0 or missions[i] is not missions[i - 1]]
-    if len(starts) == len(missions):
-        return missions, None
-    lengths = th.diff(th.tensor([*starts, len(missions)]))
-    return [missions[i] for i in starts], th.repeat_interleave(th.arange(len(starts)), lengths)
-
-
-def _check_mission_sizes(
-    sizes: list[int] | None, weights: list[float] | None, baseline: Baseline
-) -> tuple[list[int] | None, list[float] | None]:
-    """``mission_sizes`` as ints and ``mission_size_weights`` as probabilities (lists: saved as JSON).
-
-    :raises ValueError: naming the bad size or weight, or a baseline that cannot mix sizes
-    """
-    if sizes is None:
-        if weights is not None:
-            raise ValueError("mission_size_weights needs mission_sizes")
-        return None, None
-    sizes = list(sizes) if isinstance(sizes, (list, tuple)) else [sizes]
-    if not sizes:
-        raise ValueError("mission_sizes is empty (None: the env's n_areas)")
-    for i, n in enumerate(sizes):
-        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
-            raise ValueError(f"mission_sizes[{i}] = {n!r}: every size must be an integer >= 2")
-    if not baseline.mixes_sizes:
-        raise ValueError(
-            f"mission_sizes needs a baseline that judges each mission by its own rows (shared, "
-            f"exponential, critic, none); baseline {baseline.name!r} holds missions of one size"
-        )
-    if min(sizes) < baseline.n_rollouts:
-        raise ValueError(
-            f"mission_sizes: {min(sizes)} areas are fewer than the shared baseline's "
-            f"n_rollouts={baseline.n_rollouts} (its forced first areas)"
-        )
-    if weights is None:
-        probs = np.full(len(sizes), 1.0 / len(sizes))
-    else:
-        weights = list(weights) if isinstance(weights, (list, tuple)) else [weights]
-        if len(weights) != len(sizes):
-            raise ValueError(
-                f"mission_size_weights has {len(weights)} entries for {len(sizes)} mission_sizes"
-            )
-        for i, w in enumerate(weights):
-            if isinstance(w, bool) or not isinstance(w, (int, float, np.number)) or not w >= 0:
-                raise ValueError(f"mission_size_weights[{i}] = {w!r}: weights must be numbers >= 0")
-        total = float(sum(weights))
-        if not total > 0 or not np.isfinite(total):
-            raise ValueError(f"mission_size_weights sum to {total}: at least one must be > 0 (and finite)")
-        probs = np.asarray(weights, dtype=np.float64) / total
-    return [int(n) for n in sizes], [float(p) for p in probs]
-
-
-class REINFORCE(RouteFormerAlgorithm):
+class REINFORCE(MixedSizeMissions, RouteFormerAlgorithm):
     """
     REINFORCE (Williams, 1992) for coverage routing, with the baselines of the RouteFormer paper.
 
@@ -143,6 +86,10 @@ class REINFORCE(RouteFormerAlgorithm):
     :param _init_setup_model: build the network at creation
     """
 
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"RouteFormerPolicy": RouteFormerPolicy}
+    #: ``None`` only between SB3's ``load`` constructing the model and ``_setup_model``
+    baseline: Baseline
+
     def __init__(
         self,
         policy: str | type[RouteFormerPolicy],
@@ -171,44 +118,38 @@ class REINFORCE(RouteFormerAlgorithm):
     ):
         self.baseline_name = baseline
         self.baseline_kwargs = dict(baseline_kwargs or {})
-        self.baseline: Baseline = make_baseline(baseline, **self.baseline_kwargs)
-        self.mission_sizes, self.mission_size_weights = _check_mission_sizes(
-            mission_sizes, mission_size_weights, self.baseline
-        )
-        per_mission = self.baseline.rows_per_mission
-        env = env_from_id(env, "REINFORCE", (batch_size or 128) * per_mission, seed, env_kwargs)
+        self.mission_sizes, self.mission_size_weights = mission_sizes, mission_size_weights
+        # The baseline is built once. SB3's ``load`` constructs the model with the default
+        # arguments and ``_init_setup_model=False``, then sets the saved attributes: a loaded
+        # model's baseline is built by ``_setup_model`` from the saved name and options.
+        self.baseline = None  # type: ignore[assignment]
+        if _init_setup_model:
+            self.baseline = make_baseline(baseline, **self.baseline_kwargs)
+            self.mission_sizes, self.mission_size_weights = check_mission_sizes(
+                mission_sizes, mission_size_weights, self.baseline
+            )
+        per_mission = 1 if self.baseline is None else self.baseline.rows_per_mission
         super().__init__(
             policy,
             env,
-            learning_rate=learning_rate,
-            policy_kwargs=policy_kwargs,
+            learning_rate,
+            n_env_rows=(batch_size or 128) * per_mission,
+            max_grad_norm=max_grad_norm,
+            val_missions=val_missions,
+            reference_costs=reference_costs,
+            env_kwargs=env_kwargs,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
+            policy_kwargs=policy_kwargs,
             verbose=verbose,
-            device=device,
-            support_multi_env=True,
-            monitor_wrapper=False,
             seed=seed,
-            supported_action_spaces=(spaces.MultiDiscrete,),
+            device=device,
         )
-        if self.env is not None:
-            rows = self.missions_per_update(self.env.num_envs, self.baseline)
-            if batch_size is not None and batch_size != rows:
-                raise ValueError(
-                    f"batch_size={batch_size} conflicts with the env: {self.env.num_envs} env rows / "
-                    f"{self._rows_text(self.baseline)} give {rows} missions per update (leave "
-                    f"batch_size unset, or give an env of batch_size * {per_mission} rows)"
-                )
-            batch_size = rows
+        if self.env is not None and self.baseline is not None:
+            batch_size = self.baseline.missions_per_update(self.env.num_envs, batch_size)
+            check_sizes_fit(self.mission_sizes, int(self.observation_space["area_mask"].shape[0]))
         elif batch_size is None:
-            batch_size = 128
-        if self.env is not None and self.mission_sizes is not None:
-            largest = int(self.observation_space["area_mask"].shape[0])
-            if max(self.mission_sizes) > largest:
-                raise ValueError(
-                    f"mission_sizes: {max(self.mission_sizes)} areas exceed the env's max_areas={largest} "
-                    f"(give env_kwargs max_areas >= {max(self.mission_sizes)})"
-                )
+            batch_size = 128 if self.env is None else self.env.num_envs  # load: REINFORCE.load sets it
         if eval_freq is not None and eval_freq < 1:
             raise ValueError(f"eval_freq must be >= 1 update (or None: every epoch end), got {eval_freq}")
         if batch_size < 1:
@@ -217,40 +158,20 @@ class REINFORCE(RouteFormerAlgorithm):
             raise ValueError(f"epoch_size ({epoch_size}) must be at least batch_size ({batch_size})")
         self.batch_size = batch_size
         self.epoch_size = epoch_size
-        self.max_grad_norm = max_grad_norm
         self.ent_coef = ent_coef
         self.eval_freq = eval_freq
-        self.val_missions = val_missions
-        self.reference_costs = (
-            None if reference_costs is None else np.asarray(reference_costs, dtype=np.float64)
-        )
-        self._n_updates = 0
         self._epoch = 0
-        self._missions_done = 0
         self._mission_rng = np.random.default_rng(seed)
-        self._size_views: dict[int, RouteFormerPolicy] = {}
         if _init_setup_model:
-            self._setup_model()
-            if init_from is not None:
-                init_policy_from(self, init_from, what="init_from")
+            self._setup_and_warm_start(init_from)
 
-    # ------------------------------------------------------------------ setup
     def _setup_model(self) -> None:
         self._build_policy()
-        self._size_views = {}  # views of the (new) policy for smaller mission sizes
-        # The baseline is built once, in __init__; a load replaces the pickled attributes
-        # (baseline_name, baseline_kwargs) after __init__ ran with the defaults, so it is rebuilt
-        # only when those differ from what it was built from.
-        built = getattr(self, "baseline", None)
-        if (
-            built is None
-            or built.name != self.baseline_name
-            or getattr(built, "kwargs", None) != self.baseline_kwargs
-        ):
+        self._size_views = SizeViews(self.policy)  # views of the (new) policy for smaller sizes
+        if self.baseline is None:  # a loaded model (see __init__)
             self.baseline = make_baseline(self.baseline_name, **self.baseline_kwargs)
         saved = self.__dict__.pop("_baseline_state", None)
-        if saved is not None:
-            # Saved models hold missions as arrays; rebuild them.
+        if saved is not None:  # saved models hold missions as arrays; rebuild them
             self.baseline.set_state(missions_for_arrays(saved))
         self.val_missions = missions_for_arrays(self.val_missions)
         self._take_saved_rng_state()  # applied when it learns: ``load`` leaves the global RNG alone
@@ -259,66 +180,6 @@ class REINFORCE(RouteFormerAlgorithm):
         if self.env is not None:
             self._set_episode_kwargs()
         self.baseline.setup(self)  # REINFORCE is the baseline's context (policy, player, draw_missions)
-
-    @staticmethod
-    def _rows_text(baseline: Baseline) -> str:
-        if baseline.augment > 1:
-            return (
-                f"(n_rollouts={baseline.n_rollouts} starts x augment={baseline.augment} symmetries "
-                f"= {baseline.rows_per_mission} rows per mission)"
-            )
-        return f"n_rollouts={baseline.n_rollouts}"
-
-    @classmethod
-    def missions_per_update(cls, num_envs: int, baseline: Baseline) -> int:
-        """Distinct missions per update of an env of ``num_envs`` rows: ``num_envs`` is
-        missions × starts × symmetries (``baseline.rows_per_mission``).
-
-        :raises ValueError: ``num_envs`` is not a multiple of ``baseline.rows_per_mission``
-        """
-        if num_envs % baseline.rows_per_mission:
-            raise ValueError(
-                f"env.num_envs={num_envs} is not a multiple of {cls._rows_text(baseline)}: "
-                f"n_envs counts rows, missions x starts x symmetries"
-            )
-        return num_envs // baseline.rows_per_mission
-
-    def draw_missions(self, count: int, n_areas: int | None = None) -> list[Mission]:
-        """Draw ``count`` missions of the env's regime (seeded by the algorithm's seed).
-
-        :param count: number of missions
-        :param n_areas: their areas (default: the env's ``n_areas``)
-        """
-        cfg = self._env_config()
-        n = cfg.n_areas if n_areas is None else int(n_areas)
-        corners = make_corners(cfg.regime, n, count, self._mission_rng)
-        return [Mission(c, sweep_width=cfg.sweep_width, validate=False) for c in corners]
-
-    def draw_size(self) -> int:
-        """The areas per mission of the next update: the env's ``n_areas``, or with
-        ``mission_sizes`` one of them drawn with ``mission_size_weights`` (the mission RNG)."""
-        if self.mission_sizes is None:
-            return int(self._env_config().n_areas)
-        if len(self.mission_sizes) == 1:  # no draw: the same missions as without mission_sizes
-            return int(self.mission_sizes[0])
-        index = self._mission_rng.choice(len(self.mission_sizes), p=self.mission_size_weights)
-        return int(self.mission_sizes[index])
-
-    def policy_for_size(self, n_areas: int) -> RouteFormerPolicy:
-        """The trained policy, or for a smaller ``n_areas`` a view of it for that size sharing its
-        parameters (cached), in the same training mode: batches of small missions are padded to
-        their own size, and gradients land on the trained policy's tensors.
-
-        :param n_areas: the areas of every mission of the batch
-        """
-        if n_areas >= int(self.policy.observation_space["area_mask"].shape[0]):
-            return self.policy
-        view = self._size_views.get(n_areas)
-        if view is None:
-            view = self._size_views[n_areas] = self.policy.with_max_areas(n_areas, share_parameters=True)
-        if view.training != self.policy.training:
-            view.set_training_mode(self.policy.training)
-        return view
 
     # ------------------------------------------------------------- episodes
     def play(
@@ -330,17 +191,14 @@ class REINFORCE(RouteFormerAlgorithm):
         callback: BaseCallback | None = None,
     ) -> tuple[th.Tensor, th.Tensor, th.Tensor, dict[str, th.Tensor]] | None:
         """Play one episode per mission to the end with the :class:`EpisodePlayer` (encode once,
-        decode in torch; the env is not stepped). Missions may have different sizes.
+        decode in torch; the env is not stepped; rows of the same mission share one encoding:
+        :func:`~rf_sb3.algos.episodes.play_rows`). Missions may have different sizes.
 
         Gradients flow when called with grad enabled. For a training episode (``callback``
-        given) the time-step counter advances by one per decision of each mission and
-        ``callback.on_step`` is called once per decoder step after the episode, the last call
-        with ``infos`` holding each mission's ``"episode"`` record (``r`` = −cost, ``l`` = areas).
-
-        Consecutive rows holding the same ``Mission`` object (a mission's starts, as
-        :meth:`Baseline.expand` gives them) share one encoder pass: the policy encodes each run
-        once and the rows reuse its encoding (as POMO's reference code does), which plays the
-        same episodes as encoding every row.
+        given) ``callback.on_step`` is called once per decoder step after the episode, the time-step
+        counter advancing first by one per mission still deciding
+        (:func:`~rf_sb3.algos.step_callbacks.emulate_env_steps`: its locals), the last call with
+        ``infos`` holding each mission's ``"episode"`` record (``r`` = −cost, ``l`` = areas).
 
         Entropy: with ``ent_coef != 0`` the exact per-step joint entropies are summed (with
         gradients); otherwise the plan's ``−log p`` is returned, an unbiased estimate of the
@@ -355,73 +213,16 @@ class REINFORCE(RouteFormerAlgorithm):
         :return: costs ``(E,)``, log-probabilities ``(E,)``, entropies ``(E,)``, reset
             observation tensors; ``None`` when the callback stopped training
         """
-        player = self.player_for(policy)
-        distinct, repeat = _runs_of_the_same_mission(missions)
-        obs = player.observe(distinct)
-        encoding = None
-        if repeat is not None:  # one encoding per run of rows of the same mission
-            repeat = repeat.to(self.device)
-            encoding = policy.encode(obs).index(repeat)
-            obs = {key: value[repeat] for key, value in obs.items()}
         exact_entropy = callback is not None and self.ent_coef != 0 and th.is_grad_enabled()
-        ep = player.play(
-            obs,
-            deterministic=deterministic,
-            first_areas=first_areas,
-            with_entropy=exact_entropy,
-            encoding=encoding,
-        )
+        ep, obs = play_rows(self.player_for(policy), missions, deterministic, first_areas, exact_entropy)
         entropy = ep.entropy.sum(dim=1) if ep.entropy is not None else -ep.log_prob.detach()
         if callback is not None:
             n_steps = ep.n_steps.cpu().numpy()
-            t_total = ep.live.shape[1]
-            for t in range(t_total):
-                alive = n_steps > t
-                self.num_timesteps += int(alive.sum())
-                dones = n_steps == t + 1
-                infos: list[dict[str, Any]] = [{} for _ in missions]
-                if t == t_total - 1:
-                    cost = ep.costs.detach().cpu().numpy()
-                    for row in range(len(missions)):
-                        infos[row]["episode"] = {"r": -float(cost[row]), "l": int(n_steps[row])}
-                    self._update_info_buffer(infos, dones)
-                callback.update_locals(locals())
-                if not callback.on_step():
-                    return None
+            cost = ep.costs.detach().cpu().numpy()
+            records = [{"episode": {"r": -float(c), "l": int(n)}} for c, n in zip(cost, n_steps)]
+            if not emulate_env_steps(self, callback, n_steps, ep.live.shape[1], records):
+                return None
         return ep.costs, ep.log_prob, entropy, obs
-
-    def greedy_costs(self, policy: RouteFormerPolicy, missions: list[Mission]) -> np.ndarray:
-        """Greedy costs of ``policy`` on any number of missions of any sizes (eval mode, no autograd).
-
-        For the trained policy, the missions of each size are played together by its view for
-        that size (:meth:`policy_for_size`), so small missions are not padded to the largest.
-
-        :return: ``(len(missions),)``
-        """
-        if policy is not self.policy:
-            return self.player_for(policy).greedy_costs(missions)
-        sizes = np.array([m.n_areas for m in missions])
-        costs = np.empty(len(missions), dtype=np.float64)
-        for n in np.unique(sizes):
-            rows = np.flatnonzero(sizes == n)
-            player = self.player_for(self.policy_for_size(int(n)))
-            costs[rows] = player.greedy_costs([missions[i] for i in rows])
-        return costs
-
-    def draw_validation_missions(self, count: int) -> list[Mission]:
-        """``count`` validation missions: of the env's size, or spread evenly over
-        ``mission_sizes`` (the first ``count mod len(mission_sizes)`` sizes get one more).
-
-        :param count: number of missions
-        """
-        if self.mission_sizes is None:
-            return self.draw_missions(count)
-        k = len(self.mission_sizes)
-        return [
-            m
-            for i, n in enumerate(self.mission_sizes)
-            for m in self.draw_missions(count // k + (i < count % k), n)
-        ]
 
     # --------------------------------------------------------------- update
     def train(self, costs: th.Tensor, log_prob: th.Tensor, entropy: th.Tensor, values: th.Tensor) -> None:
@@ -478,16 +279,8 @@ class REINFORCE(RouteFormerAlgorithm):
         :param values: ``(E,)`` baseline costs
         :param n_steps: decisions per episode
         """
-        if self.ep_info_buffer is not None:  # None only outside ``learn``
-            elapsed = round((time.time_ns() - self.start_time) / 1e9, 6)
-            window = self.ep_info_buffer.maxlen or len(costs)
-            for cost in costs.detach()[-window:].cpu().tolist():
-                self.ep_info_buffer.append({"r": -cost, "l": n_steps, "t": elapsed})
+        self._record_episodes(costs, n_steps)
         self._train_logs["train/value_loss"] = float(((costs.detach() - values.detach()) ** 2).mean().item())
-
-    def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
-        """Unused: episode statistics come from the played costs (:meth:`_record_batch`), so a
-        ``Monitor``/``VecMonitor`` around the env does not count episodes twice."""
 
     def _epoch_end(self) -> dict[str, float]:
         self._epoch += 1
@@ -502,21 +295,19 @@ class REINFORCE(RouteFormerAlgorithm):
             return {}
         return self._greedy_gap_logs(self.greedy_costs(self.policy, self.val_missions))
 
-    def _record_train_logs(self) -> None:
-        """One update's values: ours under their names, plus SB3's standard names."""
-        for key, value in self._train_logs.items():
-            self.logger.record_mean(key, value)
-        if "train/entropy" in self._train_logs:  # SB3: entropy_loss = -mean(entropy)
-            self.logger.record_mean("train/entropy_loss", -self._train_logs["train/entropy"])
+    def _logs_after_update(self) -> dict[str, float]:
+        """The epoch end's (the baseline's test; validation without ``eval_freq``) and every
+        ``eval_freq`` updates the validation's."""
+        logs: dict[str, float] = {}
+        if self._n_updates % max(1, self.epoch_size // self.batch_size) == 0:
+            logs.update(self._epoch_end())
+        if self.eval_freq is not None and self._n_updates % self.eval_freq == 0:
+            logs.update(self._validate())
+        return logs
 
-    def _dump_logs(self, m_start: int, t_start: float) -> None:
-        """SB3's standard keys (``rollout/``, ``time/``, ``train/n_updates``) and ours, then dump."""
-        if self.ep_info_buffer:
-            self.logger.record("rollout/ep_rew_mean", safe_mean([ep["r"] for ep in self.ep_info_buffer]))
-            self.logger.record("rollout/ep_len_mean", safe_mean([ep["l"] for ep in self.ep_info_buffer]))
-        self._record_time_logs(self._num_timesteps_at_start, m_start, time.perf_counter() - t_start)
+    def _dump_logs(self, missions_start: int, t_start: float) -> None:
         self.logger.record("time/epoch", self._epoch)
-        self.logger.dump(step=self.num_timesteps)
+        super()._dump_logs(missions_start, t_start)
 
     def learn(
         self: SelfREINFORCE,
@@ -528,11 +319,10 @@ class REINFORCE(RouteFormerAlgorithm):
         progress_bar: bool = False,
         max_minutes: float | None = None,
     ) -> SelfREINFORCE:
-        """Train for ``total_timesteps`` env steps (one step = one area decision of one mission).
+        """Train for ``total_timesteps`` env steps (one step = one area decision of one mission),
+        in whole updates of ``batch_size`` missions (:meth:`RouteFormerAlgorithm.learn`).
 
-        Training runs in whole updates of ``batch_size`` missions, so it stops at the first update
-        boundary at or past ``total_timesteps``.
-
+        :param total_timesteps: env steps to train for (stops at the first update boundary at or past it)
         :param callback: SB3 callback(s); ``rf_sb3.callbacks.UpdateEndCallback`` ones also get
             ``on_update_end`` after every update (a ``False`` stops training there)
         :param log_interval: dump the logs every ``log_interval`` updates (0: only at the end)
@@ -542,46 +332,15 @@ class REINFORCE(RouteFormerAlgorithm):
         :param max_minutes: wall-clock budget; training stops after the update in progress
             when it is spent (``rf_sb3.callbacks.TimeBudgetCallback``)
         """
-        self._check_reference_costs()
-        if log_interval < 0:
-            raise ValueError(f"log_interval must be >= 0 updates, got {log_interval}")
-        if max_minutes is not None:
-            budget = TimeBudgetCallback(max_minutes, verbose=self.verbose)
-            if callback is None:
-                callback = [budget]
-            elif isinstance(callback, list):
-                callback = [*callback, budget]
-            else:
-                callback = [callback, budget]
-        self._apply_saved_rng_state()
-        total_timesteps, callback = self._setup_learn(
-            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+            max_minutes=max_minutes,
         )
-        callback.on_training_start(locals(), globals())
-        updates_per_epoch = max(1, self.epoch_size // self.batch_size)
-        t_start, m_start = time.perf_counter(), self._missions_done
-        dumped = True
-        while self.num_timesteps < total_timesteps:
-            self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
-            if not self._one_update(callback):
-                break
-            self._record_train_logs()
-            dumped = False
-            if self._n_updates % updates_per_epoch == 0:
-                for key, value in self._epoch_end().items():
-                    self.logger.record(key, value)
-            if self.eval_freq is not None and self._n_updates % self.eval_freq == 0:
-                for key, value in self._validate().items():
-                    self.logger.record(key, value)
-            if log_interval and self._n_updates % log_interval == 0:
-                self._dump_logs(m_start, t_start)
-                dumped = True
-            if not call_update_end(callback):
-                break
-        if not dumped:
-            self._dump_logs(m_start, t_start)
-        callback.on_training_end()
-        return self
 
     # ------------------------------------------------------------ save/load
     def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
@@ -609,7 +368,7 @@ class REINFORCE(RouteFormerAlgorithm):
         """
         model = super().load(path, env=env, **kwargs)
         if model.env is not None:
-            model.batch_size = model.missions_per_update(model.env.num_envs, model.baseline)
+            model.batch_size = model.baseline.missions_per_update(model.env.num_envs)
         return model
 
     def set_parameters(
@@ -621,8 +380,9 @@ class REINFORCE(RouteFormerAlgorithm):
         """SB3's ``set_parameters``. When the baseline has modules (rollout: the frozen policy;
         critic: its network) and the parameters include none of them
         (a warm start from policy weights: ``{"policy": state_dict}``, a MaskablePPO zip, or a
-        REINFORCE zip of another baseline), the baseline is rebuilt around the new policy, so
-        the rollout baseline's frozen copy is the loaded policy, not the initial one.
+        REINFORCE zip of another baseline), the baseline is set up again around the new policy
+        (as :func:`init_policy_from` does) and told so (:meth:`Baseline.reset_to_policy`), so the
+        rollout baseline's frozen copy is the loaded policy, not the initial one.
 
         :param load_path_or_dict: a saved zip, or a dict of ``state_dict``s by attribute name
         :param exact_match: every module of the model must be given
@@ -635,8 +395,8 @@ class REINFORCE(RouteFormerAlgorithm):
         super().set_parameters(params, exact_match=exact_match, device=device)
         wanted = {f"baseline.{name}" for name in self.baseline.torch_modules()}
         if wanted and not wanted & set(params):
-            self.baseline = make_baseline(self.baseline_name, **self.baseline_kwargs)
             self.baseline.setup(self)
+            self.baseline.reset_to_policy()
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "baseline", "_size_views"]
