@@ -181,3 +181,43 @@ def test_an_ignored_signal_stays_ignored(tmp_path):
         assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
     finally:
         signal.signal(signal.SIGINT, old)
+
+
+class RecordLocals(BaseCallback):
+    """Keeps what each ``on_step`` saw: the locals' names, ``num_timesteps``, ``dones``, ``infos``."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.seen: list[tuple] = []
+
+    def _on_training_start(self) -> None:
+        self.learn_locals = set(self.locals) - {"self", "callback"}
+
+    def _on_step(self) -> bool:
+        loc = self.locals
+        names = tuple(name for name in loc if name not in self.learn_locals)  # learn's: SB3's too
+        self.seen.append((names, self.num_timesteps, loc["n_steps"], loc["dones"].tolist(), loc["infos"]))
+        return True
+
+
+def test_played_episodes_give_each_decoder_step_its_explicit_locals():
+    """REINFORCE and Imitation call ``on_step`` once per decoder step with exactly
+    ``STEP_LOCALS`` (beside ``learn``'s, as SB3's): ``dones`` at the step each episode ends, its
+    ``"episode"`` record last; nothing of the player's internals."""
+    from rf_sb3 import Imitation
+    from rf_sb3.algos.step_callbacks import STEP_LOCALS
+
+    algo, record = make_algo(), RecordLocals()
+    algo.learn(STEPS, callback=record)
+    assert [s[:3] for s in record.seen] == [(STEP_LOCALS, 4 * t, t) for t in range(1, 6)]
+    assert [s[3] for s in record.seen] == [[False] * 4] * 4 + [[True] * 4]
+    assert all(info == {} for s in record.seen[:-1] for info in s[4])
+    assert [sorted(info["episode"]) for info in record.seen[-1][4]] == [["l", "r"]] * 4
+    assert all(info["episode"]["l"] == 5 and info["episode"]["r"] < 0 for info in record.seen[-1][4])
+    imitation = Imitation(
+        "RouteFormerPolicy", CoverageRoutingVecEnv(4, n_areas=5, seed=0), policy_kwargs=TINY,
+        n_workers=0, val_missions=0, seed=0,
+    )  # fmt: skip
+    record = RecordLocals()
+    imitation.learn(STEPS, callback=record)
+    assert [s[:4] for s in record.seen] == [(STEP_LOCALS, 4 * t, t, [t == 5] * 4) for t in range(1, 6)]
