@@ -131,7 +131,9 @@ def alone_parts(player, missions: list, repeats: int) -> dict[str, float]:
         encs = [policy.encode(o) for o in obs]
         return {
             "reset observation": cpu(lambda: [player.observe([m]) for m in missions]),
-            "encoding (encoder layers + the heads' precomputation)": cpu(lambda: [policy.encode(o) for o in obs]),
+            "encoding (encoder layers + the heads' precomputation)": cpu(
+                lambda: [policy.encode(o) for o in obs]
+            ),
             "20 decoder steps": cpu(
                 lambda: [decode(policy, e, DecodeState.from_obs(o), True) for e, o in zip(encs, obs)]
             ),
