@@ -192,7 +192,7 @@ def test_save_load_resume_gives_the_identical_next_update(tmp_path) -> None:
 
     loaded = REINFORCE.load(path, env=CoverageRoutingVecEnv(32, n_areas=5, seed=0))
     assert isinstance(loaded.baseline, SharedBaseline)
-    assert (loaded.baseline.n_rollouts, loaded.baseline.augment, loaded.batch_size) == (2, 8, 2)
+    assert (loaded.baseline.n_starts, loaded.baseline.augment, loaded.batch_size) == (2, 8, 2)
     assert loaded.baseline_kwargs == {"n_rollouts": 2, "augment": 8}
     loaded.learn(total_timesteps=5 * 32 * 1, reset_num_timesteps=False)
     for a, b in zip(expected, loaded.policy.parameters()):

@@ -57,8 +57,9 @@ class Baseline:
     """No baseline: ``b(s) = 0``; also the base class with every hook as a no-op."""
 
     name = "none"
-    #: starts (forced first areas) per mission in a batch (only the shared baseline uses more than one)
-    n_rollouts = 1
+    #: the multi-start count: starts (forced first areas) per mission in a batch, the shared
+    #: baseline's ``n_rollouts`` option (only it uses more than one)
+    n_starts = 1
     #: square symmetries each mission is played in (only the shared baseline uses more than one)
     augment = 1
     #: judges a batch of any one size (REINFORCE's ``mission_sizes``); the rollout baseline's
@@ -67,17 +68,17 @@ class Baseline:
 
     @property
     def rows_per_mission(self) -> int:
-        """Rows of a batch per drawn mission: ``n_rollouts * augment``."""
-        return self.n_rollouts * self.augment
+        """Rows of a batch per drawn mission: ``n_starts * augment``."""
+        return self.n_starts * self.augment
 
     def rows_text(self) -> str:
         """How a mission becomes rows, for error messages."""
         if self.augment > 1:
             return (
-                f"(n_rollouts={self.n_rollouts} starts x augment={self.augment} symmetries "
+                f"(n_rollouts={self.n_starts} starts x augment={self.augment} symmetries "
                 f"= {self.rows_per_mission} rows per mission)"
             )
-        return f"n_rollouts={self.n_rollouts}"
+        return f"n_rollouts={self.n_starts}"
 
     def missions_per_update(self, num_envs: int, batch_size: int | None = None) -> int:
         """Distinct missions per update of an env of ``num_envs`` rows: ``num_envs`` is

@@ -223,7 +223,7 @@ class SharedBaseline(Baseline):
                 f"shared baseline: n_rollouts must be >= 2 (or >= 1 with augment > 1), got "
                 f"n_rollouts={n_rollouts} with augment={augment}: a baseline needs 2 rows per mission"
             )
-        self.n_rollouts = int(n_rollouts)
+        self.n_starts = int(n_rollouts)  # the multi-start count
         self.augment = int(augment)
         #: names of the symmetries each mission is played in (:data:`rf_sb3.symmetry.TRANSFORMS`)
         self.transforms: tuple[str, ...] = tuple(TRANSFORMS)[: self.augment]
@@ -238,15 +238,15 @@ class SharedBaseline(Baseline):
             image
             for m in missions
             for image in (transform_mission(m, name) for name in self.transforms)
-            for _ in range(self.n_rollouts)
+            for _ in range(self.n_starts)
         ]
 
     def first_areas(self, n_missions: int, n_areas: int) -> np.ndarray:
         """``(n_missions * augment * n_rollouts,)`` forced first area of each row (the rows of
         :meth:`expand`)."""
-        if self.n_rollouts > n_areas:
-            raise ValueError(f"shared baseline: n_rollouts={self.n_rollouts} exceeds the {n_areas} areas")
-        return np.tile(np.arange(self.n_rollouts), n_missions * self.augment)
+        if self.n_starts > n_areas:
+            raise ValueError(f"shared baseline: n_rollouts={self.n_starts} exceeds the {n_areas} areas")
+        return np.tile(np.arange(self.n_starts), n_missions * self.augment)
 
     def values(self, missions: list[Mission], obs: dict[str, th.Tensor], costs: th.Tensor) -> th.Tensor:
         """The mean cost of each row's group (its drawn mission's ``rows_per_mission`` rows).

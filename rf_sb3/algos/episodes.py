@@ -22,11 +22,11 @@ from rf_sb3.policy.rollout import Rollout
 def runs_of_the_same_mission(missions: Sequence[Mission]) -> tuple[list[Mission], th.Tensor | None]:
     """The first mission of each run of consecutive rows holding the same ``Mission`` object, and
     the ``(len(missions),)`` index of each row's run (``None`` when every row is its own run)."""
-    starts = [i for i in range(len(missions)) if i == 0 or missions[i] is not missions[i - 1]]
-    if len(starts) == len(missions):
+    firsts = [i for i in range(len(missions)) if i == 0 or missions[i] is not missions[i - 1]]
+    if len(firsts) == len(missions):
         return list(missions), None
-    lengths = th.diff(th.tensor([*starts, len(missions)]))
-    return [missions[i] for i in starts], th.repeat_interleave(th.arange(len(starts)), lengths)
+    lengths = th.diff(th.tensor([*firsts, len(missions)]))
+    return [missions[i] for i in firsts], th.repeat_interleave(th.arange(len(firsts)), lengths)
 
 
 def play_rows(

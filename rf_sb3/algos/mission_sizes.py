@@ -43,10 +43,10 @@ def check_mission_sizes(
             f"mission_sizes needs a baseline that judges each mission by its own rows (shared, "
             f"exponential, critic, none); baseline {baseline.name!r} holds missions of one size"
         )
-    if min(sizes) < baseline.n_rollouts:
+    if min(sizes) < baseline.n_starts:
         raise ValueError(
             f"mission_sizes: {min(sizes)} areas are fewer than the shared baseline's "
-            f"n_rollouts={baseline.n_rollouts} (its forced first areas)"
+            f"n_rollouts={baseline.n_starts} (its forced first areas)"
         )
     if weights is None:
         probs = np.full(len(sizes), 1.0 / len(sizes))

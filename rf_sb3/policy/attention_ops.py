@@ -1,4 +1,4 @@
-"""Tensor operations of the decoder heads: row gathers, masking with a cached ``-1e9``, one-query
+"""Tensor operations of the decoders: row gathers, masking with a cached ``-1e9``, one-query
 attention and clipped compatibilities, and the geometric frames of Networks II/III.
 
 Shared by the decoder modules (:mod:`rf_sb3.policy.decoders`), the TorchScript fast decode

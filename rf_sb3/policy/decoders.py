@@ -4,7 +4,7 @@ Every decoder maps (encoding, decoding state, the actions of the heads before it
 logits ``M · tanh(·)`` over its choices, plus the mask of valid choices read from the observation:
 
 * ``"area"`` — Network I: context ``ĥ^C = W_F[h_G, h_first, h_last]`` (learned placeholders
-  before the first step), ``h^C = MHA_1(W_C1 ĥ^C, W_A1 h, W_A2 h)`` with ``n_attention_heads`` heads over the
+  before the first step), ``h^C = MHA_1(W_C1 ĥ^C, W_A1 h, W_A2 h)`` with ``n_attention_heads`` attention heads over the
   areas still valid, logits ``M · tanh((W_Q1 h^C)ᵀ (W_K1 h_j) / √d)``;
 * ``"start"`` — Network II: the current location as query, 1-head attention over the chosen
   area's corner embeddings, logits over the ``K`` corners;
@@ -101,15 +101,15 @@ class AreaDecoder(HeadDecoder):
         d = self.cfg.embed_dim
         wc = self.W_C1.weight
         wg, wf, wl = ((wc @ self.W_F.weight[:, i * d : (i + 1) * d]).T for i in range(3))
-        start = self.first_placeholder @ wf + self.last_placeholder @ wl
-        return th.stack([wg, wf, wl, start.expand(d, d)])
+        placeholder = self.first_placeholder @ wf + self.last_placeholder @ wl
+        return th.stack([wg, wf, wl, placeholder.expand(d, d)])
 
     def precompute(self, enc: Encoding) -> dict[str, th.Tensor]:
         """Static parts: ``Q_1 = W_C1 W_F [h_G, h_first, h_last]`` is linear, so ``W_C1 W_F`` is applied
         to each third ahead (to ``h_G``, to every ``h_j`` and to the placeholders)."""
         bsz, n, d = enc.nodes.shape
         h = self.cfg.n_attention_heads
-        wg, wf, wl, start_rows = self.folded(
+        wg, wf, wl, placeholder_rows = self.folded(
             "context",
             self._context_maps,
             self.W_C1.weight,
@@ -121,7 +121,7 @@ class AreaDecoder(HeadDecoder):
             "q_graph": enc.graph @ wg,
             "q_first": enc.nodes @ wf,
             "q_last": enc.nodes @ wl,
-            "q_start": start_rows[0].expand(bsz, d),
+            "q_placeholder": placeholder_rows[0].expand(bsz, d),
             "glimpse_k": (self.W_A1(enc.nodes) / math.sqrt(d // h))
             .view(bsz, n, h, d // h)
             .transpose(1, 2)
@@ -149,17 +149,17 @@ class AreaDecoder(HeadDecoder):
         """
         c, rows = enc.cache[self.name], enc.rows
         if started is False:
-            return c["q_graph"] + c["q_start"]
+            return c["q_graph"] + c["q_placeholder"]
         if started:
             first = self.first_part(enc, state.first) if first_part is None else first_part
             return c["q_graph"] + (first + c["q_last"][rows, state.last])
         first, last = state.first.clamp_min(0), state.last.clamp_min(0)
         tour = gather_rows(c["q_first"], first, rows) + gather_rows(c["q_last"], last, rows)
-        q_graph, q_start = c["q_graph"], c["q_start"]
+        q_graph, q_placeholder = c["q_graph"], c["q_placeholder"]
         if first.dim() > 1:  # a state per step (B, T): the static parts broadcast over the steps
             lead = (enc.batch_size, *([1] * (first.dim() - 1)), q_graph.shape[-1])
-            q_graph, q_start = q_graph.view(lead), q_start.reshape(lead)
-        return q_graph + th.where((state.first >= 0).unsqueeze(-1), tour, q_start)
+            q_graph, q_placeholder = q_graph.view(lead), q_placeholder.reshape(lead)
+        return q_graph + th.where((state.first >= 0).unsqueeze(-1), tour, q_placeholder)
 
     def first_part(self, enc: Encoding, first: th.Tensor) -> th.Tensor:
         """The first area's part of the context query, ``(B, d)``; ``first`` ``(B,)`` must be ``>= 0``."""

@@ -2,7 +2,7 @@
 
 :func:`rf_sb3.policy.player.decode` uses :func:`fast_decode` when it applies
 (:func:`fast_decode_applies`): greedy or sampled, no gradients, no teacher forcing, no entropy,
-the default heads ``area → start → pattern`` with their own decoders, no fixed head, and every
+the default decision heads ``area → start → pattern`` with their own decoders, no fixed head, and every
 row live with the same number of areas (forced first areas, multi-start, where no row has
 started). (REINFORCE samples its training episodes this way and scores them with gradients
 afterwards, :mod:`rf_sb3.policy.teacher`.) It computes **the same operations on the same
@@ -44,7 +44,7 @@ if TYPE_CHECKING:
 def fast_decode_applies(policy: RouteFormerPolicy, encoding: Encoding, state: DecodeState) -> int | None:
     """The number of steps every row takes if :func:`fast_decode` applies, else ``None``.
 
-    Needs: no autograd, the default heads with their own decoder classes, no row finished, the same
+    Needs: no autograd, the default decision heads with their own decoder classes, no row finished, the same
     number of areas left in every row, and every row started or none. Fixed and solved heads
     (masks that allow one value: ``fixed_heads``, TSP mode, ``solved_heads``) need nothing more:
     their masked softmax puts probability 1 (log-probability exactly 0) on that value, as the
@@ -65,7 +65,7 @@ def decode_steps(
     q_graph: th.Tensor,
     q_first: th.Tensor,
     q_last: th.Tensor,
-    q_start: th.Tensor,
+    q_placeholder: th.Tensor,
     glimpse_k: th.Tensor,
     glimpse_v: th.Tensor,
     logit_k: th.Tensor,
@@ -83,9 +83,9 @@ def decode_steps(
     current: th.Tensor,
     rows: th.Tensor,
     fill: th.Tensor,
-    forced_first: th.Tensor,
+    first_areas: th.Tensor,
     clip: float,
-    n_heads: int,
+    n_attention_heads: int,
     steps: int,
     deterministic: bool,
     started: bool,
@@ -97,7 +97,8 @@ def decode_steps(
     ``logits_for_query`` and the pattern head's gather, in their order, on the decoders' cached
     tensors (``B`` rows, ``N`` areas, ``K`` corners, ``P`` patterns, ``d`` and ``m`` the embeddings):
 
-    :param q_graph: ``(B, d)``, ``q_first``/``q_last`` ``(B, N, d)``, ``q_start`` ``(B, d)``: Network I's query parts
+    :param q_graph: ``(B, d)``, ``q_first``/``q_last`` ``(B, N, d)``, ``q_placeholder`` ``(B, d)``:
+        Network I's query parts (``q_placeholder``: the learned placeholders', before the first step)
     :param glimpse_k: ``(B, h, N, d / h)``, ``glimpse_v`` likewise, ``logit_k`` ``(B, N, d)``: Network I's keys
     :param kvl: ``(B, N, 3, K, m)`` Network II's keys, values and logit keys; ``centers`` ``(B, N, 2)``;
         ``query_bias`` ``(B, N, m)``; ``w_start`` ``(m, 4)`` the weight of ``W_C2``
@@ -105,10 +106,10 @@ def decode_steps(
     :param corner_mask: ``(B, N, K)``, ``pattern_mask`` ``(B, N, K, P)`` bool; ``exits`` ``(B, N, K, P, 2)``
     :param valid: ``(B, N)`` areas still valid; ``first``/``last`` ``(B,)``; ``current`` ``(B, 2)``
     :param rows: ``(B,)`` ``arange``; ``fill``: 0-dim masked logit
-    :param forced_first: ``(B,)`` long, with ``forced``: the area each row must choose at its first
+    :param first_areas: ``(B,)`` long, with ``forced``: the area each row must choose at its first
         step (no row started): the area head's mask there allows only it (the general loop's
         ``action_masks``), its glimpse still attends over every valid area
-    :param clip: ``M`` of ``M · tanh``; ``n_heads``: Network I's attention heads
+    :param clip: ``M`` of ``M · tanh``; ``n_attention_heads``: Network I's attention heads
     :param started: every row has made its first step (else none has)
     :return: actions ``(B, T, 3)`` and step log-probabilities ``(B, T)``
     """
@@ -120,14 +121,18 @@ def decode_steps(
     first_part = q_first[rows, first] if started else q_graph
     only_first = valid
     if forced:
-        only_first = valid & th.zeros_like(valid).scatter(1, forced_first.view(-1, 1), True)
+        only_first = valid & th.zeros_like(valid).scatter(1, first_areas.view(-1, 1), True)
     for t in range(steps):
         if started:
             q = q_graph + (first_part + q_last[rows, last])
         else:
-            q = q_graph + q_start
+            q = q_graph + q_placeholder
         glimpse = filled_attention(
-            q.view(bsz, n_heads, d // n_heads), glimpse_k, glimpse_v, valid.unsqueeze(-2), fill
+            q.view(bsz, n_attention_heads, d // n_attention_heads),
+            glimpse_k,
+            glimpse_v,
+            valid.unsqueeze(-2),
+            fill,
         )
         logits = clipped_compatibility(glimpse.reshape(bsz, d), logit_k, clip)
         area_mask = only_first if forced and t == 0 else valid
@@ -182,7 +187,7 @@ def fast_decode(
 
     :param policy: the policy whose decoders are used
     :param encoding: :meth:`RouteFormerPolicy.encode` of the missions
-    :param state: the start state (every row live, ``steps`` areas left in each)
+    :param state: the initial state (every row live, ``steps`` areas left in each)
     :param steps: decisions per row
     :param deterministic: greedy (each head's argmax) instead of sampling (torch's global RNG)
     :param first_areas: ``(B,)`` long, the valid area each row must visit first (no row started)
@@ -198,7 +203,7 @@ def fast_decode(
         area["q_graph"],
         area["q_first"],
         area["q_last"],
-        area["q_start"],
+        area["q_placeholder"],
         area["glimpse_k"],
         area["glimpse_v"],
         area["logit_k"],

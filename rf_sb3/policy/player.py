@@ -62,7 +62,7 @@ def decode(
 
     :param policy: the policy whose decoders are used
     :param encoding: :meth:`RouteFormerPolicy.encode` of the missions
-    :param state: the start state (:meth:`DecodeState.from_obs` of the reset observation)
+    :param state: the initial state (:meth:`DecodeState.from_obs` of the reset observation)
     :param deterministic: greedy (each head's argmax given the earlier heads) instead of sampling
     :param actions: ``(B, T, H)`` teacher-forced actions: their log-probabilities are computed
         instead of choosing actions

@@ -87,7 +87,7 @@ class MissionTensors:
     :param exits: ``(B, N, K, P, 2)`` exit point of every mode
     :param lengths: ``(B, N, K, P)`` coverage length of every mode
     :param area_mask: ``(B, N)`` bool, real areas
-    :param corner_mask: ``(B, N, K)`` bool, valid start corners per area
+    :param corner_mask: ``(B, N, K)`` bool, valid entry corners per area
     :param pattern_mask: ``(B, N, K, P)`` bool, valid patterns per area and corner
     :param extra: every other observation key (e.g. the mask table of a new decision head), as given
     """

@@ -27,7 +27,7 @@ if TYPE_CHECKING:
 
 
 def batched_log_probs_apply(policy: RouteFormerPolicy) -> bool:
-    """Whether :func:`episode_log_probs` can score ``policy``'s episodes: the default heads
+    """Whether :func:`episode_log_probs` can score ``policy``'s episodes: the default decision heads
     ``area → start → pattern`` with their own decoder classes."""
     return are_default_decoders(policy.decoders)
 
@@ -36,7 +36,7 @@ def step_states(encoding: Encoding, state: DecodeState, actions: th.Tensor, live
     """The decoding state before every step of given episodes, as one state with a step dimension.
 
     :param encoding: the episodes' encoding
-    :param state: the start state ``(B, ...)``
+    :param state: the initial state ``(B, ...)``
     :param actions: ``(B, T, 3)`` the episodes' actions (zeros after a row finished)
     :param live: ``(B, T)`` the real steps (a prefix of each row)
     :return: a :class:`DecodeState` whose fields are ``(B, T, ...)``: ``visited``/``area_valid``
@@ -91,7 +91,7 @@ def episode_log_probs(
 
     :param policy: the policy whose decoders score the actions
     :param encoding: the episodes' encoding
-    :param state: the start state ``(B, ...)``
+    :param state: the initial state ``(B, ...)``
     :param actions: ``(B, T, 3)`` long, valid actions (e.g. sampled by the policy)
     :param live: ``(B, T)`` the real steps
     :param first_areas: ``(B,)`` the forced first area of each row (its step-0 area probability is 1)
