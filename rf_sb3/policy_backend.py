@@ -23,6 +23,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from envs import Mission
+from envs.corner_view import corner_view
 from envs.heads import required_choices
 from rf_sb3.models.checkpoints import ALGOS, detect_algo
 from rf_sb3.models.loading import SHIPPED_MODEL, check_max_areas, load_model, with_max_areas
@@ -164,17 +165,14 @@ class SB3PolicyBackend:
         return self.player.batch_size
 
     def check_fits(self, missions: Sequence[Mission]) -> None:
-        """Raise ``ValueError`` naming the first mission above the cap or with other corners."""
+        """Raise ``ValueError`` naming the first mission above the cap. Areas of any corner count
+        plan: fewer than :attr:`n_corners` are padded and masked, more are read through
+        :attr:`n_corners` of their corners (:mod:`envs.corner_view`)."""
         for b, m in enumerate(missions):
             if self.max_areas is not None and m.n_areas > self.max_areas:
                 raise ValueError(
                     f"mission {b} has {m.n_areas} areas; this planner is capped at {self.max_areas} "
                     "(its max_areas); load it without max_areas to plan any size, or use a solver (method=...)"
-                )
-            if m.n_corners > self.n_corners:  # fewer are padded and masked by the player
-                raise ValueError(
-                    f"mission {b} has areas of up to {m.n_corners} corners; this model reads at most "
-                    f"{self.n_corners} corners per area (its encoder embeds that many): plan it with a solver (method=...)"
                 )
 
     def padded_areas(self, missions: Sequence[Mission]) -> int:
@@ -308,10 +306,11 @@ class SB3PolicyBackend:
             if was_training:
                 policy.set_training_mode(True)
 
-    @staticmethod
-    def _decisions(missions: Sequence[Mission], ep: Any, numbers: Sequence[int]) -> list[Decisions]:
+    def _decisions(self, missions: Sequence[Mission], ep: Any, numbers: Sequence[int]) -> list[Decisions]:
         """The decisions of each row of a played episode (``missions[b]`` is row ``b``'s mission,
-        ``numbers[b]`` its index in the caller's list, named in errors)."""
+        ``numbers[b]`` its index in the caller's list, named in errors). A mission the policy read
+        through fewer corners than it has (:mod:`envs.corner_view`) gets its entry corners mapped
+        back to its own and no cost (the episode priced the view, not the mission)."""
         actions = ep.plan_actions.cpu().numpy().astype(np.int64)
         n_steps = ep.n_steps.cpu().numpy()
         costs = ep.costs.double().cpu().numpy()
@@ -321,8 +320,12 @@ class SB3PolicyBackend:
                 raise RuntimeError(
                     f"mission {numbers[b]}: episode ended after {n_steps[b]} steps, expected {m.n_areas}"
                 )
-            choices = (c.copy() for c in required_choices(actions[b, : m.n_areas]))
-            out.append(Decisions(*choices, cost=float(costs[b])))
+            order, corners, patterns = (c.copy() for c in required_choices(actions[b, : m.n_areas]))
+            if m.n_corners <= self.n_corners:
+                out.append(Decisions(order, corners, patterns, cost=float(costs[b])))
+            else:
+                index = corner_view(m, self.n_corners)[1]
+                out.append(Decisions(order, index[order, corners], patterns, cost=None))
         return out
 
     def rollout(self, missions: Sequence[Mission], deterministic: bool) -> list[Decisions]:

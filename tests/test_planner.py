@@ -134,10 +134,10 @@ def test_model_limits_are_clear_errors() -> None:
     big = make_missions("paper", 25, 1, seed=0)[0]
     with pytest.raises(ValueError, match="mission 0 has 25 areas; this planner is capped at 20"):
         planner.plan(big)
-    hexagon = Mission.from_polygons([np.array([[0.2, 0.1], [0.3, 0.15], [0.3, 0.25], [0.2, 0.3], [0.1, 0.25], [0.1, 0.15]])])  # fmt: skip
-    with pytest.raises(ValueError, match="areas of up to 6 corners; this model reads at most 4 corners"):
-        planner.plan(hexagon)
     assert backend.calls == []  # refused before any rollout
+    # more corners than the model reads is no limit (read through 4 of them: envs.corner_view)
+    hexagon = Mission.from_polygons([np.array([[0.2, 0.1], [0.3, 0.15], [0.3, 0.25], [0.2, 0.3], [0.1, 0.25], [0.1, 0.15]])])  # fmt: skip
+    assert planner.plan(hexagon).order.tolist() == [0]
 
 
 @pytest.mark.parametrize(

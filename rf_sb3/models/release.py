@@ -106,7 +106,7 @@ def average_checkpoints(
     :raises ValueError: fewer than two checkpoints, a missing file, another architecture, bad weights
     """
     from rf_sb3.io.atomic import save_model_atomic
-    from rf_sb3.policy_backend import load_model
+    from rf_sb3.models.loading import load_model
 
     paths = _existing(checkpoints, "checkpoint")
     if len(paths) < 2:
