@@ -58,6 +58,10 @@ MODEL_ROWS: tuple[tuple[str, dict], ...] = (
     ("symmetry x 4 starts + mode_dp", {"decode": "symmetry", "starts": 4, "refine": "mode_dp"}),
     ("clusters + redecode", {"decode": "clusters", "refine": "redecode"}),
     ("two_stage start + redecode (hybrid)", {"decode": "two_stage", "refine": "redecode"}),
+    (
+        "two_stage start + redecode, fast rounds (hybrid)",
+        {"decode": "two_stage", "refine": "redecode", "rounds": "fast"},
+    ),
 )
 
 

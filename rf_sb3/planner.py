@@ -64,6 +64,7 @@ from envs import COST_MODELS, N_PATTERNS, Mission, Plan, make_plan, plans_waypoi
 from rf_sb3 import symmetry
 from rf_sb3.models.loading import load_model, planning_env_kwargs
 from rf_sb3.policy_backend import Decisions, PolicyBackend, SB3PolicyBackend
+from rf_sb3.redecode import check_rounds
 
 if TYPE_CHECKING:  # pragma: no cover
     from rf_sb3.solvers import Problem
@@ -268,7 +269,7 @@ class Planner:
         samples: int | None = None,
         refine: str | None = None,
         starts: int = 1,
-        rounds: int | None = None,
+        rounds: int | str | None = None,
     ) -> Plan | list[Plan]:
         """Plan one mission (returns a :class:`Plan`) or a sequence of them (returns a list).
 
@@ -282,7 +283,8 @@ class Planner:
         :param starts: greedy rollouts per mission (and symmetry): the greedy one and ``starts - 1``
             with forced first areas taken from its tour (model planners, ``"greedy"`` and
             ``"symmetry"``; at most the mission's number of areas are used)
-        :param rounds: rounds of ``refine="redecode"`` (``None``: ``rf_sb3.redecode.default_rounds``)
+        :param rounds: rounds of ``refine="redecode"`` (``None``: ``rf_sb3.redecode.default_rounds``;
+            ``"fast"``: ``rf_sb3.redecode.fast_rounds``, ``max(2, ceil(n / 25))``)
         :raises ValueError: naming the bad argument or the mission the model cannot take
         """
         single = isinstance(mission, Mission)
@@ -304,10 +306,7 @@ class Planner:
             raise ValueError(
                 "starts > 1 needs decode='greedy' or 'symmetry' (multi-start rollouts are greedy)"
             )
-        if rounds is not None and (
-            isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or rounds < 0
-        ):
-            raise ValueError(f"rounds must be a non-negative integer, got {rounds!r}")
+        check_rounds(rounds)
         if rounds is not None and refine != "redecode":
             raise ValueError("rounds= is the number of rounds of refine='redecode'")
         if refine == "redecode" and self.backend is None:
@@ -353,7 +352,7 @@ class Planner:
         samples: int,
         refine: str | None,
         n_starts: int = 1,
-        rounds: int | None = None,
+        rounds: int | str | None = None,
     ) -> list[Plan]:
         """All rollouts of all missions in one batched backend call per decoding kind; every
         candidate is refined (when asked), then each mission's cheapest is kept."""
@@ -413,7 +412,7 @@ class Planner:
         )
 
     def _tour_decode(
-        self, missions: list[Mission], decode: str, refine: str | None, rounds: int | None
+        self, missions: list[Mission], decode: str, refine: str | None, rounds: int | str | None
     ) -> list[Plan]:
         """``decode="clusters"`` (tours built from model-ordered clusters) or ``"two_stage"`` (the
         solver's tours), with the exact modes of their orders, then refined."""
@@ -440,7 +439,11 @@ class Planner:
         return plans  # already with the exact modes: "mode_dp" changes nothing
 
     def _redecode(
-        self, missions: list[Mission], plans: list[Plan], rounds: int | None, problems: Sequence[Problem]
+        self,
+        missions: list[Mission],
+        plans: list[Plan],
+        rounds: int | str | None,
+        problems: Sequence[Problem],
     ) -> list[Plan]:
         """``refine="redecode"`` of one plan per mission (``problems``: each mission's, built by the
         caller), all missions' windows decoded together."""

@@ -77,6 +77,34 @@ def default_rounds(n_areas: int, window: int) -> int:
     return max(8, int(np.ceil(n_areas / 2)))
 
 
+def fast_rounds(n_areas: int) -> int:
+    """``rounds="fast"``: ``max(2, ceil(n / 25))`` rounds (2 at 50 areas, 4 at 100, 8 at 200),
+    chosen on validation missions as the fewest that keep the hybrid ``two_stage`` start +
+    re-decoding below ``two_stage`` at 50 and 100 areas (``docs/scaling.md``)."""
+    return max(2, int(np.ceil(n_areas / 25)))
+
+
+def check_rounds(rounds: object) -> None:
+    """``rounds`` is ``None``, ``"fast"`` or a non-negative integer.
+
+    :raises ValueError: naming the bad value
+    """
+    if rounds is None or rounds == "fast":
+        return
+    if isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or rounds < 0:
+        raise ValueError(f"rounds must be a non-negative integer, 'fast' or None, got {rounds!r}")
+
+
+def rounds_for(n_areas: int, rounds: int | str | None, window: int) -> int:
+    """The rounds of a mission of ``n_areas``: :func:`default_rounds` for ``None``,
+    :func:`fast_rounds` for ``"fast"``, else ``rounds``."""
+    if rounds is None:
+        return default_rounds(n_areas, window)
+    if rounds == "fast":
+        return fast_rounds(n_areas)
+    return int(rounds)
+
+
 def phase(round_index: int, period: int, seed: int = 0) -> int:
     """The window offset of a round: ``(seed + round_index * step) % period``, ``step`` =
     :data:`PHASE_STEP` when it is co-prime with ``period`` (else 1), so every offset comes once
@@ -213,7 +241,7 @@ class SegmentRedecoder:
         self,
         missions: Sequence[Mission],
         orders: Sequence[np.ndarray],
-        rounds: int | None = None,
+        rounds: int | str | None = None,
         seed: int = 0,
         cost_tensors: Sequence[np.ndarray] | None = None,
     ) -> list[RedecodeResult]:
@@ -221,7 +249,8 @@ class SegmentRedecoder:
 
         :param missions: the missions
         :param orders: an initial order of each mission (a permutation of its areas)
-        :param rounds: rounds per mission (``0``: only the exact modes of the initial orders)
+        :param rounds: rounds per mission (``0``: only the exact modes of the initial orders;
+            ``"fast"``: :func:`fast_rounds`)
         :param seed: the first round's window offset (:func:`phase`)
         :param cost_tensors: each mission's ``(n, M, n, M)`` cost tensor in the cost model, if the
             caller has them (else they are built)
@@ -232,10 +261,7 @@ class SegmentRedecoder:
 
         if len(orders) != len(missions):
             raise ValueError(f"{len(orders)} orders for {len(missions)} missions")
-        if rounds is not None and (
-            isinstance(rounds, bool) or not isinstance(rounds, (int, np.integer)) or rounds < 0
-        ):
-            raise ValueError(f"rounds must be a non-negative integer or None, got {rounds!r}")
+        check_rounds(rounds)
         given = cost_tensors
         tours, costs, modes, cost_tensors, plan_rounds = [], [], [], [], []
         for b, (m, order) in enumerate(zip(missions, orders)):
@@ -250,7 +276,7 @@ class SegmentRedecoder:
             cost, mode = mode_dp(D, order)
             costs.append(cost)
             modes.append(mode)
-            r = default_rounds(m.n_areas, self.window) if rounds is None else int(rounds)
+            r = rounds_for(m.n_areas, rounds, self.window)
             plan_rounds.append(r if m.n_areas >= 4 else 0)  # a window needs 2 areas between 2 fixed ones
         initial_costs = list(costs)
         accepted, played, idle = [0] * len(missions), [0] * len(missions), [0] * len(missions)

@@ -182,3 +182,25 @@ def test_triangles_beside_squares_are_re_decoded_on_their_real_corners(backend) 
     assert plan.cost == pytest.approx(res.cost, rel=1e-12) and res.cost <= res.initial_cost + 1e-12
     planned = Planner(backend=backend).plan(mission, decode="clusters", refine="redecode", rounds=2)
     assert planned.cost == pytest.approx(envs.plan_cost(mission, planned), rel=1e-12)
+
+
+def test_fast_rounds_follow_the_size_and_bad_rounds_are_named():
+    from rf_sb3.redecode import check_rounds, fast_rounds, rounds_for
+
+    assert [fast_rounds(n) for n in (10, 50, 51, 100, 200)] == [2, 2, 3, 4, 8]
+    assert (
+        rounds_for(100, "fast", 18) == 4 and rounds_for(100, None, 18) == 50 and rounds_for(100, 3, 18) == 3
+    )
+    for bad in (-1, 1.5, True, "slow"):
+        with pytest.raises(ValueError, match="non-negative integer, 'fast' or None"):
+            check_rounds(bad)
+
+
+def test_planner_takes_fast_rounds():
+    from rf_sb3 import Planner
+
+    m = envs.make_missions("paper", 30, 1, seed=11)[0]
+    plan = Planner.load().plan(m, decode="two_stage", refine="redecode", rounds="fast")
+    start = Planner(method="two_stage").plan(m)
+    assert plan.cost <= start.cost + 1e-12  # never worse than the tour it re-decodes
+    assert plan.info.get("rounds", 0) <= 2  # fast_rounds(30) (absent when nothing improved)

@@ -7,7 +7,7 @@ Spec options (``rf-sb3 benchmark --methods routeformer:model=paper:decode=symmet
   hybrid start); ``samples``, ``starts`` (multi-start greedy rollouts, e.g.
   ``decode=symmetry:starts=4``): see ``Planner.plan``;
 * ``refine``: ``None`` (default), ``mode_dp``, ``local_search`` or ``redecode``; ``rounds``: the most
-  rounds of ``redecode`` (default ``rf_sb3.redecode.default_rounds``);
+  rounds of ``redecode`` (default ``rf_sb3.redecode.default_rounds``; ``fast``: ``fast_rounds``);
 * ``batch_size``: missions decoded together (default 64); ``device``: torch device (default
   ``auto``: CUDA when present);
 * ``max_areas``: refuse missions of more areas (``Planner.load(..., max_areas=)``; default: none,
@@ -66,7 +66,7 @@ class RouteFormerMethod(Method):
         seed: int = 0,
         max_areas: int | None = None,
         trusted: bool = False,
-        rounds: int | None = None,
+        rounds: int | str | None = None,
         label: str | None = None,
     ) -> None:
         from rf_sb3.models.registry import resolve
@@ -86,8 +86,12 @@ class RouteFormerMethod(Method):
             raise ValueError(f"routeformer: starts must be a positive integer, got {starts!r}")
         if starts > 1 and decode not in ("greedy", "symmetry"):
             raise ValueError("routeformer: starts > 1 needs decode=greedy or decode=symmetry")
-        if rounds is not None and (isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 0):
-            raise ValueError(f"routeformer: rounds must be a non-negative integer, got {rounds!r}")
+        from rf_sb3.redecode import check_rounds
+
+        try:
+            check_rounds(rounds)
+        except ValueError as exc:
+            raise ValueError(f"routeformer: {exc}") from None
         if rounds is not None and refine != "redecode":
             raise ValueError("routeformer: rounds is the number of rounds of refine=redecode")
         self.rounds = rounds

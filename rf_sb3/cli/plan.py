@@ -31,6 +31,19 @@ from rf_sb3.io.geojson import DEFAULT_SWEEP_WIDTH_M
 OUT_SUFFIXES = (".plan", ".geojson", ".json")
 
 
+def _rounds(text: str) -> int | str:
+    """``--rounds``: a non-negative integer or ``fast``."""
+    if text == "fast":
+        return text
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer or 'fast', got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer or 'fast', got {text!r}")
+    return value
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Register the ``plan`` subcommand's options."""
     parser.add_argument("mission", help="mission file: .geojson/.json (GeoJSON or project plan JSON) or .npz")
@@ -87,7 +100,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="refinement (default none); redecode: the model re-decodes windows of 18 areas of the tour",
     )
     parser.add_argument(
-        "--rounds", type=int, help="the most rounds of --refine redecode (default: by mission size)"
+        "--rounds",
+        type=_rounds,
+        help="the most rounds of --refine redecode: a number, or 'fast' (max(2, n/25)); default: max(8, n/2)",
     )
     parser.add_argument(
         "--cost-model",
