@@ -75,7 +75,7 @@ class REINFORCE(MixedSizeMissions, RouteFormerAlgorithm):
         e.g. ``1 / n`` spends about the same time on each size
     :param init_from: warm start: a saved model zip (REINFORCE or MaskablePPO with a
         RouteFormerPolicy of the same architecture) whose policy weights replace the initial
-        ones; the baseline is built around them (the rollout baseline's frozen copy included)
+        ones; the baseline is set up around them (the rollout baseline's frozen copy included)
     :param env_kwargs: keyword arguments of the batched env when ``env`` is the gym id
     :param stats_window_size: window of the episode statistics
     :param tensorboard_log: tensorboard log directory

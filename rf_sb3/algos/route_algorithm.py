@@ -45,8 +45,9 @@ class RouteFormerAlgorithm(BaseAlgorithm):
 
     Subclasses end their ``__init__`` with :meth:`_setup_and_warm_start` (when
     ``_init_setup_model``), call :meth:`_build_policy` and :meth:`_take_saved_rng_state` in
-    ``_setup_model``, :meth:`_apply_saved_rng_state` at the start of ``learn``, and save through
-    this class's :meth:`save`, which stores the torch RNG states.
+    ``_setup_model``, and implement :meth:`_one_update` (and, where they differ, the other hooks
+    of :meth:`learn`, which applies a loaded model's saved RNG state first); this class's
+    :meth:`save` stores the torch RNG states.
 
     :param policy: the policy model (``"RouteFormerPolicy"`` or a subclass)
     :param env: the VecEnv, or the gym id ``"RouteFormer/CoverageRouting-v0"`` to build a batched
