@@ -173,3 +173,21 @@ def test_symmetric_copies() -> None:
     copies = EpisodePlayer.symmetric(missions)
     assert [name for name, _ in copies] == list(symmetry.TRANSFORMS) * 2
     assert copies[0][1] is missions[0] and copies[8][1] is missions[1]
+
+
+def test_inference_context_switches_to_eval_mode_and_restores_it() -> None:
+    """``EpisodePlayer.inference``: eval mode and inference mode in the block, the training mode
+    restored after it (also on an error); a policy in eval mode already is left alone."""
+    policy = make_policy()
+    player = EpisodePlayer(policy)
+    policy.set_training_mode(True)
+    with player.inference() as switched:
+        assert switched and not policy.training and th.is_inference_mode_enabled()
+    assert policy.training and not th.is_inference_mode_enabled()
+    with pytest.raises(RuntimeError, match="inside"), player.inference():
+        raise RuntimeError("inside")
+    assert policy.training
+    policy.set_training_mode(False)
+    with player.inference() as switched:
+        assert not switched and not policy.training
+    assert not policy.training
