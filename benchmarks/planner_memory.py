@@ -35,6 +35,7 @@ th.set_num_threads(1)
 import envs
 from envs import CoverageRoutingEnv
 from rf_sb3.policy import RouteFormerPolicy, reset_observation, to_tensors
+from rf_sb3.policy.player import rollout
 
 def status(field):
     for line in Path("/proc/self/status").read_text().splitlines():
@@ -49,7 +50,7 @@ obs = to_tensors(reset_observation(envs.make_missions("paper", n, b, seed=0), ma
 with th.no_grad():
     Path("/proc/self/clear_refs").write_text("5")
     before = status("VmRSS")
-    policy.rollout(obs, deterministic=True)
+    rollout(policy, obs, deterministic=True)
     print(json.dumps({"peak": status("VmHWM") - before}))
 """
 

@@ -290,21 +290,13 @@ class SB3PolicyBackend:
 
     @contextlib.contextmanager
     def _inference(self) -> Iterator[None]:
-        """Eval mode and no autograd for the body; the policy's training mode is restored after
-        (rebuilt policies are made from the model's in eval mode and stay so)."""
-        import torch as th
-
-        policy = self.player.policy
-        was_training = policy.training
-        if was_training:  # a module walk: skipped in eval mode (the backend sets it once)
-            policy.set_training_mode(False)
-            self._players.clear()  # copies of a policy whose weights may have changed since
-        try:
-            with th.inference_mode():
-                yield
-        finally:
-            if was_training:
-                policy.set_training_mode(True)
+        """The player's inference context (:meth:`EpisodePlayer.inference`); when it had to switch
+        the policy out of training mode, the policies rebuilt for other sizes are dropped (copies
+        of weights that may have changed since)."""
+        with self.player.inference() as switched:
+            if switched:
+                self._players.clear()
+            yield
 
     def _decisions(self, missions: Sequence[Mission], ep: Any, numbers: Sequence[int]) -> list[Decisions]:
         """The decisions of each row of a played episode (``missions[b]`` is row ``b``'s mission,
