@@ -116,7 +116,8 @@ def plot(rows: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(SIZES), figsize=(4.2 * len(SIZES), 3.8))
+    n_lines = len({(r["run"], r["decode"]) for r in rows})
+    fig, axes = plt.subplots(1, len(SIZES), figsize=(4.2 * len(SIZES), 3.8 + 0.12 * n_lines))
     for ax, n in zip(axes, SIZES):
         keys = sorted({(r["run"], r["decode"]) for r in rows if int(r["n"]) == n})
         for run, decode in keys:
@@ -130,8 +131,9 @@ def plot(rows: list[dict], path: Path) -> None:
         ax.set_xlabel("training CPU-minutes")
         ax.set_ylabel("mean gap to best known, %")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=2, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.03 * n_lines / 2 + 0.03, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
