@@ -22,13 +22,29 @@ import json
 import sys
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from rf_sb3.cli.export import add_flight_options, flight_options, home_note, picture_home
 from rf_sb3.io.geojson import DEFAULT_SWEEP_WIDTH_M
 
+if TYPE_CHECKING:  # pragma: no cover
+    from envs import Mission
+    from rf_sb3.io import GeoFrame, GeoMission
+
 OUT_SUFFIXES = (".plan", ".geojson", ".json")
+
+
+def _geo_mission(mission: Mission, frame: GeoFrame | None) -> GeoMission | None:
+    """The mission on the ground in ``frame`` (its sweep width from the mission file), or ``None``."""
+    from rf_sb3.io import GeoMission
+
+    if frame is None:
+        return None
+    return GeoMission(
+        mission, frame, frame.to_metres(mission.sweep_width), sweep_width_from="the mission file"
+    )
 
 
 def _rounds(text: str) -> int | str:
@@ -143,7 +159,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _read_input(args: argparse.Namespace):
     """``(GeoMission | None, Mission, GeoFrame | None)`` from the input file."""
     from envs import Mission
-    from rf_sb3.io import GeoFrame, GeoMission, parse_geojson, read_project_json
+    from rf_sb3.io import GeoFrame, parse_geojson, read_project_json
     from rf_sb3.io.geojson import load_json
 
     path = Path(args.mission)
@@ -161,25 +177,11 @@ def _read_input(args: argparse.Namespace):
                 raise ValueError(f"--origin must be LON,LAT, got {args.origin!r}") from None
             mpu = args.metres_per_unit
             frame = GeoFrame(lon, lat, -mpu / 2, -mpu / 2, mpu)
-        geo = (
-            None
-            if frame is None
-            else GeoMission(
-                mission, frame, frame.to_metres(mission.sweep_width), sweep_width_from="the mission file"
-            )
-        )
-        return geo, mission, frame
+        return _geo_mission(mission, frame), mission, frame
     data = load_json(path)
     if isinstance(data, dict) and data.get("format") == "rf-sb3-plan":
         mission, _, frame = read_project_json(path)
-        geo = (
-            None
-            if frame is None
-            else GeoMission(
-                mission, frame, frame.to_metres(mission.sweep_width), sweep_width_from="the mission file"
-            )
-        )
-        return geo, mission, frame
+        return _geo_mission(mission, frame), mission, frame
     with warnings.catch_warnings(record=True) as caught:  # the input's problems, one line each
         warnings.simplefilter("always", UserWarning)
         geo = parse_geojson(
