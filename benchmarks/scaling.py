@@ -9,8 +9,13 @@ Missions: regime ``paper`` (``--regime dense`` for the dense one); the first ``c
 draw uses these seeds. Per size and method: mean cost, gap to the best known (the cheapest plan
 any row found on the instance; the long ``local_search`` reference run is one of the rows), worst
 gap, wall and CPU time per mission (one mission at a time, one thread, the model included), and
-peak memory (the rise of the process's peak resident set during one solve, reset per mission
-through ``/proc/self/clear_refs``; Linux only, else ``n/a``).
+with ``--memory`` peak memory (the rise of the process's peak resident set during one solve,
+reset per mission through ``/proc/self/clear_refs``; Linux only, else ``n/a``). ``--memory``
+re-runs the script with glibc's mmap threshold fixed, so that freed memory leaves the resident
+set; every large block is then mapped and unmapped, which slows the learned planner's tensors far
+more than the solvers: its times are only comparable without ``--memory`` (the default), and a
+cached row is re-run when it was measured in the other mode (the long reference run excepted:
+it only fixes the best known).
 
 Rows: ``nearest``, ``two_stage``, ``local_search`` (the full problem: entry corners and patterns
 free), the paper's fixed-entry setup (``fixed_entry``: every area's mode fixed in advance, then
@@ -138,12 +143,18 @@ def _reset_peak() -> int | None:
     return _status_kb("VmRSS")
 
 
+def _memory_mode() -> bool:
+    """Whether this process runs with the fixed mmap threshold of ``--memory``."""
+    return os.environ.get("MALLOC_MMAP_THRESHOLD_") is not None
+
+
 def run_method(method: Method, missions: list[Mission], cost_model: str) -> tuple[list[dict], float | None]:
-    """Solve every mission; ``(per-mission records, peak memory in MB or None)``."""
+    """Solve every mission; ``(per-mission records, peak memory in MB or None)`` (the peak only in
+    ``--memory`` mode)."""
     method.warmup(missions[0], cost_model)
     records, peaks = [], []
     for m in missions:
-        before = _reset_peak()
+        before = _reset_peak() if _memory_mode() else None
         cpu = time.process_time()
         r = method.solve_one(m, cost_model)
         cpu = time.process_time() - cpu
@@ -179,15 +190,25 @@ def run_size(
     for label, make in methods:
         tag = "" if regime == "paper" else f"{regime}_"
         path = cache / f"{tag}n{n}_c{count}_{cost_model}_{label.replace('/', '_').replace(' ', '_')}.json"
-        if path.exists():
-            saved = json.loads(path.read_text())
-        else:
+        saved = json.loads(path.read_text()) if path.exists() else None
+        if (
+            saved is not None
+            and label != REFERENCE_LABEL
+            and saved.get("memory_mode", True) != _memory_mode()
+        ):
+            saved = None  # timed in the other mode: not comparable with this run's rows
+        if saved is None:
             method = make() if callable(make) else make_method(str(make))
             method.label = label
             load = os.getloadavg()[0]
             t0 = time.perf_counter()
             records, peak = run_method(method, missions, cost_model)
-            saved = {"records": records, "peak_mb": peak, "load1": (load + os.getloadavg()[0]) / 2}
+            saved = {
+                "records": records,
+                "peak_mb": peak,
+                "load1": (load + os.getloadavg()[0]) / 2,
+                "memory_mode": _memory_mode(),
+            }
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(saved))
             print(f"[n={n}] {label}: {time.perf_counter() - t0:.1f} s wall", flush=True)
@@ -267,7 +288,6 @@ def _fixed_malloc_thresholds() -> None:
 
 
 def main() -> None:
-    _fixed_malloc_thresholds()
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -283,7 +303,12 @@ def main() -> None:
     parser.add_argument("--model-label", default="RouteFormer", help="name of the model's rows")
     parser.add_argument("--no-model", action="store_true", help="the solvers only")
     parser.add_argument("--no-docs", action="store_true", help="do not write docs/scaling.csv and the PNG")
+    parser.add_argument(
+        "--memory", action="store_true", help="measure peak memory (slows the learned rows: see above)"
+    )
     args = parser.parse_args()
+    if args.memory:
+        _fixed_malloc_thresholds()
     out = Path(args.out)
     sizes = [int(s) for s in args.sizes.split(",")]
     all_rows: list[dict] = []
