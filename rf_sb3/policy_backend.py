@@ -23,7 +23,6 @@ from typing import Any, Protocol
 import numpy as np
 
 from envs import Mission
-from envs.corner_view import corner_view
 from envs.heads import required_choices
 from rf_sb3.models.checkpoints import ALGOS, detect_algo
 from rf_sb3.models.loading import SHIPPED_MODEL, check_max_areas, load_model, with_max_areas
@@ -313,10 +312,10 @@ class SB3PolicyBackend:
                     f"mission {numbers[b]}: episode ended after {n_steps[b]} steps, expected {m.n_areas}"
                 )
             order, corners, patterns = (c.copy() for c in required_choices(actions[b, : m.n_areas]))
-            if m.n_corners <= self.n_corners:
+            index = self.player.corner_index(m)
+            if index is None:
                 out.append(Decisions(order, corners, patterns, cost=float(costs[b])))
             else:
-                index = corner_view(m, self.n_corners)[1]
                 out.append(Decisions(order, index[order, corners], patterns, cost=None))
         return out
 
