@@ -85,6 +85,7 @@ POLICY_KWARGS: dict[str, tuple[tuple[type, ...], tuple[float, float] | None]] = 
     "edge_features": ((str,), None),
     "distance_bias": ((int, float), (-1e6, 1e6)),
     "learn_distance_bias": ((bool,), None),
+    "candidate_areas": ((int, type(None)), (1, 1_000_000)),
 }
 
 #: observation keys of ``docs/observation.md`` (joint mode), plus a registered head's ``*_mask``

@@ -29,6 +29,18 @@ from rf_sb3.policy.decoders import AreaDecoder
 from rf_sb3.policy.state import DecodeState, Encoding
 
 
+def leg_lengths(enc: Encoding, state: DecodeState) -> th.Tensor:
+    """``(B, N)`` the shortest leg from the current position into each area (over its valid entry
+    corners; ``inf`` for padded areas).
+
+    :param enc: the episode's encoding (corners ``(B, N, K, 2)``, ``corner_mask`` ``(B, N, K)``)
+    :param state: the step's state (``current`` ``(B, 2)``)
+    """
+    mission = enc.mission
+    gaps = (mission.corners - state.current[:, None, None, :]).norm(dim=-1)  # (B, N, K)
+    return gaps.masked_fill(~mission.corner_mask, float("inf")).amin(-1)
+
+
 class DistanceBiasedAreaDecoder(AreaDecoder):
     """Network I with the bias of the module docstring added to its clipped logits.
 
@@ -45,17 +57,16 @@ class DistanceBiasedAreaDecoder(AreaDecoder):
         else:
             self.register_buffer("distance_alpha", th.tensor(float(alpha)), persistent=False)
 
-    def bias(self, enc: Encoding, state: DecodeState) -> th.Tensor:
+    def bias(self, enc: Encoding, state: DecodeState, legs: th.Tensor | None = None) -> th.Tensor:
         """``(B, N)`` the bias of this step (zeros before the first visit).
 
         :param enc: the episode's encoding (its mission tensors: corners ``(B, N, K, 2)``)
         :param state: the step's state (``current`` ``(B, 2)``, ``first`` ``(B,)``)
+        :param legs: :func:`leg_lengths` of the step if the caller has them
         """
-        mission = enc.mission
-        gaps = (mission.corners - state.current[:, None, None, :]).norm(dim=-1)  # (B, N, K)
-        gaps = gaps.masked_fill(~mission.corner_mask, float("inf")).amin(-1)
-        gaps = th.where(th.isfinite(gaps), gaps, th.zeros_like(gaps))  # padded areas: masked anyway
-        n_real = mission.area_mask.sum(-1, keepdim=True).clamp_min(2).to(gaps.dtype)
+        legs = leg_lengths(enc, state) if legs is None else legs
+        gaps = th.where(th.isfinite(legs), legs, th.zeros_like(legs))  # padded areas: masked anyway
+        n_real = enc.mission.area_mask.sum(-1, keepdim=True).clamp_min(2).to(gaps.dtype)
         started = (state.first >= 0)[:, None].to(gaps.dtype)
         return -self.distance_alpha * th.log2(n_real) * gaps * started
 
@@ -63,4 +74,4 @@ class DistanceBiasedAreaDecoder(AreaDecoder):
         return super().logits(enc, state, prefix) + self.bias(enc, state)
 
 
-__all__ = ["DistanceBiasedAreaDecoder"]
+__all__ = ["DistanceBiasedAreaDecoder", "leg_lengths"]

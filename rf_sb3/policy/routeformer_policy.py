@@ -88,6 +88,9 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         the current position into each area; :mod:`rf_sb3.policy.distance_bias`); ``0``: none,
         the paper's form. With a bias the policy decodes through the general step loop
     :param learn_distance_bias: learn ``α`` (initialized at ``distance_bias``) instead of fixing it
+    :param candidate_areas: ``None`` (the paper's: the area head chooses among every unvisited
+        area) or ``k``: from the second step on it sees and scores only the ``k`` unvisited areas
+        with the shortest leg from the current position (:mod:`rf_sb3.policy.candidate_view`)
     :param tanh_clip: ``M`` of the ``M · tanh`` logit clipping
     :param mode_dim: embedding ``d2 = d3`` of Networks II and III
     :param head_context: add the chosen area's encoder embedding to the queries of Networks II/III
@@ -122,6 +125,7 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         edge_features: str = "center",
         distance_bias: float = 0.0,
         learn_distance_bias: bool = False,
+        candidate_areas: int | None = None,
     ):
         n, k, p = check_observation_space(observation_space)
         if not isinstance(action_space, spaces.MultiDiscrete):
@@ -151,6 +155,15 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
         if learn_distance_bias and distance_bias == 0:
             raise ValueError("learn_distance_bias needs a nonzero distance_bias to start from")
         self.distance_bias, self.learn_distance_bias = float(distance_bias), bool(learn_distance_bias)
+        if candidate_areas is not None and (
+            isinstance(candidate_areas, bool)
+            or not isinstance(candidate_areas, (int, np.integer))
+            or candidate_areas < 1
+        ):
+            raise ValueError(
+                f"candidate_areas must be None or a positive integer (k areas in view), got {candidate_areas!r}"
+            )
+        self.candidate_areas = None if candidate_areas is None else int(candidate_areas)
         self._sizes = (n, k, p)
         self._nvec = nvec
         super().__init__(
@@ -192,7 +205,13 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
             n_patterns=p,
         )
         self.decoders = nn.ModuleDict({name: make_decoder(name, cfg) for name in self.heads})
-        if self.distance_bias != 0 and "area" in self.decoders:
+        if self.candidate_areas is not None and "area" in self.decoders:
+            from rf_sb3.policy.candidate_view import CandidateAreaDecoder
+
+            self.decoders["area"] = CandidateAreaDecoder(
+                cfg, self.candidate_areas, self.distance_bias, self.learn_distance_bias
+            )
+        elif self.distance_bias != 0 and "area" in self.decoders:
             from rf_sb3.policy.distance_bias import DistanceBiasedAreaDecoder
 
             self.decoders["area"] = DistanceBiasedAreaDecoder(
@@ -223,6 +242,7 @@ class RouteFormerPolicy(MaskableActorCriticPolicy):
                 edge_features=self.edge_features,
                 distance_bias=self.distance_bias,
                 learn_distance_bias=self.learn_distance_bias,
+                candidate_areas=self.candidate_areas,
                 optimizer_class=self.optimizer_class,
                 optimizer_kwargs=self.optimizer_kwargs,
             )
