@@ -18,6 +18,7 @@ from torch import nn
 from envs import Mission, make_corners
 from envs.heads import DEFAULT_CYCLE
 from rf_sb3.algos.labels import FileLabels, LabelBatch, LabelSource, SolverLabels, check_solver
+from rf_sb3.algos.mission_sizes import SizeViews, check_mission_sizes, check_sizes_fit
 from rf_sb3.algos.route_algorithm import RouteFormerAlgorithm
 from rf_sb3.algos.step_callbacks import emulate_env_steps
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
@@ -62,6 +63,13 @@ class Imitation(RouteFormerAlgorithm):
     :param solver: the expert solver (ignored with ``label_file``)
     :param solver_kwargs: the solver's options
     :param label_file: an ``.npz`` label file to learn from instead of solving
+    :param mission_sizes: mixed-size imitation: the areas per mission of each solver label batch
+        are drawn from these (a pure function of the seed and the batch's position), and the
+        batch is teacher-forced by the policy's view for its size (padded to its own size; the
+        gradients land on the trained policy); validation missions are spread evenly over
+        them. ``None``: the env's ``n_areas``. The env's ``max_areas`` must hold the largest.
+        Not with ``label_file``
+    :param mission_size_weights: relative probabilities of ``mission_sizes`` (default: equal)
     :param n_workers: background label processes (0: solve inline)
     :param max_pending: label batches solved ahead at most
     :param rotate: start each expert plan at a random area per sample
@@ -101,6 +109,8 @@ class Imitation(RouteFormerAlgorithm):
         solver: str = "two_stage",
         solver_kwargs: dict[str, Any] | None = None,
         label_file: str | None = None,
+        mission_sizes: list[int] | None = None,
+        mission_size_weights: list[float] | None = None,
         n_workers: int = 1,
         max_pending: int = 4,
         rotate: bool = True,
@@ -148,6 +158,13 @@ class Imitation(RouteFormerAlgorithm):
         self.solver = solver
         self.solver_kwargs = dict(solver_kwargs or {})
         self.label_file = None if label_file is None else str(label_file)
+        self.mission_sizes, self.mission_size_weights = check_mission_sizes(
+            mission_sizes, mission_size_weights
+        )
+        if self.mission_sizes is not None and self.label_file is not None:
+            raise ValueError(
+                "mission_sizes draws solver labels of several sizes; a label_file holds one size"
+            )
         self.n_workers = int(n_workers)
         self.max_pending = int(max_pending)
         self.rotate = bool(rotate)
@@ -165,6 +182,7 @@ class Imitation(RouteFormerAlgorithm):
     # ------------------------------------------------------------------ setup
     def _setup_model(self) -> None:
         self._build_policy()
+        self._size_views = SizeViews(self.policy)  # views of the (new) policy for smaller sizes
         if tuple(self.policy.heads) != DEFAULT_CYCLE:
             raise ValueError(
                 f"Imitation learns the heads {DEFAULT_CYCLE} of a solver plan; the policy has {self.policy.heads}"
@@ -176,6 +194,7 @@ class Imitation(RouteFormerAlgorithm):
                 raise ValueError(
                     f"Imitation learns every head from the solver's plan; the env fixes {dict(cfg.fixed_heads)}"
                 )
+            check_sizes_fit(self.mission_sizes, cfg.max_areas)
             self.label_source = self._make_label_source()  # checks the solver or the label file now
             if isinstance(self.val_missions, int):
                 self._setup_validation(self.val_missions)
@@ -210,15 +229,24 @@ class Imitation(RouteFormerAlgorithm):
             n_workers=self.n_workers,
             max_pending=self.max_pending,
             position=self._label_position,
+            mission_sizes=self.mission_sizes,
+            mission_size_weights=self.mission_size_weights,
         )
 
     def _setup_validation(self, count: int) -> None:
-        """Draw ``count`` validation missions apart from the training draws; unless reference
-        costs were given, solve them with the expert solver (inline) for the validation gap."""
+        """Draw ``count`` validation missions apart from the training draws (of the env's size, or
+        spread evenly over ``mission_sizes``: the first ``count mod len(mission_sizes)`` sizes get
+        one more); unless reference costs were given, solve them with the expert solver (inline)
+        for the validation gap."""
         cfg = self._env_config()
         rng = np.random.default_rng([self.label_seed, *_VAL_STREAM])
-        corners = make_corners(cfg.regime, cfg.n_areas, count, rng)
-        self.val_missions = [Mission(c, sweep_width=cfg.sweep_width, validate=False) for c in corners]
+        sizes = self.mission_sizes or [cfg.n_areas]
+        k = len(sizes)
+        self.val_missions = [
+            Mission(c, sweep_width=cfg.sweep_width, validate=False)
+            for i, n in enumerate(sizes)
+            for c in make_corners(cfg.regime, n, count // k + (i < count % k), rng)
+        ]
         if self.reference_costs is None and count > 0:
             solver = self.solver if self.label_file is None else "two_stage"
             kwargs = self.solver_kwargs if self.label_file is None else {}
@@ -238,18 +266,25 @@ class Imitation(RouteFormerAlgorithm):
         :param sweep_width: the missions' sweep width
         :return: plan log-probabilities ``(B,)`` and plan costs ``(B,)`` (from the geometry)
         """
-        player = self.player
+        player = self.player_for(self._size_views(labels.order.shape[1]))
         obs = player.observe(labels.missions(sweep_width))
         actions = th.as_tensor(labels.actions(), device=self.device)
         ep = player.play(obs, actions=actions)
         return ep.log_prob, ep.costs
 
     def greedy_costs(self, missions: list[Mission]) -> np.ndarray:
-        """Greedy costs of the policy (eval mode, no autograd).
+        """Greedy costs of the policy (eval mode, no autograd); the missions of each size are
+        played together by the policy's view for that size.
 
         :return: ``(len(missions),)``
         """
-        return self.player.greedy_costs(missions)
+        sizes = np.array([m.n_areas for m in missions])
+        costs = np.empty(len(missions), dtype=np.float64)
+        for n in np.unique(sizes):
+            rows = np.flatnonzero(sizes == n)
+            player = self.player_for(self._size_views(int(n)))
+            costs[rows] = player.greedy_costs([missions[i] for i in rows])
+        return costs
 
     # --------------------------------------------------------------- update
     def _next_labels(self) -> LabelBatch:
@@ -380,7 +415,13 @@ class Imitation(RouteFormerAlgorithm):
         return model
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "label_source", "_deadline", "_budget_minutes"]
+        return [
+            *super()._excluded_save_params(),
+            "label_source",
+            "_deadline",
+            "_budget_minutes",
+            "_size_views",
+        ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], []

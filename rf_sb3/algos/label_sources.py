@@ -25,7 +25,9 @@ from rf_sb3.algos.label_file import LabelBatch, load_labels
 class SolveSpec:
     """What a batch of solver labels is: missions of ``regime`` with ``n_areas`` areas, solved by
     ``solver`` under ``cost_model``; batch ``i`` of seed ``s`` draws its missions from
-    ``numpy.random.default_rng([s, i])``."""
+    ``numpy.random.default_rng([s, i])``. With ``mission_sizes`` (and their probabilities
+    ``size_weights``) the areas of batch ``i`` are one of them, drawn from
+    ``default_rng([s, i, 3])``; ``n_areas`` is then the largest."""
 
     solver: str
     solver_kwargs: Mapping[str, Any]
@@ -35,6 +37,19 @@ class SolveSpec:
     cost_model: str
     batch_size: int
     seed: int
+    mission_sizes: tuple[int, ...] | None = None
+    size_weights: tuple[float, ...] | None = None
+
+    def areas_of(self, index: int) -> int:
+        """The areas per mission of batch ``index``."""
+        if not self.mission_sizes:
+            return self.n_areas
+        if len(self.mission_sizes) == 1:
+            return self.mission_sizes[0]
+        pick = np.random.default_rng([self.seed, index, 3]).choice(
+            len(self.mission_sizes), p=self.size_weights
+        )
+        return int(self.mission_sizes[pick])
 
 
 def check_solver(solver: str, solver_kwargs: Mapping[str, Any], cost_model: str) -> None:
@@ -58,8 +73,8 @@ def solve_batch(spec: SolveSpec, index: int) -> LabelBatch:
     from rf_sb3.solvers import solve
 
     rng = np.random.default_rng([spec.seed, index])
-    corners = make_corners(spec.regime, spec.n_areas, spec.batch_size, rng)
-    n = spec.n_areas
+    n = spec.areas_of(index)
+    corners = make_corners(spec.regime, n, spec.batch_size, rng)
     order = np.empty((spec.batch_size, n), dtype=np.int64)
     entry, patterns = np.empty_like(order), np.empty_like(order)
     costs = np.empty(spec.batch_size, dtype=np.float64)
@@ -144,6 +159,9 @@ class SolverLabels(LabelSource):
     :param n_workers: background processes (0: solve inline in :meth:`next_batch`)
     :param max_pending: batches solved ahead at most (bounds memory and the queue)
     :param position: the position to start at
+    :param mission_sizes: draw each batch's areas per mission from these (``n_areas`` unused);
+        ``None``: every batch has ``n_areas``
+    :param mission_size_weights: the sizes' probabilities (summing to 1; ``None``: equal)
     """
 
     def __init__(
@@ -159,8 +177,13 @@ class SolverLabels(LabelSource):
         n_workers: int = 0,
         max_pending: int = 4,
         position: int = 0,
+        mission_sizes: list[int] | None = None,
+        mission_size_weights: list[float] | None = None,
     ) -> None:
         super().__init__(position)
+        from rf_sb3.algos.mission_sizes import check_mission_sizes
+
+        mission_sizes, mission_size_weights = check_mission_sizes(mission_sizes, mission_size_weights)
         solver_kwargs = dict(solver_kwargs or {})
         check_solver(solver, solver_kwargs, cost_model)
         if batch_size < 1:
@@ -178,6 +201,8 @@ class SolverLabels(LabelSource):
             cost_model,
             int(batch_size),
             int(seed),
+            None if mission_sizes is None else tuple(mission_sizes),
+            None if mission_size_weights is None else tuple(mission_size_weights),
         )
         self.n_workers = int(n_workers)
         self.max_pending = int(max_pending)
@@ -189,7 +214,7 @@ class SolverLabels(LabelSource):
 
     @property
     def n_areas(self) -> int:
-        return self.spec.n_areas
+        return max(self.spec.mission_sizes) if self.spec.mission_sizes else self.spec.n_areas
 
     @property
     def sweep_width(self) -> float:

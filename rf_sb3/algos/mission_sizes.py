@@ -19,13 +19,16 @@ from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
 
 
 def check_mission_sizes(
-    sizes: Sequence[int] | int | None, weights: Sequence[float] | float | None, baseline: Baseline
+    sizes: Sequence[int] | int | None,
+    weights: Sequence[float] | float | None,
+    baseline: Baseline | None = None,
 ) -> tuple[list[int] | None, list[float] | None]:
     """``mission_sizes`` as ints and ``mission_size_weights`` as probabilities (lists: saved as JSON).
 
     :param sizes: the areas per mission to draw from, or ``None`` (the env's ``n_areas``)
     :param weights: their relative probabilities, or ``None`` (equal)
-    :param baseline: the REINFORCE baseline, which must judge missions of any size
+    :param baseline: the REINFORCE baseline, which must judge missions of any size (``None``:
+        no baseline, as in imitation)
     :raises ValueError: naming the bad size or weight, or a baseline that cannot mix sizes
     """
     if sizes is None:
@@ -38,12 +41,12 @@ def check_mission_sizes(
     for i, n in enumerate(sizes):
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
             raise ValueError(f"mission_sizes[{i}] = {n!r}: every size must be an integer >= 2")
-    if not baseline.mixes_sizes:
+    if baseline is not None and not baseline.mixes_sizes:
         raise ValueError(
             f"mission_sizes needs a baseline that judges each mission by its own rows (shared, "
             f"exponential, critic, none); baseline {baseline.name!r} holds missions of one size"
         )
-    if min(sizes) < baseline.n_starts:
+    if baseline is not None and min(sizes) < baseline.n_starts:
         raise ValueError(
             f"mission_sizes: {min(sizes)} areas are fewer than the shared baseline's "
             f"n_rollouts={baseline.n_starts} (its forced first areas)"
