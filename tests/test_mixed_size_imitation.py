@@ -63,13 +63,23 @@ def test_updates_learn_every_size_on_the_one_policy():
     assert costs.shape == (6,) and np.isfinite(costs).all()
 
 
-def test_saved_and_loaded_model_keeps_its_sizes(tmp_path):
-    algo = make_algo(sizes=(4, 8))
+def test_saved_and_loaded_model_keeps_its_sizes_and_validation_missions(tmp_path):
+    import zipfile
+
+    from rf_sb3.models.loading import load_model
+
+    algo = make_algo(sizes=(4, 8), val_missions=5)
     algo.learn(4 * 8)
     algo.save(tmp_path / "m.zip")
+    assert all(hasattr(m, "n_areas") for m in algo.val_missions)  # the live model keeps Mission objects
+    with zipfile.ZipFile(tmp_path / "m.zip") as zf:
+        assert b"__missions__" in zf.read("data")  # stored as plain arrays, not pickled Missions
     back = Imitation.load(tmp_path / "m.zip", env=CoverageRoutingVecEnv(4, n_areas=8, max_areas=8, seed=0))
     assert back.mission_sizes == [4, 8] and back.mission_size_weights == [0.5, 0.5]
+    assert [m.n_areas for m in back.val_missions] == [m.n_areas for m in algo.val_missions]
+    assert all(np.array_equal(a.corners, b.corners) for a, b in zip(back.val_missions, algo.val_missions))
     back.learn(4 * 8, reset_num_timesteps=False)
+    assert load_model(tmp_path / "m.zip", trusted=True).policy is not None  # the planner's loader reads it
 
 
 @pytest.mark.parametrize(

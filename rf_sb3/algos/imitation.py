@@ -18,6 +18,7 @@ from torch import nn
 from envs import Mission, make_corners
 from envs.heads import DEFAULT_CYCLE
 from rf_sb3.algos.labels import FileLabels, LabelBatch, LabelSource, SolverLabels, check_solver
+from rf_sb3.algos.mission_arrays import missions_for_arrays
 from rf_sb3.algos.mission_sizes import SizeViews, check_mission_sizes, check_sizes_fit
 from rf_sb3.algos.route_algorithm import RouteFormerAlgorithm
 from rf_sb3.algos.step_callbacks import emulate_env_steps
@@ -183,6 +184,7 @@ class Imitation(RouteFormerAlgorithm):
     def _setup_model(self) -> None:
         self._build_policy()
         self._size_views = SizeViews(self.policy)  # views of the (new) policy for smaller sizes
+        self.val_missions = missions_for_arrays(self.val_missions)  # a loaded model holds arrays
         if tuple(self.policy.heads) != DEFAULT_CYCLE:
             raise ValueError(
                 f"Imitation learns the heads {DEFAULT_CYCLE} of a solver plan; the policy has {self.policy.heads}"

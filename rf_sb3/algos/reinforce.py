@@ -350,12 +350,9 @@ class REINFORCE(MixedSizeMissions, RouteFormerAlgorithm):
         arrays, not pickled ``Mission`` objects.
         """
         self._baseline_state = arrays_for_missions(self.baseline.get_state())
-        val_missions = self.val_missions
-        self.val_missions = arrays_for_missions(val_missions)
         try:
             super().save(path, exclude=exclude, include=include)
         finally:
-            self.val_missions = val_missions
             del self._baseline_state
 
     @classmethod

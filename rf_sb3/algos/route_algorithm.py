@@ -27,6 +27,7 @@ from stable_baselines3.common.utils import safe_mean
 
 from envs import Mission
 from rf_sb3.algos.batched_env import env_from_id
+from rf_sb3.algos.mission_arrays import arrays_for_missions
 from rf_sb3.algos.rng_state import global_rng_states, set_global_rng_states
 from rf_sb3.algos.warm_start import init_policy_from
 from rf_sb3.callbacks import call_update_end, with_time_budget
@@ -361,15 +362,20 @@ class RouteFormerAlgorithm(BaseAlgorithm):
 
     # ------------------------------------------------------------ save/load
     def save(self, path: Any, exclude: Any = None, include: Any = None) -> None:
-        """SB3's ``save``, plus the torch RNG states (a loaded model's own, if it has not learned since)."""
+        """SB3's ``save``, plus the torch RNG states (a loaded model's own, if it has not learned
+        since); the validation missions are stored as plain arrays, not pickled ``Mission`` objects
+        (which also hold their cached mode geometry: a file several times larger)."""
         if self._pending_rng_state is not None:
             self._torch_rng_state, self._cuda_rng_state = self._pending_rng_state
         else:
             self._torch_rng_state = th.get_rng_state()
             self._cuda_rng_state = th.cuda.get_rng_state(self.device) if self.device.type == "cuda" else None
+        val_missions = self.val_missions
+        self.val_missions = arrays_for_missions(val_missions)
         try:
             super().save(path, exclude=exclude, include=include)
         finally:
+            self.val_missions = val_missions
             for name in _RNG_ATTRS:
                 self.__dict__.pop(name, None)
 
