@@ -95,3 +95,14 @@ def test_bad_mission_sizes_are_named(kwargs, message):
     sizes = kwargs.pop("sizes")
     with pytest.raises(ValueError, match=message):
         make_algo(sizes=sizes, **kwargs)
+
+
+def test_the_zoo_config_builds_a_mixed_size_model():
+    from rf_sb3.train_config import build_model, load_config
+
+    config = load_config("zoo_configs/imitation_mixed_size.yml")
+    tiny = {**config, "n_envs": 2, "n_workers": 0, "val_missions": 0, "policy_kwargs": POLICY_KWARGS}
+    tiny["mission_sizes"], tiny["mission_size_weights"] = [6, 12], None
+    model, _ = build_model("imitation", tiny, {"n_areas": 12, "max_areas": 12})
+    assert isinstance(model, Imitation) and model.mission_sizes == [6, 12]
+    assert model.label_source.n_areas == 12
