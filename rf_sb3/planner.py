@@ -69,7 +69,7 @@ from rf_sb3.redecode import check_rounds
 if TYPE_CHECKING:  # pragma: no cover
     from rf_sb3.solvers import Problem
 
-DECODES: tuple[str, ...] = ("greedy", "sample", "symmetry", "clusters", "two_stage")
+DECODES: tuple[str, ...] = ("greedy", "sample", "symmetry", "clusters", "two_stage", "auto")
 #: decodes whose tour is built whole (not by the model's rollouts), then refined
 TOUR_DECODES: tuple[str, ...] = ("clusters", "two_stage")
 REFINES: tuple[str | None, ...] = (None, "mode_dp", "local_search", "redecode")
@@ -84,6 +84,19 @@ REDECODE_WINDOW = 18
 AUTO_EXACT_MAX_N = 12
 #: sampled rollouts of ``decode="sample"`` when ``samples`` is not given
 DEFAULT_SAMPLES = 16
+#: the largest mission ``decode="auto"`` plans with the model's own multi-start decode; larger
+#: ones get the hybrid (``docs/scaling.md``: symmetry x 4 is the best decode up to about 25 areas)
+AUTO_MODEL_MAX_N = 25
+#: what ``decode="auto"`` does: (the largest n, ``Planner.plan`` options), the first that fits
+AUTO_DECODES: tuple[tuple[float, dict[str, object]], ...] = (
+    (AUTO_MODEL_MAX_N, {"decode": "symmetry", "starts": 4, "refine": "mode_dp"}),
+    (float("inf"), {"decode": "two_stage", "refine": "redecode", "rounds": "fast"}),
+)
+
+
+def auto_decode(n_areas: int) -> dict[str, object]:
+    """The ``Planner.plan`` options ``decode="auto"`` uses for a mission of ``n_areas`` areas."""
+    return next(dict(options) for largest, options in AUTO_DECODES if n_areas <= largest)
 
 
 #: relative margin of :func:`_near_the_best`: a tour's cost on the cost tensor agrees with its
@@ -275,7 +288,11 @@ class Planner:
 
         :param mission: a mission or a sequence of missions
         :param decode: ``"greedy"``, ``"sample"``, ``"symmetry"``, ``"clusters"`` or ``"two_stage"``
-            (model planners; solvers: ``"greedy"``)
+            (model planners; solvers: ``"greedy"``), or ``"auto"``: the recommended decode by
+            mission size (:func:`auto_decode`: symmetry x 4 starts + ``mode_dp`` up to
+            :data:`AUTO_MODEL_MAX_N` areas, else the hybrid ``two_stage`` + ``redecode`` with
+            ``rounds="fast"``; it sets ``refine``, ``starts`` and ``rounds`` itself; solver
+            planners: ``"greedy"``)
         :param samples: sampled rollouts per mission for ``"sample"`` (default
             :data:`DEFAULT_SAMPLES`); for ``"symmetry"``, sampled rollouts per symmetry in addition
             to its greedy one (default none); unused by ``"greedy"``
@@ -294,6 +311,8 @@ class Planner:
                 raise ValueError(f"mission {b}: expected an envs.Mission, got {type(m).__name__}")
         if decode not in DECODES:
             raise ValueError(f"unknown decode {decode!r}; choose one of {list(DECODES)}")
+        if decode == "auto":
+            return self._plan_auto(missions, single, samples, refine, starts, rounds)
         if refine not in REFINES:
             raise ValueError(f"unknown refine {refine!r}; choose one of {list(REFINES)}")
         if samples is not None and (
@@ -335,6 +354,42 @@ class Planner:
             plans = [self._refine_all(m, [p], refine)[0] for m, p in zip(missions, plans)]
         out = _with_paths(missions, plans, refine=refine)
         return out[0] if single else out
+
+    def _plan_auto(
+        self,
+        missions: list[Mission],
+        single: bool,
+        samples: int | None,
+        refine: str | None,
+        starts: int,
+        rounds: int | str | None,
+    ) -> Plan | list[Plan]:
+        """``decode="auto"``: each mission with :func:`auto_decode`'s options for its size (the
+        missions of one choice planned together); each plan's ``info["auto"]`` holds the options used."""
+        if self.backend is None:  # a solver plans one way: "auto" is "greedy", with the options given
+            plans = self.plan(missions, "greedy", samples, refine, starts, rounds)
+            return plans[0] if single else plans
+        given = {
+            "samples": samples,
+            "refine": refine,
+            "rounds": rounds,
+            "starts": None if starts == 1 else starts,
+        }
+        fixed = [name for name, value in given.items() if value is not None]
+        if fixed:
+            raise ValueError(
+                f"decode='auto' chooses its own options; do not give {fixed} with it (or name a decode, "
+                "e.g. decode='symmetry', to set them)"
+            )
+        groups: dict[str, list[int]] = {}
+        for b, m in enumerate(missions):
+            groups.setdefault(repr(sorted(auto_decode(m.n_areas).items())), []).append(b)
+        out: list[Plan | None] = [None] * len(missions)
+        for rows in groups.values():
+            options = auto_decode(missions[rows[0]].n_areas)
+            for b, plan in zip(rows, self.plan([missions[b] for b in rows], **options)):
+                out[b] = dataclasses.replace(plan, info={**plan.info, "auto": dict(options)})
+        return out[0] if single else out  # type: ignore[return-value]
 
     def _solve(self, mission: Mission) -> Plan:
         from rf_sb3.solvers import solve

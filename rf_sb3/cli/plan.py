@@ -91,11 +91,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--decode",
-        default="greedy",
-        choices=["greedy", "sample", "symmetry", "clusters", "two_stage"],
-        help="how the model decodes (default greedy); clusters: large missions built from model-ordered "
-        "clusters of about 18 areas; two_stage: the two_stage solver's tour as the initial one (a hybrid, for "
-        "--refine redecode)",
+        default="auto",
+        choices=["auto", "greedy", "sample", "symmetry", "clusters", "two_stage"],
+        help="how the model decodes (default auto: the recommended decode by size, symmetry x 4 starts + "
+        "mode_dp up to 25 areas, else two_stage + redecode with fast rounds; it sets --refine, --starts and "
+        "--rounds itself); clusters: large missions built from model-ordered clusters of about 18 areas; "
+        "two_stage: the two_stage solver's tour as the initial one (a hybrid, for --refine redecode)",
     )
     parser.add_argument(
         "--samples",
