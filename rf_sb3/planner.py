@@ -472,17 +472,16 @@ class Planner:
         """``decode="clusters"`` (tours built from model-ordered clusters) or ``"two_stage"`` (the
         solver's tours), with the exact modes of their orders, then refined."""
         from rf_sb3.decompose import best_cluster_orders
-        from rf_sb3.solvers import exact_modes_plan, make_problem, solve
+        from rf_sb3.solvers import exact_modes_plan, make_problem
+        from rf_sb3.solvers.two_stage import two_stage_order
 
         assert self.backend is not None
         problems = [make_problem(m, self.cost_model) for m in missions]
         if decode == "clusters":
             Ds = [p.D for p in problems]
             orders = best_cluster_orders(self.backend, missions, Ds, CLUSTER_SIZE, CLUSTER_CONSTRUCTIONS)
-        else:
-            orders = [
-                solve(m, "two_stage", cost_model=self.cost_model, seed=self.seed).order for m in missions
-            ]
+        else:  # the two_stage solver's tours, on the cost tensors built above (not built twice)
+            orders = [two_stage_order(m.centers, p.D, seed=self.seed)[0] for m, p in zip(missions, problems)]
         plans = [
             exact_modes_plan(m, p, order, info={"method": "policy", "decode": decode, "candidates": 1})
             for m, p, order in zip(missions, problems, orders)

@@ -167,7 +167,7 @@ def test_solvers_honour_omp_num_threads(monkeypatch: pytest.MonkeyPatch, mission
 
     monkeypatch.setattr(rf_sb3.solvers, "solve_with_info", spy)
     monkeypatch.setenv("OMP_NUM_THREADS", "1")
-    make_method("exact:backend=cpsat:time_limit=5").solve_one(missions[0], "transit")
+    make_method("exact:backend=cpsat:time_limit=60").solve_one(missions[0], "transit")  # stops at optimal
     assert seen[-1]["workers"] == 1
     assert make_method("exact:workers=3").options()["workers"] == 3  # the spec wins
     assert "workers" not in make_method("local_search").options()  # only solvers that have threads

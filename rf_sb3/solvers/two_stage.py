@@ -26,6 +26,29 @@ def center_tour(centers: np.ndarray, *, seed: int = 0, runs: int = 1, max_candid
     return run_lkh(W, runs=runs, max_candidates=max_candidates, symmetric_candidates=False, seed=seed)
 
 
+def two_stage_order(
+    centers: np.ndarray, D: np.ndarray, *, seed: int = 0, runs: int = 1, both_directions: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
+    """``two_stage``'s tour on a mission's cost tensor: the center TSP, then the exact modes (and
+    the reversed tour when cheaper).
+
+    :param centers: ``(n, 2)`` area centers
+    :param D: ``(n, M, n, M)`` the mission's cost tensor (``make_problem(...).D``)
+    :param seed: LKH seed
+    :param runs: LKH runs on the center TSP
+    :param both_directions: also try the reversed center tour (the mode problem is asymmetric)
+    :return: ``(order, modes)``, ``(n,)`` each
+    """
+    order = center_tour(centers, seed=seed, runs=runs)
+    cost, modes = mode_dp(D, order)
+    if both_directions and len(order) > 2:
+        rev = order[::-1].copy()
+        cost_r, modes_r = mode_dp(D, rev)
+        if cost_r < cost:
+            order, modes = rev, modes_r
+    return order, modes
+
+
 def solve_two_stage(
     mission: Mission,
     *,
@@ -48,12 +71,7 @@ def solve_two_stage(
     :return: ``(plan, info)``
     """
     run = SolverRun.start(mission, cost_model, seed, fixed_modes)
-    D = run.problem.D
-    order = center_tour(mission.centers, seed=run.seed, runs=runs)
-    cost, modes = mode_dp(D, order)
-    if both_directions and run.problem.n > 2:
-        rev = order[::-1].copy()
-        cost_r, modes_r = mode_dp(D, rev)
-        if cost_r < cost:
-            order, modes = rev, modes_r
+    order, modes = two_stage_order(
+        mission.centers, run.problem.D, seed=run.seed, runs=runs, both_directions=both_directions
+    )
     return run.finish(order, modes)
