@@ -19,7 +19,7 @@ from envs import Mission, make_corners
 from envs.heads import DEFAULT_CYCLE
 from rf_sb3.algos.labels import FileLabels, LabelBatch, LabelSource, SolverLabels, check_solver
 from rf_sb3.algos.mission_arrays import missions_for_arrays
-from rf_sb3.algos.mission_sizes import SizeViews, check_mission_sizes, check_sizes_fit
+from rf_sb3.algos.mission_sizes import SizeViews, check_mission_sizes, check_sizes_fit, greedy_costs_by_size
 from rf_sb3.algos.route_algorithm import RouteFormerAlgorithm
 from rf_sb3.algos.step_callbacks import emulate_env_steps
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
@@ -280,13 +280,7 @@ class Imitation(RouteFormerAlgorithm):
 
         :return: ``(len(missions),)``
         """
-        sizes = np.array([m.n_areas for m in missions])
-        costs = np.empty(len(missions), dtype=np.float64)
-        for n in np.unique(sizes):
-            rows = np.flatnonzero(sizes == n)
-            player = self.player_for(self._size_views(int(n)))
-            costs[rows] = player.greedy_costs([missions[i] for i in rows])
-        return costs
+        return greedy_costs_by_size(self.player_for, self._size_views, missions)
 
     # --------------------------------------------------------------- update
     def _next_labels(self) -> LabelBatch:

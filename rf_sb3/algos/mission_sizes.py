@@ -9,13 +9,17 @@ its own size, not to the largest, and gradients land on the trained policy.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from envs import Mission, make_corners
 from rf_sb3.algos.baseline_base import Baseline
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
+
+if TYPE_CHECKING:
+    from rf_sb3.policy.player import EpisodePlayer
 
 
 def check_mission_sizes(
@@ -107,6 +111,24 @@ class SizeViews:
         return view
 
 
+def greedy_costs_by_size(
+    player_for: Callable[[RouteFormerPolicy], EpisodePlayer], views: SizeViews, missions: Sequence[Mission]
+) -> np.ndarray:
+    """Greedy costs of missions of any sizes, the missions of each size played together by the
+    policy's view for that size (so small missions are not padded to the largest).
+
+    :param player_for: the algorithm's player of a policy (its cost model, fixed and solved heads)
+    :param views: the trained policy's size views
+    :return: ``(len(missions),)``
+    """
+    sizes = np.array([m.n_areas for m in missions])
+    costs = np.empty(len(missions), dtype=np.float64)
+    for n in np.unique(sizes):
+        rows = np.flatnonzero(sizes == n)
+        costs[rows] = player_for(views(int(n))).greedy_costs([missions[i] for i in rows])
+    return costs
+
+
 class MixedSizeMissions:
     """The missions of REINFORCE's updates and validation (a mixin of ``REINFORCE``): drawn from
     the env's regime by the algorithm's mission RNG, of the env's size or, with
@@ -177,12 +199,7 @@ class MixedSizeMissions:
         player_for = self.player_for  # type: ignore[attr-defined]
         if policy is not self.policy:
             return player_for(policy).greedy_costs(missions)
-        sizes = np.array([m.n_areas for m in missions])
-        costs = np.empty(len(missions), dtype=np.float64)
-        for n in np.unique(sizes):
-            rows = np.flatnonzero(sizes == n)
-            costs[rows] = player_for(self.policy_for_size(int(n))).greedy_costs([missions[i] for i in rows])
-        return costs
+        return greedy_costs_by_size(player_for, self._size_views, missions)
 
 
-__all__ = ["MixedSizeMissions", "SizeViews", "check_mission_sizes", "check_sizes_fit"]
+__all__ = ["MixedSizeMissions", "SizeViews", "check_mission_sizes", "check_sizes_fit", "greedy_costs_by_size"]
