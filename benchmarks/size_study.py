@@ -66,7 +66,9 @@ def reference(n: int, count: int, out: Path) -> np.ndarray:
 
 def cpu_minutes(path: Path, offset: float) -> float:
     """Training minutes of a checkpoint ``<log-dir>/checkpoints/*_<steps>_steps.zip`` from its run's
-    ``<log-dir>/progress.csv``; ``offset`` for a file that is not such a checkpoint."""
+    ``<log-dir>/progress.csv``, interpolated linearly in steps between the log rows around it (a
+    run logs every few updates; imitation every 100); ``offset`` for a file that is not such a
+    checkpoint."""
     import re
 
     hit = re.search(r"_(\d+)_steps\.zip$", path.name)
@@ -74,10 +76,16 @@ def cpu_minutes(path: Path, offset: float) -> float:
     if hit is None or path.parent.name != "checkpoints" or not progress.exists():
         return offset
     steps = int(hit.group(1))
+    before = (0.0, 0.0)  # (steps, seconds) of the last row below the checkpoint
     with progress.open() as f:
         for row in csv.DictReader(f):
-            if row.get("time/total_timesteps") and float(row["time/total_timesteps"]) >= steps:
-                return offset + float(row["time/time_elapsed"]) / 60.0
+            if not row.get("time/total_timesteps"):
+                continue
+            s, t = float(row["time/total_timesteps"]), float(row["time/time_elapsed"])
+            if s >= steps:
+                share = (steps - before[0]) / max(s - before[0], 1.0)
+                return offset + (before[1] + share * (t - before[1])) / 60.0
+            before = (s, t)
     return offset
 
 
