@@ -25,6 +25,11 @@ LKH-3 on the order; kept to reproduce the paper's tables, not a real baseline), 
 training size), ``clusters`` + ``redecode`` (the model alone at any size) and the hybrid
 ``two_stage`` start + ``redecode``.
 
+``--interleave 50,100,200`` instead times the fast hybrid and ``local_search`` alternately, mission
+by mission on the same missions (two passes, after a warm-up), and writes their ratio with the
+load to ``<out>/interleaved.csv`` (and ``docs/scaling_interleaved.csv`` unless ``--no-docs``): the
+machine's load then falls on both alike, which the row-by-row table cannot promise.
+
 Writes ``<out>/scaling.csv`` and ``<out>/scaling.md`` (one row per size and method); unless
 ``--no-docs`` also ``docs/scaling.csv`` and ``docs/img/scaling.png`` (mean cost and gap against
 n). Per-(size, method) results are cached in ``<out>/cache``, so an interrupted run resumes.
@@ -306,7 +311,14 @@ def main() -> None:
     parser.add_argument(
         "--memory", action="store_true", help="measure peak memory (slows the learned rows: see above)"
     )
+    parser.add_argument(
+        "--interleave", help="comma-separated n: time the fast hybrid against local_search alternately"
+    )
     args = parser.parse_args()
+    if args.interleave:
+        interleaved([int(s) for s in args.interleave.split(",")], args.model.split(",")[0], Path(args.out),
+                    not args.no_docs, args.regime)  # fmt: skip
+        return
     if args.memory:
         _fixed_malloc_thresholds()
     out = Path(args.out)
@@ -328,6 +340,46 @@ def main() -> None:
         write_outputs(
             all_rows, wheres, out, docs=not args.no_docs, learned=args.model_label, regime=args.regime
         )
+
+
+def interleaved(sizes: list[int], model: str, out: Path, docs: bool, regime: str = "paper") -> None:
+    """The fast hybrid and ``local_search`` timed alternately per mission (see the module docstring)."""
+    import torch
+
+    from rf_sb3 import Planner
+
+    torch.set_num_threads(1)
+    hybrid, solver = Planner.load(model), Planner(method="local_search")
+    options = dict(MODEL_ROWS)["two_stage start + redecode, fast rounds (hybrid)"]
+    rows = []
+    for n in sizes:
+        missions, where = scaling_missions(n, COUNTS.get(n, 8), regime)
+        hybrid.plan(missions[0], **options)  # warm-up
+        solver.plan(missions[0])
+        times: dict[str, list[float]] = {"hybrid": [], "local_search": []}
+        loads = [os.getloadavg()[0]]
+        for _ in range(2):
+            for m in missions:
+                for name, plan in (
+                    ("hybrid", lambda m=m: hybrid.plan(m, **options)),
+                    ("local_search", lambda m=m: solver.plan(m)),
+                ):
+                    t0 = time.perf_counter()
+                    plan()
+                    times[name].append(time.perf_counter() - t0)
+            loads.append(os.getloadavg()[0])
+        h, ls = 1000 * float(np.mean(times["hybrid"])), 1000 * float(np.mean(times["local_search"]))
+        rows.append({"n": n, "missions": where, "hybrid_fast_ms": round(h, 1), "local_search_ms": round(ls, 1),
+                     "ratio": round(h / ls, 3), "load1": round(float(np.mean(loads)), 2)})  # fmt: skip
+        print(rows[-1], flush=True)
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / "interleaved.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    if docs:
+        suffix = "" if regime == "paper" else f"_{regime}"
+        (ROOT / "docs" / f"scaling{suffix}_interleaved.csv").write_text((out / "interleaved.csv").read_text())
 
 
 def write_outputs(
