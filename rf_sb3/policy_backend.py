@@ -106,7 +106,8 @@ class SB3PolicyBackend:
     :param batch_size: missions decoded together
     :param max_areas: refuse missions of more areas (a memory cap); ``None``: any size. Batches up
         to the size the policy was built for (:attr:`trained_areas`) are played by the model's own
-        policy; a larger batch by a copy rebuilt for its largest mission (same weights, cached)
+        policy, unless their largest mission has at most half its areas; other batches by a copy
+        rebuilt for their largest mission (same weights, cached)
     """
 
     #: rebuilt policies kept per padded size (the most recently used)
@@ -175,13 +176,17 @@ class SB3PolicyBackend:
                 )
 
     def padded_areas(self, missions: Sequence[Mission]) -> int:
-        """``N`` the missions are padded to: the policy's own, or the largest mission's if larger."""
-        return max([self.trained_areas, *(m.n_areas for m in missions)])
+        """``N`` the missions are padded to: the policy's own, or the largest mission's if larger,
+        or if at most half the policy's (a model built for 100 areas plays the 20-area windows of
+        ``refine="redecode"`` at 20, not padded to 100: the dense encoder's work grows as ``N²``)."""
+        largest = max(m.n_areas for m in missions)
+        return largest if 2 * largest <= self.trained_areas else max(largest, self.trained_areas)
 
     def player_for(self, missions: Sequence[Mission]) -> Any:
         """The :class:`~rf_sb3.policy.EpisodePlayer` that plays ``missions`` together: the model's
-        own for missions up to :attr:`trained_areas`, else one of a policy rebuilt for the largest
-        (:meth:`RouteFormerPolicy.with_max_areas`, same weights; the last :attr:`CACHED_SIZES` kept).
+        own when they are padded to :attr:`trained_areas`, else one of a policy rebuilt for
+        :meth:`padded_areas` (:meth:`RouteFormerPolicy.with_max_areas`, same weights; the last
+        :attr:`CACHED_SIZES` kept).
 
         The callers check the missions first (:meth:`check_fits`, with their indices in the call).
         """

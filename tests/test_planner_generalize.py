@@ -148,3 +148,18 @@ def test_memory_bound_applies_to_the_padded_size(checkpoint, monkeypatch) -> Non
 def test_bad_max_areas_is_named(checkpoint, bad) -> None:
     with pytest.raises(ValueError, match="max_areas must be a positive integer"):
         Planner.load(checkpoint, max_areas=bad, trusted=True)
+
+
+def test_small_batches_of_a_large_model_are_not_padded_to_its_size(checkpoint: Path) -> None:
+    """A model built for N plays a batch whose largest mission has at most N / 2 areas at that
+    size (a 100-area model's 20-area windows are not padded to 100), larger batches as before."""
+    planner = Planner.load(checkpoint, trusted=True)
+    backend = planner.backend
+    small = envs.make_missions("paper", TRAIN_N // 2, 3, seed=21)
+    assert backend.padded_areas(small) == TRAIN_N // 2
+    assert backend.padded_areas(envs.make_missions("paper", TRAIN_N // 2 + 1, 1, seed=22)) == TRAIN_N
+    assert backend.padded_areas(envs.make_missions("paper", TRAIN_N + 3, 1, seed=23)) == TRAIN_N + 3
+    assert backend.player_for(small).max_areas == TRAIN_N // 2
+    for m, p in zip(small, planner.plan(small, decode="symmetry", refine="mode_dp")):
+        assert sorted(p.order.tolist()) == list(range(m.n_areas))
+        assert p.cost == pytest.approx(envs.plan_cost(m, p), rel=1e-9)
