@@ -125,6 +125,9 @@ def plot(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     n_lines = len({(r["run"], r["decode"]) for r in rows})
+    runs = sorted({r["run"] for r in rows})
+    colors = {run: plt.get_cmap("tab10" if len(runs) <= 10 else "tab20")(i) for i, run in enumerate(runs)}
+    styles = {"greedy": "o-", "symmetry4": "s--", "clusters_redecode": "^:"}
     fig, axes = plt.subplots(1, len(SIZES), figsize=(4.2 * len(SIZES), 3.8 + 0.12 * n_lines))
     for ax, n in zip(axes, SIZES):
         keys = sorted({(r["run"], r["decode"]) for r in rows if int(r["n"]) == n})
@@ -134,7 +137,8 @@ def plot(rows: list[dict], path: Path) -> None:
                 for r in rows
                 if int(r["n"]) == n and r["run"] == run and r["decode"] == decode
             )
-            ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", label=f"{run} {decode}")
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], styles.get(decode, "o-"), color=colors[run],
+                    label=f"{run} {decode}")  # fmt: skip
         ax.set_title(f"validation n = {n}")
         ax.set_xlabel("training CPU-minutes")
         ax.set_ylabel("mean gap to best known, %")
