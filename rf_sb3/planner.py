@@ -94,9 +94,14 @@ AUTO_DECODES: tuple[tuple[float, dict[str, object]], ...] = (
 )
 
 
+def _auto_choice(n_areas: int) -> int:
+    """The index in :data:`AUTO_DECODES` of a mission of ``n_areas`` areas."""
+    return next(i for i, (largest, _) in enumerate(AUTO_DECODES) if n_areas <= largest)
+
+
 def auto_decode(n_areas: int) -> dict[str, object]:
     """The ``Planner.plan`` options ``decode="auto"`` uses for a mission of ``n_areas`` areas."""
-    return next(dict(options) for largest, options in AUTO_DECODES if n_areas <= largest)
+    return dict(AUTO_DECODES[_auto_choice(n_areas)][1])
 
 
 #: relative margin of :func:`_near_the_best`: a tour's cost on the cost tensor agrees with its
@@ -381,12 +386,12 @@ class Planner:
                 f"decode='auto' chooses its own options; do not give {fixed} with it (or name a decode, "
                 "e.g. decode='symmetry', to set them)"
             )
-        groups: dict[str, list[int]] = {}
+        groups: dict[int, list[int]] = {}
         for b, m in enumerate(missions):
-            groups.setdefault(repr(sorted(auto_decode(m.n_areas).items())), []).append(b)
+            groups.setdefault(_auto_choice(m.n_areas), []).append(b)
         out: list[Plan | None] = [None] * len(missions)
-        for rows in groups.values():
-            options = auto_decode(missions[rows[0]].n_areas)
+        for choice, rows in groups.items():
+            options = dict(AUTO_DECODES[choice][1])
             for b, plan in zip(rows, self.plan([missions[b] for b in rows], **options)):
                 out[b] = dataclasses.replace(plan, info={**plan.info, "auto": dict(options)})
         return out[0] if single else out  # type: ignore[return-value]

@@ -19,7 +19,13 @@ from envs import Mission, make_corners
 from envs.heads import DEFAULT_CYCLE
 from rf_sb3.algos.labels import FileLabels, LabelBatch, LabelSource, SolverLabels, check_solver
 from rf_sb3.algos.mission_arrays import missions_for_arrays
-from rf_sb3.algos.mission_sizes import SizeViews, check_mission_sizes, check_sizes_fit, greedy_costs_by_size
+from rf_sb3.algos.mission_sizes import (
+    SizeViews,
+    check_mission_sizes,
+    check_sizes_fit,
+    greedy_costs_by_size,
+    spread_over_sizes,
+)
 from rf_sb3.algos.route_algorithm import RouteFormerAlgorithm
 from rf_sb3.algos.step_callbacks import emulate_env_steps
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
@@ -242,12 +248,10 @@ class Imitation(RouteFormerAlgorithm):
         for the validation gap."""
         cfg = self._env_config()
         rng = np.random.default_rng([self.label_seed, *_VAL_STREAM])
-        sizes = self.mission_sizes or [cfg.n_areas]
-        k = len(sizes)
         self.val_missions = [
             Mission(c, sweep_width=cfg.sweep_width, validate=False)
-            for i, n in enumerate(sizes)
-            for c in make_corners(cfg.regime, n, count // k + (i < count % k), rng)
+            for n, share in spread_over_sizes(count, self.mission_sizes or [cfg.n_areas])
+            for c in make_corners(cfg.regime, n, share, rng)
         ]
         if self.reference_costs is None and count > 0:
             solver = self.solver if self.label_file is None else "two_stage"

@@ -111,6 +111,13 @@ class SizeViews:
         return view
 
 
+def spread_over_sizes(count: int, sizes: Sequence[int]) -> list[tuple[int, int]]:
+    """``(size, missions)`` pairs that spread ``count`` missions evenly over ``sizes`` (the first
+    ``count mod len(sizes)`` sizes get one more): how validation sets of mixed sizes are drawn."""
+    k = len(sizes)
+    return [(int(n), count // k + (i < count % k)) for i, n in enumerate(sizes)]
+
+
 def greedy_costs_by_size(
     player_for: Callable[[RouteFormerPolicy], EpisodePlayer], views: SizeViews, missions: Sequence[Mission]
 ) -> np.ndarray:
@@ -182,11 +189,9 @@ class MixedSizeMissions:
 
         :param count: number of missions
         """
-        sizes = self.mission_sizes
-        if sizes is None:
+        if self.mission_sizes is None:
             return self.draw_missions(count)
-        k = len(sizes)
-        return [m for i, n in enumerate(sizes) for m in self.draw_missions(count // k + (i < count % k), n)]
+        return [m for n, c in spread_over_sizes(count, self.mission_sizes) for m in self.draw_missions(c, n)]
 
     def greedy_costs(self, policy: RouteFormerPolicy, missions: list[Mission]) -> np.ndarray:
         """Greedy costs of ``policy`` on any number of missions of any sizes (eval mode, no autograd).
@@ -202,4 +207,11 @@ class MixedSizeMissions:
         return greedy_costs_by_size(player_for, self._size_views, missions)
 
 
-__all__ = ["MixedSizeMissions", "SizeViews", "check_mission_sizes", "check_sizes_fit", "greedy_costs_by_size"]
+__all__ = [
+    "MixedSizeMissions",
+    "SizeViews",
+    "check_mission_sizes",
+    "check_sizes_fit",
+    "greedy_costs_by_size",
+    "spread_over_sizes",
+]

@@ -8,8 +8,9 @@ its logits cover only the ``k`` unvisited areas with the shortest leg from the c
 first area is still chosen among all. With fewer than ``k`` areas left the view is every valid
 area, so a mission of at most ``k + 1`` areas is decoded exactly as without the view.
 
-The view changes the valid set (:meth:`CandidateAreaDecoder.mask`): the policy's distribution,
-its log-probabilities and its sampling see only the candidates, in training as in planning. The
+The view is applied in the logits (areas outside it get the masked value ``-1e9``, as the
+distribution gives invalid choices), computed once per step: the policy's distribution, its
+log-probabilities and its sampling see only the candidates, in training as in planning. The
 planner's solved heads, refinements and local search still see the whole mission.
 
 The module is a subclass of the distance-biased area decoder (``distance_bias`` 0: no bias), so a
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import torch as th
 
+from rf_sb3.policy.attention_ops import masked
 from rf_sb3.policy.decoder_base import DecoderConfig, Prefix
 from rf_sb3.policy.distance_bias import DistanceBiasedAreaDecoder, leg_lengths
 from rf_sb3.policy.state import DecodeState, Encoding
@@ -48,23 +50,20 @@ class CandidateAreaDecoder(DistanceBiasedAreaDecoder):
     def __init__(self, cfg: DecoderConfig, candidates: int, alpha: float = 0.0, learned: bool = False):
         super().__init__(cfg, alpha, learned)
         self.candidates = int(candidates)
-
-    def _view(self, enc: Encoding, state: DecodeState) -> tuple[th.Tensor, th.Tensor]:
-        """The step's legs ``(B, N)`` and valid set ``(B, N)``: the view for started rows."""
-        legs = leg_lengths(enc, state)
-        view = nearest_candidates(state.area_valid, legs, self.candidates)
-        started = (state.first >= 0)[:, None]
-        return legs, th.where(started, view, state.area_valid)
-
-    def mask(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
-        return self._view(enc, state)[1]
+        self.biased = self.learned or float(alpha) != 0.0
 
     def logits(self, enc: Encoding, state: DecodeState, prefix: Prefix) -> th.Tensor:
-        legs, valid = self._view(enc, state)
-        logits = self.logits_for_query(enc, self.query(enc, state), valid)
-        if self.learned or float(self.distance_alpha) != 0.0:
+        """Clipped logits ``(B, N)`` over the view (the masked value outside it; every valid area
+        before the first visit)."""
+        legs = leg_lengths(enc, state)
+        started = (state.first >= 0)[:, None]
+        view = th.where(
+            started, nearest_candidates(state.area_valid, legs, self.candidates), state.area_valid
+        )
+        logits = self.logits_for_query(enc, self.query(enc, state), view)
+        if self.biased:
             logits = logits + self.bias(enc, state, legs)
-        return logits
+        return masked(view, logits)
 
 
 __all__ = ["CandidateAreaDecoder", "nearest_candidates"]
