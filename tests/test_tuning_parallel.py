@@ -287,3 +287,27 @@ def test_a_signal_during_a_storage_write_is_raised_after_the_write():
         events.append("after the write")
         time.sleep(5)  # the re-sent signal lands here
     assert events == ["written", "after the write"] and got == [signal.SIGTERM]
+
+
+def test_a_signal_is_deferred_inside_a_finalizer_or_the_storage():
+    """The worker's SIGTERM handler re-sends the signal instead of raising where the exception
+    would be lost (a ``__del__``: Python ignores it) or would break a write (``optuna.storages``)."""
+    import types
+
+    from tuning.workers import _must_defer
+
+    seen: list[bool] = []
+
+    class Finalized:
+        def __del__(self) -> None:
+            seen.append(_must_defer(sys._getframe()))
+
+    Finalized()  # no reference left: finalized at once
+    assert seen == [True]
+    assert _must_defer(sys._getframe()) is False
+
+    def frame() -> types.FrameType:
+        return sys._getframe()
+
+    in_storage = types.FunctionType(frame.__code__, {"__name__": "optuna.storages._journal", "sys": sys})
+    assert _must_defer(in_storage()) is True

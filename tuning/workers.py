@@ -82,9 +82,12 @@ def _done_in_run(study: optuna.Study, run_id: str) -> int:
     return done
 
 
-def _in_storage(frame: FrameType | None) -> bool:
-    """Whether ``frame`` or a caller of it runs code of ``optuna.storages``."""
+def _must_defer(frame: FrameType | None) -> bool:
+    """Whether ``frame`` or a caller of it runs code of ``optuna.storages`` or a finalizer
+    (``__del__``: Python ignores an exception raised there, so the interrupt would be lost)."""
     while frame is not None:
+        if frame.f_code.co_name == "__del__":
+            return True
         if str(frame.f_globals.get("__name__", "")).startswith("optuna.storages"):
             return True
         frame = frame.f_back
@@ -111,12 +114,14 @@ def _interrupts_fail_the_trial() -> Iterator[list[int]]:
     while the study's storage is writing (inside ``optuna.storages``, e.g. holding the journal
     file's lock) is re-sent to this process 50 ms later, so the write finishes first: raising
     inside it once broke the lock's release (``FileNotFoundError`` on its rename file) and the
-    worker died without its cleanup.
+    worker died without its cleanup. So is one that lands in a finalizer (``__del__``), where
+    Python prints and drops the exception: the worker once went on and finished its trial (seen
+    in CI, inside llvmlite's ``ObjectRef.__del__``).
     """
     got: list[int] = []
 
     def handler(signum: int, frame: FrameType | None) -> None:
-        if _in_storage(frame):
+        if _must_defer(frame):
             threading.Timer(0.05, os.kill, (os.getpid(), signum)).start()
             return
         got.append(signum)
