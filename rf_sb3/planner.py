@@ -25,6 +25,12 @@ Decoding (model planners):
   symmetries; :data:`CLUSTER_CONSTRUCTIONS` clusterings, the cheapest kept); smaller missions
   are decoded greedily as they are. Its plans have the exact modes
   of their order (the mode DP), whatever the model's heads.
+* ``"local_view"``: the tour is decoded step by step, the model shown at every step only a small
+  mission re-encoded around the drone (:mod:`rf_sb3.local_view`: the tour's first area, the
+  current one and the :data:`LOCAL_VIEW_AREAS` unvisited areas nearest it, scaled into the unit
+  square; INViT's view), so it decides at 200 areas as at 20; its plans have the exact modes
+  of their order. ``"local_view_symmetry"``: the same in each of the 8 symmetries of the square,
+  the cheapest tour kept (``plan.info["transform"]``).
 * ``"two_stage"`` (a hybrid, for ``refine="redecode"``): the initial tour is the ``two_stage``
   solver's plan (a TSP over the centers, then the exact modes), which the model then re-decodes;
   the solver's time is part of the plan's.
@@ -69,15 +75,26 @@ from rf_sb3.redecode import check_rounds
 if TYPE_CHECKING:  # pragma: no cover
     from rf_sb3.solvers import Problem
 
-DECODES: tuple[str, ...] = ("greedy", "sample", "symmetry", "clusters", "two_stage", "auto")
+DECODES: tuple[str, ...] = (
+    "greedy",
+    "sample",
+    "symmetry",
+    "clusters",
+    "local_view",
+    "local_view_symmetry",
+    "two_stage",
+    "auto",
+)
 #: decodes whose tour is built whole (not by the model's rollouts), then refined
-TOUR_DECODES: tuple[str, ...] = ("clusters", "two_stage")
+TOUR_DECODES: tuple[str, ...] = ("clusters", "local_view", "local_view_symmetry", "two_stage")
 REFINES: tuple[str | None, ...] = (None, "mode_dp", "local_search", "redecode")
 #: areas per cluster of ``decode="clusters"`` (about the size the shipped models were trained on)
 CLUSTER_SIZE = 18
 #: clusterings tried by ``decode="clusters"`` (the cheapest tour kept; chosen on validation missions:
 #: 4 instead of 1 took the re-decoded gap from 4.1 to 3.0 % at n = 50 and 5.0 to 4.2 % at n = 100)
 CLUSTER_CONSTRUCTIONS = 4
+#: unvisited areas per view of ``decode="local_view"`` (sub-missions of ``k + 2`` areas)
+LOCAL_VIEW_AREAS = 18
 #: areas per window of ``refine="redecode"`` (sub-missions of ``window + 2`` areas)
 REDECODE_WINDOW = 18
 #: ``method="auto"``: the exact solver up to this many areas, local search beyond
@@ -292,7 +309,8 @@ class Planner:
         """Plan one mission (returns a :class:`Plan`) or a sequence of them (returns a list).
 
         :param mission: a mission or a sequence of missions
-        :param decode: ``"greedy"``, ``"sample"``, ``"symmetry"``, ``"clusters"`` or ``"two_stage"``
+        :param decode: ``"greedy"``, ``"sample"``, ``"symmetry"``, ``"clusters"``, ``"local_view"``,
+            ``"local_view_symmetry"`` or ``"two_stage"``
             (model planners; solvers: ``"greedy"``), or ``"auto"``: the recommended decode by
             mission size (:func:`auto_decode`: symmetry x 4 starts + ``mode_dp`` up to
             :data:`AUTO_MODEL_MAX_N` areas, else the hybrid ``two_stage`` + ``redecode`` with
@@ -474,28 +492,58 @@ class Planner:
     def _tour_decode(
         self, missions: list[Mission], decode: str, refine: str | None, rounds: int | str | None
     ) -> list[Plan]:
-        """``decode="clusters"`` (tours built from model-ordered clusters) or ``"two_stage"`` (the
-        solver's tours), with the exact modes of their orders, then refined."""
+        """``decode="clusters"`` (tours built from model-ordered clusters), ``"local_view"`` /
+        ``"local_view_symmetry"`` (tours decoded on local views) or ``"two_stage"`` (the solver's
+        tours), with the exact modes of their orders, then refined."""
         from rf_sb3.decompose import best_cluster_orders
         from rf_sb3.solvers import exact_modes_plan, make_problem
         from rf_sb3.solvers.two_stage import two_stage_order
 
         assert self.backend is not None
         problems = [make_problem(m, self.cost_model) for m in missions]
+        transforms: list[str] = []  # the symmetry of each local_view_symmetry tour
         if decode == "clusters":
             Ds = [p.D for p in problems]
             orders = best_cluster_orders(self.backend, missions, Ds, CLUSTER_SIZE, CLUSTER_CONSTRUCTIONS)
+        elif decode in ("local_view", "local_view_symmetry"):
+            orders, transforms = self._local_view_orders(missions, problems, decode == "local_view_symmetry")
         else:  # the two_stage solver's tours, on the cost tensors built above (not built twice)
             orders = [two_stage_order(m.centers, p.D, seed=self.seed)[0] for m, p in zip(missions, problems)]
+        infos = [{"method": "policy", "decode": decode, "candidates": 1} for _ in missions]
+        if decode == "local_view_symmetry":
+            infos = [{**info, "candidates": 8, "transform": t} for info, t in zip(infos, transforms)]
         plans = [
-            exact_modes_plan(m, p, order, info={"method": "policy", "decode": decode, "candidates": 1})
-            for m, p, order in zip(missions, problems, orders)
+            exact_modes_plan(m, p, order, info=info)
+            for m, p, order, info in zip(missions, problems, orders, infos)
         ]
         if refine == "redecode":
             return self._redecode(missions, plans, rounds, problems)
         if refine == "local_search":
             return [self._local_search_from(m, p) for m, p in zip(missions, plans)]
         return plans  # already with the exact modes: "mode_dp" changes nothing
+
+    def _local_view_orders(
+        self, missions: list[Mission], problems: Sequence[Problem], all_symmetries: bool
+    ) -> tuple[list[np.ndarray], list[str]]:
+        """Each mission's local-view tour (:class:`~rf_sb3.local_view.LocalViewDecoder`), or with
+        ``all_symmetries`` the cheapest (exact modes) of its tours in the 8 symmetries of the square
+        (area indices are kept, so the orders apply to the mission as they are), all decoded together;
+        and the symmetry each came from."""
+        from envs.mode_dp import mode_dp
+        from rf_sb3.local_view import LocalViewDecoder
+
+        assert self.backend is not None
+        names = list(symmetry.TRANSFORMS) if all_symmetries else ["identity"]
+        seen = [symmetry.transform_mission(m, name) for m in missions for name in names]
+        found = LocalViewDecoder(self.backend, LOCAL_VIEW_AREAS).orders(seen)
+        orders, chosen = [], []
+        for b, problem in enumerate(problems):
+            mine = found[b * len(names) : (b + 1) * len(names)]
+            costs = [mode_dp(problem.D, order)[0] for order in mine] if len(mine) > 1 else [0.0]
+            best = int(np.argmin(costs))
+            orders.append(mine[best])
+            chosen.append(names[best])
+        return orders, chosen
 
     def _redecode(
         self,

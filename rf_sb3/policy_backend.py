@@ -94,6 +94,10 @@ class PolicyBackend(Protocol):
         ``0 … n_forced - 1``: per mission the ``(n - n_forced,)`` free areas in visiting order."""
         ...
 
+    def next_areas(self, missions: Sequence[Mission], n_forced: int) -> np.ndarray:
+        """The first free area of each order :meth:`forced_orders` would return, ``(len(missions),)``."""
+        ...
+
 
 class SB3PolicyBackend:
     """Play a loaded SB3 model's ``RouteFormerPolicy`` with the :class:`EpisodePlayer`.
@@ -262,21 +266,52 @@ class SB3PolicyBackend:
         ``0 … n_forced - 1`` in index order (with the placeholder modes, as solved heads decode them).
 
         All missions are padded to the largest (one :meth:`player_for`) and decoded in batches of
-        :attr:`batch_size`. The callers (:mod:`rf_sb3.redecode`, :mod:`rf_sb3.decompose`) make the
-        missions themselves: sub-missions of about the trained size, not checked against the cap.
+        :attr:`batch_size`. The callers (:mod:`rf_sb3.redecode`, :mod:`rf_sb3.decompose`,
+        :mod:`rf_sb3.local_view`) make the missions themselves: sub-missions of about the trained
+        size, not checked against the cap.
 
         :param missions: missions of more than ``n_forced`` areas
         :param n_forced: visits forced first (``0``: a free greedy tour)
         :return: per mission the ``(n - n_forced,)`` free areas (indices into the mission) in visiting order
         """
+        from rf_sb3.policy.player import decode
+
+        out: list[np.ndarray] = []
+        for policy, enc, state, chunk in self._forced_starts(missions, n_forced):
+            acts, _, _, _ = decode(policy, enc, state, deterministic=True)
+            areas = acts[..., 0].cpu().numpy()
+            out.extend(areas[r, : m.n_areas - n_forced].astype(np.int64) for r, m in enumerate(chunk))
+        return out
+
+    def next_areas(self, missions: Sequence[Mission], n_forced: int) -> np.ndarray:
+        """The greedy choice of the first free visit of missions whose first ``n_forced`` visits are
+        their areas ``0 … n_forced - 1`` (one decoder step after :meth:`forced_orders`' forced ones:
+        the first area of each order it would return).
+
+        :param missions: missions of more than ``n_forced`` areas
+        :param n_forced: visits forced first
+        :return: ``(len(missions),)`` int64 area indices into each mission
+        """
+        for b, m in enumerate(missions):
+            if m.n_areas <= n_forced:
+                raise ValueError(f"mission {b} has {m.n_areas} areas: no visit after {n_forced} forced ones")
+        out: list[np.ndarray] = []
+        for policy, enc, state, _ in self._forced_starts(missions, n_forced):
+            dist = policy.decode_step(enc, state)
+            out.append(dist.get_actions(deterministic=True)[:, 0].cpu().numpy().astype(np.int64))
+        return np.concatenate(out) if out else np.zeros(0, dtype=np.int64)
+
+    def _forced_starts(
+        self, missions: Sequence[Mission], n_forced: int
+    ) -> Iterator[tuple[Any, Any, Any, list]]:
+        """``(policy, encoding, state after the forced visits, missions)`` of each batch of
+        :attr:`batch_size` missions (all padded to the largest), in the inference context."""
         import torch as th
 
-        from rf_sb3.policy.player import decode
         from rf_sb3.policy.state import DecodeState
 
         player = self.player_for(missions)
         policy = player.policy
-        out: list[np.ndarray] = []
         with self._inference():
             for s in range(0, len(missions), player.batch_size):
                 chunk = list(missions[s : s + player.batch_size])
@@ -287,10 +322,7 @@ class SB3PolicyBackend:
                     act = th.zeros((len(chunk), 3), dtype=th.long, device=enc.nodes.device)
                     act[:, 0] = area
                     state = state.advance(enc.mission, act, check=False)
-                acts, _, _, _ = decode(policy, enc, state, deterministic=True)
-                areas = acts[..., 0].cpu().numpy()
-                out.extend(areas[r, : m.n_areas - n_forced].astype(np.int64) for r, m in enumerate(chunk))
-        return out
+                yield policy, enc, state, chunk
 
     @contextlib.contextmanager
     def _inference(self) -> Iterator[None]:

@@ -77,3 +77,7 @@ class FakeBackend:
     def forced_orders(self, missions: Sequence[Mission], n_forced: int) -> list[np.ndarray]:
         """The free areas in index order."""
         return [np.arange(n_forced, m.n_areas, dtype=np.int64) for m in missions]
+
+    def next_areas(self, missions: Sequence[Mission], n_forced: int) -> np.ndarray:
+        """The first free area of :meth:`forced_orders`."""
+        return np.full(len(missions), n_forced, dtype=np.int64)

@@ -18,6 +18,7 @@ from torch import nn
 from envs import Mission, make_corners
 from envs.heads import DEFAULT_CYCLE
 from rf_sb3.algos.labels import FileLabels, LabelBatch, LabelSource, SolverLabels, check_solver
+from rf_sb3.algos.local_view_labels import ViewSamples, view_samples
 from rf_sb3.algos.mission_arrays import missions_for_arrays
 from rf_sb3.algos.mission_sizes import (
     SizeViews,
@@ -29,6 +30,8 @@ from rf_sb3.algos.mission_sizes import (
 from rf_sb3.algos.route_algorithm import RouteFormerAlgorithm
 from rf_sb3.algos.step_callbacks import emulate_env_steps
 from rf_sb3.policy.routeformer_policy import RouteFormerPolicy
+from rf_sb3.policy.state import DecodeState
+from rf_sb3.policy.teacher import batched_log_probs_apply, episode_log_probs
 
 SelfImitation = TypeVar("SelfImitation", bound="Imitation")
 
@@ -77,6 +80,15 @@ class Imitation(RouteFormerAlgorithm):
         them. ``None``: the env's ``n_areas``. The env's ``max_areas`` must hold the largest.
         Not with ``label_file``
     :param mission_size_weights: relative probabilities of ``mission_sizes`` (default: equal)
+    :param local_view: learn the step decisions of local-view decoding
+        (:class:`~rf_sb3.local_view.LocalViewDecoder`, ``Planner.plan(decode="local_view")``)
+        instead of whole plans: each expert tour is cut into ``views_per_mission`` views of
+        ``N - 2`` unvisited areas (``N`` the policy's ``max_areas``), each teacher-forced on up to
+        ``view_steps`` of the expert's next visits (:func:`~rf_sb3.algos.local_view_labels.view_samples`);
+        the policy only ever sees views, so ``mission_sizes`` may exceed ``max_areas`` (e.g. 50-200
+        with ``N = 20``), and validation decodes with local views
+    :param views_per_mission: views drawn per labelled mission (``local_view``)
+    :param view_steps: the expert's visits teacher-forced per view, at most (``local_view``)
     :param n_workers: background label processes (0: solve inline)
     :param max_pending: label batches solved ahead at most
     :param rotate: start each expert plan at a random area per sample
@@ -118,6 +130,9 @@ class Imitation(RouteFormerAlgorithm):
         label_file: str | None = None,
         mission_sizes: list[int] | None = None,
         mission_size_weights: list[float] | None = None,
+        local_view: bool = False,
+        views_per_mission: int = 8,
+        view_steps: int = 4,
         n_workers: int = 1,
         max_pending: int = 4,
         rotate: bool = True,
@@ -172,6 +187,12 @@ class Imitation(RouteFormerAlgorithm):
             raise ValueError(
                 "mission_sizes draws solver labels of several sizes; a label_file holds one size"
             )
+        for name, value in (("views_per_mission", views_per_mission), ("view_steps", view_steps)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        self.local_view = bool(local_view)
+        self.views_per_mission = int(views_per_mission)
+        self.view_steps = int(view_steps)
         self.n_workers = int(n_workers)
         self.max_pending = int(max_pending)
         self.rotate = bool(rotate)
@@ -181,6 +202,7 @@ class Imitation(RouteFormerAlgorithm):
         # labels need a fixed seed to be resumable: without one, one is drawn now and saved
         self.label_seed = int(seed) if seed is not None else int(np.random.SeedSequence().entropy % 2**32)
         self._label_position = 0
+        self._decisions = np.zeros(0, dtype=np.int64)  # of the last update (train)
         self.label_source: LabelSource | None = None
         self._deadline: float | None = None  # of the ``learn`` call in progress
         if _init_setup_model:
@@ -195,6 +217,14 @@ class Imitation(RouteFormerAlgorithm):
             raise ValueError(
                 f"Imitation learns the heads {DEFAULT_CYCLE} of a solver plan; the policy has {self.policy.heads}"
             )
+        if self.local_view and not batched_log_probs_apply(self.policy):
+            raise ValueError(
+                "local_view scores partial episodes: it needs the policy's default decoder classes"
+            )
+        if self.local_view and self.view_areas < 1:
+            raise ValueError(
+                f"local_view needs a policy of at least 3 areas (max_areas), got {self.view_areas + 2}"
+            )
         self._take_saved_rng_state()  # applied when it learns: ``load`` leaves the global RNG alone
         if self.env is not None:
             cfg = self._set_episode_kwargs()
@@ -202,7 +232,8 @@ class Imitation(RouteFormerAlgorithm):
                 raise ValueError(
                     f"Imitation learns every head from the solver's plan; the env fixes {dict(cfg.fixed_heads)}"
                 )
-            check_sizes_fit(self.mission_sizes, cfg.max_areas)
+            if not self.local_view:  # local views have at most max_areas areas, whatever the mission's
+                check_sizes_fit(self.mission_sizes, cfg.max_areas)
             self.label_source = self._make_label_source()  # checks the solver or the label file now
             if isinstance(self.val_missions, int):
                 self._setup_validation(self.val_missions)
@@ -278,13 +309,43 @@ class Imitation(RouteFormerAlgorithm):
         ep = player.play(obs, actions=actions)
         return ep.log_prob, ep.costs
 
+    @property
+    def view_areas(self) -> int:
+        """Unvisited areas per local view: the policy's ``max_areas`` minus the two forced visits."""
+        return int(self.observation_space["area_mask"].shape[0]) - 2
+
+    def teacher_forced_views(self, samples: ViewSamples) -> th.Tensor:
+        """Step log-probabilities of local-view samples under the policy (gradients flow when grad
+        is enabled).
+
+        :param samples: sub-missions of at most ``max_areas`` areas and their teacher-forced steps
+        :return: ``(V, 2 + view_steps)``, 0 where not ``samples.live``
+        """
+        obs = self.player.observe(samples.missions)
+        enc = self.policy.encode(obs)
+        actions = th.as_tensor(samples.actions, device=self.device)
+        live = th.as_tensor(samples.live, device=self.device)
+        return episode_log_probs(self.policy, enc, DecodeState.from_obs(obs), actions, live)
+
     def greedy_costs(self, missions: list[Mission]) -> np.ndarray:
         """Greedy costs of the policy (eval mode, no autograd); the missions of each size are
-        played together by the policy's view for that size.
+        played together by the policy's view for that size. With ``local_view``: the costs of the
+        local-view decode's orders with their exact modes.
 
         :return: ``(len(missions),)``
         """
-        return greedy_costs_by_size(self.player_for, self._size_views, missions)
+        if not self.local_view:
+            return greedy_costs_by_size(self.player_for, self._size_views, missions)
+        from envs.mode_dp import mode_dp
+        from rf_sb3.local_view import LocalViewDecoder
+        from rf_sb3.policy_backend import SB3PolicyBackend
+        from rf_sb3.solvers import make_problem
+
+        kwargs = getattr(self, "episode_kwargs", {})
+        backend = SB3PolicyBackend(self, env_kwargs=kwargs, batch_size=self.eval_batch_size)
+        orders = LocalViewDecoder(backend, self.view_areas).orders(missions)
+        cost_model = kwargs.get("cost_model", "transit")
+        return np.array([mode_dp(make_problem(m, cost_model).D, o)[0] for m, o in zip(missions, orders)])
 
     # --------------------------------------------------------------- update
     def _next_labels(self) -> LabelBatch:
@@ -299,37 +360,56 @@ class Imitation(RouteFormerAlgorithm):
         return labels
 
     def train(self, labels: LabelBatch) -> None:
-        """One gradient step of cross-entropy on a label batch.
+        """One gradient step of cross-entropy on a label batch (with ``local_view``: on the
+        batch's local-view decisions, :func:`~rf_sb3.algos.local_view_labels.view_samples`); the
+        decisions learned from, per row (mission or view), are left in ``_decisions``.
 
         :param labels: ``B`` missions with their expert plans
         """
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
         assert self.label_source is not None
-        log_prob, costs = self.teacher_forced(labels, self.label_source.sweep_width)
-        loss = -log_prob.mean()
+        sweep_width = self.label_source.sweep_width
+        if self.local_view:
+            rng = np.random.default_rng([self.label_seed, self._label_position, 3])
+            solved = bool(getattr(self, "episode_kwargs", {}).get("solved_heads"))
+            samples = view_samples(
+                labels, sweep_width, self.view_areas, self.views_per_mission, self.view_steps, rng, not solved
+            )
+            if not len(samples):
+                raise ValueError("no local-view decision in this label batch (every expert left its views)")
+            labelled = th.as_tensor(samples.labelled, device=self.device)
+            step_lp = self.teacher_forced_views(samples)
+            decisions = samples.labelled.sum(1)
+            loss = -(step_lp * labelled).sum() / labelled.sum()
+            nll_per_decision = float(loss.item())
+            costs = th.as_tensor(labels.costs)
+        else:
+            log_prob, costs = self.teacher_forced(labels, sweep_width)
+            loss = -log_prob.mean()
+            decisions = np.full(labels.order.shape[0], labels.order.shape[1])
+            nll_per_decision = float(loss.item()) / labels.order.shape[1]
         self.policy.optimizer.zero_grad()
         loss.backward()
         grad_norm = nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
         self.policy.optimizer.step()
         self._n_updates += 1
-        n = labels.order.shape[1]
         self._train_logs = {
             "train/loss": float(loss.item()),
-            "train/nll_per_decision": float(loss.item()) / n,
-            "train/expert_cost": float(costs.detach().mean().item()),
+            "train/nll_per_decision": nll_per_decision,
+            "train/expert_cost": float(costs.detach().double().mean().item()),
             "train/grad_norm": float(grad_norm.item()),
         }
+        self._decisions = decisions
 
     def _one_update(self, callback: BaseCallback) -> bool:
         callback.on_rollout_start()
         labels = self._next_labels()
         callback.on_rollout_end()
         self.train(labels)
-        b, n = labels.order.shape
-        self._missions_done += b
-        # one env step per decision of every mission (as REINFORCE counts)
-        return emulate_env_steps(self, callback, np.full(b, n), n)
+        self._missions_done += labels.order.shape[0]
+        # one env step per decision learned from (as REINFORCE counts its missions' decisions)
+        return emulate_env_steps(self, callback, self._decisions, int(self._decisions.max()))
 
     def _logs_after_update(self) -> dict[str, float]:
         """Every ``eval_freq`` updates, the greedy cost (and gap) of ``val_missions``."""
@@ -421,6 +501,7 @@ class Imitation(RouteFormerAlgorithm):
             "_deadline",
             "_budget_minutes",
             "_size_views",
+            "_decisions",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

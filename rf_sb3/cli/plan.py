@@ -92,10 +92,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--decode",
         default="auto",
-        choices=["auto", "greedy", "sample", "symmetry", "clusters", "two_stage"],
+        choices=[
+            "auto",
+            "greedy",
+            "sample",
+            "symmetry",
+            "clusters",
+            "local_view",
+            "local_view_symmetry",
+            "two_stage",
+        ],
         help="how the model decodes (default auto: the recommended decode by size, symmetry x 4 starts + "
         "mode_dp up to 25 areas, else two_stage + redecode with fast rounds; it sets --refine, --starts and "
         "--rounds itself); clusters: large missions built from model-ordered clusters of about 18 areas; "
+        "local_view: the tour decoded step by step on a view of the 18 unvisited areas nearest the drone "
+        "(local_view_symmetry: in the 8 symmetries of the square, the cheapest kept); "
         "two_stage: the two_stage solver's tour as the initial one (a hybrid, for --refine redecode)",
     )
     parser.add_argument(
