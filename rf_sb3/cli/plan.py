@@ -28,6 +28,7 @@ import numpy as np
 
 from rf_sb3.cli.export import add_flight_options, flight_options, home_note, picture_home
 from rf_sb3.io.geojson import DEFAULT_SWEEP_WIDTH_M
+from rf_sb3.planner import DECODES
 
 if TYPE_CHECKING:  # pragma: no cover
     from envs import Mission
@@ -92,16 +93,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--decode",
         default="auto",
-        choices=[
-            "auto",
-            "greedy",
-            "sample",
-            "symmetry",
-            "clusters",
-            "local_view",
-            "local_view_symmetry",
-            "two_stage",
-        ],
+        choices=["auto", *(d for d in DECODES if d != "auto")],
         help="how the model decodes (default auto: the recommended decode by size, symmetry x 4 starts + "
         "mode_dp up to 25 areas, else two_stage + redecode with fast rounds; it sets --refine, --starts and "
         "--rounds itself); clusters: large missions built from model-ordered clusters of about 18 areas; "
