@@ -15,7 +15,8 @@ so large tours are improved window by window, each window a small mission of the
    the closed tour ``after → before → (window, in its order) → after``, whose only free part is
    the open path from ``before`` to ``after`` through the window, the sub-problem exactly;
 3. with ``transforms=8`` each window is also decoded in the 7 other symmetries of the square
-   (:mod:`rf_sb3.symmetry`; area indices are kept), and every decoded order is a proposal;
+   (:mod:`rf_sb3.symmetry`; area indices are kept; ``transforms=4``: its rotations only), and
+   every decoded order is a proposal;
 4. price each proposal by its open path ``before → window → after`` with the modes of ``before``
    and ``after`` held at their current values and the window's modes exact (a min-plus chain
    over the window's visits, all proposals at once); keep each window's best proposal that is
@@ -46,6 +47,9 @@ from rf_sb3.policy_backend import PolicyBackend
 MARGIN = 0.05
 #: step between the window offsets of consecutive rounds (co-prime with most window periods)
 PHASE_STEP = 7
+#: the symmetries a window can be decoded in: the first 1, 2, 4 (the rotations) or 8 of
+#: :data:`rf_sb3.symmetry.TRANSFORMS`
+TRANSFORM_COUNTS = (1, 2, 4, 8)
 #: relative improvement below which a proposal is not taken (float noise of the DP's sums)
 MIN_GAIN = 1e-12
 
@@ -171,8 +175,8 @@ def decode_with_forced_visits(
     :param backend: a learned planner (:meth:`~rf_sb3.policy_backend.PolicyBackend.forced_orders`)
     :param subs: the sub-missions (each with more than ``n_forced`` areas)
     :param n_forced: visits forced first, in index order (``0``: a free closed tour)
-    :param transforms: 1, or 8: each sub-mission is also decoded in the 7 other symmetries of the
-        square (:mod:`rf_sb3.symmetry`; area indices are kept, so the orders compare directly)
+    :param transforms: 1, 2, 4 or 8: each sub-mission is also decoded in the first
+        ``transforms - 1`` other symmetries of the square (4: its rotations; 8: all) (:mod:`rf_sb3.symmetry`; area indices are kept, so the orders compare directly)
     :return: ``len(subs) * transforms`` orders of the free areas (indices into the sub-mission),
         sub-mission by sub-mission, the identity first
     """
@@ -218,7 +222,8 @@ class SegmentRedecoder:
         from the exact DP)
     :param window: areas re-decoded per window (the sub-missions have ``window + 2`` areas: keep
         it near the size the model was trained on)
-    :param transforms: symmetries of the square each window is decoded in: 1 (as it is) or 8
+    :param transforms: symmetries of the square each window is decoded in: 1 (as it is), 2, 4
+        (the rotations) or 8 (all)
     :param cost_model: ``"transit"`` or ``"mission"``: what the DP prices
     """
 
@@ -227,8 +232,8 @@ class SegmentRedecoder:
     ) -> None:
         if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 2:
             raise ValueError(f"window must be an integer >= 2, got {window!r}")
-        if transforms not in (1, 8):
-            raise ValueError(f"transforms must be 1 or 8, got {transforms!r}")
+        if transforms not in TRANSFORM_COUNTS:
+            raise ValueError(f"transforms must be one of {TRANSFORM_COUNTS}, got {transforms!r}")
         self.backend = backend
         self.window = int(window)
         self.transforms = int(transforms)

@@ -99,8 +99,8 @@ def test_improve_names_bad_input(backend) -> None:
         redecoder.improve([m], [np.arange(6)], rounds=-1)
     with pytest.raises(ValueError, match="window must be"):
         SegmentRedecoder(backend, window=1)
-    with pytest.raises(ValueError, match="transforms must be 1 or 8"):
-        SegmentRedecoder(backend, transforms=2)
+    with pytest.raises(ValueError, match="transforms must be one of"):
+        SegmentRedecoder(backend, transforms=3)
 
 
 def test_kmeans_gives_k_nonempty_deterministic_clusters() -> None:
