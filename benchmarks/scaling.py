@@ -22,7 +22,7 @@ free), the paper's fixed-entry setup (``fixed_entry``: every area's mode fixed i
 LKH-3 on the order; kept to reproduce the paper's tables, not a real baseline), the reference
 ``local_search`` with :data:`REFERENCE_ROUNDS` perturbation rounds, and the learned planner
 (``rf_sb3.Planner``): greedy, ``symmetry`` x 4 starts + ``mode_dp`` (the recommended decode at the
-training size), ``clusters`` + ``redecode`` (the model alone at any size) and the hybrid
+training size), ``local_view`` (greedy on a view re-encoded at every step) and ``local_view_symmetry``, ``clusters`` + ``redecode`` (the model alone at any size) and the hybrid
 ``two_stage`` start + ``redecode``.
 
 ``--interleave 50,100,200`` instead times the fast hybrid and ``local_search`` alternately, mission
@@ -66,6 +66,8 @@ REFERENCE_LABEL = f"local_search:restarts={REFERENCE_ROUNDS} (reference)"
 MODEL_ROWS: tuple[tuple[str, dict], ...] = (
     ("greedy", {"decode": "greedy"}),
     ("symmetry x 4 starts + mode_dp", {"decode": "symmetry", "starts": 4, "refine": "mode_dp"}),
+    ("local view", {"decode": "local_view"}),
+    ("local view, 8 symmetries", {"decode": "local_view_symmetry"}),
     ("clusters + redecode", {"decode": "clusters", "refine": "redecode"}),
     ("two_stage start + redecode (hybrid)", {"decode": "two_stage", "refine": "redecode"}),
     (

@@ -43,6 +43,7 @@ DECODES: dict[str, dict] = {
     "greedy": {"decode": "greedy", "refine": "mode_dp"},
     "symmetry4": {"decode": "symmetry", "starts": 4, "refine": "mode_dp"},
     "clusters_redecode": {"decode": "clusters", "refine": "redecode"},
+    "local_view": {"decode": "local_view"},
 }
 
 
@@ -127,7 +128,7 @@ def plot(rows: list[dict], path: Path) -> None:
     n_lines = len({(r["run"], r["decode"]) for r in rows})
     runs = sorted({r["run"] for r in rows})
     colors = {run: plt.get_cmap("tab10" if len(runs) <= 10 else "tab20")(i) for i, run in enumerate(runs)}
-    styles = {"greedy": "o-", "symmetry4": "s--", "clusters_redecode": "^:"}
+    styles = {"greedy": "o-", "symmetry4": "s--", "clusters_redecode": "^:", "local_view": "D-."}
     fig, axes = plt.subplots(1, len(SIZES), figsize=(4.2 * len(SIZES), 3.8 + 0.12 * n_lines))
     for ax, n in zip(axes, SIZES):
         keys = sorted({(r["run"], r["decode"]) for r in rows if int(r["n"]) == n})
@@ -181,11 +182,12 @@ def main() -> None:
             parser.error(f"--run {spec!r}: expected LABEL=GLOB (the label without '=')")
         files = sorted(glob.glob(pattern), key=os.path.getmtime) or [pattern]  # a shipped name
         for file in files:
-            if all((label, file, d) in done for d in decodes):
+            todo = [d for d in decodes if (label, file, d) not in done]  # resume: only what is missing
+            if not todo:
                 continue
             print(f"{label}: {file}", flush=True)
             minutes = cpu_minutes(Path(file), args.cpu_minutes_offset) if Path(file).exists() else 0.0
-            for r in grade(file, decodes, out, args.trust_checkpoint):
+            for r in grade(file, todo, out, args.trust_checkpoint):
                 rows.append({"run": label, "file": file, "cpu_minutes": round(minutes, 1), **r})
             out.mkdir(parents=True, exist_ok=True)
             with csv_path.open("w", newline="") as f:
