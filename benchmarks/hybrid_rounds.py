@@ -21,7 +21,6 @@ mission, ``local_search``'s, their ratio, load) and, unless ``--no-docs``,
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import sys
 import time
@@ -35,6 +34,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from size_study import VALIDATION_SEED  # noqa: E402
 
 import envs  # noqa: E402
+from rf_sb3.benchmarking.tables import write_rows_csv  # noqa: E402
 
 SIZES = (50, 100, 200)
 COUNTS = {50: 32, 100: 16, 200: 8}
@@ -141,12 +141,7 @@ def main() -> None:
                 f"{row['ms_per_mission']:.0f} ms ({row['ratio']:.2f}x)",
                 flush=True,
             )
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / "hybrid_rounds.csv"
-    with path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    path = write_rows_csv(rows, out / "hybrid_rounds.csv")
     if not args.no_docs:
         (ROOT / "docs" / "hybrid_rounds.csv").write_text(path.read_text())
 

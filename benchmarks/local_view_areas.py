@@ -13,7 +13,6 @@ the time per mission (all missions of a size decoded together, one thread) to
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import sys
 import time
@@ -25,6 +24,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from size_study import COUNTS, SIZES, reference, validation_missions  # noqa: E402
+
+from rf_sb3.benchmarking.tables import write_rows_csv  # noqa: E402
 
 
 def main() -> None:
@@ -62,12 +63,7 @@ def main() -> None:
                  "ms_per_mission": 1000 * per, "load1": (load + os.getloadavg()[0]) / 2}
             )  # fmt: skip
             print(f"n={n} k={k}: {rows[-1]['gap_pct']:.2f} % {rows[-1]['ms_per_mission']:.0f} ms", flush=True)
-    out.mkdir(parents=True, exist_ok=True)
-    path = out / "local_view_areas.csv"
-    with path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    path = write_rows_csv(rows, out / "local_view_areas.csv")
     if not args.no_docs:
         (ROOT / "docs" / "local_view_areas.csv").write_text(path.read_text())
 
