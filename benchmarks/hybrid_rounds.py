@@ -69,8 +69,9 @@ def hybrid(backend, mission: envs.Mission, transforms: int, rounds: int) -> floa
     problem = make_problem(mission, "transit")
     order = two_stage_order(mission.centers, problem.D, seed=0)[0]
     redecoder = SegmentRedecoder(backend, window=REDECODE_WINDOW, transforms=transforms)
+    start_cost = float(mode_dp(problem.D, order)[0])  # the planner prices its start plan first, as here
     result = redecoder.improve([mission], [order], rounds=rounds, cost_tensors=[problem.D])[0]
-    return min(result.cost, float(mode_dp(problem.D, order)[0]))
+    return min(result.cost, start_cost)
 
 
 def main() -> None:

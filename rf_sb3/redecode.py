@@ -176,7 +176,8 @@ def decode_with_forced_visits(
     :param subs: the sub-missions (each with more than ``n_forced`` areas)
     :param n_forced: visits forced first, in index order (``0``: a free closed tour)
     :param transforms: 1, 2, 4 or 8: each sub-mission is also decoded in the first
-        ``transforms - 1`` other symmetries of the square (4: its rotations; 8: all) (:mod:`rf_sb3.symmetry`; area indices are kept, so the orders compare directly)
+        ``transforms - 1`` other symmetries of the square (4: its rotations; 8: all;
+        :mod:`rf_sb3.symmetry`; area indices are kept, so the orders compare directly)
     :return: ``len(subs) * transforms`` orders of the free areas (indices into the sub-mission),
         sub-mission by sub-mission, the identity first
     """
